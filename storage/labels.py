@@ -1,0 +1,228 @@
+"""Labellers, batches, comparisons and labels: the one interface human and oracle labellers share.
+
+Pair vocabulary (DESIGN.md section 3): the UI and the store say left / right / equal / skip; the
+trainer says _1 / _2 and `label` = probability that segment 2 is preferred. `choice_to_label` and
+`label_to_choice` are the only conversions.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import secrets
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any, Iterable, Optional, Sequence
+
+import numpy as np
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlmodel import Session, func, select
+
+from storage.models import Batch, Comparison, Dataset, Label, Labeller, utcnow
+
+CHOICES = ("left", "right", "equal", "skip")
+SCHEMES = ("sparse", "uniform")
+_CHOICE_TO_LABEL = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
+
+
+class NotFound(LookupError):
+    pass
+
+
+def choice_to_label(choice: str) -> Optional[float]:
+    """left -> 0.0, right -> 1.0, equal -> 0.5, skip -> None (not a label)."""
+    if choice not in _CHOICE_TO_LABEL:
+        raise ValueError(f"unknown choice {choice!r}; expected one of {', '.join(CHOICES)}")
+    return _CHOICE_TO_LABEL[choice]
+
+
+def label_to_choice(label: float) -> str:
+    if label == 0.0:
+        return "left"
+    if label == 1.0:
+        return "right"
+    if label == 0.5:
+        return "equal"
+    raise ValueError(f"label must be 0.0, 0.5 or 1.0, got {label!r}")
+
+
+# --- labellers ---------------------------------------------------------------------------------
+
+def hash_token(token: str) -> str:
+    return hashlib.sha256(token.encode()).hexdigest()
+
+
+def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labeller:
+    row = s.exec(select(Labeller).where(Labeller.name == name)).first()
+    if row is None:
+        row = Labeller(name=name, kind="oracle", teacher_json=json.dumps(teacher, sort_keys=True))
+        s.add(row)
+        s.flush()
+    elif row.kind != "oracle":
+        raise ValueError(f"labeller {name!r} exists and is not an oracle")
+    return row
+
+
+def create_annotator(s: Session, name: str) -> tuple[Labeller, str]:
+    """A human annotator and its token (returned once; only its hash is stored)."""
+    if s.exec(select(Labeller).where(Labeller.name == name)).first() is not None:
+        raise ValueError(f"a labeller named {name!r} already exists")
+    token = secrets.token_urlsafe(24)
+    row = Labeller(name=name, kind="human", token_hash=hash_token(token))
+    s.add(row)
+    s.flush()
+    return row, token
+
+
+def labeller_by_token(s: Session, token: str) -> Optional[Labeller]:
+    return s.exec(select(Labeller).where(Labeller.token_hash == hash_token(token))).first()
+
+
+def get_or_create_labeller(s: Session, name: str, kind: str) -> Labeller:
+    """Used by import: a labeller by name, created without a token if new."""
+    row = s.exec(select(Labeller).where(Labeller.name == name)).first()
+    if row is None:
+        row = Labeller(name=name, kind=kind)
+        s.add(row)
+        s.flush()
+    return row
+
+
+# --- batches and comparisons -------------------------------------------------------------------
+
+def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]], scheme: str,
+                 seed: int, name: str, labels_per_pair: int = 1) -> Batch:
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
+    if labels_per_pair < 1:
+        raise ValueError(f"labels_per_pair must be >= 1, got {labels_per_pair}")
+    if s.get(Dataset, dataset_id) is None:
+        raise NotFound(f"no dataset with id {dataset_id}")
+    batch = Batch(dataset_id=dataset_id, name=name, scheme=scheme, n_pairs=len(pairs), seed=seed,
+                  labels_per_pair=labels_per_pair)
+    s.add(batch)
+    s.flush()
+    s.add_all(Comparison(batch_id=batch.id, position=i, seg_1=int(a), seg_2=int(b))
+              for i, (a, b) in enumerate(pairs))
+    s.flush()
+    return batch
+
+
+def find_batch(s: Session, *, dataset_id: int, scheme: str, n_pairs: int, seed: int) -> Optional[Batch]:
+    return s.exec(
+        select(Batch).where(Batch.dataset_id == dataset_id, Batch.scheme == scheme,
+                            Batch.n_pairs == n_pairs, Batch.seed == seed).order_by(Batch.id)
+    ).first()
+
+
+def get_batch(s: Session, batch_id: int) -> Batch:
+    row = s.get(Batch, batch_id)
+    if row is None:
+        raise NotFound(f"no batch with id {batch_id}")
+    return row
+
+
+def list_batches(s: Session, dataset_id: Optional[int] = None) -> list[Batch]:
+    q = select(Batch).order_by(Batch.id)
+    if dataset_id is not None:
+        q = q.where(Batch.dataset_id == dataset_id)
+    return list(s.exec(q))
+
+
+def comparisons(s: Session, batch_id: int) -> list[Comparison]:
+    return list(s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
+                       .order_by(Comparison.position)))
+
+
+# --- labels ------------------------------------------------------------------------------------
+
+@dataclass
+class LabelIn:
+    comparison_id: int
+    choice: str
+    shown_at: Optional[datetime] = None
+    answered_at: Optional[datetime] = None
+    response_ms: Optional[float] = None
+    request_id: Optional[str] = None
+
+
+def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> int:
+    """Insert labels, keeping any that already exist for (comparison, labeller) or request id.
+
+    Returns how many rows were new. Re-running an oracle, or a retried POST, adds nothing.
+    """
+    rows = []
+    for lab in labels:
+        choice_to_label(lab.choice)  # validates
+        row = {"comparison_id": lab.comparison_id, "labeller_id": labeller_id,
+               "choice": lab.choice, "shown_at": lab.shown_at,
+               "answered_at": lab.answered_at or utcnow(),
+               "response_ms": lab.response_ms, "request_id": lab.request_id}
+        rows.append(row)
+    if not rows:
+        return 0
+    new = 0
+    for i in range(0, len(rows), 500):
+        stmt = sqlite_insert(Label).values(rows[i:i + 500]).on_conflict_do_nothing()
+        new += s.execute(stmt).rowcount
+    return new
+
+
+@dataclass
+class LabelRow:
+    """A label joined with its comparison: what the trainer and the exports consume."""
+
+    comparison_id: int
+    batch_id: int
+    batch_name: str
+    position: int
+    seg_1: int
+    seg_2: int
+    labeller: str
+    labeller_kind: str
+    choice: str
+    shown_at: Optional[datetime]
+    answered_at: datetime
+    response_ms: Optional[float]
+
+
+def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
+               labeller: Optional[str] = None, labeller_kind: Optional[str] = None,
+               include_skips: bool = True) -> list[LabelRow]:
+    q = (select(Label, Comparison, Batch, Labeller)
+         .join(Comparison, Label.comparison_id == Comparison.id)
+         .join(Batch, Comparison.batch_id == Batch.id)
+         .join(Labeller, Label.labeller_id == Labeller.id)
+         .where(Batch.dataset_id == dataset_id))
+    if batch_id is not None:
+        q = q.where(Batch.id == batch_id)
+    if labeller is not None:
+        q = q.where(Labeller.name == labeller)
+    if labeller_kind is not None:
+        q = q.where(Labeller.kind == labeller_kind)
+    if not include_skips:
+        q = q.where(Label.choice != "skip")
+    q = q.order_by(Batch.id, Comparison.position, Labeller.name)
+    return [
+        LabelRow(c.id, b.id, b.name, c.position, c.seg_1, c.seg_2, who.name, who.kind, lab.choice,
+                 lab.shown_at, lab.answered_at, lab.response_ms)
+        for lab, c, b, who in s.exec(q)
+    ]
+
+
+def preference_arrays(rows: Sequence[LabelRow]) -> dict[str, np.ndarray]:
+    """seg_1, seg_2 (segment indices) and label (P[segment 2 preferred]) without skips."""
+    kept = [r for r in rows if r.choice != "skip"]
+    return {
+        "seg_1": np.array([r.seg_1 for r in kept], dtype=np.int64),
+        "seg_2": np.array([r.seg_2 for r in kept], dtype=np.int64),
+        "label": np.array([choice_to_label(r.choice) for r in kept], dtype=np.float32),
+    }
+
+
+def count_labels(s: Session, batch_id: int) -> dict[str, int]:
+    q = (select(Label.choice, func.count()).join(Comparison, Label.comparison_id == Comparison.id)
+         .where(Comparison.batch_id == batch_id).group_by(Label.choice))
+    counts = {c: 0 for c in CHOICES}
+    counts.update({c: n for c, n in s.exec(q)})
+    return counts

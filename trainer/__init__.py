@@ -1,0 +1,1 @@
+"""Environments, behaviour data, rendering, oracle labellers and the training algorithms."""

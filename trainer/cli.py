@@ -1,0 +1,284 @@
+"""The `paws` command line. Every command that creates something prints its id last."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+app = typer.Typer(help="PAWS Studio: preference data, labels and PAWS training.",
+                  no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+dataset_app = typer.Typer(help="Create and inspect behaviour datasets.", no_args_is_help=True)
+label_app = typer.Typer(help="Create comparisons and labels.", no_args_is_help=True)
+sac_app = typer.Typer(help="Train SAC behaviour policies (checkpoints become behaviour levels).",
+                      no_args_is_help=True)
+app.add_typer(dataset_app, name="dataset")
+app.add_typer(label_app, name="label")
+app.add_typer(sac_app, name="sac")
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+    return bar, bar.update
+
+
+def _emit(obj, as_json: bool, text: str) -> None:
+    typer.echo(json.dumps(obj, indent=2, default=str) if as_json else text)
+
+
+# --- datasets ----------------------------------------------------------------------------------
+
+@dataset_app.command("create")
+def dataset_create(
+    task: Annotated[str, typer.Option(help="Task name, e.g. door-open-v3 or Hopper-v5.")],
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 50,
+    segments: Annotated[int, typer.Option(help="Number of segments K to sample.")] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed for rollouts and segment sampling.")] = 0,
+    segment_len: Annotated[int, typer.Option(help="Segment length T in steps.")] = 64,
+    horizon: Annotated[int, typer.Option(help="Episode length in steps.")] = 250,
+    checkpoint: Annotated[Optional[list[str]], typer.Option(
+        help="SAC checkpoint to use as a behaviour level (repeat, worst first). Default for "
+             "MetaWorld: the calibrated degraded scripted expert.")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Processes (default: all cores).")] = None,
+) -> None:
+    """Roll out the behaviour levels, sample segments, write and register a dataset."""
+    from trainer.datasets import create_dataset
+    from trainer.envs import check_task
+
+    check_task(task)
+    if checkpoint:
+        for c in checkpoint:
+            if not Path(c).is_file():
+                raise CliError(f"checkpoint {c!r} does not exist")
+    n_levels = len(checkpoint) if checkpoint else 4
+    bar, tick = _progress(n_levels * episodes_per_level, f"rollouts {task}")
+    with bar:
+        row = create_dataset(task, episodes_per_level, segments, seed, segment_len=segment_len,
+                             horizon=horizon, checkpoints=checkpoint, workers=workers, progress=tick)
+    from storage.datasets import load_metadata
+
+    for lvl in load_metadata(row)["levels"]:
+        typer.echo(f"level {lvl['level']}: success {lvl['success_rate']:.0%}  "
+                   f"return {lvl['mean_return']:.0f}  ({lvl['episodes']} episodes)")
+    typer.echo(f"dataset {row.name}: {row.n_episodes} episodes, {row.n_segments} segments of {row.segment_len}")
+    typer.echo(str(row.id))
+
+
+@dataset_app.command("list")
+def dataset_list(as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
+    """List registered datasets."""
+    from storage import db
+    from storage.datasets import describe, list_datasets
+
+    with db.session() as s:
+        rows = [describe(r) for r in list_datasets(s)]
+    text = "\n".join(f"{r['id']:>4}  {r['task']:<20} {r['episodes']:>6} ep {r['segments']:>6} seg  "
+                     f"{r['source']:<9} {r['name']}" for r in rows) or "no datasets"
+    _emit(rows, as_json, text)
+
+
+@dataset_app.command("show")
+def dataset_show(
+    dataset_id: Annotated[int, typer.Argument(help="Dataset id.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Show a dataset's metadata, behaviour levels and batches."""
+    from storage import db
+    from storage import labels as store
+    from storage.datasets import describe, get_dataset
+
+    with db.session() as s:
+        d = describe(get_dataset(s, dataset_id), with_metadata=True)
+        d["batches"] = [{"id": b.id, "name": b.name, "scheme": b.scheme, "pairs": b.n_pairs,
+                         "labels": store.count_labels(s, b.id)}
+                        for b in store.list_batches(s, dataset_id)]
+    m = d["metadata"]
+    lines = [f"dataset {d['id']}: {d['name']}", f"  task {d['task']}, horizon {d['horizon']}, "
+             f"{d['episodes']} episodes, {d['segments']} segments of {d['segment_len']} steps",
+             f"  levels ({m.get('levels_source', m.get('generator'))}):"]
+    for lvl in m.get("levels", []):
+        lines.append(f"    {lvl['level']}: {json.dumps(lvl['behaviour'])} success "
+                     f"{lvl['success_rate']:.0%} return {lvl['mean_return']:.0f}")
+    for b in d["batches"]:
+        lines.append(f"  batch {b['id']} {b['name']}: {b['pairs']} pairs, labels {b['labels']}")
+    lines.append(f"  git {m.get('git_revision', 'unknown')}, created {d['created_at']}")
+    _emit(d, as_json, "\n".join(lines))
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    task: Annotated[Optional[list[str]], typer.Option(help="Task to calibrate (repeat); default all ten MetaWorld tasks.")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes per grid point of p.")] = 24,
+    horizon: Annotated[int, typer.Option(help="Episode length.")] = 250,
+    write: Annotated[bool, typer.Option(help="Store the result in trainer/calibration.json.")] = False,
+) -> None:
+    """Measure the degraded expert's success over p and choose p for each quality level."""
+    from trainer import calibrate as cal
+    from trainer.envs import METAWORLD_TASKS, check_task
+
+    tasks = task or list(METAWORLD_TASKS)
+    for t in tasks:
+        check_task(t)
+    table = cal.load_table()
+    for t in tasks:
+        bar, tick = _progress(len(cal.P_GRID) * episodes, f"calibrate {t}")
+        with bar:
+            entry = cal.calibrate(t, horizon=horizon, episodes=episodes, progress=tick)
+        table[t] = entry
+        typer.echo(f"{t}: p_random {entry['p_random']}  success over p {entry['success']}")
+    if write:
+        cal.CALIBRATION_FILE.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        typer.echo(f"wrote {cal.CALIBRATION_FILE}")
+
+
+# --- labels ------------------------------------------------------------------------------------
+
+@label_app.command("oracle")
+def label_oracle_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    pairs: Annotated[Optional[int], typer.Option(help="Number of comparisons to create.")] = None,
+    teacher: Annotated[str, typer.Option(help="expert (summed expert log-likelihood) or return (summed reward).")] = "expert",
+    seed: Annotated[int, typer.Option(help="Seed for pair sampling and noisy answers.")] = 0,
+    scheme: Annotated[str, typer.Option(help="Pairing: sparse (each segment once) or uniform.")] = "sparse",
+    batch: Annotated[Optional[int], typer.Option(help="Label an existing batch instead of drawing pairs.")] = None,
+    sigma: Annotated[float, typer.Option(help="Std of the Gaussian around the scripted expert.")] = 0.3,
+    beta: Annotated[Optional[float], typer.Option(help="Boltzmann rationality (default: deterministic).")] = None,
+    mistake_rate: Annotated[float, typer.Option(help="Probability of flipping an answer.")] = 0.0,
+    equal_threshold: Annotated[float, typer.Option(help="Score gap at or below which the answer is equal.")] = 0.0,
+    checkpoint: Annotated[Optional[str], typer.Option(help="SAC checkpoint to use as the expert.")] = None,
+) -> None:
+    """Have an oracle teacher label comparisons; re-running adds nothing twice."""
+    from trainer.oracle import label_oracle
+    from trainer.teachers import TeacherConfig
+
+    if (pairs is None) == (batch is None):
+        raise CliError("give exactly one of --pairs N (draw new comparisons) or --batch ID")
+    if checkpoint and not Path(checkpoint).is_file():
+        raise CliError(f"checkpoint {checkpoint!r} does not exist")
+    cfg = TeacherConfig(name=teacher, sigma=sigma, beta=beta, mistake_rate=mistake_rate,
+                        equal_threshold=equal_threshold, checkpoint=checkpoint)
+    r = label_oracle(dataset, pairs or 0, cfg, seed=seed, scheme=scheme, batch_id=batch)
+    typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons, {r.new_labels} new labels by "
+               f"{r.labeller}; batch label counts {r.counts}")
+    typer.echo(str(r.batch_id))
+
+
+# --- export / import ---------------------------------------------------------------------------
+
+@app.command("export")
+def export_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    out: Annotated[Path, typer.Option(help="Path to create (must not exist).")],
+    format: Annotated[str, typer.Option(help="paws (folder) or cpl (.npz).")] = "paws",
+    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
+) -> None:
+    """Export a labelled dataset for other tools."""
+    from storage import db
+    from storage.export import export
+
+    with db.session() as s:
+        path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch)
+    typer.echo(str(path))
+
+
+@app.command("import")
+def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder.")]) -> None:
+    """Import a `paws` export into this data folder as a new dataset."""
+    from storage import db
+    from storage.export import import_export
+
+    with db.session() as s:
+        row = import_export(s, path)
+        typer.echo(f"imported {path} as dataset {row.name}")
+        typer.echo(str(row.id))
+
+
+# --- SAC -----------------------------------------------------------------------------------------
+
+@sac_app.command("train")
+def sac_train_cmd(
+    task: Annotated[str, typer.Option(help="Task name.")],
+    steps: Annotated[int, typer.Option(help="Environment steps.")] = 1_000_000,
+    checkpoint_every: Annotated[int, typer.Option(help="Save a checkpoint every this many steps.")] = 10_000,
+    out: Annotated[Optional[Path], typer.Option(help="Folder for checkpoints (default: data folder sac/<task>-s<seed>).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    learning_starts: Annotated[int, typer.Option(help="Random steps before learning.")] = 5000,
+) -> None:
+    """Train SAC on a task, saving checkpoints and their evaluation along the way."""
+    from trainer.envs import check_task
+    from trainer.sac import train_sac
+
+    check_task(task)
+    if steps < 1 or checkpoint_every < 1:
+        raise CliError("--steps and --checkpoint-every must be >= 1")
+    folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=out, seed=seed,
+                       learning_starts=learning_starts)
+    typer.echo(str(folder))
+
+
+@app.command("demo")
+def demo_cmd(
+    task: Annotated[str, typer.Option(help="Task for the demo dataset.")] = "door-open-v3",
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 10,
+    segments: Annotated[int, typer.Option(help="Segments to sample.")] = 200,
+    pairs: Annotated[int, typer.Option(help="Oracle-labelled comparisons.")] = 50,
+) -> None:
+    """The main job on the embedded default: a small dataset and an oracle-labelled batch."""
+    from storage import db
+    from storage.datasets import list_datasets
+    from trainer.datasets import create_dataset
+    from trainer.oracle import label_oracle
+    from trainer.teachers import TeacherConfig
+
+    with db.session() as s:
+        existing = [d for d in list_datasets(s) if d.task == task and d.source == "generated"]
+    if existing:
+        row = existing[0]
+        typer.echo(f"using dataset {row.id} ({row.name})")
+    else:
+        bar, tick = _progress(4 * episodes_per_level, f"rollouts {task}")
+        with bar:
+            row = create_dataset(task, episodes_per_level, segments, seed=0, progress=tick)
+        typer.echo(f"created dataset {row.id} ({row.name})")
+    r = label_oracle(row.id, min(pairs, row.n_segments // 2), TeacherConfig("expert"), seed=0)
+    typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons labelled by {r.labeller}: {r.counts}")
+    typer.echo(str(r.batch_id))
+
+
+def main() -> None:
+    from storage.arrays import CorruptDataError
+    from storage.datasets import DatasetNotFound
+    from storage.labels import NotFound
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        app(standalone_mode=False)
+    except (CliError, ValueError, FileExistsError, CorruptDataError, DatasetNotFound, NotFound) as e:
+        typer.echo(f"error: {e}", err=True)
+        sys.exit(2)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(130)
+    except Exception as e:  # click usage errors
+        import click
+
+        if isinstance(e, click.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()
