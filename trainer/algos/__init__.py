@@ -1,0 +1,28 @@
+"""Offline preference-learning algorithms, one file each (DESIGN.md section 4.1).
+
+`ALGOS` maps an algorithm name to its module; each module has a `Config` dataclass and
+`train(cfg, tracker=None) -> Result`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+# name -> (module, fixed config overrides). The state-level ablation and the transformer variant
+# are options of paws.py, named here so runs and benchmarks can refer to them.
+ALGOS: dict[str, tuple[str, dict]] = {
+    "paws": ("trainer.algos.paws", {}),
+    "paws-transformer": ("trainer.algos.paws", {"advantage_model": "transformer"}),
+    "paws-state": ("trainer.algos.paws", {"weighting": "state"}),
+    "bc": ("trainer.algos.bc", {}),
+    "cpl": ("trainer.algos.cpl", {}),
+    "piql": ("trainer.algos.piql", {}),
+}
+
+
+def algo_module(name: str) -> tuple[ModuleType, dict]:
+    if name not in ALGOS:
+        raise ValueError(f"unknown algorithm {name!r}; known: {', '.join(ALGOS)}")
+    mod, fixed = ALGOS[name]
+    return importlib.import_module(mod), dict(fixed)
