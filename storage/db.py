@@ -34,6 +34,8 @@ def _engine_for(path: str) -> Engine:
 
     # Importing the table modules registers them on SQLModel.metadata.
     from storage import models  # noqa: F401
+    from storage import annotation, clips, jobs  # noqa: F401
+    from storage import runs  # noqa: F401
 
     SQLModel.metadata.create_all(engine)
     log.debug("opened store %s", path)

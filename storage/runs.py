@@ -1,0 +1,210 @@
+"""Training runs and their metrics.
+
+A run is named `{task}__{algo}__s{seed}__{timestamp}` (DESIGN.md section 3) and owns a folder
+`runs/<name>/` under the data folder holding `config.json` (the resolved config), `provenance.json`
+(the git revision), `checkpoints/` and `metrics.jsonl`: enough to rebuild and re-evaluate the
+policy. The store holds the run's status and every metric point, so the dashboard can follow a run
+live. Status: queued -> running -> succeeded | failed | cancelled.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Iterable, Optional
+
+from sqlalchemy import delete
+from sqlmodel import Field, Session, SQLModel, select
+
+from storage import paths
+from storage.models import utcnow
+
+log = logging.getLogger(__name__)
+
+STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
+FINAL = ("succeeded", "failed", "cancelled")
+
+
+class RunNotFound(LookupError):
+    pass
+
+
+class Run(SQLModel, table=True):
+    """One training run of one algorithm on one dataset's labels with one seed."""
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    name: str = Field(index=True, unique=True)
+    task: str = Field(index=True)
+    algo: str = Field(index=True)
+    seed: int
+    dataset_id: int = Field(foreign_key="dataset.id", index=True)
+    status: str = Field(default="queued", index=True)
+    config_json: str  # the options as given; the folder's config.json has the resolved config
+    folder: str  # relative to the data folder
+    git_revision: Optional[str] = None
+    step: int = 0
+    total_steps: Optional[int] = None
+    summary_json: Optional[str] = None
+    error: Optional[str] = None
+    cancel_requested: bool = False
+    job_id: Optional[int] = Field(default=None, index=True)
+    created_at: datetime = Field(default_factory=utcnow)
+    started_at: Optional[datetime] = None
+    finished_at: Optional[datetime] = None
+
+
+class Metric(SQLModel, table=True):
+    """One value of one namespaced key (train/..., eval/success_rate, ...) at one step of a run."""
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    run_id: int = Field(foreign_key="run.id", index=True)
+    step: int = Field(index=True)
+    key: str = Field(index=True)
+    value: float
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+def run_name(task: str, algo: str, seed: int, when: datetime) -> str:
+    return f"{task}__{algo}__s{seed}__{when:%Y%m%d-%H%M%S-%f}"
+
+
+def run_folder(run: Run) -> Path:
+    return paths.data_dir() / run.folder
+
+
+def create_run(s: Session, *, task: str, algo: str, seed: int, dataset_id: int,
+               config: dict[str, Any], git_revision: Optional[str] = None,
+               total_steps: Optional[int] = None) -> Run:
+    """A queued run, its folder with the given config, and (if known) the code revision."""
+    now = utcnow()
+    name = run_name(task, algo, seed, now)
+    folder = paths.runs_dir() / name
+    folder.mkdir(parents=True)
+    (folder / "checkpoints").mkdir()
+    write_json(folder / "config.json", config)
+    write_json(folder / "provenance.json", {"git_revision": git_revision,
+                                            "created_at": now.isoformat()})
+    row = Run(name=name, task=task, algo=algo, seed=seed, dataset_id=dataset_id,
+              config_json=json.dumps(config, sort_keys=True), git_revision=git_revision,
+              folder=str(folder.relative_to(paths.data_dir())), total_steps=total_steps,
+              created_at=now)
+    s.add(row)
+    s.flush()
+    log.info("created run %s (%s)", row.id, name)
+    return row
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_suffix(path.suffix + ".part")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str))
+    os.replace(tmp, path)
+
+
+def get_run(s: Session, run_id: int) -> Run:
+    row = s.get(Run, run_id)
+    if row is None:
+        raise RunNotFound(f"no run with id {run_id}")
+    return row
+
+
+def list_runs(s: Session, *, dataset_id: Optional[int] = None, status: Optional[str] = None,
+              limit: int = 200) -> list[Run]:
+    q = select(Run).order_by(Run.id.desc()).limit(limit)
+    if dataset_id is not None:
+        q = q.where(Run.dataset_id == dataset_id)
+    if status is not None:
+        q = q.where(Run.status == status)
+    return list(s.exec(q))
+
+
+def mark_running(s: Session, run_id: int, *, git_revision: Optional[str] = None) -> Run:
+    row = get_run(s, run_id)
+    row.status = "running"
+    row.started_at = row.started_at or utcnow()
+    row.error = None
+    if git_revision:
+        row.git_revision = git_revision
+    s.add(row)
+    s.flush()
+    return row
+
+
+def set_progress(s: Session, run_id: int, step: int, total_steps: Optional[int] = None) -> None:
+    row = get_run(s, run_id)
+    row.step = step
+    if total_steps is not None:
+        row.total_steps = total_steps
+    s.add(row)
+
+
+def finish_run(s: Session, run_id: int, status: str, *, summary: Optional[dict[str, Any]] = None,
+               error: Optional[str] = None) -> Run:
+    if status not in FINAL:
+        raise ValueError(f"a run finishes as one of {', '.join(FINAL)}, not {status!r}")
+    row = get_run(s, run_id)
+    row.status = status
+    row.finished_at = utcnow()
+    row.error = error
+    if summary is not None:
+        row.summary_json = json.dumps(summary, sort_keys=True)
+    s.add(row)
+    s.flush()
+    return row
+
+
+def request_cancel(s: Session, run_id: int) -> Run:
+    """Ask a run to stop; a queued run is cancelled at once, a running one at its next check."""
+    row = get_run(s, run_id)
+    if row.status in FINAL:
+        return row
+    row.cancel_requested = True
+    if row.status == "queued":
+        row.status = "cancelled"
+        row.finished_at = utcnow()
+    s.add(row)
+    s.flush()
+    return row
+
+
+def cancel_requested(s: Session, run_id: int) -> bool:
+    return bool(get_run(s, run_id).cancel_requested)
+
+
+def add_metrics(s: Session, run_id: int, step: int, values: dict[str, float]) -> None:
+    s.add_all(Metric(run_id=run_id, step=int(step), key=k, value=float(v))
+              for k, v in values.items())
+
+
+def drop_metrics_after(s: Session, run_id: int, step: int, keep: tuple[str, ...] = ()) -> None:
+    """Forget points logged after `step` (a resumed run logs them again from its checkpoint),
+    except keys starting with a prefix in `keep`."""
+    q = delete(Metric).where(Metric.run_id == run_id, Metric.step > step)
+    for prefix in keep:
+        q = q.where(Metric.key.not_like(prefix + "%"))
+    s.execute(q)
+
+
+def metrics(s: Session, run_id: int, *, keys: Optional[Iterable[str]] = None,
+            after_id: int = 0) -> list[Metric]:
+    """A run's metric points in insertion order; `after_id` returns only newer ones (live updates)."""
+    q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
+    if keys is not None:
+        q = q.where(Metric.key.in_(list(keys)))
+    return list(s.exec(q))
+
+
+def describe(row: Run) -> dict[str, Any]:
+    return {
+        "id": row.id, "name": row.name, "task": row.task, "algo": row.algo, "seed": row.seed,
+        "dataset_id": row.dataset_id, "status": row.status, "step": row.step,
+        "total_steps": row.total_steps, "config": json.loads(row.config_json),
+        "summary": json.loads(row.summary_json) if row.summary_json else None,
+        "error": row.error, "git_revision": row.git_revision, "folder": row.folder,
+        "cancel_requested": row.cancel_requested, "job_id": row.job_id,
+        "created_at": row.created_at.isoformat() if row.created_at else None,
+        "started_at": row.started_at.isoformat() if row.started_at else None,
+        "finished_at": row.finished_at.isoformat() if row.finished_at else None,
+    }

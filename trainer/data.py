@@ -1,0 +1,112 @@
+"""The offline data every algorithm trains on: all segments of a dataset and the chosen labels.
+
+- `D`: every segment of the dataset, `obs` (K, T, D_obs) and `action` (K, T, D_act), labelled or
+  not (the paper's offline segment set D).
+- Preferences: index pairs (seg_1, seg_2) into D with `label` = P[segment 2 preferred]
+  (DESIGN.md section 3), split into a training and a held-out part (for early stopping, Eq. 3).
+- Batches are dicts keyed obs_1, action_1, obs_2, action_2, label with arrays (B, T, D) and
+  label (B,).
+
+Which labels: a batch, a labeller (human or oracle teacher), all human labels, or combinations;
+with none given, every label of the dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import torch
+
+from storage import db
+from storage.datasets import get_dataset, segment_arrays
+from storage.labels import label_rows, preference_arrays
+
+
+@dataclass
+class DataConfig:
+    dataset_id: int = 0
+    """The dataset whose segments form D and whose labels are used."""
+    batch_id: Optional[int] = None
+    """Only labels of this batch of comparisons."""
+    labeller: Optional[str] = None
+    """Only labels by this labeller (an annotator's or an oracle teacher's name)."""
+    labeller_kind: Optional[str] = None
+    """Only labels by this kind of labeller: `human` (all human labels) or `oracle`."""
+    max_pairs: Optional[int] = None
+    """Use at most this many labelled pairs (the first in batch order)."""
+    val_fraction: float = 0.1
+    """Fraction of the labelled pairs held out for early stopping of reward/advantage models."""
+
+
+@dataclass
+class OfflineData:
+    task: str
+    obs: np.ndarray  # (K, T, D_obs) every segment of D
+    action: np.ndarray  # (K, T, D_act)
+    train: dict[str, np.ndarray]  # seg_1, seg_2 (N,) int, label (N,) float
+    val: dict[str, np.ndarray]  # the held-out pairs, same keys
+    n_labels: int
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.obs.shape[-1])
+
+    @property
+    def action_dim(self) -> int:
+        return int(self.action.shape[-1])
+
+
+def load(cfg: DataConfig, seed: int) -> OfflineData:
+    if not 0.0 <= cfg.val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
+    if cfg.labeller_kind not in (None, "human", "oracle"):
+        raise ValueError(f"labeller_kind must be human or oracle, got {cfg.labeller_kind!r}")
+    with db.session() as s:
+        ds = get_dataset(s, cfg.dataset_id)
+        rows = label_rows(s, dataset_id=cfg.dataset_id, batch_id=cfg.batch_id,
+                          labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)
+    prefs = preference_arrays(rows)
+    if cfg.max_pairs is not None:
+        prefs = {k: v[:cfg.max_pairs] for k, v in prefs.items()}
+    n = len(prefs["label"])
+    segs = segment_arrays(ds, ("obs", "action"))
+    rng = np.random.default_rng([seed, 17])
+    order = rng.permutation(n)
+    n_val = int(round(cfg.val_fraction * n)) if n >= 10 else 0
+    val_idx, train_idx = order[:n_val], order[n_val:]
+    return OfflineData(
+        task=ds.task,
+        obs=segs["obs"].astype(np.float32),
+        action=segs["action"].astype(np.float32),
+        train={k: v[train_idx] for k, v in prefs.items()},
+        val={k: v[val_idx] for k, v in prefs.items()},
+        n_labels=n,
+    )
+
+
+def pair_batch(data: OfflineData, pairs: dict[str, np.ndarray], idx: np.ndarray,
+               device: torch.device) -> dict[str, torch.Tensor]:
+    """The pairs at `idx` as tensors: obs_1/action_1/obs_2/action_2 (B, T, D), label (B,)."""
+    s1, s2 = pairs["seg_1"][idx], pairs["seg_2"][idx]
+    return {
+        "obs_1": torch.as_tensor(data.obs[s1], device=device),  # (B, T, D_obs)
+        "action_1": torch.as_tensor(data.action[s1], device=device),  # (B, T, D_act)
+        "obs_2": torch.as_tensor(data.obs[s2], device=device),  # (B, T, D_obs)
+        "action_2": torch.as_tensor(data.action[s2], device=device),  # (B, T, D_act)
+        "label": torch.as_tensor(pairs["label"][idx], device=device),  # (B,)
+    }
+
+
+def segment_batch(data: OfflineData, idx: np.ndarray, device: torch.device) -> dict[str, torch.Tensor]:
+    """Segments of D at `idx`: obs (B, T, D_obs), action (B, T, D_act)."""
+    return {"obs": torch.as_tensor(data.obs[idx], device=device),
+            "action": torch.as_tensor(data.action[idx], device=device)}
+
+
+def batch_indices(n: int, size: int, rng: np.random.Generator) -> np.ndarray:
+    """`size` indices in [0, n), without replacement when possible."""
+    if n < 1:
+        raise ValueError("no data to draw a batch from")
+    return rng.choice(n, size=size, replace=size > n)
