@@ -1,0 +1,216 @@
+"""Clips: one rendered video per (dataset segment, camera, size, fps, format), with explicit state.
+
+A clip is `pending` until a worker renders it, then `rendered` (with its file, relative to the
+clips folder) or `failed` (with the error). A batch records which clip look it is shown with
+(`BatchView`), so a comparison is ready exactly when both of its segments' clips are rendered.
+Clips are shared by every batch of a dataset that uses the same look.
+"""
+
+from __future__ import annotations
+
+import logging
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+from sqlalchemy import UniqueConstraint, and_, func, update
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.orm import aliased
+from sqlmodel import Field, Session, SQLModel, select
+
+from storage import paths
+from storage.models import Batch, Comparison, utcnow
+
+log = logging.getLogger(__name__)
+
+CLIP_STATUSES = ("pending", "rendered", "failed")
+CONTENT_TYPES = {"mp4": "video/mp4", "webm": "video/webm"}
+
+
+class Clip(SQLModel, table=True):
+    __table_args__ = (UniqueConstraint("dataset_id", "segment", "camera", "size", "fps", "fmt"),)
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    dataset_id: int = Field(foreign_key="dataset.id", index=True)
+    segment: int
+    camera: str
+    size: int
+    fps: float
+    fmt: str
+    status: str = Field(default="pending", index=True)
+    path: Optional[str] = None  # relative to the clips folder
+    frames: Optional[int] = None
+    bytes: Optional[int] = None
+    error: Optional[str] = None
+    created_at: datetime = Field(default_factory=utcnow)
+    rendered_at: Optional[datetime] = None
+
+
+class BatchView(SQLModel, table=True):
+    """How a batch's clips look (camera, size, fps, format)."""
+
+    batch_id: int = Field(foreign_key="batch.id", primary_key=True)
+    camera: str
+    size: int
+    fps: float
+    fmt: str
+    render_job_id: Optional[int] = None  # the job that renders its clips
+
+
+class ClipNotFound(LookupError):
+    pass
+
+
+def clip_relpath(dataset_id: int, segment: int, camera: str, size: int, fps: float, fmt: str) -> str:
+    return f"{dataset_id}/{camera}-{size}px-{fps:g}fps/seg{segment:06d}.{fmt}"
+
+
+def set_batch_view(s: Session, *, batch_id: int, camera: str, size: int, fps: float,
+                   fmt: str) -> BatchView:
+    view = BatchView(batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
+    s.merge(view)
+    s.flush()
+    return view
+
+
+def batch_view(s: Session, *, batch_id: int) -> Optional[BatchView]:
+    return s.get(BatchView, batch_id)
+
+
+def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
+    """Create the pending clip rows a batch needs (in comparison order); returns how many are new."""
+    batch = s.get(Batch, batch_id)
+    view = batch_view(s, batch_id=batch_id)
+    if batch is None or view is None:
+        raise ClipNotFound(f"batch {batch_id} has no clip view")
+    segs: list[int] = []
+    seen: set[int] = set()
+    for c in s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
+                    .order_by(Comparison.position)):
+        for seg in (c.seg_1, c.seg_2):
+            if seg not in seen:
+                seen.add(seg)
+                segs.append(seg)
+    rows = [{"dataset_id": batch.dataset_id, "segment": seg, "camera": view.camera,
+             "size": view.size, "fps": view.fps, "fmt": view.fmt, "status": "pending",
+             "created_at": utcnow()} for seg in segs]
+    new = 0
+    for i in range(0, len(rows), 500):
+        new += s.execute(sqlite_insert(Clip).values(rows[i:i + 500]).on_conflict_do_nothing()).rowcount
+    s.flush()
+    return new
+
+
+def _view_clip(c: Any, v: Any, seg_col: Any) -> Any:
+    return and_(c.dataset_id == Batch.dataset_id, c.segment == seg_col, c.camera == v.camera,
+                c.size == v.size, c.fps == v.fps, c.fmt == v.fmt)
+
+
+def batch_clips(s: Session, *, batch_id: int, status: Optional[str] = None) -> list[Clip]:
+    """The clips a batch shows, in the order its comparisons first need them."""
+    view = batch_view(s, batch_id=batch_id)
+    batch = s.get(Batch, batch_id)
+    if view is None or batch is None:
+        return []
+    order: dict[int, int] = {}
+    for c in s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
+                    .order_by(Comparison.position)):
+        order.setdefault(c.seg_1, len(order))
+        order.setdefault(c.seg_2, len(order))
+    q = select(Clip).where(Clip.dataset_id == batch.dataset_id, Clip.camera == view.camera,
+                           Clip.size == view.size, Clip.fps == view.fps, Clip.fmt == view.fmt,
+                           Clip.segment.in_(list(order)))
+    if status is not None:
+        q = q.where(Clip.status == status)
+    return sorted(s.exec(q), key=lambda c: order[c.segment])
+
+
+def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
+    counts = {k: 0 for k in CLIP_STATUSES}
+    for c in batch_clips(s, batch_id=batch_id):
+        counts[c.status] += 1
+    return counts
+
+
+def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, tuple[Clip, Clip]]:
+    """For each comparison, its (left, right) clips in its batch's view, whatever their state."""
+    k1, k2 = aliased(Clip), aliased(Clip)
+    q = (select(Comparison.id, k1, k2)
+         .join(Batch, Batch.id == Comparison.batch_id)
+         .join(BatchView, BatchView.batch_id == Batch.id)
+         .join(k1, _view_clip(k1, BatchView, Comparison.seg_1))
+         .join(k2, _view_clip(k2, BatchView, Comparison.seg_2))
+         .where(Comparison.id.in_(list(comparison_ids))))
+    return {cid: (a, b) for cid, a, b in s.exec(q)}
+
+
+def ready_comparisons(s: Session, *, batch_id: int) -> int:
+    """How many comparisons of a batch have both clips rendered."""
+    k1, k2 = aliased(Clip), aliased(Clip)
+    q = (select(func.count()).select_from(Comparison)
+         .join(Batch, Batch.id == Comparison.batch_id)
+         .join(BatchView, BatchView.batch_id == Batch.id)
+         .join(k1, _view_clip(k1, BatchView, Comparison.seg_1))
+         .join(k2, _view_clip(k2, BatchView, Comparison.seg_2))
+         .where(Comparison.batch_id == batch_id, k1.status == "rendered", k2.status == "rendered"))
+    return int(s.exec(q).one())
+
+
+def get_clip(s: Session, *, clip_id: int) -> Clip:
+    clip = s.get(Clip, clip_id)
+    if clip is None:
+        raise ClipNotFound(f"no clip with id {clip_id}")
+    return clip
+
+
+def mark_rendered(s: Session, *, clip_id: int, path: str, frames: int, nbytes: int) -> None:
+    s.execute(update(Clip).where(Clip.id == clip_id).values(
+        status="rendered", path=path, frames=frames, bytes=nbytes, error=None,
+        rendered_at=utcnow()))
+
+
+def mark_failed(s: Session, *, clip_id: int, error: str) -> None:
+    log.warning("clip %s failed: %s", clip_id, error)
+    s.execute(update(Clip).where(Clip.id == clip_id).values(status="failed", error=error[:4000]))
+
+
+def reset_failed(s: Session, *, batch_id: int) -> int:
+    """Send a batch's failed clips back to pending (to retry a render)."""
+    ids = [c.id for c in batch_clips(s, batch_id=batch_id, status="failed")]
+    if ids:
+        s.execute(update(Clip).where(Clip.id.in_(ids)).values(status="pending", error=None))
+    return len(ids)
+
+
+def clip_file(clip: Clip) -> Path:
+    """The clip's file, refusing any stored path that would leave the clips folder."""
+    if clip.status != "rendered" or not clip.path:
+        raise ClipNotFound(f"clip {clip.id} is {clip.status}, not rendered")
+    root = paths.clips_dir().resolve()
+    path = (root / clip.path).resolve()
+    if not path.is_relative_to(root):
+        raise ClipNotFound(f"clip {clip.id} path is outside the clips folder")
+    if not path.is_file():
+        raise ClipNotFound(f"clip {clip.id} file is missing")
+    return path
+
+
+def create_labelling_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]],
+                           scheme: str, seed: int, name: str, labels_per_pair: int, camera: str,
+                           size: int, fps: float, fmt: str, workers: Optional[int] = None):  # noqa: ANN201
+    """A batch for human labelling: its comparisons, its clip look, pending clips and a queued
+    render job. Returns (batch, job)."""
+    from storage import jobs
+    from storage.labels import create_batch
+
+    batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed, name=name,
+                         labels_per_pair=labels_per_pair)
+    set_batch_view(s, batch_id=batch.id, camera=camera, size=size, fps=fps, fmt=fmt)
+    ensure_batch_clips(s, batch_id=batch.id)
+    s.commit()
+    job = jobs.enqueue(s, kind="render", payload={"batch_id": batch.id, "workers": workers})
+    view = s.get(BatchView, batch.id)
+    view.render_job_id = job.id
+    s.add(view)
+    s.commit()
+    return batch, job
