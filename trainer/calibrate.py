@@ -26,7 +26,7 @@ from trainer.rollouts import collect, episode_summary
 TARGETS = (0.05, 0.40, 0.70, 0.95)
 BANDS = ((0.0, 0.15), (0.30, 0.50), (0.60, 0.80), (0.90, 1.0))
 P_GRID = (0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
-NOISE = 0.1
+NOISE = 0.0
 CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
 
 

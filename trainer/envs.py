@@ -113,10 +113,28 @@ class MetaWorldTaskEnv:
         )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            full, _ = self.raw.reset()
+            self.raw.reset()
+        full = self._fresh_reset_obs()
         self.t = 0
         self.full_obs = full
         return full[KEPT_OBS_INDICES].copy()
+
+    def _fresh_reset_obs(self) -> np.ndarray:
+        """The first observation, recomputed after mj_forward.
+
+        MetaWorld computes the reset observation before the moved object bodies are forwarded,
+        so on some tasks (drawer-open, window-close, ...) it reports last layout's object
+        position. We forward first, so the first observation matches the stored state.
+        """
+        import mujoco
+
+        raw = self.raw
+        mujoco.mj_forward(raw.model, raw.data)
+        curr = raw._get_curr_obs_combined_no_goal()
+        raw._prev_obs = curr.copy()  # right after a reset the previous frame equals the current
+        full = np.hstack((curr, curr, raw._get_pos_goal()))
+        space = raw.sawyer_observation_space
+        return np.clip(full, space.low, space.high).astype(np.float64)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         """Returns (obs, reward, done, info); done only at the horizon, never at success."""

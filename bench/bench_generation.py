@@ -1,0 +1,48 @@
+"""Behaviour-data generation throughput for one task: env steps/s, rollouts/s, MB per 1000 episodes.
+
+    .venv/bin/python bench/bench_generation.py [--task door-open-v3] [--episodes-per-level 50]
+
+Runs `create_dataset` (all fields, all cores) in a temporary data folder and measures the whole
+call, including writing the compressed arrays.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="door-open-v3")
+    ap.add_argument("--episodes-per-level", type=int, default=50)
+    ap.add_argument("--segments", type=int, default=2000)
+    ap.add_argument("--workers", type=int, default=None)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        os.environ["PAWS_DATA_DIR"] = d
+        from storage.datasets import dataset_folder
+        from trainer.datasets import create_dataset
+
+        t0 = time.perf_counter()
+        row = create_dataset(args.task, args.episodes_per_level, args.segments, seed=0,
+                             workers=args.workers)
+        dt = time.perf_counter() - t0
+        folder = dataset_folder(row)
+        size = sum(f.stat().st_size for f in folder.iterdir())
+    steps = row.n_episodes * row.horizon
+    print(f"task {args.task}: {row.n_episodes} episodes x {row.horizon} steps on "
+          f"{args.workers or os.cpu_count()} processes in {dt:.1f} s")
+    print(f"env steps/s      {steps / dt:,.0f}")
+    print(f"rollouts/s       {row.n_episodes / dt:.2f}")
+    print(f"MB/1000 episodes {size / 1e6 / row.n_episodes * 1000:.1f}  (dataset folder {size / 1e6:.1f} MB)")
+
+
+if __name__ == "__main__":
+    main()
