@@ -1,0 +1,92 @@
+"""CPL: Contrastive Preference Learning (Hejna et al. 2024), the PAWS paper's main baseline.
+
+The policy's scaled log-likelihood plays the advantage: A(s, a) = alpha log pi(a|s), summed over a
+segment (gamma = 1), in CPL's conservative "biased" Bradley-Terry loss (the form of Eq. 1-2 with
+the rejected segment's score scaled by the bias lambda = 0.5; `maths.biased_bce_with_logits`).
+A BC phase over every segment of D comes first (CPL's `bc_steps`), then the CPL phase on the
+labelled pairs. Table 9: alpha = 0.1, bias 0.5, learning rate 1e-4.
+
+Differences from the paper/CPL's code: steps and batch sizes are CPU defaults (CPL uses 200k BC
+steps); the CPL phase uses only the labelled pairs (no extra BC term, CPL's default for MetaWorld).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+import torch
+
+from trainer import data as offline
+from trainer.algos import maths
+from trainer.algos.policy import (PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast,
+                                  setup)
+from trainer.data import DataConfig
+from trainer.evaluation import EvalConfig
+from trainer.metrics import Tracker
+
+
+@dataclass
+class Config:
+    data: DataConfig = field(default_factory=DataConfig)
+    """Which dataset and labels (held-out pairs are not needed and are trained on)."""
+    policy: PolicyConfig = field(default_factory=lambda: PolicyConfig(lr=1e-4))
+    """The shared policy network; CPL's learning rate is 1e-4 (Table 9)."""
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    """The shared evaluation schedule."""
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    """Device, threads, bf16."""
+    seed: int = 0
+    """Seed for batches, initialisation and evaluation layouts."""
+    alpha: float = 0.1
+    """Temperature: A(s, a) = alpha log pi(a|s) (Table 9: 0.1)."""
+    bias: float = 0.5
+    """Conservative bias on the rejected segment's score (Table 9: 0.5)."""
+    bc_steps: int = 2000
+    """BC phase steps on all segments of D before the CPL phase."""
+    steps: int = 4000
+    """Total policy gradient steps, BC phase included."""
+    pair_batch: int = 16
+    """Labelled pairs per CPL step."""
+
+
+PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"bc_steps": 200000, "steps": 500000,
+                                                 "pair_batch": 64, "eval": {"every": 5000},
+                                                 "runtime": {"bf16": False}}}
+
+
+def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
+    if not 0 <= cfg.bc_steps <= cfg.steps:
+        raise ValueError(f"bc_steps must be in [0, steps={cfg.steps}], got {cfg.bc_steps}")
+    tracker = tracker or Tracker()
+    device = setup(cfg.runtime, cfg.seed)
+    data = offline.load(cfg.data, cfg.seed)
+    # CPL needs no held-out split: train on every labelled pair.
+    pairs = {k: np.concatenate([data.train[k], data.val[k]]) for k in data.train}
+    if len(pairs["label"]) == 0:
+        raise ValueError("CPL needs labelled pairs")
+    fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed, cfg.steps)
+    fitter.restore(tracker.load_checkpoint())
+    seg_len = data.obs.shape[1]
+
+    # Phase 1: BC on all of D.
+    fitter.run(fitter.weighted_mle_loss(np.ones(data.obs.shape[:2], dtype=np.float32)),
+               cfg.bc_steps, cfg.policy.batch_segments * seg_len)
+
+    # Phase 2: CPL on the labelled pairs.
+    def cpl_loss(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
+        idx = offline.batch_indices(len(pairs["label"]), cfg.pair_batch, rng)
+        b = offline.pair_batch(data, pairs, idx, device)  # (B, T, D) each, label (B,)
+        with autocast(cfg.runtime, device):
+            lp_1 = fitter.policy.log_prob(b["obs_1"], b["action_1"])  # (B, T)
+            lp_2 = fitter.policy.log_prob(b["obs_2"], b["action_2"])  # (B, T)
+        adv_1 = maths.segment_scores(cfg.alpha * lp_1)  # (B,)
+        adv_2 = maths.segment_scores(cfg.alpha * lp_2)
+        loss = maths.biased_bce_with_logits(adv_1, adv_2, b["label"], cfg.bias)
+        acc = maths.preference_accuracy(adv_1, adv_2, b["label"]).item()
+        return loss, {"train/policy_loss": loss.item(), "train/cpl_accuracy": acc,
+                      "train/log_prob": 0.5 * (lp_1.mean() + lp_2.mean()).item()}
+
+    fitter.run(cpl_loss, cfg.steps, 2 * cfg.pair_batch * seg_len)
+    return fitter.finish({"labels/pairs": len(pairs["label"])})
