@@ -232,8 +232,13 @@ def demo_cmd(
     episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 10,
     segments: Annotated[int, typer.Option(help="Segments to sample.")] = 200,
     pairs: Annotated[int, typer.Option(help="Oracle-labelled comparisons.")] = 50,
+    human_pairs: Annotated[int, typer.Option(help="Comparisons for you to label in the browser.")] = 20,
+    serve: Annotated[bool, typer.Option(help="Start the label page (server and clip worker).")] = True,
+    host: Annotated[str, typer.Option(help="Bind address for the label page.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port (a free one is taken if it is busy).")] = 8000,
 ) -> None:
-    """The main job on the embedded default: a small dataset and an oracle-labelled batch."""
+    """The main job on the embedded default: a small dataset, an oracle-labelled batch, and a
+    batch for you to label in the browser (the URL is printed; Ctrl-C stops)."""
     from storage import db
     from storage.datasets import list_datasets
     from trainer.datasets import create_dataset
@@ -252,7 +257,15 @@ def demo_cmd(
         typer.echo(f"created dataset {row.id} ({row.name})")
     r = label_oracle(row.id, min(pairs, row.n_segments // 2), TeacherConfig("expert"), seed=0)
     typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons labelled by {r.labeller}: {r.counts}")
-    typer.echo(str(r.batch_id))
+    if not serve:
+        typer.echo(str(r.batch_id))
+        return
+    _studio.run_demo(row.id, human_pairs, host, port)
+
+
+from trainer import studio as _studio  # noqa: E402  (label batch, annotator, serve, worker)
+
+_studio.register(app, label_app)
 
 
 def main() -> None:

@@ -1,0 +1,81 @@
+"""`create_app()`: the FastAPI app. Routers live in server/routers/, one per resource; add one with
+one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests check)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+from pathlib import Path
+from typing import Optional
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def _error_handlers(app: FastAPI) -> None:
+    from storage.annotation import Conflict
+    from storage.arrays import CorruptDataError
+    from storage.clips import ClipNotFound
+    from storage.datasets import DatasetNotFound
+    from storage.jobs import JobNotFound
+    from storage.labels import NotFound
+
+    def handler(code: int):  # noqa: ANN202
+        async def h(_request: Request, exc: Exception) -> JSONResponse:
+            return JSONResponse({"detail": str(exc)}, status_code=code)
+        return h
+
+    for exc in (NotFound, DatasetNotFound, ClipNotFound, JobNotFound):
+        app.add_exception_handler(exc, handler(404))
+    app.add_exception_handler(Conflict, handler(409))
+    app.add_exception_handler(CorruptDataError, handler(500))
+    app.add_exception_handler(FileExistsError, handler(409))
+    app.add_exception_handler(ValueError, handler(422))
+
+
+def create_app(settings: Optional[Settings] = None) -> FastAPI:
+    settings = settings or Settings()
+    if not settings.admin_token:
+        settings.admin_token = secrets.token_urlsafe(24)
+        log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
+    # storage reads the data folder from the environment; make it the one the settings name.
+    os.environ["PAWS_DATA_DIR"] = str(Path(settings.data_dir).resolve())
+
+    from server.routers import annotators, batches, clips, label, pages
+
+    app = FastAPI(title="PAWS Studio", version="0.1.0",
+                  description="Pairwise preferences over robot behaviour: labelling API and pages.")
+    app.state.settings = settings
+    app.state.web_dir = Path(settings.web_dir or WEB_DIR)
+    _error_handlers(app)
+    app.include_router(batches.router)
+    app.include_router(annotators.router)
+    app.include_router(label.router)
+    app.include_router(clips.router)
+    app.include_router(pages.router)
+    from server.routers import runs
+
+    app.include_router(runs.router)
+    app.include_router(runs.pages)
+    app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
+
+    @app.get("/api/health", tags=["health"])
+    def health() -> dict[str, str]:
+        return {"status": "ok"}
+
+    return app
+
+
+def serve(settings: Optional[Settings] = None) -> None:
+    """Run the app with uvicorn on the configured host and port (loopback by default)."""
+    import uvicorn
+
+    settings = settings or Settings()
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")

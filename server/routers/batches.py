@@ -1,0 +1,87 @@
+"""Admin routes for labelling batches: create (clips render in the background), inspect, export."""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, BackgroundTasks, Query, status
+from fastapi.responses import FileResponse
+
+from server import schemas, views
+from server.deps import AdminDep, SessionDep
+from storage import annotation, jobs
+from storage import clips as clipstore
+from storage import labels as store
+from storage.datasets import get_dataset, list_datasets
+from storage.export import export
+
+router = APIRouter(prefix="/api", tags=["batches"])
+
+
+@router.get("/datasets", response_model=list[schemas.DatasetPublic])
+def datasets(s: SessionDep, _: AdminDep) -> list:
+    return list_datasets(s)
+
+
+@router.post("/batches", response_model=schemas.BatchPublic, status_code=status.HTTP_201_CREATED)
+def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate) -> schemas.BatchPublic:
+    """Draw the comparisons, record the clip look and queue the render job."""
+    # trainer.pairs is plain numpy: the server may use it without pulling in the simulator.
+    from trainer.pairs import sample_pairs
+
+    ds = get_dataset(s, body.dataset_id)
+    pairs = sample_pairs(body.scheme, ds.n_segments, body.n_pairs, body.seed)
+    batch, _job = clipstore.create_labelling_batch(
+        s, dataset_id=ds.id, pairs=[tuple(p) for p in pairs], scheme=body.scheme, seed=body.seed,
+        name=body.name or f"human-{body.scheme}-{body.n_pairs}-s{body.seed}",
+        labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size, fps=body.fps,
+        fmt=body.fmt)
+    return views.batch_public(s, batch)
+
+
+@router.get("/batches", response_model=list[schemas.BatchPublic])
+def list_all(s: SessionDep, _: AdminDep) -> list[schemas.BatchPublic]:
+    return [views.batch_public(s, b) for b in store.list_batches(s)]
+
+
+@router.get("/batches/{batch_id}", response_model=schemas.BatchPublic)
+def get_one(batch_id: int, s: SessionDep, _: AdminDep) -> schemas.BatchPublic:
+    return views.batch_public(s, store.get_batch(s, batch_id))
+
+
+@router.get("/batches/{batch_id}/stats", response_model=schemas.StatsPublic)
+def stats(batch_id: int, s: SessionDep, _: AdminDep) -> schemas.StatsPublic:
+    """Counts per choice and annotator, agreement between annotators and with oracles."""
+    st = annotation.batch_stats(s, batch_id=batch_id)
+    return schemas.StatsPublic(**vars(st), clips=clipstore.clip_counts(s, batch_id=batch_id))
+
+
+@router.post("/batches/{batch_id}/render", response_model=schemas.JobPublic,
+             status_code=status.HTTP_202_ACCEPTED)
+def rerender(batch_id: int, s: SessionDep, _: AdminDep) -> jobs.Job:
+    """Queue a render of the batch's pending clips, retrying failed ones."""
+    store.get_batch(s, batch_id)
+    return jobs.enqueue(s, kind="render", payload={"batch_id": batch_id, "retry_failed": True})
+
+
+@router.get("/jobs/{job_id}", response_model=schemas.JobPublic)
+def job(job_id: int, s: SessionDep, _: AdminDep) -> jobs.Job:
+    return jobs.get(s, job_id=job_id)
+
+
+@router.get("/batches/{batch_id}/export", response_class=FileResponse,
+            responses={200: {"content": {"application/zip": {}, "application/octet-stream": {}}}})
+def export_batch(batch_id: int, s: SessionDep, _: AdminDep, tasks: BackgroundTasks,
+                 fmt: Annotated[Literal["paws", "cpl"], Query()] = "paws") -> FileResponse:
+    """The batch's labelled dataset: `paws` (a zipped folder) or `cpl` (.npz)."""
+    batch = store.get_batch(s, batch_id)
+    tmp = Path(tempfile.mkdtemp(prefix="paws-export-"))
+    tasks.add_task(shutil.rmtree, tmp, ignore_errors=True)
+    out = export(s, dataset_id=batch.dataset_id, out=tmp / f"batch{batch_id}", fmt=fmt, batch_id=batch_id)
+    if fmt == "paws":
+        out = Path(shutil.make_archive(str(out), "zip", root_dir=out))
+        return FileResponse(out, media_type="application/zip", filename=f"batch{batch_id}-paws.zip")
+    return FileResponse(out, media_type="application/octet-stream", filename=f"batch{batch_id}-cpl.npz")

@@ -1,0 +1,23 @@
+"""Clip files: served by clip id (never by path), with HTTP range requests for seeking."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import FileResponse
+
+from server.deps import AnnotatorDep, SessionDep
+from storage import clips as clipstore
+
+router = APIRouter(prefix="/api/clips", tags=["clips"])
+
+
+@router.get("/{clip_id}", response_class=FileResponse,
+            responses={200: {"content": {"video/mp4": {}, "video/webm": {}}},
+                       206: {"description": "Partial content (a Range request)"}})
+def clip_file(clip_id: int, s: SessionDep, who: AnnotatorDep) -> FileResponse:
+    """The clip's video. The path comes from the store and must resolve inside the clips folder."""
+    clip = clipstore.get_clip(s, clip_id=clip_id)
+    path = clipstore.clip_file(clip)
+    # Clips never change once rendered (a re-render writes a new row), so browsers may cache them.
+    return FileResponse(path, media_type=clipstore.CONTENT_TYPES[clip.fmt],
+                        headers={"Cache-Control": "private, max-age=86400"})

@@ -1,0 +1,59 @@
+"""Annotator routes: the next pairs (leased), posting a label, undo. All need an annotator token."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from server import schemas, views
+from server.deps import AnnotatorDep, SessionDep, SettingsDep
+from storage import annotation
+from storage import clips as clipstore
+from storage import labels as store
+
+router = APIRouter(prefix="/api/label", tags=["label"])
+
+
+@router.get("/batches", response_model=list[schemas.BatchPublic])
+def open_batches(s: SessionDep, who: AnnotatorDep) -> list[schemas.BatchPublic]:
+    """Batches shown with clips (human batches), newest first."""
+    rows = [b for b in store.list_batches(s) if clipstore.batch_view(s, batch_id=b.id)]
+    return [views.batch_public(s, b) for b in reversed(rows)]
+
+
+@router.get("/next", response_model=schemas.NextPublic)
+def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
+               batch: Annotated[int, Query(ge=1)],
+               n: Annotated[int, Query(ge=1, le=5, description="How many (current + preloads).")] = 2,
+               ) -> schemas.NextPublic:
+    """The pairs this annotator holds, then new leases, up to n; both clips of each are rendered."""
+    leased = annotation.next_comparisons(s, batch_id=batch, labeller_id=who.id, n=n,
+                                         lease_s=settings.lease_s)
+    progress = views.progress_public(s, batch, who.id)
+    state = views.next_state(progress, clipstore.clip_counts(s, batch_id=batch), len(leased))
+    return schemas.NextPublic(state=state, comparisons=views.comparisons_public(s, leased),
+                              progress=progress)
+
+
+@router.post("", response_model=schemas.LabelPublic)
+def post_label(s: SessionDep, who: AnnotatorDep, body: schemas.LabelCreate) -> schemas.LabelPublic:
+    """Record an answer. Idempotent on request_id: a retry returns the stored label."""
+    r = annotation.post_label(s, labeller_id=who.id, comparison_id=body.comparison_id,
+                              choice=body.choice, request_id=body.request_id,
+                              shown_at=body.shown_at, response_ms=body.response_ms)
+    batch_id = s.get(store.Comparison, body.comparison_id).batch_id
+    return schemas.LabelPublic(id=r.label.id, comparison_id=r.label.comparison_id,
+                               choice=r.label.choice, answered_at=r.label.answered_at,
+                               created=r.created, progress=views.progress_public(s, batch_id, who.id))
+
+
+@router.post("/undo", response_model=schemas.UndoPublic)
+def undo(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
+         body: schemas.UndoCreate) -> schemas.UndoPublic:
+    """Delete your last label in the batch; its pair comes back to you."""
+    store.get_batch(s, body.batch_id)
+    leased = annotation.undo_last(s, batch_id=body.batch_id, labeller_id=who.id,
+                                  lease_s=settings.lease_s)
+    undone = views.comparisons_public(s, [leased])[0] if leased else None
+    return schemas.UndoPublic(undone=undone, progress=views.progress_public(s, body.batch_id, who.id))

@@ -1,0 +1,194 @@
+"""API models: what callers send (XCreate) and what they get back (XPublic). Table objects never
+leave the server; every route declares one of these as its response_model."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+Choice = Literal["left", "right", "equal", "skip"]
+Scheme = Literal["sparse", "uniform"]
+ClipFormat = Literal["mp4", "webm"]
+# Cameras of the MetaWorld scenes, plus "default" (corner for MetaWorld, free for locomotion).
+Camera = Literal["default", "free", "corner", "corner2", "corner3", "corner4", "topview",
+                 "behindGripper", "gripperPOV"]
+
+
+class Public(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+class BatchCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    dataset_id: int = Field(ge=1)
+    n_pairs: int = Field(ge=1, le=100_000, description="Number of comparisons to draw.")
+    scheme: Scheme = Field("sparse", description="sparse: each segment once; uniform: independent pairs.")
+    seed: int = Field(0, ge=0)
+    labels_per_pair: int = Field(1, ge=1, le=20, description=">1 for agreement studies.")
+    name: Optional[str] = Field(None, min_length=1, max_length=100)
+    camera: Camera = "default"
+    size: int = Field(256, ge=64, le=1024, description="Clip width = height in pixels.")
+    fps: float = Field(20.0, ge=1, le=120, description="Playback frames per second.")
+    fmt: ClipFormat = "mp4"
+
+    @field_validator("size")
+    @classmethod
+    def _multiple_of_16(cls, v: int) -> int:
+        if v % 16:
+            raise ValueError("size must be a multiple of 16 (the video encoder's block size)")
+        return v
+
+
+class ClipCounts(BaseModel):
+    pending: int = 0
+    rendered: int = 0
+    failed: int = 0
+
+
+class BatchPublic(Public):
+    id: int
+    dataset_id: int
+    name: str
+    scheme: str
+    n_pairs: int
+    seed: int
+    labels_per_pair: int
+    created_at: datetime
+    camera: Optional[str] = None
+    size: Optional[int] = None
+    fps: Optional[float] = None
+    fmt: Optional[str] = None
+    clips: ClipCounts = ClipCounts()
+    ready_pairs: int = 0
+    render_job_id: Optional[int] = None
+
+
+class AnnotatorCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@ -]+$")
+
+
+class AnnotatorPublic(Public):
+    id: int
+    name: str
+    created_at: datetime
+
+
+class AnnotatorCreated(AnnotatorPublic):
+    token: str = Field(description="Shown once; only its hash is stored.")
+
+
+class ClipPublic(BaseModel):
+    id: int
+    url: str = Field(description="Relative URL; add ?token=... for a <video> element.")
+    frames: int
+    fps: float
+    size: int
+    content_type: str
+
+
+class ComparisonPublic(BaseModel):
+    id: int
+    batch_id: int
+    position: int
+    left: ClipPublic
+    right: ClipPublic
+    lease_expires_at: float = Field(description="Seconds since the epoch.")
+
+
+class ProgressPublic(Public):
+    n_pairs: int
+    labels_per_pair: int
+    ready_pairs: int
+    done_pairs: int
+    mine: int
+    open_for_me: int
+
+
+class NextPublic(BaseModel):
+    state: Literal["ok", "finished", "rendering", "waiting", "unavailable"] = Field(
+        description="finished: nothing left for you; rendering: clips still being made; "
+                    "waiting: the open pairs are held by other annotators; unavailable: what is "
+                    "left shows clips that failed to render.")
+    comparisons: list[ComparisonPublic]
+    progress: ProgressPublic
+
+
+class LabelCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    comparison_id: int = Field(ge=1)
+    choice: Choice
+    request_id: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
+                            description="Client-chosen; a retry with the same id adds nothing.")
+    shown_at: Optional[datetime] = Field(None, description="When the pair appeared on screen.")
+    response_ms: Optional[float] = Field(None, ge=0, le=86_400_000)
+
+
+class LabelPublic(BaseModel):
+    id: int
+    comparison_id: int
+    choice: Choice
+    answered_at: datetime
+    created: bool = Field(description="False when this request had already been recorded.")
+    progress: ProgressPublic
+
+
+class UndoCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    batch_id: int = Field(ge=1)
+
+
+class UndoPublic(BaseModel):
+    undone: Optional[ComparisonPublic]
+    progress: ProgressPublic
+
+
+class AnnotatorStats(BaseModel):
+    name: str
+    labels: int
+    counts: dict[str, int]
+    median_response_ms: Optional[float]
+
+
+class OracleAgreement(BaseModel):
+    rate: Optional[float]
+    pairs: int
+
+
+class StatsPublic(Public):
+    batch_id: int
+    n_pairs: int
+    labels_per_pair: int
+    done_pairs: int
+    counts: dict[str, int]
+    annotators: list[AnnotatorStats]
+    human_agreement: Optional[float] = Field(description="Share of agreeing annotator pairs.")
+    human_agreement_pairs: int
+    oracle_agreement: dict[str, OracleAgreement]
+    clips: ClipCounts
+
+
+class JobPublic(Public):
+    id: int
+    kind: str
+    status: str
+    progress: Optional[float]
+    message: Optional[str]
+    error: Optional[str]
+    created_at: datetime
+    finished_at: Optional[datetime]
+
+
+class DatasetPublic(Public):
+    id: int
+    name: str
+    task: str
+    segment_len: int
+    n_episodes: int
+    n_segments: int

@@ -1,0 +1,56 @@
+"""Table rows -> API models. Kept here so that routes stay thin and tables never leave."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from sqlmodel import Session
+
+from server import schemas
+from storage import annotation
+from storage import clips as clipstore
+from storage.models import Batch
+
+
+def clip_public(clip: clipstore.Clip) -> schemas.ClipPublic:
+    return schemas.ClipPublic(id=clip.id, url=f"/api/clips/{clip.id}", frames=clip.frames or 0,
+                              fps=clip.fps, size=clip.size,
+                              content_type=clipstore.CONTENT_TYPES[clip.fmt])
+
+
+def comparisons_public(s: Session, leased: list[annotation.Leased]) -> list[schemas.ComparisonPublic]:
+    pairs = clipstore.comparison_clips(s, comparison_ids=[x.comparison.id for x in leased])
+    out = []
+    for x in leased:
+        left, right = pairs[x.comparison.id]
+        out.append(schemas.ComparisonPublic(
+            id=x.comparison.id, batch_id=x.comparison.batch_id, position=x.comparison.position,
+            left=clip_public(left), right=clip_public(right), lease_expires_at=x.expires_at))
+    return out
+
+
+def progress_public(s: Session, batch_id: int, labeller_id: Optional[int]) -> schemas.ProgressPublic:
+    return schemas.ProgressPublic.model_validate(
+        annotation.progress(s, batch_id=batch_id, labeller_id=labeller_id))
+
+
+def batch_public(s: Session, batch: Batch) -> schemas.BatchPublic:
+    view = clipstore.batch_view(s, batch_id=batch.id)
+    extra = {}
+    if view is not None:
+        extra = dict(camera=view.camera, size=view.size, fps=view.fps, fmt=view.fmt,
+                     clips=schemas.ClipCounts(**clipstore.clip_counts(s, batch_id=batch.id)),
+                     ready_pairs=clipstore.ready_comparisons(s, batch_id=batch.id),
+                     render_job_id=view.render_job_id)
+    return schemas.BatchPublic(**batch.model_dump(), **extra)
+
+
+def next_state(progress: schemas.ProgressPublic, clips: dict[str, int], got: int) -> str:
+    if got:
+        return "ok"
+    if progress.open_for_me == 0:
+        return "finished"
+    if clips["pending"]:
+        return "rendering"
+    # What is open for this annotator is held by others, or shows a clip that failed to render.
+    return "unavailable" if clips["failed"] else "waiting"

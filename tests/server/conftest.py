@@ -1,0 +1,74 @@
+"""A data folder with the shared small dataset, a human batch whose clips are really rendered
+(small, to keep the tests quick), and a server app on it."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+ADMIN = "test-admin-token"
+N_PAIRS = 6
+
+
+@pytest.fixture(scope="session")
+def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempPathFactory):
+    """The session dataset plus a 6-pair batch with its 12 clips rendered at 64 px, made once."""
+    import os
+
+    src, dataset_id = _session_dataset
+    d = tmp_path_factory.mktemp("rendered") / "paws-data"
+    shutil.copytree(src, d)
+    old = os.environ.get("PAWS_DATA_DIR")
+    os.environ["PAWS_DATA_DIR"] = str(d)
+    try:
+        from trainer.clips import render_batch
+        from trainer.studio import create_human_batch
+
+        batch, _job = create_human_batch(dataset_id, N_PAIRS, size=64, seed=3)
+        result = render_batch(batch.id, workers=1)
+        assert result["rendered"] == 2 * N_PAIRS, result
+    finally:
+        if old is None:
+            os.environ.pop("PAWS_DATA_DIR", None)
+        else:
+            os.environ["PAWS_DATA_DIR"] = old
+    return d, dataset_id, batch.id
+
+
+@pytest.fixture
+def rendered(_rendered, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
+    """A fresh copy of the rendered data folder for one test: {dir, dataset_id, batch_id}."""
+    src, dataset_id, batch_id = _rendered
+    dst = tmp_path / "paws-data"
+    shutil.copytree(src, dst)
+    monkeypatch.setenv("PAWS_DATA_DIR", str(dst))
+    return {"dir": dst, "dataset_id": dataset_id, "batch_id": batch_id}
+
+
+@pytest.fixture
+def client(rendered: dict):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    app = create_app(Settings(admin_token=ADMIN, data_dir=rendered["dir"], lease_s=60))
+    with TestClient(app) as c:
+        yield c
+
+
+@pytest.fixture
+def admin_h() -> dict:
+    return {"Authorization": f"Bearer {ADMIN}"}
+
+
+@pytest.fixture
+def annotator(client, admin_h):
+    """make(name) -> the new annotator's auth headers."""
+    def make(name: str) -> dict:
+        r = client.post("/api/annotators", json={"name": name}, headers=admin_h)
+        assert r.status_code == 201, r.text
+        return {"Authorization": f"Bearer {r.json()['token']}"}
+    return make

@@ -1,0 +1,237 @@
+"""The labelling API against a real SQLite file and really rendered clips."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+
+import pytest
+
+N_PAIRS = 6  # the rendered batch's size (conftest)
+
+
+def rid() -> str:
+    return uuid.uuid4().hex
+
+
+def test_admin_and_annotator_auth(client, rendered, admin_h, annotator):
+    assert client.get("/api/batches").status_code == 401
+    assert client.get("/api/batches", headers={"Authorization": "Bearer nope"}).status_code == 401
+    assert client.get("/api/batches", headers=admin_h).status_code == 200
+    b = rendered["batch_id"]
+    assert client.get(f"/api/label/next?batch={b}").status_code == 401
+    # the admin token is not an annotator token
+    assert client.get(f"/api/label/next?batch={b}", headers=admin_h).status_code == 401
+    h = annotator("ann")
+    assert client.post("/api/annotators", json={"name": "ann"}, headers=admin_h).status_code == 409
+
+
+def test_validation_and_unknown_ids(client, rendered, admin_h, annotator):
+    h = annotator("v")
+    assert client.get("/api/label/next?batch=999", headers=h).status_code == 404
+    assert client.get("/api/batches/999", headers=admin_h).status_code == 404
+    assert client.get("/api/clips/999", headers=h).status_code == 404
+    r = client.post("/api/label", headers=h, json={"comparison_id": 1, "choice": "maybe", "request_id": rid()})
+    assert r.status_code == 422 and "choice" in r.text
+    r = client.post("/api/label", headers=h, json={"comparison_id": 99999, "choice": "left", "request_id": rid()})
+    assert r.status_code == 404
+    r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
+                                                           "n_pairs": 2, "size": 100})
+    assert r.status_code == 422 and "multiple of 16" in r.text
+    r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
+                                                           "n_pairs": 10_000})
+    assert r.status_code == 422 and "segments" in r.text
+    paths = client.get("/openapi.json").json()["paths"]
+    for p in ("/api/label/next", "/api/label", "/api/label/undo", "/api/clips/{clip_id}",
+              "/api/batches", "/api/batches/{batch_id}/stats", "/api/batches/{batch_id}/export"):
+        assert p in paths
+
+
+def test_create_batch_queues_render(client, rendered, admin_h, annotator):
+    r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
+                                                           "n_pairs": 3, "scheme": "uniform"})
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert body["n_pairs"] == 3 and body["clips"]["pending"] >= 3 and body["ready_pairs"] == 0
+    job = client.get(f"/api/jobs/{body['render_job_id']}", headers=admin_h).json()
+    assert job["kind"] == "render" and job["status"] == "queued"
+    # pairs whose clips are not rendered are never served
+    h = annotator("early")
+    nxt = client.get(f"/api/label/next?batch={body['id']}", headers=h).json()
+    assert nxt["state"] == "rendering" and nxt["comparisons"] == []
+
+
+def test_label_flow_idempotent_and_undo(client, rendered, admin_h, annotator):
+    b = rendered["batch_id"]
+    h = annotator("flow")
+    nxt = client.get(f"/api/label/next?batch={b}&n=2", headers=h).json()
+    assert nxt["state"] == "ok" and len(nxt["comparisons"]) == 2
+    first = nxt["comparisons"][0]
+    # asking again returns the pairs already held (a reload shows the same pair)
+    again = client.get(f"/api/label/next?batch={b}&n=2", headers=h).json()
+    assert [c["id"] for c in again["comparisons"]] == [c["id"] for c in nxt["comparisons"]]
+    body = {"comparison_id": first["id"], "choice": "left", "request_id": rid(),
+            "shown_at": "2025-01-01T12:00:00Z", "response_ms": 1234.5}
+    r1 = client.post("/api/label", headers=h, json=body)
+    r2 = client.post("/api/label", headers=h, json=body)  # a retry
+    assert r1.status_code == r2.status_code == 200
+    assert r1.json()["created"] is True and r2.json()["created"] is False
+    assert r1.json()["id"] == r2.json()["id"] and r2.json()["progress"]["mine"] == 1
+    # the same request id for another pair is a conflict
+    other = dict(body, comparison_id=nxt["comparisons"][1]["id"])
+    assert client.post("/api/label", headers=h, json=other).status_code == 409
+    stats = client.get(f"/api/batches/{b}/stats", headers=admin_h).json()
+    assert stats["counts"]["left"] == 1 and stats["annotators"][0]["median_response_ms"] == 1234.5
+    # undo brings the pair back to this annotator
+    u = client.post("/api/label/undo", headers=h, json={"batch_id": b}).json()
+    assert u["undone"]["id"] == first["id"] and u["progress"]["mine"] == 0
+    assert client.post("/api/label/undo", headers=h, json={"batch_id": b}).json()["undone"] is None
+    nxt = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()
+    assert nxt["comparisons"][0]["id"] == first["id"]
+
+
+def test_clip_range_and_content_type(client, rendered, admin_h, annotator):
+    h = annotator("clips")
+    comp = client.get(f"/api/label/next?batch={rendered['batch_id']}", headers=h).json()["comparisons"][0]
+    url = comp["left"]["url"]
+    full = client.get(url, headers=h)
+    assert full.status_code == 200 and full.headers["content-type"] == "video/mp4"
+    assert full.headers["accept-ranges"] == "bytes" and full.content[4:8] == b"ftyp"
+    part = client.get(url, headers=dict(h, Range="bytes=10-99"))
+    assert part.status_code == 206 and part.content == full.content[10:100]
+    assert part.headers["content-range"] == f"bytes 10-99/{len(full.content)}"
+    token = h["Authorization"].split()[1]
+    assert client.get(f"{url}?token={token}").status_code == 200  # <video> URLs carry the token
+    assert client.get(url).status_code == 401
+    # nothing outside the clips folder: ids only, and a tampered stored path is refused
+    assert client.get("/api/clips/..%2F..%2Fpaws.sqlite", headers=h).status_code in (404, 422)
+    from storage import db
+    from storage.clips import Clip
+
+    with db.session() as s:
+        clip = s.get(Clip, comp["left"]["id"])
+        clip.path = "../paws.sqlite"
+        s.add(clip)
+    assert client.get(url, headers=h).status_code == 404
+
+
+def test_export_after_labels(client, rendered, admin_h, annotator):
+    b = rendered["batch_id"]
+    h = annotator("exp")
+    comps = client.get(f"/api/label/next?batch={b}&n=3", headers=h).json()["comparisons"]
+    for c, choice in zip(comps, ["left", "right", "skip"]):
+        assert client.post("/api/label", headers=h, json={"comparison_id": c["id"], "choice": choice,
+                                                          "request_id": rid()}).status_code == 200
+    r = client.get(f"/api/batches/{b}/export?fmt=cpl", headers=admin_h)
+    assert r.status_code == 200
+    import io
+
+    import numpy as np
+
+    z = np.load(io.BytesIO(r.content))
+    assert z["obs_1"].shape[0] == 2 and sorted(z["label"].tolist()) == [0.0, 1.0]
+    r = client.get(f"/api/batches/{b}/export?fmt=paws", headers=admin_h)
+    assert r.status_code == 200 and r.content[:2] == b"PK"
+    assert client.get(f"/api/batches/{b}/export?fmt=xml", headers=admin_h).status_code == 422
+
+
+def test_many_annotators_at_once_no_double_lease_no_lost_label(client, rendered, admin_h, annotator):
+    """12 annotators race for 6 pairs with one label each: every pair goes to exactly one of them,
+    every answer is stored exactly once even when each POST is sent twice."""
+    b = rendered["batch_id"]
+    heads = [annotator(f"c{i}") for i in range(12)]
+
+    def work(h):
+        got = []
+        while True:
+            nxt = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()
+            if nxt["state"] == "waiting":  # the open pairs are leased to others right now
+                time.sleep(0.02)
+                continue
+            if not nxt["comparisons"]:
+                return got, nxt["state"]
+            c = nxt["comparisons"][0]["id"]
+            body = {"comparison_id": c, "choice": "right", "request_id": rid()}
+            for _ in range(2):  # a retried POST
+                assert client.post("/api/label", headers=h, json=body).status_code == 200
+            got.append(c)
+
+    with ThreadPoolExecutor(12) as pool:
+        results = list(pool.map(work, heads))
+    labelled = [c for got, _ in results for c in got]
+    assert len(labelled) == N_PAIRS and len(set(labelled)) == N_PAIRS
+    assert {state for _, state in results} == {"finished"}
+    from storage import db
+    from storage.labels import label_rows
+
+    with db.session() as s:
+        rows = label_rows(s, dataset_id=rendered["dataset_id"], batch_id=b)
+    assert sorted(r.comparison_id for r in rows) == sorted(labelled)
+
+
+def test_labels_per_pair_and_expired_leases(rendered):
+    """With two labels per pair two annotators get the same pair; an expired lease frees a pair;
+    agreement is computed between annotators and with an oracle."""
+    from storage import annotation, db
+    from storage import labels as store
+    from storage.models import Batch
+
+    b = rendered["batch_id"]
+    with db.session() as s:
+        batch = s.get(Batch, b)
+        batch.labels_per_pair = 2
+        s.add(batch)
+        a1, _ = store.create_annotator(s, "a1")
+        a2, _ = store.create_annotator(s, "a2")
+        a3, _ = store.create_annotator(s, "a3")
+        oracle = store.get_or_create_oracle(s, "oracle-x", {"name": "x"})
+        s.commit()
+        x1 = annotation.next_comparisons(s, batch_id=b, labeller_id=a1.id, n=1, lease_s=10, now=1000)
+        x2 = annotation.next_comparisons(s, batch_id=b, labeller_id=a2.id, n=1, lease_s=10, now=1000)
+        assert x1[0].comparison.id == x2[0].comparison.id
+        first = x1[0].comparison.id
+        # a third annotator does not get the pair while both leases run ...
+        x3 = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=1, lease_s=10, now=1005)
+        assert x3[0].comparison.id != first
+        # ... but does once a1's lease has expired
+        x3b = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=2, lease_s=10, now=1020)
+        assert first in [x.comparison.id for x in x3b]
+        for who, choice in ((a2, "left"), (a3, "right")):
+            annotation.post_label(s, labeller_id=who.id, comparison_id=first, choice=choice,
+                                  request_id=rid())
+        store.write_labels(s, labeller_id=oracle.id, labels=[store.LabelIn(first, "left")])
+        s.commit()
+        st = annotation.batch_stats(s, batch_id=b)
+    assert st.human_agreement == 0.0 and st.human_agreement_pairs == 1
+    assert st.oracle_agreement["oracle-x"] == {"rate": 0.5, "pairs": 2}
+    assert st.done_pairs == 1
+
+
+@pytest.mark.parametrize("kinds", [["render"]])
+def test_server_process_imports_no_simulator(rendered, kinds, tmp_path):
+    """Create the app and serve requests in a fresh process: torch, mujoco, metaworld stay out."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+from fastapi.testclient import TestClient
+from server.app import create_app
+from server.settings import Settings
+app = create_app(Settings(admin_token="a", data_dir={str(rendered['dir'])!r}))
+c = TestClient(app)
+h = {{"Authorization": "Bearer a"}}
+tok = c.post("/api/annotators", json={{"name": "imp"}}, headers=h).json()["token"]
+assert c.get("/api/batches", headers=h).status_code == 200
+assert c.post("/api/batches", headers=h, json={{"dataset_id": {rendered['dataset_id']}, "n_pairs": 2}}).status_code == 201
+n = c.get("/api/label/next?batch={rendered['batch_id']}", headers={{"Authorization": "Bearer " + tok}}).json()
+assert c.get(n["comparisons"][0]["left"]["url"] + "?token=" + tok).status_code == 200
+assert c.get("/label").status_code == 200
+bad = [m for m in ("torch", "mujoco", "metaworld", "gymnasium") if m in sys.modules]
+print("HEAVY", bad)
+sys.exit(1 if bad else 0)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "HEAVY []" in r.stdout

@@ -1,0 +1,49 @@
+// The only module that talks to the server (the only place that calls fetch).
+// Errors come in two kinds: NetworkError (unreachable, 5xx: worth retrying) and ApiError (4xx: the
+// request itself is wrong and retrying will not help).
+
+export class NetworkError extends Error {}
+
+export class ApiError extends Error {
+  constructor(status, detail) {
+    super(typeof detail === "string" ? detail : JSON.stringify(detail));
+    this.status = status;
+  }
+}
+
+export function makeApi({ token, base = "" }) {
+  async function call(method, path, body) {
+    const headers = { Authorization: `Bearer ${token}` };
+    if (body !== undefined) headers["Content-Type"] = "application/json";
+    let resp;
+    try {
+      resp = await fetch(base + path, {
+        method, headers, cache: "no-store",
+        body: body === undefined ? undefined : JSON.stringify(body),
+      });
+    } catch (e) {
+      throw new NetworkError(`server unreachable (${e.message || e})`);
+    }
+    if (resp.ok) return resp.json();
+    let detail = resp.statusText;
+    try { detail = (await resp.json()).detail ?? detail; } catch { /* not JSON */ }
+    if (resp.status >= 500) throw new NetworkError(`server error ${resp.status}: ${detail}`);
+    throw new ApiError(resp.status, detail);
+  }
+
+  return {
+    batches: () => call("GET", "/api/label/batches"),
+    next: (batchId, n) => call("GET", `/api/label/next?batch=${batchId}&n=${n}`),
+    postLabel: (label) => call("POST", "/api/label", label),
+    undo: (batchId) => call("POST", "/api/label/undo", { batch_id: batchId }),
+    // <video> cannot send headers, so clip URLs carry the token as a query parameter.
+    clipUrl: (clip) => `${base}${clip.url}?token=${encodeURIComponent(token)}`,
+    // training runs (dashboard)
+    runs: () => call("GET", "/api/runs"),
+    run: (runId) => call("GET", `/api/runs/${runId}`),
+    runMetrics: (runId, afterId) => call("GET", `/api/runs/${runId}/metrics?after_id=${afterId}`),
+    cancelRun: (runId) => call("POST", `/api/runs/${runId}/cancel`),
+    train: (body) => call("POST", "/api/train", body),
+    labelCounts: () => call("GET", "/api/label-counts"),
+  };
+}
