@@ -208,3 +208,56 @@ def describe(row: Run) -> dict[str, Any]:
         "started_at": row.started_at.isoformat() if row.started_at else None,
         "finished_at": row.finished_at.isoformat() if row.finished_at else None,
     }
+
+
+def queue_training(s: Session, *, task: str, algo: str, seed: int, dataset_id: int,
+                   config: dict[str, Any]) -> Run:
+    """A queued run plus the `train` job a trainer worker will claim (payload: the run id)."""
+    from storage import jobs
+
+    row = create_run(s, task=task, algo=algo, seed=seed, dataset_id=dataset_id, config=config)
+    s.commit()
+    job = jobs.enqueue(s, kind="train", payload={"run_id": row.id})
+    row.job_id = job.id
+    s.add(row)
+    s.commit()
+    return row
+
+
+def sync_with_job(s: Session, row: Run) -> Run:
+    """A run whose job ended without the run ending (its worker died for good, or the job was
+    cancelled while queued) takes the job's end state, so no run stays `running` forever."""
+    if row.job_id is None or row.status in FINAL:
+        return row
+    from storage import jobs
+
+    job = s.get(jobs.Job, row.job_id)
+    if job is None or job.status not in jobs.FINISHED:
+        return row
+    if job.status == "succeeded":  # the worker finished the job but not the run: should not happen
+        return finish_run(s, row.id, "failed", error="job ended without finishing the run")
+    return finish_run(s, row.id, job.status,
+                      error=job.error or (None if job.status == "cancelled" else "job failed"))
+
+
+def label_counts(s: Session, *, dataset_id: Optional[int] = None) -> list[dict[str, Any]]:
+    """Labels per batch and labeller (skips apart): what a training run can draw on."""
+    from sqlmodel import func
+
+    from storage.models import Batch, Comparison, Label, Labeller
+
+    q = (select(Batch.id, Batch.name, Batch.dataset_id, Labeller.name, Labeller.kind, Label.choice,
+                func.count())
+         .join(Comparison, Label.comparison_id == Comparison.id)
+         .join(Batch, Comparison.batch_id == Batch.id)
+         .join(Labeller, Label.labeller_id == Labeller.id)
+         .group_by(Batch.id, Labeller.id, Label.choice).order_by(Batch.id, Labeller.name))
+    if dataset_id is not None:
+        q = q.where(Batch.dataset_id == dataset_id)
+    out: dict[tuple[int, str], dict[str, Any]] = {}
+    for batch_id, batch_name, ds_id, who, kind, choice, n in s.exec(q):
+        row = out.setdefault((batch_id, who), {
+            "batch_id": batch_id, "batch": batch_name, "dataset_id": ds_id, "labeller": who,
+            "kind": kind, "labels": 0, "skips": 0})
+        row["skips" if choice == "skip" else "labels"] += int(n)
+    return list(out.values())

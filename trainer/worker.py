@@ -29,6 +29,7 @@ from typing import Any, Callable, Optional
 from storage import db
 from storage import jobs as jobstore
 from storage.jobs import Job
+from trainer import train_job
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +79,7 @@ def render_handler(job: Job, ctx: JobContext) -> None:
 
 HANDLERS: dict[str, Handler] = {
     "render": render_handler,
+    "train": train_job.train_handler,
 }
 
 

@@ -1,0 +1,196 @@
+"""Training runs: queue one (POST /api/train), follow it (GET /api/runs, /api/runs/{id},
+/api/runs/{id}/metrics), cancel it; label counts for the dashboard; the dashboard page and the
+plotly.js bundled in the `plotly` Python package. Routes only write Run and Job rows: the trainer
+service does the work (this process never imports torch, MuJoCo or MetaWorld)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+from typing import Any, Optional
+
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import FileResponse
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from sqlmodel import select
+
+from server.deps import AdminDep, SessionDep
+from storage import labels as labelstore
+from storage import runs as runstore
+from storage.datasets import get_dataset
+from storage.models import Labeller
+from trainer.algos import ALGOS
+from trainer.train_job import PRESET_NAMES, run_options
+
+router = APIRouter(prefix="/api", tags=["runs"])
+pages = APIRouter(include_in_schema=False)
+
+
+class LabelSelection(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    batch_id: Optional[int] = Field(None, ge=1, description="Only this batch's labels.")
+    labeller: Optional[str] = Field(None, min_length=1, max_length=100,
+                                    description="Only this annotator's or teacher's labels.")
+    human: bool = Field(False, description="Only human labels (all annotators).")
+
+
+class TrainCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    dataset_id: int = Field(ge=1)
+    labels: LabelSelection = Field(default_factory=LabelSelection)
+    algo: str = Field("paws", description=f"One of {', '.join(ALGOS)}.")
+    preset: str = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    options: dict[str, Any] = Field(default_factory=dict,
+                                    description="Config overrides, e.g. {\"steps\": 2000}.")
+
+    @field_validator("algo")
+    @classmethod
+    def _algo(cls, v: str) -> str:
+        if v not in ALGOS:
+            raise ValueError(f"unknown algorithm {v!r}; known: {', '.join(ALGOS)}")
+        return v
+
+    @field_validator("preset")
+    @classmethod
+    def _preset(cls, v: str) -> str:
+        if v not in PRESET_NAMES:
+            raise ValueError(f"unknown preset {v!r}; known: {', '.join(PRESET_NAMES)}")
+        return v
+
+
+class RunQueued(BaseModel):
+    run_id: int
+    name: str
+    job_id: Optional[int]
+
+
+class RunPublic(BaseModel):
+    id: int
+    name: str
+    task: str
+    algo: str
+    seed: int
+    dataset_id: int
+    status: str
+    step: int
+    total_steps: Optional[int]
+    config: dict[str, Any]
+    summary: Optional[dict[str, Any]]
+    error: Optional[str]
+    git_revision: Optional[str]
+    folder: str
+    cancel_requested: bool
+    job_id: Optional[int]
+    created_at: Optional[str]
+    started_at: Optional[str]
+    finished_at: Optional[str]
+
+
+class RunDetail(RunPublic):
+    metrics: dict[str, list[tuple[int, float]]]
+    last_metric_id: int
+
+
+class MetricsPublic(BaseModel):
+    metrics: dict[str, list[tuple[int, float]]]
+    last_metric_id: int
+
+
+class LabelCount(BaseModel):
+    batch_id: int
+    batch: str
+    dataset_id: int
+    labeller: str
+    kind: str
+    labels: int
+    skips: int
+
+
+def _metrics(s, run_id: int, after_id: int) -> MetricsPublic:  # noqa: ANN001
+    out: dict[str, list[tuple[int, float]]] = {}
+    last = after_id
+    for m in runstore.metrics(s, run_id, after_id=after_id):
+        out.setdefault(m.key, []).append((m.step, m.value))
+        last = m.id
+    return MetricsPublic(metrics=out, last_metric_id=last)
+
+
+def _run(s, run_id: int) -> runstore.Run:  # noqa: ANN001
+    try:
+        return runstore.sync_with_job(s, runstore.get_run(s, run_id))
+    except runstore.RunNotFound as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from e
+
+
+@router.post("/train", response_model=RunQueued, status_code=status.HTTP_202_ACCEPTED)
+def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
+    """Validate the dataset and label selection, then queue the run for a trainer worker."""
+    ds = get_dataset(s, body.dataset_id)
+    sel = body.labels
+    if sel.batch_id is not None and labelstore.get_batch(s, sel.batch_id).dataset_id != ds.id:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
+                            f"batch {sel.batch_id} is not a batch of dataset {ds.id}")
+    if sel.labeller is not None and s.exec(
+            select(Labeller).where(Labeller.name == sel.labeller)).first() is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no labeller named {sel.labeller!r}")
+    spec = run_options(dataset_id=ds.id, algo=body.algo, seed=body.seed, preset=body.preset,
+                       batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
+                       options=body.options)
+    row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
+                                  dataset_id=ds.id, config=spec)
+    return RunQueued(run_id=row.id, name=row.name, job_id=row.job_id)
+
+
+@router.get("/runs", response_model=list[RunPublic])
+def list_runs(s: SessionDep, _: AdminDep, dataset_id: Optional[int] = None) -> list[RunPublic]:
+    rows = [runstore.sync_with_job(s, r) for r in runstore.list_runs(s, dataset_id=dataset_id)]
+    return [RunPublic(**runstore.describe(r)) for r in rows]
+
+
+@router.get("/runs/{run_id}", response_model=RunDetail)
+def get_run(run_id: int, s: SessionDep, _: AdminDep) -> RunDetail:
+    row = _run(s, run_id)
+    return RunDetail(**runstore.describe(row), **_metrics(s, run_id, 0).model_dump())
+
+
+@router.get("/runs/{run_id}/metrics", response_model=MetricsPublic)
+def run_metrics(run_id: int, s: SessionDep, _: AdminDep, after_id: int = 0) -> MetricsPublic:
+    """Metric points newer than `after_id`, for live curves."""
+    _run(s, run_id)
+    return _metrics(s, run_id, after_id)
+
+
+@router.post("/runs/{run_id}/cancel", response_model=RunPublic)
+def cancel(run_id: int, s: SessionDep, _: AdminDep) -> RunPublic:
+    _run(s, run_id)
+    row = runstore.request_cancel(s, run_id)
+    if row.job_id is not None:
+        from storage import jobs
+
+        jobs.request_cancel(s, job_id=row.job_id)
+    return RunPublic(**runstore.describe(row))
+
+
+@router.get("/label-counts", response_model=list[LabelCount])
+def label_counts(s: SessionDep, _: AdminDep, dataset_id: Optional[int] = None) -> list[LabelCount]:
+    return [LabelCount(**c) for c in runstore.label_counts(s, dataset_id=dataset_id)]
+
+
+@pages.get("/dashboard")
+def dashboard(request: Request) -> FileResponse:
+    return FileResponse(request.app.state.web_dir / "dashboard.html", media_type="text/html",
+                        headers={"Cache-Control": "no-cache"})
+
+
+@pages.get("/vendor/plotly.min.js")
+def plotly_js() -> FileResponse:
+    """plotly.js as bundled in the installed `plotly` package (found without importing it)."""
+    spec = importlib.util.find_spec("plotly")
+    if spec is None or not spec.submodule_search_locations:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, "the plotly package is not installed")
+    path = Path(list(spec.submodule_search_locations)[0]) / "package_data" / "plotly.min.js"
+    return FileResponse(path, media_type="text/javascript",
+                        headers={"Cache-Control": "public, max-age=86400"})

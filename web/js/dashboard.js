@@ -1,0 +1,142 @@
+// The training dashboard: runs and their status, live success-rate and return curves of the ticked
+// runs overlaid (plotly.js), the smoothed maximum and last value, label counts per batch/annotator.
+// The admin token comes from the URL (?token=...). All requests go through api.js.
+import { makeApi } from "./api.js";
+
+const WINDOW = 8; // the paper's moving-average window (evaluation points)
+const POLL_MS = 3000;
+const params = new URLSearchParams(location.search);
+const api = makeApi({ token: params.get("token") || "" });
+
+const curves = new Map(); // run id -> {lastId, metrics: {key: [[step, value], ...]}}
+const selected = new Set((params.get("runs") || "").split(",").filter(Boolean).map(Number));
+let runs = [];
+
+// Max over the moving averages of WINDOW consecutive points (all points if fewer), and the last.
+export function smoothedMax(values, window = WINDOW) {
+  if (!values.length) return null;
+  const w = Math.min(window, values.length);
+  let best = -Infinity;
+  for (let i = 0; i + w <= values.length; i++) {
+    let sum = 0;
+    for (let j = i; j < i + w; j++) sum += values[j];
+    best = Math.max(best, sum / w);
+  }
+  return best;
+}
+
+function fmt(x, pct) {
+  if (x === null || x === undefined || Number.isNaN(x)) return "–";
+  return pct ? `${(100 * x).toFixed(0)} %` : x.toFixed(0);
+}
+
+function cell(tr, text, cls) {
+  const td = document.createElement("td");
+  td.textContent = text;
+  if (cls) td.className = cls;
+  tr.appendChild(td);
+  return td;
+}
+
+function points(runId, key) {
+  return (curves.get(runId)?.metrics[key] || []).slice().sort((a, b) => a[0] - b[0]);
+}
+
+function renderRuns() {
+  const body = document.querySelector("#runs tbody");
+  body.replaceChildren();
+  for (const r of runs) {
+    const tr = document.createElement("tr");
+    const box = document.createElement("input");
+    box.type = "checkbox";
+    box.checked = selected.has(r.id);
+    box.addEventListener("change", () => {
+      box.checked ? selected.add(r.id) : selected.delete(r.id);
+      refresh();
+    });
+    tr.appendChild(document.createElement("td")).appendChild(box);
+    cell(tr, r.id);
+    cell(tr, r.task);
+    cell(tr, r.algo);
+    cell(tr, r.seed, "num");
+    cell(tr, r.status + (r.error ? `: ${r.error}` : ""), `status-${r.status}`);
+    cell(tr, `${r.step}/${r.total_steps ?? "?"}`, "num");
+    const sr = points(r.id, "eval/success_rate").map((p) => p[1]);
+    const ret = points(r.id, "eval/return").map((p) => p[1]);
+    cell(tr, fmt(r.summary?.["eval/success_rate/max_smoothed"] ?? smoothedMax(sr), true), "num");
+    cell(tr, fmt(sr.length ? sr[sr.length - 1] : null, true), "num");
+    cell(tr, fmt(ret.length ? ret[ret.length - 1] : null, false), "num");
+    const actions = cell(tr, "");
+    if (r.status === "queued" || r.status === "running") {
+      const b = document.createElement("button");
+      b.textContent = "cancel";
+      b.addEventListener("click", async () => { await api.cancelRun(r.id); refresh(); });
+      actions.appendChild(b);
+    }
+    body.appendChild(tr);
+  }
+}
+
+function renderCharts() {
+  for (const [key, div, title, pct] of [
+    ["eval/success_rate", "chart-success", "success rate", true],
+    ["eval/return", "chart-return", "return", false],
+  ]) {
+    const traces = runs.filter((r) => selected.has(r.id)).map((r) => {
+      const pts = points(r.id, key);
+      return { x: pts.map((p) => p[0]), y: pts.map((p) => p[1]), mode: "lines+markers",
+               name: `${r.id} ${r.algo} s${r.seed}` };
+    });
+    Plotly.react(div, traces, {
+      title: { text: title }, margin: { t: 40, r: 10, l: 50, b: 40 },
+      xaxis: { title: { text: "policy step" } },
+      yaxis: pct ? { range: [0, 1], tickformat: ".0%" } : {},
+      legend: { orientation: "h" },
+    }, { responsive: true, displaylogo: false });
+  }
+}
+
+function renderLabels(counts) {
+  const body = document.querySelector("#labels tbody");
+  body.replaceChildren();
+  for (const c of counts) {
+    const tr = document.createElement("tr");
+    cell(tr, c.dataset_id, "num");
+    cell(tr, `${c.batch_id} ${c.batch}`);
+    cell(tr, c.labeller);
+    cell(tr, c.kind);
+    cell(tr, c.labels, "num");
+    cell(tr, c.skips, "num");
+    body.appendChild(tr);
+  }
+}
+
+async function pull(runId) {
+  const c = curves.get(runId) || { lastId: 0, metrics: {} };
+  const fresh = await api.runMetrics(runId, c.lastId);
+  for (const [key, pts] of Object.entries(fresh.metrics)) {
+    c.metrics[key] = (c.metrics[key] || []).concat(pts);
+  }
+  c.lastId = fresh.last_metric_id;
+  curves.set(runId, c);
+}
+
+async function refresh() {
+  try {
+    runs = await api.runs();
+    if (!selected.size && runs.length) selected.add(runs[0].id);
+    // Finished runs are pulled once; running ones every poll, only their new points.
+    await Promise.all(runs.filter((r) => selected.has(r.id) || r.status === "running"
+                                         || !curves.has(r.id)).map((r) => pull(r.id)));
+    renderRuns();
+    renderCharts();
+    renderLabels(await api.labelCounts());
+    document.getElementById("error").textContent = "";
+    document.body.dataset.ready = "1";
+  } catch (e) {
+    document.getElementById("error").textContent = `could not load runs: ${e.message}`;
+  }
+}
+
+refresh();
+setInterval(refresh, POLL_MS);
