@@ -268,6 +268,102 @@ from trainer import studio as _studio  # noqa: E402  (label batch, annotator, se
 _studio.register(app, label_app)
 
 
+# --- training ----------------------------------------------------------------------------------
+
+run_app = typer.Typer(help="Headless pipelines.", no_args_is_help=True)
+app.add_typer(run_app, name="run")
+
+
+def _train_options(steps: Optional[int], device: Optional[str], threads: Optional[int],
+                   option: Optional[list[str]]) -> dict:
+    opts: dict = {}
+    for item in option or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise CliError(f"--option takes KEY=VALUE (dots for nesting), got {item!r}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = opts
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    if steps is not None:
+        opts["steps"] = steps
+    if device is not None or threads is not None:
+        rt = opts.setdefault("runtime", {})
+        if device is not None:
+            rt["device"] = device
+        if threads is not None:
+            rt["threads"] = threads
+    return opts
+
+
+@app.command("train")
+def train_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl or piql.")] = "paws",
+    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
+    labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
+    human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    preset: Annotated[str, typer.Option(help="cpu (minutes here) or paper (Table 10 sizes).")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
+    device: Annotated[Optional[str], typer.Option(help="auto (cuda when present), cpu or cuda.")] = None,
+    threads: Annotated[Optional[int], typer.Option(help="torch CPU threads.")] = None,
+    option: Annotated[Optional[list[str]], typer.Option(help="Config override KEY=VALUE, e.g. eval.every=500 (repeat).")] = None,
+) -> None:
+    """Train a policy in this process (a run in the store, with metrics and checkpoints)."""
+    from trainer.train_job import results_table, run_options, run_summary, train_in_process
+
+    spec = run_options(dataset_id=dataset, algo=algo, seed=seed, preset=preset, batch_id=batch,
+                       labeller=labeller, human=human,
+                       options=_train_options(steps, device, threads, option))
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, desc=f"train {algo}", unit="step", file=sys.stderr, dynamic_ncols=True)
+
+    def tick(step: int, total: int) -> None:
+        bar.total = total
+        bar.n = step
+        bar.refresh()
+
+    with bar:
+        run_id, status = train_in_process(spec, progress=tick)
+    typer.echo(results_table([run_summary(run_id)]))
+    if status != "succeeded":
+        raise CliError(f"run {run_id} {status}: {run_summary(run_id)['error'] or ''}")
+    typer.echo(str(run_id))
+
+
+@run_app.command("oracle-pipeline")
+def oracle_pipeline_cmd(
+    task: Annotated[str, typer.Option(help="Task name.")],
+    pairs: Annotated[int, typer.Option(help="Oracle preferences.")] = 500,
+    algo: Annotated[str, typer.Option(help="Algorithm.")] = "paws",
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 25,
+    segments: Annotated[Optional[int], typer.Option(help="Segments (default max(4 x pairs, 200)).")] = None,
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
+    device: Annotated[Optional[str], typer.Option(help="auto, cpu or cuda.")] = None,
+) -> None:
+    """Dataset -> oracle labels -> training -> evaluation, headless; prints the results table."""
+    from trainer.envs import check_task
+    from trainer.train_job import oracle_pipeline, results_table
+
+    check_task(task)
+    row = oracle_pipeline(task, pairs, algo=algo, seed=seed, episodes_per_level=episodes_per_level,
+                          segments=segments, preset=preset,
+                          options=_train_options(steps, device, None, None))
+    typer.echo(results_table([row]))
+    if row["status"] != "succeeded":
+        raise CliError(f"run {row['id']} {row['status']}: {row['error'] or ''}")
+    typer.echo(str(row["id"]))
+
+
 def main() -> None:
     from storage.arrays import CorruptDataError
     from storage.datasets import DatasetNotFound

@@ -152,3 +152,54 @@ def train_handler(job, ctx) -> None:  # noqa: ANN001 - (storage.jobs.Job, traine
         raise JobCancelled()
     if state == "failed":
         raise RuntimeError(row.error or "run failed")
+
+
+def train_in_process(spec: dict[str, Any], echo: bool = True,
+                     progress: Optional[Callable[[int, int], None]] = None) -> tuple[int, str]:
+    """`paws train`: create a run and train it here; returns (run id, final status)."""
+    run_id = create_local_run(spec)
+    return run_id, execute(run_id, progress=progress, echo=echo)
+
+
+def run_summary(run_id: int) -> dict[str, Any]:
+    with db.session() as s:
+        return runstore.describe(runstore.get_run(s, run_id))
+
+
+def results_table(rows: list[dict[str, Any]]) -> str:
+    """A plain-text table of runs: success (max smoothed, last), return, status."""
+    head = f"{'run':>4}  {'task':<16} {'algo':<17} {'seed':>4}  {'status':<9} " \
+           f"{'success max':>11} {'success last':>12} {'return last':>11}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        s = r.get("summary") or {}
+
+        def pct(k: str) -> str:
+            v = s.get(k)
+            return "-" if v is None else f"{100 * v:.0f} %"
+
+        ret = s.get("eval/return/last")
+        lines.append(f"{r['id']:>4}  {r['task']:<16} {r['algo']:<17} {r['seed']:>4}  {r['status']:<9} "
+                     f"{pct('eval/success_rate/max_smoothed'):>11} {pct('eval/success_rate/last'):>12} "
+                     f"{'-' if ret is None else f'{ret:.0f}':>11}")
+    return "\n".join(lines)
+
+
+def oracle_pipeline(task: str, pairs: int, *, algo: str = "paws", seed: int = 0,
+                    episodes_per_level: int = 25, segments: Optional[int] = None,
+                    preset: str = "cpu", options: Optional[dict[str, Any]] = None,
+                    echo: bool = True) -> dict[str, Any]:
+    """Nothing -> dataset -> oracle labels -> training -> evaluation; returns the run's summary."""
+    from trainer.datasets import create_dataset
+    from trainer.oracle import label_oracle
+    from trainer.teachers import TeacherConfig
+
+    segments = segments or max(4 * pairs, 200)
+    if 2 * pairs > segments:
+        raise ValueError(f"{pairs} sparse pairs need at least {2 * pairs} segments, got {segments}")
+    ds = create_dataset(task, episodes_per_level, segments, seed=seed)
+    lab = label_oracle(ds.id, pairs, TeacherConfig("expert"), seed=seed)
+    spec = run_options(dataset_id=ds.id, algo=algo, seed=seed, preset=preset,
+                       batch_id=lab.batch_id, options=options)
+    run_id, _ = train_in_process(spec, echo=echo)
+    return run_summary(run_id)

@@ -1,0 +1,92 @@
+"""Training throughput per algorithm: gradient steps/s and samples/s (state-action pairs/s).
+
+    .venv/bin/python bench/bench_train_throughput.py --dataset ID [--steps 200] [--threads 2]
+
+Policy updates are timed by the shared fitter (`perf/steps_per_s`, `perf/samples_per_s`, training
+time only, evaluation excluded); PAWS advantage models and the P-IQL reward model are timed on
+their own for a fixed number of steps (early stopping off). Uses the dataset's labels; with
+--dataset omitted a small door-open dataset with 100 oracle pairs is made first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", type=int)
+    ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--model-steps", type=int, default=50)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
+    ap.add_argument("--algos", nargs="+",
+                    default=["paws", "paws-transformer", "paws-state", "bc", "cpl", "piql"])
+    args = ap.parse_args()
+
+    import torch
+
+    from trainer import data as offline
+    from trainer.algos import algo_module, paws, piql
+    from trainer.algos.policy import setup
+    from trainer.config import build, merge
+    from trainer.metrics import Tracker
+    from trainer.oracle import label_oracle
+    from trainer.teachers import TeacherConfig
+
+    dataset = args.dataset
+    if dataset is None:
+        from trainer.datasets import create_dataset
+
+        dataset = create_dataset("door-open-v3", 5, 400, seed=0).id
+        label_oracle(dataset, 100, TeacherConfig("expert"), seed=0)
+    common = {"data": {"dataset_id": dataset}, "steps": args.steps,
+              "runtime": {"threads": args.threads, "device": args.device},
+              "eval": {"every": args.steps, "episodes": 1, "horizon": 1}}
+    print(f"torch {torch.__version__}, {args.threads} threads, device {args.device}, "
+          f"preset {args.preset}")
+    print(f"{'algorithm':<18} {'part':<16} {'steps/s':>9} {'samples/s':>11}")
+    for name in args.algos:
+        mod, fixed = algo_module(name)
+        opts = merge(merge(mod.PRESETS[args.preset], fixed), common)
+        if name == "cpl":
+            opts["bc_steps"] = 0
+        cfg = build(mod.Config, opts)
+        device = setup(cfg.runtime, cfg.seed)
+        data = offline.load(cfg.data, cfg.seed)
+        t = data.obs.shape[1]
+        if mod is paws:
+            mcfg = build(paws.Config, merge(opts, {"adv_max_steps": args.model_steps,
+                                                   "adv_min_steps": args.model_steps,
+                                                   "adv_check_every": args.model_steps}))
+            t0 = time.perf_counter()
+            paws.train_advantage(mcfg, data, Tracker(), device)
+            sps = args.model_steps / (time.perf_counter() - t0)
+            print(f"{name:<18} {'advantage model':<16} {sps:9.1f} {sps * mcfg.adv_batch * 2 * t:11.0f}")
+        if mod is piql:
+            mcfg = build(piql.Config, merge(opts, {"reward_steps": args.model_steps,
+                                                   "reward_check_every": args.model_steps}))
+            t0 = time.perf_counter()
+            piql.train_reward(mcfg, data, Tracker(), device)
+            sps = args.model_steps / (time.perf_counter() - t0)
+            print(f"{name:<18} {'reward model':<16} {sps:9.1f} {sps * mcfg.reward_batch * 2 * t:11.0f}")
+        tracker = Tracker()
+        mod.train(build(mod.Config, merge(opts, {"adv_max_steps": args.model_steps,
+                                                  "adv_min_steps": args.model_steps}
+                                          if mod is paws else
+                                          {"reward_steps": args.model_steps,
+                                           "critic_steps": args.model_steps} if mod is piql else {})),
+                  tracker)
+        steps_s = tracker.curve("perf/steps_per_s")[-1]
+        samples_s = tracker.curve("perf/samples_per_s")[-1]
+        print(f"{name:<18} {'policy':<16} {steps_s:9.1f} {samples_s:11.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
