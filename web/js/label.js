@@ -20,6 +20,9 @@ const KEYS = {
 const api = makeApi({ token });
 const queue = []; // leased comparisons not shown yet, each with preloaded videos
 const history = []; // comparisons answered on this page, newest last (for undo)
+// Ids answered here: a `next` response sent before an answer reached the server may still list
+// that pair as held by us, and it must not come back.
+const answered = new Set();
 let current = null;
 let shownAt = null;
 let refilling = false;
@@ -66,15 +69,18 @@ function withVideos(comp) {
   return comp;
 }
 
+let refillAgain = false;
+
 async function refill() {
-  if (refilling) return;
+  if (refilling) { refillAgain = true; return; } // run once more when this one is done
   refilling = true;
+  refillAgain = false;
   try {
     const resp = await api.next(batchId, 3);
-    showProgress(resp.progress);
+    if (!outbox.size && !outbox.sending) showProgress(resp.progress);
     const known = new Set([current?.id, ...queue.map((c) => c.id)]);
     for (const c of resp.comparisons) {
-      if (!known.has(c.id) && !outbox.has(c.id)) queue.push(withVideos(c));
+      if (!known.has(c.id) && !answered.has(c.id)) queue.push(withVideos(c));
     }
     $("offline").hidden = true;
     if (!current && queue.length) await showNext();
@@ -98,6 +104,7 @@ async function refill() {
     }
   } finally {
     refilling = false;
+    if (refillAgain) refill();
   }
 }
 
@@ -146,6 +153,7 @@ function answer(choice) {
     shown_at: shownAt.toISOString(), response_ms: Date.now() - shownAt.getTime(),
   });
   flash(choice);
+  answered.add(comp.id);
   history.push(comp);
   showProgress();
   showNext();
@@ -155,6 +163,7 @@ async function undo() {
   const local = history.length ? outbox.takeLast() : null;
   if (local) { // not sent yet: take it back here
     const comp = history.pop();
+    answered.delete(comp.id);
     if (current) queue.unshift(current);
     showProgress();
     await present(comp);
@@ -167,6 +176,7 @@ async function undo() {
     showProgress(resp.progress);
     if (!resp.undone) { setMessage("Nothing to undo.", "info"); setReady(!!current); return; }
     history.pop();
+    answered.delete(resp.undone.id);
     if (current && current.id !== resp.undone.id) queue.unshift(current);
     await present(withVideos(resp.undone));
   } catch (e) {
