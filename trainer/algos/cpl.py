@@ -43,8 +43,8 @@ class Config:
     """Temperature: A(s, a) = alpha log pi(a|s) (Table 9: 0.1)."""
     bias: float = 0.5
     """Conservative bias on the rejected segment's score (Table 9: 0.5)."""
-    bc_steps: int = 2000
-    """BC phase steps on all segments of D before the CPL phase."""
+    bc_steps: Optional[int] = None
+    """BC phase steps on all segments of D before the CPL phase (default: half of `steps`)."""
     steps: int = 4000
     """Total policy gradient steps, BC phase included."""
     pair_batch: int = 16
@@ -57,8 +57,9 @@ PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"bc_steps": 200000, "steps": 50
 
 
 def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
-    if not 0 <= cfg.bc_steps <= cfg.steps:
-        raise ValueError(f"bc_steps must be in [0, steps={cfg.steps}], got {cfg.bc_steps}")
+    bc_steps = cfg.steps // 2 if cfg.bc_steps is None else cfg.bc_steps
+    if not 0 <= bc_steps <= cfg.steps:
+        raise ValueError(f"bc_steps must be in [0, steps={cfg.steps}], got {bc_steps}")
     tracker = tracker or Tracker()
     device = setup(cfg.runtime, cfg.seed)
     data = offline.load(cfg.data, cfg.seed)
@@ -72,7 +73,7 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
 
     # Phase 1: BC on all of D.
     fitter.run(fitter.weighted_mle_loss(np.ones(data.obs.shape[:2], dtype=np.float32)),
-               cfg.bc_steps, cfg.policy.batch_segments * seg_len)
+               bc_steps, cfg.policy.batch_segments * seg_len)
 
     # Phase 2: CPL on the labelled pairs.
     def cpl_loss(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
