@@ -126,9 +126,18 @@ def batch_clips(s: Session, *, batch_id: int, status: Optional[str] = None) -> l
 
 
 def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
+    """How many of a batch's clips are pending, rendered, failed (one aggregate query)."""
     counts = {k: 0 for k in CLIP_STATUSES}
-    for c in batch_clips(s, batch_id=batch_id):
-        counts[c.status] += 1
+    segs = (select(Comparison.seg_1).where(Comparison.batch_id == batch_id)
+            .union(select(Comparison.seg_2).where(Comparison.batch_id == batch_id)))
+    q = (select(Clip.status, func.count()).select_from(Clip)
+         .join(Batch, Batch.id == batch_id)
+         .join(BatchView, BatchView.batch_id == batch_id)
+         .where(Clip.dataset_id == Batch.dataset_id, Clip.camera == BatchView.camera,
+                Clip.size == BatchView.size, Clip.fps == BatchView.fps, Clip.fmt == BatchView.fmt,
+                Clip.segment.in_(segs))
+         .group_by(Clip.status))
+    counts.update({k: int(n) for k, n in s.exec(q)})
     return counts
 
 

@@ -31,7 +31,9 @@ def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
     leased = annotation.next_comparisons(s, batch_id=batch, labeller_id=who.id, n=n,
                                          lease_s=settings.lease_s)
     progress = views.progress_public(s, batch, who.id)
-    state = views.next_state(progress, clipstore.clip_counts(s, batch_id=batch), len(leased))
+    # The clip counts only matter for saying why nothing came back.
+    clips = clipstore.clip_counts(s, batch_id=batch) if not leased else {}
+    state = views.next_state(progress, clips, len(leased))
     return schemas.NextPublic(state=state, comparisons=views.comparisons_public(s, leased),
                               progress=progress)
 

@@ -1,0 +1,64 @@
+"""Clip rendering throughput at 256 px: the raw renderer (frames/s, one process, no encoding)
+against whole clips (render + H.264 encode) on all cores. Prints one line per measure.
+
+    .venv/bin/python bench/bench_render.py [--clips 24] [--size 256]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--clips", type=int, default=24)
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--workers", type=int, default=os.cpu_count())
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="paws-bench-render-"))
+    os.environ["PAWS_DATA_DIR"] = str(tmp / "data")
+    try:
+        from trainer.datasets import create_dataset
+        from trainer.render import STATE_KEYS, ClipSpec, ClipTask, SegmentRenderer, render_clips, configure_gl
+        from storage.datasets import segment_arrays
+
+        configure_gl()
+        ds = create_dataset("door-open-v3", episodes_per_level=2, segments=args.clips, seed=0, workers=1)
+        segs = segment_arrays(ds, STATE_KEYS)
+        spec = ClipSpec(size=args.size)
+        r = SegmentRenderer(ds.task, spec)
+        r.frames(segs["layout"][0], {k: segs[k][0][:4] for k in STATE_KEYS})  # warm up
+        n = min(4, args.clips)
+        t0 = time.perf_counter()
+        for i in range(n):
+            r.frames(segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS})
+        raw = n * ds.segment_len / (time.perf_counter() - t0)
+        r.close()
+        print(f"raw renderer (1 process, restore + render, no encode): {raw:.1f} frames/s at {args.size} px")
+        tasks = [ClipTask(i, tmp / "clips" / f"{i}.mp4", segs["layout"][i],
+                          {k: segs[k][i] for k in STATE_KEYS}) for i in range(args.clips)]
+        t0 = time.perf_counter()
+        res = render_clips(ds.task, spec, tasks, workers=args.workers)
+        dt = time.perf_counter() - t0
+        ok = [x for x in res if x.ok]
+        frames = sum(x.frames for x in ok)
+        kib = np.mean([x.bytes for x in ok]) / 1024
+        print(f"clips on {args.workers} processes (render + H.264, incl. process start): "
+              f"{len(ok) / dt:.2f} clips/s, {frames / dt:.1f} frames/s, {dt:.1f} s for {len(ok)} clips, "
+              f"{kib:.0f} KiB/clip")
+        per_clip = np.median([x.seconds for x in ok])
+        print(f"per clip in a warm process: median {per_clip:.2f} s "
+              f"({ds.segment_len / per_clip:.1f} frames/s per process)")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
