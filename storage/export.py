@@ -84,6 +84,8 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
                  batches: list[dict]) -> None:
     meta = load_metadata(ds)
     segs = segment_arrays(ds, ROLLOUT_STEP_KEYS)
+    # (episode, start) point into this store's rollouts; an export stands on its own without them.
+    del segs["episode"], segs["start"]
     tmp = out.parent / f".{out.name}.part-{uuid.uuid4().hex[:6]}"
     tmp.mkdir(parents=True)
     try:

@@ -49,9 +49,11 @@ class ScriptedExpert:
             self.policy = mwp.ENV_POLICY_MAP[task]()
 
     def action(self, full_obs: np.ndarray) -> np.ndarray:
+        # A copy: some of MetaWorld's policies (door-open's among them) edit the observation in place.
+        obs = np.array(full_obs, dtype=np.float64)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return np.clip(np.asarray(self.policy.get_action(full_obs), dtype=np.float64), -1, 1)
+            return np.clip(np.asarray(self.policy.get_action(obs), dtype=np.float64), -1, 1)
 
     def actions(self, full_obs: np.ndarray) -> np.ndarray:
         """a*(s) for a stack of observations (..., 39) -> (..., 4)."""

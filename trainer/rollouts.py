@@ -56,7 +56,7 @@ def _one_episode(env: Any, policy: Any, seed: int, horizon: int,
     for _ in range(horizon):
         st = env.sim_state()
         steps["obs"].append(obs)
-        steps["obs_full"].append(np.asarray(env.full_obs, dtype=np.float64))
+        steps["obs_full"].append(np.array(env.full_obs, dtype=np.float64))
         steps["qpos"].append(st.qpos)
         steps["qvel"].append(st.qvel)
         steps["mocap_pos"].append(st.mocap_pos)
