@@ -365,6 +365,10 @@ def oracle_pipeline_cmd(
 
 
 def main() -> None:
+    import os
+
+    # Off-screen rendering: the backend must be chosen before anything imports mujoco.
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from storage.arrays import CorruptDataError
     from storage.datasets import DatasetNotFound
     from storage.labels import NotFound
