@@ -77,12 +77,20 @@ def test_killed_create_registers_nothing(tmp_path):
                                     "--episodes-per-level", "40", "--segments", "100"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
-    time.sleep(6)
-    assert proc.poll() is None, "finished before it could be killed"
+    # Kill it in the dangerous window: while the staged dataset folder is being written.
+    deadline = time.time() + 300
+    while not list((tmp_path / "tmp").glob("stage-*")) and time.time() < deadline:
+        assert proc.poll() is None, "finished before it could be killed"
+        time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert json.loads(paws("dataset", "list", "--json", env_dir=tmp_path).stdout) == []
-    assert list((tmp_path / "datasets").iterdir()) == []
+    folders = tmp_path / "datasets"
+    assert not folders.exists() or list(folders.iterdir()) == []
+    # and the store still works: a later create registers normally
+    p = paws("dataset", "create", "--task", "drawer-open-v3", "--episodes-per-level", "1",
+             "--segments", "5", env_dir=tmp_path)
+    assert p.stdout.strip().splitlines()[-1] == "1"
 
 
 def test_sac_checkpoints_as_behaviour_levels(tmp_path):

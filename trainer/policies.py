@@ -105,9 +105,10 @@ class SACPolicy:
         flat_o = torch.as_tensor(obs.reshape(-1, obs.shape[-1]), dtype=torch.float32)
         flat_a = torch.as_tensor(actions.reshape(-1, actions.shape[-1]), dtype=torch.float32)
         flat_a = flat_a.clamp(-1 + 1e-5, 1 - 1e-5)  # the tanh squash is undefined at +-1
+        actor = self.model.actor
         with torch.no_grad():
-            dist = self.model.actor.get_distribution(flat_o)  # type: ignore[attr-defined]
-            lp = dist.log_prob(flat_a)
+            mean, log_std, kwargs = actor.get_action_dist_params(flat_o)
+            lp = actor.action_dist.proba_distribution(mean, log_std, **kwargs).log_prob(flat_a)
         return lp.numpy().reshape(obs.shape[:-1])
 
 
