@@ -22,8 +22,10 @@ from trainer.envs import METAWORLD_TASKS, check_task
 from trainer.policies import BehaviourSpec
 from trainer.rollouts import collect, episode_summary
 
-# Target success per level and the band it should land in (paper Table 8).
-TARGETS = (0.05, 0.40, 0.70, 0.95)
+# Target success per level and the band it should land in (paper Table 8). The best level is the
+# expert itself (target 1.0 reads off p = 0): the paper's best checkpoints are near-expert, with
+# far higher returns than the others, not the most degraded policy that still succeeds.
+TARGETS = (0.05, 0.40, 0.70, 1.0)
 BANDS = ((0.0, 0.15), (0.30, 0.50), (0.60, 0.80), (0.90, 1.0))
 P_GRID = (0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 NOISE = 0.0
