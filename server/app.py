@@ -48,7 +48,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     # storage reads the data folder from the environment; make it the one the settings name.
     os.environ["PAWS_DATA_DIR"] = str(Path(settings.data_dir).resolve())
 
-    from server.routers import annotators, batches, clips, label, pages
+    from server.routers import annotators, batches, clips, label, pages, runs
 
     app = FastAPI(title="PAWS Studio", version="0.1.0",
                   description="Pairwise preferences over robot behaviour: labelling API and pages.")
@@ -60,8 +60,6 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(label.router)
     app.include_router(clips.router)
     app.include_router(pages.router)
-    from server.routers import runs
-
     app.include_router(runs.router)
     app.include_router(runs.pages)
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
