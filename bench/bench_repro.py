@@ -73,6 +73,13 @@ def markdown(rows: list[dict], args: argparse.Namespace) -> str:
     return "\n".join(out) + "\n"
 
 
+def write_results(rows: list[dict], args: argparse.Namespace) -> str:
+    (args.out / "results.json").write_text(json.dumps(rows, indent=2, default=str))
+    md = markdown(rows, args)
+    (args.out / "results.md").write_text(md)
+    return md
+
+
 def plot(rows: list[dict], path: Path) -> None:
     import plotly.graph_objects as go
 
@@ -130,6 +137,7 @@ def main() -> None:
     print(f"{len(specs)} runs on {args.workers} workers x {threads} threads", flush=True)
     rows = []
     t0 = time.monotonic()
+    args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         futures = [pool.submit(one_run, {k: v for k, v in s.items()}) for s in specs]
         for f in as_completed(futures):
@@ -138,10 +146,8 @@ def main() -> None:
             sm = (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
             print(f"[{len(rows)}/{len(specs)}] {r['task']} {r['algo']} n={r['pairs']} s{r['seed']} "
                   f"{r['status']} success(max smoothed)={sm} in {r['wall_s']:.0f}s", flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(json.dumps(rows, indent=2, default=str))
-    md = markdown(rows, args)
-    (args.out / "results.md").write_text(md)
+            write_results(rows, args)  # after every run, so a cut-off benchmark keeps what finished
+    md = write_results(rows, args)
     plot(rows, args.out / "results.html")
     print(md)
     print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md,html}}")
