@@ -30,7 +30,7 @@ class Config:
     """Device, threads, bf16."""
     seed: int = 0
     """Seed for batches, initialisation and evaluation layouts."""
-    steps: int = 4000
+    steps: int = 3500
     """Policy gradient steps."""
 
 

@@ -45,7 +45,7 @@ class Config:
     """Conservative bias on the rejected segment's score (Table 9: 0.5)."""
     bc_steps: Optional[int] = None
     """BC phase steps on all segments of D before the CPL phase (default: half of `steps`)."""
-    steps: int = 4000
+    steps: int = 3500
     """Total policy gradient steps, BC phase included."""
     pair_batch: int = 16
     """Labelled pairs per CPL step."""

@@ -77,7 +77,7 @@ class Config:
     """Advantage model learning rate (Table 10: 3e-4)."""
     adv_batch: int = 64
     """Labelled pairs per advantage-model step."""
-    adv_max_steps: int = 1000
+    adv_max_steps: int = 500
     """Step cap of advantage-model training."""
     adv_min_steps: int = 100
     """Steps before early stopping may trigger."""
@@ -95,7 +95,7 @@ class Config:
     """`dual`: minimise Eq. 8 with epsilon adapted to the target; `bisection`: on log lambda."""
     weighting: Literal["segment", "state"] = "segment"
     """`segment`: PAWS (Eq. 6-7); `state`: the state-level ablation, per-step weights."""
-    steps: int = 4000
+    steps: int = 3500
     """Policy gradient steps."""
 
 

@@ -68,7 +68,7 @@ class Config:
     """Clip of the AWR weights."""
     polyak: float = 0.005
     """Target network averaging rate."""
-    steps: int = 4000
+    steps: int = 3500
     """Policy gradient steps."""
 
 
