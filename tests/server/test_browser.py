@@ -1,5 +1,6 @@
-"""A real browser (Debian's Chromium, headless, driven by Playwright) labels pairs on the label
-page served by a real uvicorn server; the store then holds exactly those labels."""
+"""A real browser (Debian's Chromium, headless, driven by Playwright) on pages served by a real
+uvicorn server: it labels pairs on the label page and the store then holds exactly those labels;
+the dashboard shows runs from the store and updates live."""
 
 from __future__ import annotations
 
@@ -101,3 +102,55 @@ def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path):
     got = {r.comparison_id: r.choice for r in rows if r.labeller == "browser"}
     assert got == expected
     assert all(r.shown_at is not None and r.response_ms > 0 for r in rows)
+
+
+# --- the dashboard -----------------------------------------------------------------------------
+
+def _trace_points(page, div: str) -> list[int]:
+    return page.evaluate(f"(document.getElementById('{div}').data || []).map(t => t.x.length)")
+
+
+def test_dashboard_overlays_runs_and_updates_live(live_server):
+    from playwright.sync_api import sync_playwright
+
+    from storage import db
+    from storage import runs as runstore
+
+    with db.session() as s:
+        ids = []
+        for algo, seed in (("paws", 0), ("bc", 0)):
+            r = runstore.create_run(s, task="door-open-v3", algo=algo, seed=seed,
+                                    dataset_id=live_server["dataset_id"], config={"algo": algo},
+                                    total_steps=300)
+            runstore.mark_running(s, r.id)
+            for step, sr in ((100, 0.2), (200, 0.4)):
+                runstore.add_metrics(s, r.id, step, {"eval/success_rate": sr,
+                                                     "eval/return": 1000 * sr})
+            ids.append(r.id)
+    url = f"{live_server['base']}/dashboard?token=adm&runs={ids[0]},{ids[1]}"
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        page = browser.new_page(viewport={"width": 1366, "height": 900})
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url)
+        page.wait_for_function("document.body.dataset.ready === '1'", timeout=30_000)
+        rows = page.locator("#runs tbody tr")
+        assert rows.count() == 2
+        assert "running" in rows.nth(0).inner_text()
+        # two runs overlaid on both charts, two evaluation points each
+        assert _trace_points(page, "chart-success") == [2, 2]
+        assert _trace_points(page, "chart-return") == [2, 2]
+        # a new evaluation point while the page is open appears without a reload
+        with db.session() as s:
+            runstore.add_metrics(s, ids[0], 300, {"eval/success_rate": 0.6, "eval/return": 600.0})
+            runstore.finish_run(s, ids[0], "succeeded")
+        page.wait_for_function(
+            "(document.getElementById('chart-success').data || []).some(t => t.x.length === 3)",
+            timeout=15_000)
+        page.wait_for_function("document.querySelector('#runs tbody').innerText.includes('succeeded')",
+                               timeout=15_000)
+        assert sorted(_trace_points(page, "chart-success")) == [2, 3]
+        assert "60 %" in page.locator("#runs tbody").inner_text()  # the last success value
+        browser.close()
+    assert errors == []
