@@ -10,8 +10,9 @@ COPY storage storage
 COPY trainer trainer
 COPY server server
 COPY web web
-RUN pip install --no-cache-dir "torch==2.13.0" --index-url https://download.pytorch.org/whl/cpu \
-    && pip install --no-cache-dir -e .
+# PIP_EXTRA_INDEX_URL (a build argument) can point pip at a CPU-only torch wheel index.
+ARG PIP_EXTRA_INDEX_URL=""
+RUN pip install --no-cache-dir "torch==2.13.0" && pip install --no-cache-dir -e .
 ENV PAWS_DATA_DIR=/data MUJOCO_GL=egl
 VOLUME /data
 CMD ["paws", "--help"]
