@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import signal
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -364,6 +365,10 @@ def oracle_pipeline_cmd(
     typer.echo(str(row["id"]))
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     import os
 
@@ -374,6 +379,8 @@ def main() -> None:
     from storage.labels import NotFound
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # SIGTERM (docker stop, a service manager) stops as Ctrl-C does: jobs are released, not lost.
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         app(standalone_mode=False)
     except (CliError, ValueError, FileExistsError, CorruptDataError, DatasetNotFound, NotFound) as e:
