@@ -109,3 +109,24 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path):
     assert [lvl["behaviour"]["kind"] for lvl in shown["metadata"]["levels"]] == ["sac", "sac"]
     lab = paws("label", "oracle", "--dataset", "1", "--pairs", "4", "--checkpoint", ckpts[1], env_dir=d)
     assert "4 new labels by oracle:expert:ckpt=" in lab.stdout
+
+
+def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
+    import shutil
+
+    from storage import db
+    from storage.datasets import dataset_folder, get_dataset
+
+    with db.session() as s:
+        folder = dataset_folder(get_dataset(s, dataset))
+    d = Path(os.environ["PAWS_DATA_DIR"])
+    (folder / "segments.npz").write_bytes(b"garbage")
+    p = paws("label", "oracle", "--dataset", str(dataset), "--pairs", "3", env_dir=d, check=False)
+    assert p.returncode == 2 and "cannot read array file" in p.stderr
+    shutil.rmtree(folder)
+    p = paws("dataset", "show", str(dataset), env_dir=d, check=False)
+    assert p.returncode == 2 and "is missing" in p.stderr
+    p = paws("export", "--dataset", str(dataset), "--out", str(tmp_path / "x"), env_dir=d, check=False)
+    assert p.returncode == 2 and not (tmp_path / "x").exists()
+    # the registry itself is untouched
+    assert [r["id"] for r in json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)] == [dataset]
