@@ -1,0 +1,71 @@
+"""The job queue the workers share: atomic claims across processes, and dead workers' jobs
+recovered (re-queued, or failed with a reason) rather than left `running`."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import subprocess
+import sys
+import time
+
+from storage import db
+from storage import jobs as jobstore
+
+
+def _claim_all(data_dir: str, worker: str) -> list[int]:
+    os.environ["PAWS_DATA_DIR"] = data_dir
+    from storage import db
+    from storage import jobs as jobstore
+
+    got = []
+    while True:
+        with db.session() as s:
+            job = jobstore.claim(s, kinds=["train"], worker_id=worker)
+        if job is None:
+            return got
+        got.append(job.id)
+
+
+def test_several_workers_never_claim_the_same_job(data_dir):
+    with db.session() as s:
+        ids = [jobstore.enqueue(s, kind="train", payload={"i": i}).id for i in range(60)]
+        jobstore.enqueue(s, kind="render", payload={})  # another kind is left alone
+    with mp.get_context("spawn").Pool(3) as pool:
+        claimed = pool.starmap(_claim_all, [(str(data_dir), f"w{i}") for i in range(3)])
+    flat = [j for c in claimed for j in c]
+    assert sorted(flat) == ids  # every job once, none twice
+    with db.session() as s:
+        assert {j.status for j in jobstore.list_jobs(s, kind="train")} == {"running"}
+        assert [j.status for j in jobstore.list_jobs(s, kind="render")] == ["queued"]
+
+
+DIE_WHILE_HOLDING = """
+from storage import db
+from storage import jobs as jobstore
+import os
+with db.session() as s:
+    job = jobstore.claim(s, kinds=["train"], worker_id="doomed-%d" % os.getpid())
+    assert job is not None
+os._exit(9)  # killed mid-run: no finish, no release
+"""
+
+
+def test_a_killed_worker_leaves_its_job_recoverable(data_dir):
+    with db.session() as s:
+        job_id = jobstore.enqueue(s, kind="train", payload={}, max_attempts=2).id
+    env = dict(os.environ, PAWS_DATA_DIR=str(data_dir))
+    for attempt in (1, 2):
+        p = subprocess.run([sys.executable, "-c", DIE_WHILE_HOLDING], env=env, timeout=60)
+        assert p.returncode == 9
+        with db.session() as s:
+            assert jobstore.get(s, job_id=job_id).status == "running"
+            time.sleep(0.05)
+            assert jobstore.recover_stale(s, older_than_s=3600) == []  # still fresh: left alone
+            touched = jobstore.recover_stale(s, older_than_s=0.01)
+            assert [j.id for j in touched] == [job_id]
+            job = jobstore.get(s, job_id=job_id)
+        if attempt == 1:
+            assert job.status == "queued" and job.worker_id is None
+        else:
+            assert job.status == "failed" and "stopped heartbeating (attempt 2 of 2)" in job.error
