@@ -88,10 +88,10 @@ function renderCharts() {
                name: `${r.id} ${r.algo} s${r.seed}` };
     });
     Plotly.react(div, traces, {
-      title: { text: title }, margin: { t: 40, r: 10, l: 50, b: 40 },
+      title: { text: title }, margin: { t: 40, r: 10, l: 50, b: 90 },
       xaxis: { title: { text: "policy step" } },
       yaxis: pct ? { range: [0, 1], tickformat: ".0%" } : {},
-      legend: { orientation: "h" },
+      legend: { orientation: "h", y: -0.3 },  // below the axis title, not on it
     }, { responsive: true, displaylogo: false });
   }
 }
