@@ -9,6 +9,11 @@
   write lock, so two concurrent requests cannot both see a pair as free and both take it.
 - A skip is the annotator's answer (they are not shown the pair again) but not a label, so a
   skipped pair stays open for others.
+- Undo deletes the label and keeps its request id as a `RetractedRequest`: the id stays consumed,
+  so a stale client retrying it gets a conflict instead of bringing the label back. Label rows
+  are therefore only ever live ones, and every reader of labels needs no filter.
+- These run on every annotator request, so they are plain SQL over covering indexes and each
+  write is one short transaction (`db.write_transaction`).
 """
 
 from __future__ import annotations
@@ -17,9 +22,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Optional
 
-from sqlalchemy import delete, text
+from sqlalchemy import Index, delete, text
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Field, Session, SQLModel, select
 
+from storage import db
 from storage import labels as store
 from storage.models import Batch, Comparison, Label, Labeller
 
@@ -27,12 +34,25 @@ from storage.models import Batch, Comparison, Label, Labeller
 class Lease(SQLModel, table=True):
     """An annotator holds a comparison until `expires_at` (seconds since the epoch)."""
 
+    # Answers "does anyone (or this annotator) hold this pair now" from the index alone.
+    __table_args__ = (Index("ix_lease_comparison_labeller_expires", "comparison_id", "labeller_id",
+                            "expires_at"),)
+
     id: Optional[int] = Field(default=None, primary_key=True)
     comparison_id: int = Field(foreign_key="comparison.id", index=True)
     labeller_id: int = Field(foreign_key="labeller.id", index=True)
     batch_id: int = Field(foreign_key="batch.id", index=True)
     leased_at: float
     expires_at: float = Field(index=True)
+
+
+class RetractedRequest(SQLModel, table=True):
+    """The request id of a label that an undo removed: it stays consumed."""
+
+    request_id: str = Field(primary_key=True)
+    labeller_id: int = Field(foreign_key="labeller.id")
+    comparison_id: int = Field(foreign_key="comparison.id")
+    retracted_at: float
 
 
 class Conflict(ValueError):
@@ -74,17 +94,17 @@ class Leased:
     expires_at: float
 
 
-def _held(s: Session, batch_id: int, labeller_id: int, now: float) -> list[tuple[Comparison, float]]:
-    q = (select(Comparison, Lease.expires_at).join(Lease, Lease.comparison_id == Comparison.id)
-         .where(Lease.batch_id == batch_id, Lease.labeller_id == labeller_id,
-                Lease.expires_at > now)
-         .where(~select(Label.id).where(Label.comparison_id == Comparison.id,
-                                        Label.labeller_id == labeller_id).exists())
-         .order_by(Comparison.position))
-    seen: dict[int, tuple[Comparison, float]] = {}
-    for c, exp in s.exec(q):
-        seen.setdefault(c.id, (c, exp))
-    return list(seen.values())
+# The pairs this annotator holds and has not answered yet (several leases on one pair: the latest).
+_HELD = text("""
+SELECT x.comparison_id, max(x.expires_at) FROM lease x JOIN comparison c ON c.id = x.comparison_id
+WHERE x.labeller_id = :lab AND x.batch_id = :batch AND x.expires_at > :now
+  AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = x.comparison_id
+                  AND l.labeller_id = :lab)
+GROUP BY x.comparison_id ORDER BY min(c.position)
+""")
+
+# Expired leases count for nothing; dropping them keeps the lease table the size of the live ones.
+_PURGE = text("DELETE FROM lease WHERE expires_at <= :now")
 
 
 def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
@@ -92,16 +112,18 @@ def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
     """Up to `n` comparisons for this annotator: the ones it already holds, then new leases."""
     store.get_batch(s, batch_id)
     now = time.time() if now is None else now
-    out = [Leased(c, e) for c, e in _held(s, batch_id, labeller_id, now)][:n]
-    s.commit()  # the write below must start its own transaction to see the latest state
-    while len(out) < n:
-        row = s.execute(_TAKE, {"lab": labeller_id, "batch": batch_id, "now": now,
-                                "exp": now + lease_s}).first()
-        s.commit()
-        if row is None:
-            break
-        out.append(Leased(s.get(Comparison, row[0]), row[1]))
-    return out
+    held = s.execute(_HELD, {"lab": labeller_id, "batch": batch_id, "now": now}).all()[:n]
+    got = [(int(cid), float(exp)) for cid, exp in held]
+    if len(got) < n:
+        with db.write_transaction(s):
+            s.execute(_PURGE, {"now": now})
+            while len(got) < n:
+                row = s.execute(_TAKE, {"lab": labeller_id, "batch": batch_id, "now": now,
+                                        "exp": now + lease_s}).first()
+                if row is None:
+                    break
+                got.append((int(row[0]), float(row[1])))
+    return [Leased(s.get(Comparison, cid), exp) for cid, exp in got]
 
 
 @dataclass
@@ -113,40 +135,48 @@ class LabelResult:
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
                request_id: str, shown_at=None, response_ms: Optional[float] = None) -> LabelResult:  # noqa: ANN001
     """Record an answer once: a retried request id, or a second answer to the same pair, returns
-    the stored label instead of adding one."""
-    comp = s.get(Comparison, comparison_id)
-    if comp is None:
+    the stored label instead of adding one; a request id whose label was undone is a conflict."""
+    if s.get(Comparison, comparison_id) is None:
         raise store.NotFound(f"no comparison with id {comparison_id}")
-    prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
-    if prior is not None:
-        if prior.comparison_id != comparison_id or prior.labeller_id != labeller_id:
-            raise Conflict(f"request id {request_id!r} was already used for another label")
-        return LabelResult(prior, False)
-    new = store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
-        comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
-        request_id=request_id)])
-    s.execute(delete(Lease).where(Lease.comparison_id == comparison_id,
-                                  Lease.labeller_id == labeller_id))
-    s.commit()
+    with db.write_transaction(s):
+        # The delete comes first: it opens the write transaction, so the checks below read the
+        # latest state and nothing can change it before the commit.
+        s.execute(delete(Lease).where(Lease.comparison_id == comparison_id,
+                                      Lease.labeller_id == labeller_id))
+        if s.get(RetractedRequest, request_id) is not None:
+            raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
+        prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
+        if prior is not None:
+            if prior.comparison_id != comparison_id or prior.labeller_id != labeller_id:
+                raise Conflict(f"request id {request_id!r} was already used for another label")
+            return LabelResult(prior, False)
+        new = store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
+            comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
+            request_id=request_id)])
     label = s.exec(select(Label).where(Label.comparison_id == comparison_id,
                                        Label.labeller_id == labeller_id)).one()
     return LabelResult(label, new == 1)
 
 
 def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 300.0) -> Optional[Leased]:
-    """Delete this annotator's most recent label in the batch and lease its pair back to them."""
-    last = s.exec(select(Label).join(Comparison, Comparison.id == Label.comparison_id)
-                  .where(Comparison.batch_id == batch_id, Label.labeller_id == labeller_id)
-                  .order_by(Label.answered_at.desc(), Label.id.desc())).first()
-    if last is None:
-        return None
-    comp = s.get(Comparison, last.comparison_id)
-    s.delete(last)
-    now = time.time()
-    s.add(Lease(comparison_id=comp.id, labeller_id=labeller_id, batch_id=batch_id, leased_at=now,
-                expires_at=now + lease_s))
-    s.commit()
-    return Leased(comp, now + lease_s)
+    """Delete this annotator's most recent label in the batch, keep its request id consumed, and
+    lease its pair back to them."""
+    with db.write_transaction(s):
+        last = s.exec(select(Label).join(Comparison, Comparison.id == Label.comparison_id)
+                      .where(Comparison.batch_id == batch_id, Label.labeller_id == labeller_id)
+                      .order_by(Label.answered_at.desc(), Label.id.desc())).first()
+        if last is None:
+            return None
+        now, cid = time.time(), last.comparison_id
+        s.execute(delete(Label).where(Label.id == last.id))
+        s.expunge(last)
+        if last.request_id is not None:
+            s.execute(sqlite_insert(RetractedRequest).values(
+                request_id=last.request_id, labeller_id=labeller_id, comparison_id=cid,
+                retracted_at=now).on_conflict_do_nothing())
+        s.add(Lease(comparison_id=cid, labeller_id=labeller_id, batch_id=batch_id, leased_at=now,
+                    expires_at=now + lease_s))
+    return Leased(s.get(Comparison, cid), now + lease_s)
 
 
 # --- progress and statistics -------------------------------------------------------------------
@@ -161,24 +191,25 @@ class Progress:
     open_for_me: int  # pairs not answered by this annotator that still want a human label
 
 
+# One pass over the batch's labels: per pair, its human non-skip answers (n) and whether this
+# annotator answered it (m). Pairs without labels are neither done nor answered.
+_PROGRESS = text("""
+SELECT coalesce(sum(n >= :k), 0), coalesce(sum(m), 0), coalesce(sum(n >= :k AND NOT m), 0) FROM (
+    SELECT sum(w.kind = 'human' AND l.choice != 'skip') AS n, max(l.labeller_id IS :w) AS m
+    FROM comparison c JOIN label l ON l.comparison_id = c.id JOIN labeller w ON w.id = l.labeller_id
+    WHERE c.batch_id = :b GROUP BY c.id)
+""")
+
+
 def progress(s: Session, *, batch_id: int, labeller_id: Optional[int] = None) -> Progress:
     from storage.clips import ready_comparisons
 
     batch = store.get_batch(s, batch_id)
-    per_pair = s.execute(text("""
-        SELECT count(*) FROM (SELECT c.id FROM comparison c JOIN label l ON l.comparison_id = c.id
-        JOIN labeller w ON w.id = l.labeller_id
-        WHERE c.batch_id = :b AND w.kind = 'human' AND l.choice != 'skip'
-        GROUP BY c.id HAVING count(*) >= :k)"""), {"b": batch_id, "k": batch.labels_per_pair}).scalar()
-    mine = s.execute(text("""SELECT count(*) FROM label l JOIN comparison c ON c.id = l.comparison_id
-        WHERE c.batch_id = :b AND l.labeller_id = :w"""), {"b": batch_id, "w": labeller_id}).scalar()
-    open_for_me = s.execute(text("""SELECT count(*) FROM comparison c WHERE c.batch_id = :b
-        AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = c.id AND l.labeller_id = :w)
-        AND (SELECT count(*) FROM label l JOIN labeller w ON w.id = l.labeller_id
-             WHERE l.comparison_id = c.id AND w.kind = 'human' AND l.choice != 'skip') < :k"""),
-        {"b": batch_id, "w": labeller_id, "k": batch.labels_per_pair}).scalar()
-    return Progress(batch.n_pairs, batch.labels_per_pair, ready_comparisons(s, batch_id=batch_id),
-                    int(per_pair), int(mine), int(open_for_me))
+    k = batch.labels_per_pair
+    done, mine, done_not_mine = s.execute(_PROGRESS, {"b": batch_id, "w": labeller_id,
+                                                      "k": k}).one()
+    return Progress(batch.n_pairs, k, ready_comparisons(s, batch_id=batch_id), int(done),
+                    int(mine), batch.n_pairs - int(mine) - int(done_not_mine))
 
 
 @dataclass

@@ -11,11 +11,10 @@ from __future__ import annotations
 import logging
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
-from sqlalchemy import UniqueConstraint, and_, func, update
+from sqlalchemy import Index, UniqueConstraint, bindparam, func, text, update
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlalchemy.orm import aliased
 from sqlmodel import Field, Session, SQLModel, select
 
 from storage import paths
@@ -28,7 +27,11 @@ CONTENT_TYPES = {"mp4": "video/mp4", "webm": "video/webm"}
 
 
 class Clip(SQLModel, table=True):
-    __table_args__ = (UniqueConstraint("dataset_id", "segment", "camera", "size", "fps", "fmt"),)
+    # The second index answers "is this segment's clip rendered in this look" (the lease query)
+    # and "which clips of this look are rendered" (ready counts) from the index alone.
+    __table_args__ = (UniqueConstraint("dataset_id", "segment", "camera", "size", "fps", "fmt"),
+                      Index("ix_clip_look_status", "dataset_id", "camera", "size", "fps", "fmt",
+                            "status", "segment"))
 
     id: Optional[int] = Field(default=None, primary_key=True)
     dataset_id: int = Field(foreign_key="dataset.id", index=True)
@@ -101,11 +104,6 @@ def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
     return new
 
 
-def _view_clip(c: Any, v: Any, seg_col: Any) -> Any:
-    return and_(c.dataset_id == Batch.dataset_id, c.segment == seg_col, c.camera == v.camera,
-                c.size == v.size, c.fps == v.fps, c.fmt == v.fmt)
-
-
 def batch_clips(s: Session, *, batch_id: int, status: Optional[str] = None) -> list[Clip]:
     """The clips a batch shows, in the order its comparisons first need them."""
     view = batch_view(s, batch_id=batch_id)
@@ -141,28 +139,46 @@ def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
     return counts
 
 
+_COMPARISON_CLIPS = text("""
+SELECT c.id, k1.id, k2.id
+FROM comparison c
+JOIN batch b ON b.id = c.batch_id
+JOIN batchview v ON v.batch_id = c.batch_id
+JOIN clip k1 ON k1.dataset_id = b.dataset_id AND k1.segment = c.seg_1 AND k1.camera = v.camera
+    AND k1.size = v.size AND k1.fps = v.fps AND k1.fmt = v.fmt
+JOIN clip k2 ON k2.dataset_id = b.dataset_id AND k2.segment = c.seg_2 AND k2.camera = v.camera
+    AND k2.size = v.size AND k2.fps = v.fps AND k2.fmt = v.fmt
+WHERE c.id IN :ids
+""").bindparams(bindparam("ids", expanding=True))
+
+
 def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, tuple[Clip, Clip]]:
     """For each comparison, its (left, right) clips in its batch's view, whatever their state."""
-    k1, k2 = aliased(Clip), aliased(Clip)
-    q = (select(Comparison.id, k1, k2)
-         .join(Batch, Batch.id == Comparison.batch_id)
-         .join(BatchView, BatchView.batch_id == Batch.id)
-         .join(k1, _view_clip(k1, BatchView, Comparison.seg_1))
-         .join(k2, _view_clip(k2, BatchView, Comparison.seg_2))
-         .where(Comparison.id.in_(list(comparison_ids))))
-    return {cid: (a, b) for cid, a, b in s.exec(q)}
+    # Plain SQL for the ids, then the rows by primary key: building the ORM join over two aliases
+    # of Clip cost more than the query itself on every next-pair request.
+    ids = [int(i) for i in comparison_ids]
+    if not ids:
+        return {}
+    pairs = s.execute(_COMPARISON_CLIPS, {"ids": ids}).all()
+    clips = {c.id: c for c in s.exec(select(Clip).where(
+        Clip.id.in_([k for _, a, b in pairs for k in (a, b)])))}
+    return {cid: (clips[a], clips[b]) for cid, a, b in pairs}
+
+
+# The batch's rendered segments are collected once (from ix_clip_look_status alone), then each
+# comparison is checked against that set: no per-comparison lookups into the clip table.
+_READY = text("""
+WITH r AS (SELECT k.segment FROM batch b JOIN batchview v ON v.batch_id = b.id
+           JOIN clip k ON k.dataset_id = b.dataset_id AND k.camera = v.camera AND k.size = v.size
+               AND k.fps = v.fps AND k.fmt = v.fmt AND k.status = 'rendered'
+           WHERE b.id = :b)
+SELECT count(*) FROM comparison c WHERE c.batch_id = :b AND c.seg_1 IN r AND c.seg_2 IN r
+""")
 
 
 def ready_comparisons(s: Session, *, batch_id: int) -> int:
     """How many comparisons of a batch have both clips rendered."""
-    k1, k2 = aliased(Clip), aliased(Clip)
-    q = (select(func.count()).select_from(Comparison)
-         .join(Batch, Batch.id == Comparison.batch_id)
-         .join(BatchView, BatchView.batch_id == Batch.id)
-         .join(k1, _view_clip(k1, BatchView, Comparison.seg_1))
-         .join(k2, _view_clip(k2, BatchView, Comparison.seg_2))
-         .where(Comparison.batch_id == batch_id, k1.status == "rendered", k2.status == "rendered"))
-    return int(s.exec(q).one())
+    return int(s.execute(_READY, {"b": batch_id}).scalar())
 
 
 def get_clip(s: Session, *, clip_id: int) -> Clip:

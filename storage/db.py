@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import threading
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
@@ -19,8 +20,11 @@ log = logging.getLogger(__name__)
 
 @lru_cache(maxsize=8)
 def _engine_for(path: str) -> Engine:
+    # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
+    # queue for a connection while SQLite (WAL: readers never block) could serve them.
     engine = create_engine(
-        f"sqlite:///{path}", connect_args={"check_same_thread": False, "timeout": 30}
+        f"sqlite:///{path}", connect_args={"check_same_thread": False, "timeout": 30},
+        pool_size=16, max_overflow=48,
     )
 
     @event.listens_for(engine, "connect")
@@ -38,6 +42,10 @@ def _engine_for(path: str) -> Engine:
     from storage import runs  # noqa: F401
 
     SQLModel.metadata.create_all(engine)
+    # create_all makes the indexes of new tables only: add indexes introduced since a store was made.
+    for table in SQLModel.metadata.sorted_tables:
+        for index in table.indexes:
+            index.create(engine, checkfirst=True)
     log.debug("opened store %s", path)
     return engine
 
@@ -48,12 +56,35 @@ def engine(path: Path | None = None) -> Engine:
 
 
 @contextmanager
+def _committed(s: Session) -> Iterator[Session]:
+    try:
+        yield s
+        s.commit()
+    except BaseException:
+        s.rollback()
+        raise
+
+
+@contextmanager
 def session(path: Path | None = None) -> Iterator[Session]:
     """A session that commits on success and rolls back on error."""
-    with Session(engine(path), expire_on_commit=False) as s:
-        try:
-            yield s
-            s.commit()
-        except BaseException:
-            s.rollback()
-            raise
+    with Session(engine(path), expire_on_commit=False) as s, _committed(s):
+        yield s
+
+
+_WRITE_LOCK = threading.Lock()
+
+
+@contextmanager
+def write_transaction(s: Session) -> Iterator[Session]:
+    """A short write transaction, one at a time in this process; commits on success.
+
+    SQLite has a single write lock. A connection that finds it taken waits in SQLite's busy
+    handler, which polls in sleeps growing to 100 ms and lets late arrivals overtake, so with many
+    concurrent annotators a writer could sleep long after the lock was free. Writers of one
+    process queue on this lock instead and run as soon as it is free; the busy timeout still
+    covers writers in other processes (the trainer service).
+    """
+    s.commit()  # end any open transaction: the write must read the latest state
+    with _WRITE_LOCK, _committed(s):
+        yield s

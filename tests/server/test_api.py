@@ -91,6 +91,32 @@ def test_label_flow_idempotent_and_undo(client, rendered, admin_h, annotator):
     assert nxt["comparisons"][0]["id"] == first["id"]
 
 
+def test_undone_request_id_stays_consumed(client, rendered, admin_h, annotator):
+    """A stale client retrying the request id of an undone label gets a conflict, not the label
+    back; the pair can still be answered anew, and every reader sees only the live label."""
+    b = rendered["batch_id"]
+    h = annotator("stale")
+    first = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()["comparisons"][0]
+    body = {"comparison_id": first["id"], "choice": "left", "request_id": rid()}
+    assert client.post("/api/label", headers=h, json=body).json()["created"] is True
+    assert client.post("/api/label/undo", headers=h, json={"batch_id": b}).json()["undone"]
+    r = client.post("/api/label", headers=h, json=body)  # the stale retry
+    assert r.status_code == 409 and "undone" in r.text
+    stats = client.get(f"/api/batches/{b}/stats", headers=admin_h).json()
+    assert stats["counts"]["left"] == 0 and stats["done_pairs"] == 0
+    again = {"comparison_id": first["id"], "choice": "right", "request_id": rid()}
+    assert client.post("/api/label", headers=h, json=again).json()["created"] is True
+    assert client.post("/api/label", headers=h, json=body).status_code == 409
+    from storage import db
+    from storage.labels import count_labels, label_rows
+
+    with db.session() as s:
+        rows = label_rows(s, dataset_id=rendered["dataset_id"], batch_id=b)
+        counts = count_labels(s, b)
+    assert [(r.comparison_id, r.choice) for r in rows] == [(first["id"], "right")]
+    assert counts["right"] == 1 and counts["left"] == 0
+
+
 def test_clip_range_and_content_type(client, rendered, admin_h, annotator):
     h = annotator("clips")
     comp = client.get(f"/api/label/next?batch={rendered['batch_id']}", headers=h).json()["comparisons"][0]
