@@ -11,9 +11,10 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 Choice = Literal["left", "right", "equal", "skip"]
 Scheme = Literal["sparse", "uniform"]
 ClipFormat = Literal["mp4", "webm"]
-# Cameras of the MetaWorld scenes, plus "default" (corner for MetaWorld, free for locomotion).
+# Cameras of the MetaWorld scenes and the locomotion models' `track`, plus "default" (corner for
+# MetaWorld, track for locomotion) and "free" (MuJoCo's free camera).
 Camera = Literal["default", "free", "corner", "corner2", "corner3", "corner4", "topview",
-                 "behindGripper", "gripperPOV"]
+                 "behindGripper", "gripperPOV", "track"]
 
 
 class Public(BaseModel):

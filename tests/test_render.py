@@ -107,3 +107,33 @@ def test_a_failed_clip_is_recorded_and_others_render(dataset, tmp_path):
     by_id = {r.clip_id: r for r in results}
     assert by_id[0].ok and by_id[1].ok and by_id[0].frames == 8
     assert not by_id[9].ok and by_id[9].error and not (tmp_path / "9.mp4").exists()
+
+
+
+def test_locomotion_clip_follows_the_body():
+    """A walker that moves on stays in view: the default camera for locomotion tracks its body."""
+    from trainer.envs import SimState, make_env
+    from trainer.render import ClipSpec, SegmentRenderer, resolve_camera
+
+    assert resolve_camera("Hopper-v5", "default") == "track"
+    env = make_env("HalfCheetah-v5", seed=0)
+    env.reset(seed=0)
+    here = env.sim_state()
+    there = SimState(here.qpos.copy(), here.qvel, here.mocap_pos, here.mocap_quat)
+    there.qpos[0] += 5.0  # five metres further along the track
+
+    def camera_x(camera: str) -> list[float]:
+        r = SegmentRenderer("HalfCheetah-v5", ClipSpec(size=64, camera=camera))
+        xs = []
+        for st in (here, there):
+            r.env.restore(st)
+            frame = r.frame()
+            assert frame.shape == (64, 64, 3) and frame.std() > 5  # a real picture, not blank
+            xs.append(float(r.renderer.scene.camera[0].pos[0]))
+        r.close()
+        return xs
+
+    tracked = camera_x("default")
+    assert abs((tracked[1] - tracked[0]) - 5.0) < 0.2  # the camera moved with the body
+    fixed = camera_x("free")
+    assert abs(fixed[1] - fixed[0]) < 1e-6

@@ -47,7 +47,7 @@ class RenderBackendError(RuntimeError):
 class ClipSpec:
     """How a clip looks; part of a clip's identity in the store."""
 
-    camera: str = "default"  # "default": corner for MetaWorld, the free camera for locomotion
+    camera: str = "default"  # "default": corner for MetaWorld, the tracking camera for locomotion
     size: int = 256  # width = height in pixels
     fps: float = 20.0  # playback rate; 64 steps at MetaWorld's 80 Hz control are 0.8 s of sim time
     fmt: str = "mp4"  # mp4 (H.264) | webm (VP9)
@@ -123,8 +123,8 @@ def choose_backend(preferred: Optional[str] = None) -> str:
 def resolve_camera(task: str, camera: str) -> str:
     from trainer.envs import METAWORLD_TASKS
 
-    if camera == "default":
-        return "corner" if task in METAWORLD_TASKS else "free"
+    if camera == "default":  # the locomotion models' `track` camera follows the body
+        return "corner" if task in METAWORLD_TASKS else "track"
     return camera
 
 
