@@ -238,8 +238,9 @@ def demo_cmd(
     host: Annotated[str, typer.Option(help="Bind address for the label page.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port (a free one is taken if it is busy).")] = 8000,
 ) -> None:
-    """The main job on the embedded default: a small dataset, an oracle-labelled batch, and a
-    batch for you to label in the browser (the URL is printed; Ctrl-C stops)."""
+    """The main job: a small dataset, an oracle batch and a batch for you to label in the browser.
+
+    The URL of the label page is printed; Ctrl-C stops the server and the worker."""
     from storage import db
     from storage.datasets import list_datasets
     from trainer.datasets import create_dataset
