@@ -2,7 +2,16 @@
 the loop that fits it, evaluates it every E steps, logs, checkpoints and honours cancellation.
 
 - `GaussianPolicy`: an MLP (2 hidden layers of 512, dropout 0.25, Table 10) with a tanh-bounded
-  mean and a state-dependent log standard deviation; the deterministic action is the mean.
+  mean and, by default, a fixed standard deviation sigma = 1/sqrt(2), so that
+  log pi(a|s) = -||a - mu(s)||^2 up to a constant: the likelihood of CPL's deterministic actor
+  (`SquashedDeterministicActor`), whose code the paper's baselines and policy network come from.
+  `fixed_std=None` learns a state-dependent log standard deviation instead. Where the weights
+  concentrate on nearly deterministic actions (the scripted expert's own, which the advantage
+  model picks out) that standard deviation falls to its floor, the gradient on the mean scales
+  with 1/sigma^2 and the mean is fitted only where it already fits: on drawer-open the
+  state-level ablation's learned policy sat at log std -5 in the gripper dimension and was
+  further from the expert's action than BC's in y and z, with 0 % success.
+  The deterministic action is the mean.
 - `PolicyFitter.run(loss_fn, until)`: gradient steps with Adam (lr 3e-4, Table 10) on whatever loss
   an algorithm gives; every `eval.every` steps the shared evaluation, a metrics line and a
   checkpoint (`checkpoints/last.pt`) from which a crashed run resumes exactly.
@@ -41,6 +50,9 @@ class PolicyConfig:
     """Adam learning rate (Table 10: 3e-4)."""
     batch_segments: int = 16
     """Segments of D per gradient step for likelihood losses (x T steps each)."""
+    fixed_std: Optional[float] = 0.5 ** 0.5
+    """Standard deviation shared by every state and action dimension (1/sqrt 2: CPL's
+    deterministic actor, log pi = -||a - mu||^2 up to a constant); None learns log std per state."""
     log_std_min: float = -5.0
     """Lower bound of the log standard deviation."""
     log_std_max: float = 2.0
@@ -94,17 +106,29 @@ class GaussianPolicy(nn.Module):
     def __init__(self, obs_dim: int, action_dim: int, cfg: PolicyConfig):
         super().__init__()
         self.cfg = cfg
-        self.net = mlp(obs_dim, cfg.hidden, cfg.depth, 2 * action_dim, cfg.dropout)
+        if cfg.fixed_std is not None and not cfg.fixed_std > 0:
+            raise ValueError(f"fixed_std must be positive or None, got {cfg.fixed_std}")
+        outputs = action_dim if cfg.fixed_std is not None else 2 * action_dim
+        self.net = mlp(obs_dim, cfg.hidden, cfg.depth, outputs, cfg.dropout)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs (..., D_obs) -> mean (..., D_act) in [-1, 1], log_std (..., D_act)."""
-        mu, log_std = self.net(obs).float().chunk(2, dim=-1)
+        out = self.net(obs).float()
+        if self.cfg.fixed_std is not None:
+            return torch.tanh(out), torch.full_like(out, math.log(self.cfg.fixed_std))
+        mu, log_std = out.chunk(2, dim=-1)
         return torch.tanh(mu), log_std.clamp(self.cfg.log_std_min, self.cfg.log_std_max)
 
     def log_prob(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """log pi(a|s) summed over action dims: (..., D_obs), (..., D_act) -> (...)."""
+        """log pi(a|s) summed over action dims: (..., D_obs), (..., D_act) -> (...).
+
+        With a fixed standard deviation the normalising constant (the same for every policy) is
+        left out, as in CPL: -0.5 ||(a - mu) / sigma||^2, which is -||a - mu||^2 at 1/sqrt 2.
+        """
         mean, log_std = self(obs)
         z = (action.float() - mean) / log_std.exp()
+        if self.cfg.fixed_std is not None:
+            return (-0.5 * z.square()).sum(-1)
         return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
     @torch.no_grad()
