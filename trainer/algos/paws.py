@@ -20,9 +20,9 @@ Differences from the paper:
   the number of advantage or policy steps or batch sizes; ours are in `Config` and `PRESETS`.
 - Early stopping reads the held-out split's accuracy (DESIGN.md section 6); with fewer than 10
   labelled pairs nothing is held out and the training accuracy is used.
-- The policy loss averages w_i log pi over the steps of a batch of segments drawn uniformly from D,
-  with the self-normalised weights scaled to mean 1 over D; an unbiased estimate of Eq. 6 up to a
-  constant factor.
+- The policy loss averages log pi over the steps of a batch of segments drawn from D with
+  probability w_i (self-normalised); an unbiased estimate of Eq. 6 up to a constant factor, with
+  the whole batch carrying weight (`PolicyFitter.weighted_mle_loss`).
 """
 
 from __future__ import annotations

@@ -15,9 +15,9 @@ the loop that fits it, evaluates it every E steps, logs, checkpoints and honours
 - `PolicyFitter.run(loss_fn, until)`: gradient steps with Adam (lr 3e-4, Table 10) on whatever loss
   an algorithm gives; every `eval.every` steps the shared evaluation, a metrics line and a
   checkpoint (`checkpoints/last.pt`) from which a crashed run resumes exactly.
-- `weighted_mle_loss`: - sum_t w_{i,t} log pi(a_t|s_t) over a batch of segments of D (Eq. 6-7 with
-  segment weights broadcast over t; BC is w = 1; per-step weights give the state-level ablation and
-  IQL's advantage-weighted regression).
+- `weighted_mle_loss`: - sum_t w_{i,t} log pi(a_t|s_t) over D (Eq. 6-7 with segment weights
+  broadcast over t; BC is w = 1; per-step weights give the state-level ablation and IQL's
+  advantage-weighted regression), estimated on batches of segments drawn in proportion to weight.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from trainer.data import OfflineData, batch_indices, segment_batch
+from trainer.data import OfflineData, segment_batch
 from trainer.evaluation import EvalConfig, Evaluator, summarise
 from trainer.metrics import Tracker
 
@@ -223,16 +223,30 @@ class PolicyFitter:
         return out
 
     def weighted_mle_loss(self, weights: np.ndarray) -> LossFn:
-        """Eq. 6-7: - mean over (B, T) of w_{i,t} log pi(a_t|s_t); weights (K, T) over D."""
-        w_all = torch.as_tensor(weights, dtype=torch.float32, device=self.device)  # (K, T)
+        """Eq. 6-7: - sum_{i,t} w_{i,t} log pi(a_t|s_t) over D, weights (K, T), estimated per batch.
+
+        Segments are drawn with probability proportional to their mean weight (with replacement)
+        and each step keeps its weight relative to its segment's mean (1 for segment weights), so
+        the batch loss is an unbiased estimate of the weighted objective up to a constant factor.
+        Drawing uniformly and multiplying by w instead gives the same expectation, but with
+        n_eff = 10 % of D about nine in ten drawn segments carry almost no weight: the batch is
+        effectively a tenth of its size. With uniform weights (BC) this is uniform sampling.
+        """
+        w = np.asarray(weights, dtype=np.float64)  # (K, T)
+        seg_mean = w.mean(-1)  # (K,)
+        if not np.isfinite(w).all() or (w < 0).any() or seg_mean.sum() <= 0:
+            raise ValueError("policy weights must be finite, non-negative and not all zero")
+        p = seg_mean / seg_mean.sum()
+        rel = torch.as_tensor(w / np.maximum(seg_mean, 1e-300)[:, None], dtype=torch.float32,
+                              device=self.device)  # (K, T): step weight / its segment's mean
         k = len(self.data.obs)
 
         def loss_fn(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
-            idx = batch_indices(k, self.cfg.batch_segments, rng)
+            idx = rng.choice(k, size=self.cfg.batch_segments, replace=True, p=p)
             batch = segment_batch(self.data, idx, self.device)  # obs (B, T, D_obs), action (B, T, D_act)
             with autocast(self.rt, self.device):
                 logp = self.policy.log_prob(batch["obs"], batch["action"])  # (B, T)
-            loss = -(w_all[idx] * logp).mean()
+            loss = -(rel[idx] * logp).mean()
             return loss, {"train/policy_loss": loss.item(), "train/log_prob": logp.mean().item()}
 
         return loss_fn
