@@ -106,7 +106,15 @@ def main() -> None:
     ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
     ap.add_argument("--workers", type=int, default=os.cpu_count())
     ap.add_argument("--out", type=Path, default=Path("bench/results"))
+    ap.add_argument("--merge", nargs="+", type=Path, metavar="DIR",
+                    help="Run nothing: combine the results.json of earlier --out folders into --out")
     args = ap.parse_args()
+    if args.merge:
+        rows = [r for d in args.merge for r in json.loads((d / "results.json").read_text())]
+        args.out.mkdir(parents=True, exist_ok=True)
+        print(write_results(rows, args))
+        plot(rows, args.out / "results.html")
+        return
 
     from storage import db
     from storage.datasets import list_datasets
