@@ -65,3 +65,13 @@ def test_unknown_task_names_known_tasks():
         make_env("door-close-v9")
     assert "door-close-v9" in str(e.value) and "door-open-v3" in str(e.value)
     assert "Hopper-v5" in str(e.value)
+
+
+def test_unscorable_hand_start_is_drawn_again():
+    """sweep-into's reward raises when the randomised hand starts on the object (seed 70's first
+    draw does); the env draws that start again, reproducibly, and the episode runs."""
+    env = make_env("sweep-into-v3", seed=0)
+    first = env.reset(seed=70)
+    for _ in range(5):
+        env.step(np.zeros(4))  # raised ValueError in MetaWorld's reward before
+    np.testing.assert_array_equal(env.reset(seed=70), first)

@@ -40,6 +40,7 @@ TASKS: tuple[str, ...] = METAWORLD_TASKS + LOCOMOTION_TASKS
 
 DEFAULT_HORIZON = 250
 HAND_INIT_RANGE = np.array([0.25, 0.15, 0.2])
+MAX_START_DRAWS = 20  # hand starts MetaWorld cannot score are drawn again (see _reward_defined)
 # Indices 18-21 of the 39-dim observation: the previous frame's hand xyz and gripper opening.
 REMOVED_OBS_INDICES = (18, 19, 20, 21)
 KEPT_OBS_INDICES = np.array([i for i in range(39) if i not in REMOVED_OBS_INDICES])
@@ -107,17 +108,34 @@ class MetaWorldTaskEnv:
         if seed is not None:
             self._rng = np.random.default_rng(seed)
             self.raw.seed(int(seed))
-        offset = self._rng.uniform(-HAND_INIT_RANGE, HAND_INIT_RANGE)
-        self.raw.hand_init_pos = np.clip(
-            self._default_hand_init + offset, self.raw.mocap_low, self.raw.mocap_high
-        )
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            self.raw.reset()
-        full = self._fresh_reset_obs()
+        for _ in range(MAX_START_DRAWS):
+            offset = self._rng.uniform(-HAND_INIT_RANGE, HAND_INIT_RANGE)
+            self.raw.hand_init_pos = np.clip(
+                self._default_hand_init + offset, self.raw.mocap_low, self.raw.mocap_high
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.raw.reset()
+            full = self._fresh_reset_obs()
+            if self._reward_defined(full):
+                break
+        else:
+            raise RuntimeError(f"{self.task}: no valid start in {MAX_START_DRAWS} draws")
         self.t = 0
         self.full_obs = full
         return full[KEPT_OBS_INDICES].copy()
+
+    def _reward_defined(self, full: np.ndarray) -> bool:
+        """Whether MetaWorld can score this start. Some rewards (sweep-into, push-back, ...) scale
+        by the start's hand-to-object distance in x-z and raise when a randomised hand starts on
+        the object; such starts are drawn again (from the same seeded generators)."""
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.raw.evaluate_state(full, np.zeros(4, dtype=np.float32))
+        except ValueError:
+            return False
+        return True
 
     def _fresh_reset_obs(self) -> np.ndarray:
         """The first observation, recomputed after mj_forward.
