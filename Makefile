@@ -1,7 +1,6 @@
 # PAWS Studio. `make demo` runs the main job, `make test` the tests; both set everything up first.
 VENV := .venv
 BIN := $(VENV)/bin
-export PAWS_DATA_DIR ?= $(CURDIR)/paws-data
 
 .PHONY: setup demo test bench calibrate clean
 

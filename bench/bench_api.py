@@ -31,8 +31,8 @@ def setup(tmp: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
     from storage import db
     from storage.clips import Clip
     from storage.labels import create_annotator
-    from trainer.datasets import create_dataset
-    from trainer.studio import create_human_batch
+    from trainer.behaviour.datasets import create_dataset
+    from trainer.cli.studio import create_human_batch
 
     ds = create_dataset("door-open-v3", episodes_per_level=3, segments=2 * pairs, seed=0, workers=1)
     batch, _ = create_human_batch(ds.id, pairs)

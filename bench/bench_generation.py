@@ -28,7 +28,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         os.environ["PAWS_DATA_DIR"] = d
         from storage.datasets import dataset_folder
-        from trainer.datasets import create_dataset
+        from trainer.behaviour.datasets import create_dataset
 
         t0 = time.perf_counter()
         row = create_dataset(args.task, args.episodes_per_level, args.segments, seed=0,

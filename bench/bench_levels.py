@@ -17,9 +17,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main() -> None:
-    from trainer.calibrate import BANDS, in_band, levels_for
-    from trainer.envs import METAWORLD_TASKS
-    from trainer.rollouts import collect, episode_summary
+    from trainer.behaviour.calibrate import BANDS, in_band, levels_for
+    from trainer.behaviour.rollouts import collect, episode_summary
+    from trainer.sim.envs import METAWORLD_TASKS
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=30)
@@ -29,7 +29,7 @@ def main() -> None:
     args = ap.parse_args()
     bands = "  ".join(f"L{i} {lo:.0%}-{hi:.0%}" for i, (lo, hi) in enumerate(BANDS))
     print(f"target bands: {bands}; {args.episodes} episodes per level, horizon 250")
-    print(f"{'task':<20} " + " ".join(f"{'L%d p / success / return' % i:>28}" for i in range(4)))
+    print(f"{'task':<20} " + " ".join(f"{f'L{i} p / success / return':>28}" for i in range(4)))
     t0, outside = time.perf_counter(), 0
     for task in args.tasks:
         levels = levels_for(task, 250)

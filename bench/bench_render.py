@@ -25,9 +25,9 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="paws-bench-render-"))
     os.environ["PAWS_DATA_DIR"] = str(tmp / "data")
     try:
-        from trainer.datasets import create_dataset
-        from trainer.render import STATE_KEYS, ClipSpec, ClipTask, SegmentRenderer, render_clips, configure_gl
         from storage.datasets import segment_arrays
+        from trainer.behaviour.datasets import create_dataset
+        from trainer.sim.render import STATE_KEYS, ClipSpec, ClipTask, SegmentRenderer, configure_gl, render_clips
 
         configure_gl()
         ds = create_dataset("door-open-v3", episodes_per_level=2, segments=args.clips, seed=0, workers=1)

@@ -24,17 +24,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-ALL_ALGOS = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "piql")
+from storage.runspec import ALGO_NAMES
 
 
-def one_run(spec: dict) -> dict:
-    from trainer.train_job import run_summary, train_in_process
+def one_run(spec: dict, pairs: int) -> dict:
+    from trainer.service.pipeline import run_summary
+    from trainer.service.train_job import train_in_process
 
     t0 = time.monotonic()
     run_id, _ = train_in_process(spec, echo=False)
     row = run_summary(run_id)
     row["wall_s"] = time.monotonic() - t0
-    row["pairs"] = spec["pairs"]
+    row["pairs"] = pairs
     return row
 
 
@@ -97,7 +98,7 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
-    ap.add_argument("--algos", nargs="+", default=list(ALL_ALGOS), choices=ALL_ALGOS)
+    ap.add_argument("--algos", nargs="+", default=list(ALGO_NAMES), choices=ALGO_NAMES)
     ap.add_argument("--pairs", nargs="+", type=int, default=[50, 500])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--episodes-per-level", type=int, default=50)
@@ -118,10 +119,10 @@ def main() -> None:
 
     from storage import db
     from storage.datasets import list_datasets
-    from trainer.datasets import create_dataset
-    from trainer.oracle import label_oracle
-    from trainer.teachers import TeacherConfig
-    from trainer.train_job import run_options
+    from storage.runspec import RunSpec
+    from trainer.behaviour.datasets import create_dataset
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     if 2 * max(args.pairs) > args.segments:
         ap.error(f"{max(args.pairs)} sparse pairs need at least {2 * max(args.pairs)} segments")
@@ -138,16 +139,15 @@ def main() -> None:
                 for algo in args.algos:
                     opts = json.loads(args.option)
                     opts.setdefault("runtime", {})["threads"] = threads
-                    spec = run_options(dataset_id=ds.id, algo=algo, seed=seed, preset=args.preset,
-                                       batch_id=batch, options=opts)
-                    spec["pairs"] = n
-                    specs.append(spec)
+                    spec = RunSpec.make(dataset_id=ds.id, algo=algo, seed=seed, preset=args.preset,
+                                        batch_id=batch, options=opts)
+                    specs.append((spec.to_json(), n))
     print(f"{len(specs)} runs on {args.workers} workers x {threads} threads", flush=True)
     rows = []
     t0 = time.monotonic()
     args.out.mkdir(parents=True, exist_ok=True)
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(one_run, {k: v for k, v in s.items()}) for s in specs]
+        futures = [pool.submit(one_run, spec, n) for spec, n in specs]
         for f in as_completed(futures):
             r = f.result()
             rows.append(r)

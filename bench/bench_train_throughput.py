@@ -32,17 +32,17 @@ def main() -> None:
 
     import torch
 
-    from trainer import data as offline
     from trainer.algos import algo_module, paws, piql
-    from trainer.algos.policy import setup
-    from trainer.config import build, merge
-    from trainer.metrics import Tracker
-    from trainer.oracle import label_oracle
-    from trainer.teachers import TeacherConfig
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+    from trainer.learn import data as offline
+    from trainer.learn.config import build, merge
+    from trainer.learn.metrics import Tracker
+    from trainer.learn.policy import setup
 
     dataset = args.dataset
     if dataset is None:
-        from trainer.datasets import create_dataset
+        from trainer.behaviour.datasets import create_dataset
 
         dataset = create_dataset("door-open-v3", 5, 400, seed=0).id
         label_oracle(dataset, 100, TeacherConfig("expert"), seed=0)

@@ -4,8 +4,7 @@ one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests
 from __future__ import annotations
 
 import logging
-import os
-import secrets
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Optional
 
@@ -13,21 +12,22 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from server.routers import annotators, batches, clips, label, pages, runs
 from server.settings import Settings
+from storage import paths
+from storage.annotation import Conflict
+from storage.arrays import CorruptDataError
+from storage.clips import ClipNotFound
+from storage.datasets import DatasetNotFound
+from storage.jobs import JobNotFound
+from storage.labels import NotFound, new_token
 
 log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
 
 def _error_handlers(app: FastAPI) -> None:
-    from storage.annotation import Conflict
-    from storage.arrays import CorruptDataError
-    from storage.clips import ClipNotFound
-    from storage.datasets import DatasetNotFound
-    from storage.jobs import JobNotFound
-    from storage.labels import NotFound
-
-    def handler(code: int):  # noqa: ANN202
+    def handler(code: int) -> Callable[[Request, Exception], Awaitable[JSONResponse]]:
         async def h(_request: Request, exc: Exception) -> JSONResponse:
             return JSONResponse({"detail": str(exc)}, status_code=code)
         return h
@@ -43,12 +43,9 @@ def _error_handlers(app: FastAPI) -> None:
 def create_app(settings: Optional[Settings] = None) -> FastAPI:
     settings = settings or Settings()
     if not settings.admin_token:
-        settings.admin_token = secrets.token_urlsafe(24)
+        settings.admin_token = new_token()
         log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
-    # storage reads the data folder from the environment; make it the one the settings name.
-    os.environ["PAWS_DATA_DIR"] = str(Path(settings.data_dir).resolve())
-
-    from server.routers import annotators, batches, clips, label, pages, runs
+    paths.configure(settings.data_dir)
 
     app = FastAPI(title="PAWS Studio", version="0.1.0",
                   description="Pairwise preferences over robot behaviour: labelling API and pages.")

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import hmac
-from typing import Annotated, Iterator, Optional
+from collections.abc import Iterator
+from typing import Annotated, Optional
 
 from fastapi import Depends, Header, HTTPException, Query, Request, status
 from sqlmodel import Session

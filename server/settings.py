@@ -8,6 +8,8 @@ from typing import Optional
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from storage.paths import DEFAULT_DATA_DIR
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="PAWS_", extra="ignore")
@@ -16,6 +18,6 @@ class Settings(BaseSettings):
         default=None, description="Token for admin routes; a random one is made (and logged) if unset.")
     host: str = Field(default="127.0.0.1", description="Bind address; loopback unless you mean it.")
     port: int = Field(default=8000, ge=1, le=65535)
-    data_dir: Path = Field(default=Path("./paws-data"), description="The data folder (PAWS_DATA_DIR).")
+    data_dir: Path = Field(default=DEFAULT_DATA_DIR, description="The data folder (PAWS_DATA_DIR).")
     lease_s: float = Field(default=300.0, gt=0, description="How long a pair handed out stays reserved.")
     web_dir: Optional[Path] = Field(default=None, description="Static web files (default: the repo's web/).")

@@ -22,37 +22,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Optional
 
-from sqlalchemy import Index, delete, text
+from sqlalchemy import delete, text
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlmodel import Field, Session, SQLModel, select
+from sqlmodel import Session, select
 
 from storage import db
 from storage import labels as store
-from storage.models import Batch, Comparison, Label, Labeller
-
-
-class Lease(SQLModel, table=True):
-    """An annotator holds a comparison until `expires_at` (seconds since the epoch)."""
-
-    # Answers "does anyone (or this annotator) hold this pair now" from the index alone.
-    __table_args__ = (Index("ix_lease_comparison_labeller_expires", "comparison_id", "labeller_id",
-                            "expires_at"),)
-
-    id: Optional[int] = Field(default=None, primary_key=True)
-    comparison_id: int = Field(foreign_key="comparison.id", index=True)
-    labeller_id: int = Field(foreign_key="labeller.id", index=True)
-    batch_id: int = Field(foreign_key="batch.id", index=True)
-    leased_at: float
-    expires_at: float = Field(index=True)
-
-
-class RetractedRequest(SQLModel, table=True):
-    """The request id of a label that an undo removed: it stays consumed."""
-
-    request_id: str = Field(primary_key=True)
-    labeller_id: int = Field(foreign_key="labeller.id")
-    comparison_id: int = Field(foreign_key="comparison.id")
-    retracted_at: float
+from storage.clips import ready_comparisons
+from storage.models import Batch, Comparison, Label, Labeller, Lease, RetractedRequest
 
 
 class Conflict(ValueError):
@@ -133,7 +110,7 @@ class LabelResult:
 
 
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
-               request_id: str, shown_at=None, response_ms: Optional[float] = None) -> LabelResult:  # noqa: ANN001
+               request_id: str, shown_at=None, response_ms: Optional[float] = None) -> LabelResult:
     """Record an answer once: a retried request id, or a second answer to the same pair, returns
     the stored label instead of adding one; a request id whose label was undone is a conflict."""
     if s.get(Comparison, comparison_id) is None:
@@ -202,7 +179,6 @@ SELECT coalesce(sum(n >= :k), 0), coalesce(sum(m), 0), coalesce(sum(n >= :k AND 
 
 
 def progress(s: Session, *, batch_id: int, labeller_id: Optional[int] = None) -> Progress:
-    from storage.clips import ready_comparisons
 
     batch = store.get_batch(s, batch_id)
     k = batch.labels_per_pair

@@ -9,55 +9,24 @@ Clips are shared by every batch of a dataset that uses the same look.
 from __future__ import annotations
 
 import logging
-from datetime import datetime
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
-from sqlalchemy import Index, UniqueConstraint, bindparam, func, text, update
+from sqlalchemy import bindparam, func, text, update
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlmodel import Field, Session, SQLModel, select
+from sqlmodel import Session, select
 
-from storage import paths
-from storage.models import Batch, Comparison, utcnow
+from storage import jobs, paths
+from storage.datasets import get_dataset
+from storage.labels import create_batch
+from storage.models import Batch, BatchView, Clip, Comparison, Job, utcnow
+from storage.pairs import sample_pairs
 
 log = logging.getLogger(__name__)
 
 CLIP_STATUSES = ("pending", "rendered", "failed")
 CONTENT_TYPES = {"mp4": "video/mp4", "webm": "video/webm"}
-
-
-class Clip(SQLModel, table=True):
-    # The second index answers "is this segment's clip rendered in this look" (the lease query)
-    # and "which clips of this look are rendered" (ready counts) from the index alone.
-    __table_args__ = (UniqueConstraint("dataset_id", "segment", "camera", "size", "fps", "fmt"),
-                      Index("ix_clip_look_status", "dataset_id", "camera", "size", "fps", "fmt",
-                            "status", "segment"))
-
-    id: Optional[int] = Field(default=None, primary_key=True)
-    dataset_id: int = Field(foreign_key="dataset.id", index=True)
-    segment: int
-    camera: str
-    size: int
-    fps: float
-    fmt: str
-    status: str = Field(default="pending", index=True)
-    path: Optional[str] = None  # relative to the clips folder
-    frames: Optional[int] = None
-    bytes: Optional[int] = None
-    error: Optional[str] = None
-    created_at: datetime = Field(default_factory=utcnow)
-    rendered_at: Optional[datetime] = None
-
-
-class BatchView(SQLModel, table=True):
-    """How a batch's clips look (camera, size, fps, format)."""
-
-    batch_id: int = Field(foreign_key="batch.id", primary_key=True)
-    camera: str
-    size: int
-    fps: float
-    fmt: str
-    render_job_id: Optional[int] = None  # the job that renders its clips
 
 
 class ClipNotFound(LookupError):
@@ -220,15 +189,16 @@ def clip_file(clip: Clip) -> Path:
     return path
 
 
-def create_labelling_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]],
-                           scheme: str, seed: int, name: str, labels_per_pair: int, camera: str,
-                           size: int, fps: float, fmt: str, workers: Optional[int] = None):  # noqa: ANN201
-    """A batch for human labelling: its comparisons, its clip look, pending clips and a queued
-    render job. Returns (batch, job)."""
-    from storage import jobs
-    from storage.labels import create_batch
-
-    batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed, name=name,
+def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str = "sparse",
+                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
+                           camera: str = "default", size: int = 256, fps: float = 20.0,
+                           fmt: str = "mp4", workers: Optional[int] = None) -> tuple[Batch, Job]:
+    """A batch for human labelling: `n_pairs` comparisons drawn by `scheme`, its clip look,
+    pending clips and a queued render job. Returns (batch, job)."""
+    ds = get_dataset(s, dataset_id)
+    pairs = sample_pairs(scheme, ds.n_segments, n_pairs, seed)
+    batch = create_batch(s, dataset_id=ds.id, pairs=[(int(a), int(b)) for a, b in pairs],
+                         scheme=scheme, seed=seed, name=name or f"human-{scheme}-{n_pairs}-s{seed}",
                          labels_per_pair=labels_per_pair)
     set_batch_view(s, batch_id=batch.id, camera=camera, size=size, fps=fps, fmt=fmt)
     ensure_batch_clips(s, batch_id=batch.id)

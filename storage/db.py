@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterator
 
 from sqlalchemy import event
 from sqlalchemy.engine import Engine
-from sqlmodel import Session, SQLModel, create_engine
+from sqlmodel import Session, create_engine
 
-from storage import paths
+from storage import models, paths
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,7 @@ def _engine_for(path: str) -> Engine:
     )
 
     @event.listens_for(engine, "connect")
-    def _pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+    def _pragmas(dbapi_conn, _record) -> None:
         cur = dbapi_conn.cursor()
         cur.execute("PRAGMA journal_mode=WAL")
         cur.execute("PRAGMA foreign_keys=ON")
@@ -36,14 +36,9 @@ def _engine_for(path: str) -> Engine:
         cur.execute("PRAGMA busy_timeout=30000")
         cur.close()
 
-    # Importing the table modules registers them on SQLModel.metadata.
-    from storage import models  # noqa: F401
-    from storage import annotation, clips, jobs  # noqa: F401
-    from storage import runs  # noqa: F401
-
-    SQLModel.metadata.create_all(engine)
+    models.metadata.create_all(engine)
     # create_all makes the indexes of new tables only: add indexes introduced since a store was made.
-    for table in SQLModel.metadata.sorted_tables:
+    for table in models.metadata.sorted_tables:
         for index in table.indexes:
             index.create(engine, checkfirst=True)
     log.debug("opened store %s", path)

@@ -26,9 +26,18 @@ from sqlmodel import Session
 
 from storage import labels as store
 from storage.arrays import CorruptDataError, load_npz, save_npz
-from storage.datasets import (FORMAT_VERSION, LABEL_CONVENTION, ROLLOUT_EPISODE_KEYS,
-                              ROLLOUT_STEP_KEYS, get_dataset, load_metadata, new_stage_dir,
-                              register_staged, segment_arrays, write_metadata)
+from storage.datasets import (
+    FORMAT_VERSION,
+    LABEL_CONVENTION,
+    ROLLOUT_EPISODE_KEYS,
+    ROLLOUT_STEP_KEYS,
+    get_dataset,
+    load_metadata,
+    new_stage_dir,
+    register_staged,
+    segment_arrays,
+    write_metadata,
+)
 from storage.models import Dataset, utcnow
 
 FORMATS = ("paws", "cpl")

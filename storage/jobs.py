@@ -12,43 +12,19 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Sequence
 from datetime import datetime, timedelta
-from typing import Any, Optional, Sequence
+from typing import Any, Optional
 
 from sqlalchemy import update
-from sqlmodel import Field, Session, SQLModel, select
+from sqlmodel import Session, select
 
-from storage.models import utcnow
+from storage.models import Job, utcnow
 
 log = logging.getLogger(__name__)
 
 STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINISHED = ("succeeded", "failed", "cancelled")
-
-
-class Job(SQLModel, table=True):
-    """One unit of background work. `payload_json` is the kind's own JSON arguments."""
-
-    id: Optional[int] = Field(default=None, primary_key=True)
-    kind: str = Field(index=True)  # render | train | ...
-    status: str = Field(default="queued", index=True)
-    payload_json: str = "{}"
-    worker_id: Optional[str] = None
-    attempts: int = 0
-    max_attempts: int = 3
-    progress: Optional[float] = None  # 0..1, as reported by the handler
-    message: Optional[str] = None  # a short human-readable state, e.g. "12/40 clips"
-    result_json: Optional[str] = None
-    error: Optional[str] = None
-    cancel_requested: bool = False
-    created_at: datetime = Field(default_factory=utcnow)
-    claimed_at: Optional[datetime] = None
-    heartbeat_at: Optional[datetime] = None
-    finished_at: Optional[datetime] = None
-
-    @property
-    def payload(self) -> dict[str, Any]:
-        return json.loads(self.payload_json or "{}")
 
 
 class JobNotFound(LookupError):
@@ -105,7 +81,7 @@ def claim(s: Session, *, kinds: Sequence[str], worker_id: str) -> Optional[Job]:
     return job
 
 
-def _owned(job_id: int, worker_id: Optional[str]):  # noqa: ANN202
+def _owned(job_id: int, worker_id: Optional[str]):
     cond = [Job.id == job_id, Job.status == "running"]
     if worker_id is not None:
         cond.append(Job.worker_id == worker_id)

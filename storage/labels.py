@@ -10,18 +10,19 @@ from __future__ import annotations
 import hashlib
 import json
 import secrets
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Iterable, Optional, Sequence
+from typing import Any, Optional
 
 import numpy as np
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, func, select
 
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, utcnow
+from storage.pairs import SCHEMES
 
 CHOICES = ("left", "right", "equal", "skip")
-SCHEMES = ("sparse", "uniform")
 _CHOICE_TO_LABEL = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
 
 
@@ -63,11 +64,16 @@ def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labe
     return row
 
 
+def new_token() -> str:
+    """A fresh secret for an annotator or the admin: 24 random bytes, URL-safe."""
+    return secrets.token_urlsafe(24)
+
+
 def create_annotator(s: Session, name: str) -> tuple[Labeller, str]:
     """A human annotator and its token (returned once; only its hash is stored)."""
     if s.exec(select(Labeller).where(Labeller.name == name)).first() is not None:
         raise ValueError(f"a labeller named {name!r} already exists")
-    token = secrets.token_urlsafe(24)
+    token = new_token()
     row = Labeller(name=name, kind="human", token_hash=hash_token(token))
     s.add(row)
     s.flush()

@@ -1,16 +1,18 @@
-"""The label store's tables. Arrays never live here: the store holds ids, paths, labels, runs."""
+"""Every table of the label store, in one module, so the engine registers them all by importing
+this one. Arrays never live here: the store holds ids, paths, labels, leases, clips, jobs, runs."""
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
-from typing import Optional
+import json
+from datetime import UTC, datetime
+from typing import Any, Optional
 
-from sqlalchemy import UniqueConstraint
+from sqlalchemy import Index, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 
 def utcnow() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 class Dataset(SQLModel, table=True):
@@ -78,3 +80,125 @@ class Label(SQLModel, table=True):
     answered_at: datetime = Field(default_factory=utcnow)
     response_ms: Optional[float] = None
     request_id: Optional[str] = Field(default=None, unique=True)
+
+
+class Lease(SQLModel, table=True):
+    """An annotator holds a comparison until `expires_at` (seconds since the epoch)."""
+
+    # Answers "does anyone (or this annotator) hold this pair now" from the index alone.
+    __table_args__ = (Index("ix_lease_comparison_labeller_expires", "comparison_id", "labeller_id",
+                            "expires_at"),)
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    comparison_id: int = Field(foreign_key="comparison.id", index=True)
+    labeller_id: int = Field(foreign_key="labeller.id", index=True)
+    batch_id: int = Field(foreign_key="batch.id", index=True)
+    leased_at: float
+    expires_at: float = Field(index=True)
+
+
+class RetractedRequest(SQLModel, table=True):
+    """The request id of a label that an undo removed: it stays consumed."""
+
+    request_id: str = Field(primary_key=True)
+    labeller_id: int = Field(foreign_key="labeller.id")
+    comparison_id: int = Field(foreign_key="comparison.id")
+    retracted_at: float
+
+
+class Clip(SQLModel, table=True):
+    # The second index answers "is this segment's clip rendered in this look" (the lease query)
+    # and "which clips of this look are rendered" (ready counts) from the index alone.
+    __table_args__ = (UniqueConstraint("dataset_id", "segment", "camera", "size", "fps", "fmt"),
+                      Index("ix_clip_look_status", "dataset_id", "camera", "size", "fps", "fmt",
+                            "status", "segment"))
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    dataset_id: int = Field(foreign_key="dataset.id", index=True)
+    segment: int
+    camera: str
+    size: int
+    fps: float
+    fmt: str
+    status: str = Field(default="pending", index=True)
+    path: Optional[str] = None  # relative to the clips folder
+    frames: Optional[int] = None
+    bytes: Optional[int] = None
+    error: Optional[str] = None
+    created_at: datetime = Field(default_factory=utcnow)
+    rendered_at: Optional[datetime] = None
+
+
+class BatchView(SQLModel, table=True):
+    """How a batch's clips look (camera, size, fps, format)."""
+
+    batch_id: int = Field(foreign_key="batch.id", primary_key=True)
+    camera: str
+    size: int
+    fps: float
+    fmt: str
+    render_job_id: Optional[int] = None  # the job that renders its clips
+
+
+class Job(SQLModel, table=True):
+    """One unit of background work. `payload_json` is the kind's own JSON arguments."""
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    kind: str = Field(index=True)  # render | train | ...
+    status: str = Field(default="queued", index=True)
+    payload_json: str = "{}"
+    worker_id: Optional[str] = None
+    attempts: int = 0
+    max_attempts: int = 3
+    progress: Optional[float] = None  # 0..1, as reported by the handler
+    message: Optional[str] = None  # a short human-readable state, e.g. "12/40 clips"
+    result_json: Optional[str] = None
+    error: Optional[str] = None
+    cancel_requested: bool = False
+    created_at: datetime = Field(default_factory=utcnow)
+    claimed_at: Optional[datetime] = None
+    heartbeat_at: Optional[datetime] = None
+    finished_at: Optional[datetime] = None
+
+    @property
+    def payload(self) -> dict[str, Any]:
+        return json.loads(self.payload_json or "{}")
+
+
+class Run(SQLModel, table=True):
+    """One training run of one algorithm on one dataset's labels with one seed."""
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    name: str = Field(index=True, unique=True)
+    task: str = Field(index=True)
+    algo: str = Field(index=True)
+    seed: int
+    dataset_id: int = Field(foreign_key="dataset.id", index=True)
+    status: str = Field(default="queued", index=True)
+    config_json: str  # the options as given; the folder's config.json has the resolved config
+    folder: str  # relative to the data folder
+    git_revision: Optional[str] = None
+    step: int = 0
+    total_steps: Optional[int] = None
+    summary_json: Optional[str] = None
+    error: Optional[str] = None
+    cancel_requested: bool = False
+    job_id: Optional[int] = Field(default=None, index=True)
+    created_at: datetime = Field(default_factory=utcnow)
+    started_at: Optional[datetime] = None
+    finished_at: Optional[datetime] = None
+
+
+class Metric(SQLModel, table=True):
+    """One value of one namespaced key (train/..., eval/success_rate, ...) at one step of a run."""
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    run_id: int = Field(foreign_key="run.id", index=True)
+    step: int = Field(index=True)
+    key: str = Field(index=True)
+    value: float
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+# Every table above, for the engine to create (storage.db).
+metadata = SQLModel.metadata

@@ -13,10 +13,23 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Optional
+
+DEFAULT_DATA_DIR = Path("./paws-data")
+
+_configured: Optional[Path] = None
+
+
+def configure(data_dir: Optional[Path]) -> None:
+    """Use `data_dir` for this process (the server does, from its Settings); None goes back to
+    PAWS_DATA_DIR or the default."""
+    global _configured
+    _configured = None if data_dir is None else Path(data_dir).resolve()
 
 
 def data_dir() -> Path:
-    path = Path(os.environ.get("PAWS_DATA_DIR", "./paws-data")).resolve()
+    """The configured data folder, else PAWS_DATA_DIR, else ./paws-data; made if missing."""
+    path = _configured or Path(os.environ.get("PAWS_DATA_DIR") or DEFAULT_DATA_DIR).resolve()
     path.mkdir(parents=True, exist_ok=True)
     return path
 

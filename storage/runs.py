@@ -12,15 +12,16 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections.abc import Iterable
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Iterable, Optional
+from typing import Any, Optional
 
 from sqlalchemy import delete
-from sqlmodel import Field, Session, SQLModel, select
+from sqlmodel import Session, func, select
 
-from storage import paths
-from storage.models import utcnow
+from storage import jobs, paths
+from storage.models import Batch, Comparison, Label, Labeller, Metric, Run, utcnow
 
 log = logging.getLogger(__name__)
 
@@ -30,41 +31,6 @@ FINAL = ("succeeded", "failed", "cancelled")
 
 class RunNotFound(LookupError):
     pass
-
-
-class Run(SQLModel, table=True):
-    """One training run of one algorithm on one dataset's labels with one seed."""
-
-    id: Optional[int] = Field(default=None, primary_key=True)
-    name: str = Field(index=True, unique=True)
-    task: str = Field(index=True)
-    algo: str = Field(index=True)
-    seed: int
-    dataset_id: int = Field(foreign_key="dataset.id", index=True)
-    status: str = Field(default="queued", index=True)
-    config_json: str  # the options as given; the folder's config.json has the resolved config
-    folder: str  # relative to the data folder
-    git_revision: Optional[str] = None
-    step: int = 0
-    total_steps: Optional[int] = None
-    summary_json: Optional[str] = None
-    error: Optional[str] = None
-    cancel_requested: bool = False
-    job_id: Optional[int] = Field(default=None, index=True)
-    created_at: datetime = Field(default_factory=utcnow)
-    started_at: Optional[datetime] = None
-    finished_at: Optional[datetime] = None
-
-
-class Metric(SQLModel, table=True):
-    """One value of one namespaced key (train/..., eval/success_rate, ...) at one step of a run."""
-
-    id: Optional[int] = Field(default=None, primary_key=True)
-    run_id: int = Field(foreign_key="run.id", index=True)
-    step: int = Field(index=True)
-    key: str = Field(index=True)
-    value: float
-    created_at: datetime = Field(default_factory=utcnow)
 
 
 def run_name(task: str, algo: str, seed: int, when: datetime) -> str:
@@ -213,8 +179,6 @@ def describe(row: Run) -> dict[str, Any]:
 def queue_training(s: Session, *, task: str, algo: str, seed: int, dataset_id: int,
                    config: dict[str, Any]) -> Run:
     """A queued run plus the `train` job a trainer worker will claim (payload: the run id)."""
-    from storage import jobs
-
     row = create_run(s, task=task, algo=algo, seed=seed, dataset_id=dataset_id, config=config)
     s.commit()
     job = jobs.enqueue(s, kind="train", payload={"run_id": row.id})
@@ -229,8 +193,6 @@ def sync_with_job(s: Session, row: Run) -> Run:
     cancelled while queued) takes the job's end state, so no run stays `running` forever."""
     if row.job_id is None or row.status in FINAL:
         return row
-    from storage import jobs
-
     job = s.get(jobs.Job, row.job_id)
     if job is None or job.status not in jobs.FINISHED:
         return row
@@ -242,10 +204,6 @@ def sync_with_job(s: Session, row: Run) -> Run:
 
 def label_counts(s: Session, *, dataset_id: Optional[int] = None) -> list[dict[str, Any]]:
     """Labels per batch and labeller (skips apart): what a training run can draw on."""
-    from sqlmodel import func
-
-    from storage.models import Batch, Comparison, Label, Labeller
-
     q = (select(Batch.id, Batch.name, Batch.dataset_id, Labeller.name, Labeller.kind, Label.choice,
                 func.count())
          .join(Comparison, Label.comparison_id == Comparison.id)

@@ -11,6 +11,15 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+@pytest.fixture(autouse=True)
+def _unconfigured_store():
+    """A server app configures the data folder for its process; the next test starts afresh."""
+    yield
+    from storage import paths
+
+    paths.configure(None)
+
+
 @pytest.fixture
 def data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """An empty data folder (PAWS_DATA_DIR) for one test."""
@@ -26,7 +35,7 @@ def _session_dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, in
     old = os.environ.get("PAWS_DATA_DIR")
     os.environ["PAWS_DATA_DIR"] = str(d)
     try:
-        from trainer.datasets import create_dataset
+        from trainer.behaviour.datasets import create_dataset
 
         row = create_dataset("door-open-v3", episodes_per_level=3, segments=60, seed=7, workers=2)
     finally:

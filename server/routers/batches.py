@@ -15,7 +15,7 @@ from server.deps import AdminDep, SessionDep
 from storage import annotation, jobs
 from storage import clips as clipstore
 from storage import labels as store
-from storage.datasets import get_dataset, list_datasets
+from storage.datasets import list_datasets
 from storage.export import export
 
 router = APIRouter(prefix="/api", tags=["batches"])
@@ -29,16 +29,10 @@ def datasets(s: SessionDep, _: AdminDep) -> list:
 @router.post("/batches", response_model=schemas.BatchPublic, status_code=status.HTTP_201_CREATED)
 def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate) -> schemas.BatchPublic:
     """Draw the comparisons, record the clip look and queue the render job."""
-    # trainer.pairs is plain numpy: the server may use it without pulling in the simulator.
-    from trainer.pairs import sample_pairs
-
-    ds = get_dataset(s, body.dataset_id)
-    pairs = sample_pairs(body.scheme, ds.n_segments, body.n_pairs, body.seed)
     batch, _job = clipstore.create_labelling_batch(
-        s, dataset_id=ds.id, pairs=[tuple(p) for p in pairs], scheme=body.scheme, seed=body.seed,
-        name=body.name or f"human-{body.scheme}-{body.n_pairs}-s{body.seed}",
-        labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size, fps=body.fps,
-        fmt=body.fmt)
+        s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed,
+        name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
+        fps=body.fps, fmt=body.fmt)
     return views.batch_public(s, batch)
 
 

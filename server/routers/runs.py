@@ -15,12 +15,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from sqlmodel import select
 
 from server.deps import AdminDep, SessionDep
+from storage import jobs
 from storage import labels as labelstore
 from storage import runs as runstore
 from storage.datasets import get_dataset
 from storage.models import Labeller
-from trainer.algos import ALGOS
-from trainer.train_job import PRESET_NAMES, run_options
+from storage.runspec import ALGO_NAMES, RunSpec, check_algo, check_preset
 
 router = APIRouter(prefix="/api", tags=["runs"])
 pages = APIRouter(include_in_schema=False)
@@ -40,7 +40,7 @@ class TrainCreate(BaseModel):
 
     dataset_id: int = Field(ge=1)
     labels: LabelSelection = Field(default_factory=LabelSelection)
-    algo: str = Field("paws", description=f"One of {', '.join(ALGOS)}.")
+    algo: str = Field("paws", description=f"One of {', '.join(ALGO_NAMES)}.")
     preset: str = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     options: dict[str, Any] = Field(default_factory=dict,
@@ -49,16 +49,12 @@ class TrainCreate(BaseModel):
     @field_validator("algo")
     @classmethod
     def _algo(cls, v: str) -> str:
-        if v not in ALGOS:
-            raise ValueError(f"unknown algorithm {v!r}; known: {', '.join(ALGOS)}")
-        return v
+        return check_algo(v)
 
     @field_validator("preset")
     @classmethod
     def _preset(cls, v: str) -> str:
-        if v not in PRESET_NAMES:
-            raise ValueError(f"unknown preset {v!r}; known: {', '.join(PRESET_NAMES)}")
-        return v
+        return check_preset(v)
 
 
 class RunQueued(BaseModel):
@@ -109,7 +105,7 @@ class LabelCount(BaseModel):
     skips: int
 
 
-def _metrics(s, run_id: int, after_id: int) -> MetricsPublic:  # noqa: ANN001
+def _metrics(s, run_id: int, after_id: int) -> MetricsPublic:
     out: dict[str, list[tuple[int, float]]] = {}
     last = after_id
     for m in runstore.metrics(s, run_id, after_id=after_id):
@@ -118,7 +114,7 @@ def _metrics(s, run_id: int, after_id: int) -> MetricsPublic:  # noqa: ANN001
     return MetricsPublic(metrics=out, last_metric_id=last)
 
 
-def _run(s, run_id: int) -> runstore.Run:  # noqa: ANN001
+def _run(s, run_id: int) -> runstore.Run:
     try:
         return runstore.sync_with_job(s, runstore.get_run(s, run_id))
     except runstore.RunNotFound as e:
@@ -136,11 +132,11 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
     if sel.labeller is not None and s.exec(
             select(Labeller).where(Labeller.name == sel.labeller)).first() is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no labeller named {sel.labeller!r}")
-    spec = run_options(dataset_id=ds.id, algo=body.algo, seed=body.seed, preset=body.preset,
-                       batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
-                       options=body.options)
+    spec = RunSpec.make(dataset_id=ds.id, algo=body.algo, seed=body.seed, preset=body.preset,
+                        batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
+                        options=body.options)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
-                                  dataset_id=ds.id, config=spec)
+                                  dataset_id=ds.id, config=spec.to_json())
     return RunQueued(run_id=row.id, name=row.name, job_id=row.job_id)
 
 
@@ -168,8 +164,6 @@ def cancel(run_id: int, s: SessionDep, _: AdminDep) -> RunPublic:
     _run(s, run_id)
     row = runstore.request_cancel(s, run_id)
     if row.job_id is not None:
-        from storage import jobs
-
         jobs.request_cancel(s, job_id=row.job_id)
     return RunPublic(**runstore.describe(row))
 

@@ -23,8 +23,8 @@ def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempP
     old = os.environ.get("PAWS_DATA_DIR")
     os.environ["PAWS_DATA_DIR"] = str(d)
     try:
-        from trainer.clips import render_batch
-        from trainer.studio import create_human_batch
+        from trainer.cli.studio import create_human_batch
+        from trainer.labelling.clips import render_batch
 
         batch, _job = create_human_batch(dataset_id, N_PAIRS, size=64, seed=3)
         result = render_batch(batch.id, workers=1)

@@ -23,7 +23,7 @@ def test_admin_and_annotator_auth(client, rendered, admin_h, annotator):
     assert client.get(f"/api/label/next?batch={b}").status_code == 401
     # the admin token is not an annotator token
     assert client.get(f"/api/label/next?batch={b}", headers=admin_h).status_code == 401
-    h = annotator("ann")
+    annotator("ann")
     assert client.post("/api/annotators", json={"name": "ann"}, headers=admin_h).status_code == 409
 
 

@@ -4,7 +4,6 @@ the dashboard shows runs from the store and updates live."""
 
 from __future__ import annotations
 
-import os
 import socket
 import threading
 import time

@@ -9,6 +9,8 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
+from storage.runspec import ALGO_NAMES
+
 # name -> (module, fixed config overrides). The state-level ablation and the transformer variant
 # are options of paws.py, named here so runs and benchmarks can refer to them.
 ALGOS: dict[str, tuple[str, dict]] = {
@@ -19,6 +21,9 @@ ALGOS: dict[str, tuple[str, dict]] = {
     "cpl": ("trainer.algos.cpl", {}),
     "piql": ("trainer.algos.piql", {}),
 }
+
+
+assert tuple(ALGOS) == ALGO_NAMES, "storage.runspec.ALGO_NAMES must name exactly these algorithms"
 
 
 def algo_module(name: str) -> tuple[ModuleType, dict]:

@@ -11,11 +11,11 @@ from typing import Optional
 
 import numpy as np
 
-from trainer import data as offline
-from trainer.algos.policy import PolicyConfig, PolicyFitter, Result, RuntimeConfig, setup
-from trainer.data import DataConfig
-from trainer.evaluation import EvalConfig
-from trainer.metrics import Tracker
+from trainer.learn import data as offline
+from trainer.learn.data import DataConfig
+from trainer.learn.evaluation import EvalConfig
+from trainer.learn.metrics import Tracker
+from trainer.learn.policy import PolicyConfig, PolicyFitter, Result, RuntimeConfig, setup
 
 
 @dataclass

@@ -18,13 +18,12 @@ from typing import Optional
 import numpy as np
 import torch
 
-from trainer import data as offline
-from trainer.algos import maths
-from trainer.algos.policy import (PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast,
-                                  setup)
-from trainer.data import DataConfig
-from trainer.evaluation import EvalConfig
-from trainer.metrics import Tracker
+from trainer.learn import data as offline
+from trainer.learn import maths
+from trainer.learn.data import DataConfig
+from trainer.learn.evaluation import EvalConfig
+from trainer.learn.metrics import Tracker
+from trainer.learn.policy import PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast, setup
 
 
 @dataclass

@@ -36,13 +36,12 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from trainer import data as offline
-from trainer.algos import maths
-from trainer.algos.policy import (PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast, mlp,
-                                  setup)
-from trainer.data import DataConfig, OfflineData
-from trainer.evaluation import EvalConfig
-from trainer.metrics import Tracker
+from trainer.learn import data as offline
+from trainer.learn import maths
+from trainer.learn.data import DataConfig, OfflineData
+from trainer.learn.evaluation import EvalConfig
+from trainer.learn.metrics import Tracker
+from trainer.learn.policy import PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast, mlp, setup
 
 
 @dataclass

@@ -1,0 +1,132 @@
+"""The real `paws` command line, run as a subprocess."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+PAWS = [sys.executable, "-m", "trainer.cli"]
+
+
+def paws(*args, env_dir: Path, check=True, timeout=600):
+    env = dict(os.environ, PAWS_DATA_DIR=str(env_dir))
+    p = subprocess.run(PAWS + list(args), capture_output=True, text=True, env=env, timeout=timeout)
+    if check and p.returncode != 0:
+        raise AssertionError(f"paws {args} failed ({p.returncode}): {p.stderr[-2000:]}")
+    return p
+
+
+def test_help_explains_options(tmp_path):
+    out = paws("dataset", "create", "--help", env_dir=tmp_path).stdout
+    for opt in ("--task", "--episodes-per-level", "--segments", "--seed", "--segment-len",
+                "--horizon", "--checkpoint", "--workers"):
+        assert opt in out
+    out = paws("label", "oracle", "--help", env_dir=tmp_path).stdout
+    for opt in ("--dataset", "--pairs", "--teacher", "--beta", "--mistake-rate", "--equal-threshold"):
+        assert opt in out
+
+
+def test_create_list_show_label_export(tmp_path):
+    d = tmp_path / "data"
+    p = paws("dataset", "create", "--task", "button-press-v3", "--episodes-per-level", "2",
+             "--segments", "30", "--seed", "3", env_dir=d)
+    ds_id = p.stdout.strip().splitlines()[-1]
+    assert ds_id == "1"
+    assert "level 3: success" in p.stdout
+    rows = json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)
+    assert [r["id"] for r in rows] == [1] and rows[0]["segments"] == 30
+    shown = json.loads(paws("dataset", "show", "1", "--json", env_dir=d).stdout)
+    meta = shown["metadata"]
+    assert meta["format_version"] == 1 and meta["segment_len"] == 64
+    assert [lvl["level"] for lvl in meta["levels"]] == [0, 1, 2, 3]
+    assert meta["env_spec"]["obs_dim"] == 35 and meta["counts"]["episodes"] == 8
+    lab = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
+    assert lab.stdout.strip().splitlines()[-1] == "1"
+    again = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
+    assert "0 new labels" in again.stdout
+    out = tmp_path / "prefs.npz"
+    assert paws("export", "--dataset", "1", "--out", str(out), "--format", "cpl",
+                env_dir=d).stdout.strip().splitlines()[-1] == str(out)
+    assert out.is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (("dataset", "create", "--task", "door-close-v9"), "unknown task 'door-close-v9'; known tasks: button-press-v3"),
+    (("dataset", "create", "--task", "door-open-v3", "--segment-len", "300"), "segment length must be in [1, horizon=250], got 300"),
+    (("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "0"), "episodes per level must be >= 1, got 0"),
+    (("dataset", "show", "42"), "no dataset with id 42"),
+    (("label", "oracle", "--dataset", "42", "--pairs", "3"), "no dataset with id 42"),
+    (("label", "oracle", "--dataset", "1"), "exactly one of --pairs"),
+    (("import", "/nonexistent/export"), "not a paws export folder"),
+    (("dataset", "create", "--task", "Hopper-v5"), "Hopper-v5 has no scripted expert"),
+])
+def test_bad_input_clear_error(tmp_path, args, message):
+    p = paws(*args, env_dir=tmp_path, check=False)
+    assert p.returncode == 2, p.stderr
+    assert message in p.stderr
+
+
+def test_killed_create_registers_nothing(tmp_path):
+    env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path))
+    proc = subprocess.Popen(PAWS + ["dataset", "create", "--task", "drawer-open-v3",
+                                    "--episodes-per-level", "40", "--segments", "100"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    # Kill it in the dangerous window: while the staged dataset folder is being written.
+    deadline = time.time() + 300
+    while not list((tmp_path / "tmp").glob("stage-*")) and time.time() < deadline:
+        assert proc.poll() is None, "finished before it could be killed"
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert json.loads(paws("dataset", "list", "--json", env_dir=tmp_path).stdout) == []
+    folders = tmp_path / "datasets"
+    assert not folders.exists() or list(folders.iterdir()) == []
+    # and the store still works: a later create registers normally
+    p = paws("dataset", "create", "--task", "drawer-open-v3", "--episodes-per-level", "1",
+             "--segments", "5", env_dir=tmp_path)
+    assert p.stdout.strip().splitlines()[-1] == "1"
+
+
+def test_sac_checkpoints_as_behaviour_levels(tmp_path):
+    """A tiny SAC run on a locomotion task, its checkpoints as levels, and the SAC teacher."""
+    from trainer.behaviour.sac import train_sac
+
+    folder = train_sac("Hopper-v5", steps=300, checkpoint_every=150, out=tmp_path / "sac",
+                       learning_starts=100, hidden=(16, 16), eval_episodes=1)
+    index = json.loads((folder / "checkpoints.json").read_text())
+    assert [e["step"] for e in index] == [150, 300]
+    d = tmp_path / "data"
+    ckpts = [e["path"] for e in index]
+    p = paws("dataset", "create", "--task", "Hopper-v5", "--episodes-per-level", "1",
+             "--segments", "8", "--checkpoint", ckpts[0], "--checkpoint", ckpts[1], env_dir=d)
+    shown = json.loads(paws("dataset", "show", p.stdout.split()[-1], "--json", env_dir=d).stdout)
+    assert [lvl["behaviour"]["kind"] for lvl in shown["metadata"]["levels"]] == ["sac", "sac"]
+    lab = paws("label", "oracle", "--dataset", "1", "--pairs", "4", "--checkpoint", ckpts[1], env_dir=d)
+    assert "4 new labels by oracle:expert:ckpt=" in lab.stdout
+
+
+def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
+    import shutil
+
+    from storage import db
+    from storage.datasets import dataset_folder, get_dataset
+
+    with db.session() as s:
+        folder = dataset_folder(get_dataset(s, dataset))
+    d = Path(os.environ["PAWS_DATA_DIR"])
+    (folder / "segments.npz").write_bytes(b"garbage")
+    p = paws("label", "oracle", "--dataset", str(dataset), "--pairs", "3", env_dir=d, check=False)
+    assert p.returncode == 2 and "cannot read array file" in p.stderr
+    shutil.rmtree(folder)
+    p = paws("dataset", "show", str(dataset), env_dir=d, check=False)
+    assert p.returncode == 2 and "is missing" in p.stderr
+    p = paws("export", "--dataset", str(dataset), "--out", str(tmp_path / "x"), env_dir=d, check=False)
+    assert p.returncode == 2 and not (tmp_path / "x").exists()
+    # the registry itself is untouched
+    assert [r["id"] for r in json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)] == [dataset]

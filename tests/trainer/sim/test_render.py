@@ -1,0 +1,139 @@
+"""Clips on CPU: restored stored states render upright, encode to playable video, and a decoded
+frame matches a direct render of the same state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
+    import imageio.v3 as iio
+    import mujoco
+
+    from storage import db
+    from storage.datasets import get_dataset, segment_arrays
+    from trainer.sim.envs import SimState, make_env
+    from trainer.sim.render import STATE_KEYS, ClipSpec, SegmentRenderer, encode
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset)
+    segs = segment_arrays(ds, STATE_KEYS, indices=np.array([0, 1]))
+    spec = ClipSpec(size=96, fps=20)
+    r = SegmentRenderer(ds.task, spec)
+    frames = r.frames(segs["layout"][0], {k: segs[k][0] for k in STATE_KEYS})
+    assert frames.shape == (ds.segment_len, 96, 96, 3) and frames.dtype == np.uint8
+    mp4 = tmp_path / "a.mp4"
+    assert encode(frames, mp4, spec.fps, "mp4") > 1000
+    video = iio.imread(mp4)
+    assert video.shape == frames.shape
+    assert mp4.read_bytes()[4:8] == b"ftyp"
+    # +faststart: the index (moov) comes before the media data (mdat)
+    head = mp4.read_bytes()
+    assert head.index(b"moov") < head.index(b"mdat")
+    webm = tmp_path / "a.webm"
+    encode(frames, webm, spec.fps, "webm")
+    assert iio.imread(webm).shape == frames.shape
+
+    # A direct render of step t, independent of SegmentRenderer: its own env, layout, state.
+    t = 40
+    env = make_env(ds.task, seed=123)
+    env.set_layout(segs["layout"][0])
+    env.restore(SimState(*(segs[k][0][t] for k in STATE_KEYS)))
+    env.model.vis.quality.offsamples = 0
+    direct_r = mujoco.Renderer(env.model, 96, 96)
+    direct_r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+    direct_r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    direct_r.update_scene(env.data, camera="corner")
+    direct = direct_r.render()[::-1, ::-1]  # corner cameras come out upside down
+    direct_r.close()
+    assert np.array_equal(frames[t], direct)  # renderer output: pixel for pixel
+    err = np.abs(video[t].astype(int) - direct.astype(int)).mean()
+    other = np.abs(video[t].astype(int) - frames[5].astype(int)).mean()
+    assert err < 6.0, err  # lossy H.264, but the same picture ...
+    assert other > err  # ... and closer to its own frame than to another step's
+    r.close()
+
+
+def test_bad_spec_and_camera(dataset):
+    from storage import db
+    from storage.datasets import get_dataset
+    from trainer.sim.render import ClipSpec, SegmentRenderer
+
+    with pytest.raises(ValueError, match="multiple of 16"):
+        ClipSpec(size=100)
+    with pytest.raises(ValueError, match="format"):
+        ClipSpec(fmt="gif")
+    with db.session() as s:
+        ds = get_dataset(s, dataset)
+    with pytest.raises(ValueError, match="no camera 'nope'.*corner"):
+        SegmentRenderer(ds.task, ClipSpec(camera="nope", size=32))
+
+
+def test_backend_probe_names_packages(monkeypatch):
+    from trainer.sim import render
+
+    monkeypatch.setattr(render, "probe_backend", lambda b, timeout=60.0: (False, f"{b} missing"))
+    with pytest.raises(render.RenderBackendError, match="libegl1.*libosmesa6"):
+        render.choose_backend()
+    ok = {"egl": (False, "no EGL"), "osmesa": (True, "llvmpipe")}
+    monkeypatch.setattr(render, "probe_backend", lambda b, timeout=60.0: ok[b])
+    assert render.choose_backend("egl") == "osmesa"
+
+
+def test_egl_probe_really_works_here():
+    from trainer.sim.render import probe_backend
+
+    ok, info = probe_backend("egl")
+    assert ok, info
+
+
+def test_a_failed_clip_is_recorded_and_others_render(dataset, tmp_path):
+    from storage import db
+    from storage.datasets import get_dataset, segment_arrays
+    from trainer.sim.render import STATE_KEYS, ClipSpec, ClipTask, render_clips
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset)
+    segs = segment_arrays(ds, STATE_KEYS, indices=np.array([2, 3]))
+    good = [ClipTask(i, tmp_path / f"{i}.mp4", segs["layout"][i], {k: segs[k][i][:8] for k in STATE_KEYS})
+            for i in range(2)]
+    broken = ClipTask(9, tmp_path / "9.mp4", segs["layout"][0],
+                      {k: segs[k][0][:8, :2] for k in STATE_KEYS})  # truncated state vectors
+    seen = []
+    results = render_clips(ds.task, ClipSpec(size=32), [good[0], broken, good[1]], workers=1,
+                           on_result=seen.append)
+    assert [r.clip_id for r in seen] == [0, 9, 1]
+    by_id = {r.clip_id: r for r in results}
+    assert by_id[0].ok and by_id[1].ok and by_id[0].frames == 8
+    assert not by_id[9].ok and by_id[9].error and not (tmp_path / "9.mp4").exists()
+
+
+
+def test_locomotion_clip_follows_the_body():
+    """A walker that moves on stays in view: the default camera for locomotion tracks its body."""
+    from trainer.sim.envs import SimState, make_env
+    from trainer.sim.render import ClipSpec, SegmentRenderer, resolve_camera
+
+    assert resolve_camera("Hopper-v5", "default") == "track"
+    env = make_env("HalfCheetah-v5", seed=0)
+    env.reset(seed=0)
+    here = env.sim_state()
+    there = SimState(here.qpos.copy(), here.qvel, here.mocap_pos, here.mocap_quat)
+    there.qpos[0] += 5.0  # five metres further along the track
+
+    def camera_x(camera: str) -> list[float]:
+        r = SegmentRenderer("HalfCheetah-v5", ClipSpec(size=64, camera=camera))
+        xs = []
+        for st in (here, there):
+            r.env.restore(st)
+            frame = r.frame()
+            assert frame.shape == (64, 64, 3) and frame.std() > 5  # a real picture, not blank
+            xs.append(float(r.renderer.scene.camera[0].pos[0]))
+        r.close()
+        return xs
+
+    tracked = camera_x("default")
+    assert abs((tracked[1] - tracked[0]) - 5.0) < 0.2  # the camera moved with the body
+    fixed = camera_x("free")
+    assert abs(fixed[1] - fixed[0]) < 1e-6

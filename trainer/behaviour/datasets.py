@@ -1,0 +1,97 @@
+"""`paws dataset create`: behaviour rollouts -> segments -> a registered, self-describing dataset."""
+
+from __future__ import annotations
+
+import shutil
+import uuid
+from collections.abc import Callable
+from datetime import UTC, datetime
+from typing import Optional
+
+import numpy as np
+
+from storage import db
+from storage.arrays import save_npz
+from storage.datasets import FORMAT_VERSION, LABEL_CONVENTION, new_stage_dir, register_staged, write_metadata
+from storage.models import Dataset
+from trainer.behaviour import calibrate
+from trainer.behaviour.policies import BehaviourSpec
+from trainer.behaviour.rollouts import collect, episode_summary
+from trainer.behaviour.segments import DEFAULT_SEGMENT_LEN, sample_segments
+from trainer.provenance import git_revision
+from trainer.sim.envs import DEFAULT_HORIZON, METAWORLD_TASKS, check_task, env_spec
+
+
+def resolve_levels(task: str, horizon: int, checkpoints: Optional[list[str]],
+                   progress: Optional[Callable[[int], None]] = None) -> tuple[list[BehaviourSpec], str]:
+    """Behaviour levels: given SAC checkpoints, else the shipped (or a fresh) calibration."""
+    if checkpoints:
+        return [BehaviourSpec("sac", checkpoint=c) for c in checkpoints], "sac checkpoints"
+    if task not in METAWORLD_TASKS:
+        raise ValueError(
+            f"{task} has no scripted expert: pass SAC checkpoints (train them with `paws sac train`)"
+        )
+    levels = calibrate.levels_for(task, horizon)
+    if levels is not None:
+        return levels, "shipped calibration (trainer/calibration.json)"
+    entry = calibrate.calibrate(task, horizon=horizon, progress=progress)
+    return [BehaviourSpec("scripted", p, entry["noise"]) for p in entry["p_random"]], "calibrated now"
+
+
+def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
+                   segment_len: int = DEFAULT_SEGMENT_LEN, horizon: int = DEFAULT_HORIZON,
+                   checkpoints: Optional[list[str]] = None, workers: Optional[int] = None,
+                   progress: Optional[Callable[[int], None]] = None) -> Dataset:
+    check_task(task)
+    if episodes_per_level < 1:
+        raise ValueError(f"episodes per level must be >= 1, got {episodes_per_level}")
+    if segments < 1:
+        raise ValueError(f"number of segments must be >= 1, got {segments}")
+    if not 1 <= segment_len <= horizon:
+        raise ValueError(f"segment length must be in [1, horizon={horizon}], got {segment_len}")
+    levels, levels_source = resolve_levels(task, horizon, checkpoints)
+    rollouts = collect(task, horizon, levels, episodes_per_level, seed, workers=workers,
+                       progress=progress)
+    summary = episode_summary(rollouts)
+    segs = sample_segments(len(rollouts["level"]), horizon, segment_len, segments,
+                           np.random.default_rng([seed, 1]))
+
+    created = datetime.now(UTC)
+    name = f"{task}__s{seed}__{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
+    spec = env_spec(task, horizon)
+    metadata = {
+        "format_version": FORMAT_VERSION,
+        "name": name,
+        "task": task,
+        "env_spec": spec,
+        "segment_len": segment_len,
+        "fps": spec["control_hz"],
+        "seed": seed,
+        "label_convention": LABEL_CONVENTION,
+        "levels_source": levels_source,
+        "levels": [
+            {
+                "level": i,
+                "behaviour": spec.to_dict(),
+                "episodes": int((rollouts["level"] == i).sum()),
+                "success_rate": float(summary["success"][rollouts["level"] == i].mean()),
+                "mean_return": float(summary["return"][rollouts["level"] == i].mean()),
+            }
+            for i, spec in enumerate(levels)
+        ],
+        "counts": {"episodes": int(len(rollouts["level"])), "segments": segments,
+                   "steps": int(rollouts["reward"].size)},
+        "arrays": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in rollouts.items()},
+        "created_at": created.isoformat(),
+        "git_revision": git_revision(),
+        "generator": "paws dataset create",
+    }
+    stage = new_stage_dir()
+    try:
+        save_npz(stage / "rollouts.npz", rollouts)
+        save_npz(stage / "segments.npz", segs)
+        write_metadata(stage, metadata)
+        with db.session() as s:
+            return register_staged(s, stage, metadata, source="generated")
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

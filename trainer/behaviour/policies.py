@@ -1,0 +1,122 @@
+"""Behaviour policies: the scripted MetaWorld expert, its degraded versions, SAC checkpoints.
+
+A policy is described by a JSON-able `BehaviourSpec` (so it travels into worker processes and
+into dataset metadata) and built with `build_policy`. Every policy maps the env's current
+observation to an action in [-1, 1]; scripted experts read MetaWorld's 39-dim observation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BehaviourSpec:
+    """One behaviour level."""
+
+    kind: str  # "scripted" | "sac"
+    p_random: float = 0.0
+    """Scripted: probability of replacing the expert's action with a uniform random one."""
+    noise: float = 0.0
+    """Scripted: std of Gaussian noise added to the expert's action (before clipping)."""
+    checkpoint: str | None = None
+    """SAC: path of a stable-baselines3 SAC .zip checkpoint."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> BehaviourSpec:
+        return BehaviourSpec(**{k: d[k] for k in ("kind", "p_random", "noise", "checkpoint") if k in d})
+
+
+class Policy(Protocol):
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray: ...
+
+
+class ScriptedExpert:
+    """MetaWorld's hand-written policy for a task: a deterministic a*(s)."""
+
+    def __init__(self, task: str):
+        import metaworld.policies as mwp
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.policy = mwp.ENV_POLICY_MAP[task]()
+
+    def action(self, full_obs: np.ndarray) -> np.ndarray:
+        # A copy: some of MetaWorld's policies (door-open's among them) edit the observation in place.
+        obs = np.array(full_obs, dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return np.clip(np.asarray(self.policy.get_action(obs), dtype=np.float64), -1, 1)
+
+    def actions(self, full_obs: np.ndarray) -> np.ndarray:
+        """a*(s) for a stack of observations (..., 39) -> (..., 4)."""
+        flat = full_obs.reshape(-1, full_obs.shape[-1])
+        out = np.stack([self.action(o) for o in flat])
+        return out.reshape(*full_obs.shape[:-1], out.shape[-1])
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        return self.action(env.full_obs)
+
+
+class DegradedExpert:
+    """The scripted expert with actions replaced by random ones (prob. p) and/or Gaussian noise."""
+
+    def __init__(self, task: str, p_random: float, noise: float, rng: np.random.Generator):
+        if not 0.0 <= p_random <= 1.0:
+            raise ValueError(f"p_random must be in [0, 1], got {p_random}")
+        if noise < 0:
+            raise ValueError(f"noise must be >= 0, got {noise}")
+        self.expert = ScriptedExpert(task)
+        self.p_random, self.noise, self.rng = p_random, noise, rng
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        a = self.expert.action(env.full_obs)
+        if self.noise > 0:
+            a = a + self.rng.normal(0.0, self.noise, size=a.shape)
+        if self.rng.random() < self.p_random:
+            a = self.rng.uniform(-1.0, 1.0, size=a.shape)
+        return np.clip(a, -1.0, 1.0)
+
+
+class SACPolicy:
+    """A saved stable-baselines3 SAC checkpoint, acting stochastically (as a behaviour policy)."""
+
+    def __init__(self, checkpoint: str, deterministic: bool = False):
+        from stable_baselines3 import SAC
+
+        self.model = SAC.load(checkpoint, device="cpu")
+        self.deterministic = deterministic
+
+    def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
+        a, _ = self.model.predict(obs.astype(np.float32), deterministic=self.deterministic)
+        return np.asarray(a, dtype=np.float64)
+
+    def log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """log pi(a|s) for stacks (..., D_obs), (..., D_act) -> (...)."""
+        import torch
+
+        flat_o = torch.as_tensor(obs.reshape(-1, obs.shape[-1]), dtype=torch.float32)
+        flat_a = torch.as_tensor(actions.reshape(-1, actions.shape[-1]), dtype=torch.float32)
+        flat_a = flat_a.clamp(-1 + 1e-5, 1 - 1e-5)  # the tanh squash is undefined at +-1
+        actor = self.model.actor
+        with torch.no_grad():
+            mean, log_std, kwargs = actor.get_action_dist_params(flat_o)
+            lp = actor.action_dist.proba_distribution(mean, log_std, **kwargs).log_prob(flat_a)
+        return lp.numpy().reshape(obs.shape[:-1])
+
+
+def build_policy(spec: BehaviourSpec, task: str, rng: np.random.Generator) -> Policy:
+    if spec.kind == "scripted":
+        return DegradedExpert(task, spec.p_random, spec.noise, rng)
+    if spec.kind == "sac":
+        if not spec.checkpoint:
+            raise ValueError("a SAC behaviour level needs a checkpoint path")
+        return SACPolicy(spec.checkpoint)
+    raise ValueError(f"unknown behaviour kind {spec.kind!r}; known: scripted, sac")

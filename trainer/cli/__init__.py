@@ -1,0 +1,1 @@
+"""The `paws` command line."""

@@ -1,0 +1,402 @@
+"""The `paws` command line. Every command that creates something prints its id last.
+
+The trainer's own modules are imported inside the commands that use them: they pull in torch and
+MuJoCo, which `paws serve` must not load (the server process stays free of them) and which
+`main()` must configure (MUJOCO_GL) before their first import."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import click
+import typer
+from tqdm import tqdm
+
+from storage import db
+from storage import labels as store
+from storage.arrays import CorruptDataError
+from storage.datasets import DatasetNotFound, describe, get_dataset, list_datasets, load_metadata
+from storage.export import export, import_export
+from storage.labels import NotFound
+from storage.runspec import RunSpec
+
+app = typer.Typer(help="PAWS Studio: preference data, labels and PAWS training.",
+                  no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+dataset_app = typer.Typer(help="Create and inspect behaviour datasets.", no_args_is_help=True)
+label_app = typer.Typer(help="Create comparisons and labels.", no_args_is_help=True)
+sac_app = typer.Typer(help="Train SAC behaviour policies (checkpoints become behaviour levels).",
+                      no_args_is_help=True)
+app.add_typer(dataset_app, name="dataset")
+app.add_typer(label_app, name="label")
+app.add_typer(sac_app, name="sac")
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _progress(total: int, desc: str):
+
+    bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+    return bar, bar.update
+
+
+def _emit(obj, as_json: bool, text: str) -> None:
+    typer.echo(json.dumps(obj, indent=2, default=str) if as_json else text)
+
+
+# --- datasets ----------------------------------------------------------------------------------
+
+@dataset_app.command("create")
+def dataset_create(
+    task: Annotated[str, typer.Option(help="Task name, e.g. door-open-v3 or Hopper-v5.")],
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 50,
+    segments: Annotated[int, typer.Option(help="Number of segments K to sample.")] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed for rollouts and segment sampling.")] = 0,
+    segment_len: Annotated[int, typer.Option(help="Segment length T in steps.")] = 64,
+    horizon: Annotated[int, typer.Option(help="Episode length in steps.")] = 250,
+    checkpoint: Annotated[Optional[list[str]], typer.Option(
+        help="SAC checkpoint to use as a behaviour level (repeat, worst first). Default for "
+             "MetaWorld: the calibrated degraded scripted expert.")] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Processes (default: all cores).")] = None,
+) -> None:
+    """Roll out the behaviour levels, sample segments, write and register a dataset."""
+    from trainer.behaviour.datasets import create_dataset
+    from trainer.sim.envs import check_task
+
+    check_task(task)
+    if checkpoint:
+        for c in checkpoint:
+            if not Path(c).is_file():
+                raise CliError(f"checkpoint {c!r} does not exist")
+    n_levels = len(checkpoint) if checkpoint else 4
+    bar, tick = _progress(n_levels * episodes_per_level, f"rollouts {task}")
+    with bar:
+        row = create_dataset(task, episodes_per_level, segments, seed, segment_len=segment_len,
+                             horizon=horizon, checkpoints=checkpoint, workers=workers, progress=tick)
+
+    for lvl in load_metadata(row)["levels"]:
+        typer.echo(f"level {lvl['level']}: success {lvl['success_rate']:.0%}  "
+                   f"return {lvl['mean_return']:.0f}  ({lvl['episodes']} episodes)")
+    typer.echo(f"dataset {row.name}: {row.n_episodes} episodes, {row.n_segments} segments of {row.segment_len}")
+    typer.echo(str(row.id))
+
+
+@dataset_app.command("list")
+def dataset_list(as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
+    """List registered datasets."""
+
+    with db.session() as s:
+        rows = [describe(r) for r in list_datasets(s)]
+    text = "\n".join(f"{r['id']:>4}  {r['task']:<20} {r['episodes']:>6} ep {r['segments']:>6} seg  "
+                     f"{r['source']:<9} {r['name']}" for r in rows) or "no datasets"
+    _emit(rows, as_json, text)
+
+
+@dataset_app.command("show")
+def dataset_show(
+    dataset_id: Annotated[int, typer.Argument(help="Dataset id.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Show a dataset's metadata, behaviour levels and batches."""
+
+    with db.session() as s:
+        d = describe(get_dataset(s, dataset_id), with_metadata=True)
+        d["batches"] = [{"id": b.id, "name": b.name, "scheme": b.scheme, "pairs": b.n_pairs,
+                         "labels": store.count_labels(s, b.id)}
+                        for b in store.list_batches(s, dataset_id)]
+    m = d["metadata"]
+    lines = [f"dataset {d['id']}: {d['name']}", f"  task {d['task']}, horizon {d['horizon']}, "
+             f"{d['episodes']} episodes, {d['segments']} segments of {d['segment_len']} steps",
+             f"  levels ({m.get('levels_source', m.get('generator'))}):"]
+    for lvl in m.get("levels", []):
+        lines.append(f"    {lvl['level']}: {json.dumps(lvl['behaviour'])} success "
+                     f"{lvl['success_rate']:.0%} return {lvl['mean_return']:.0f}")
+    for b in d["batches"]:
+        lines.append(f"  batch {b['id']} {b['name']}: {b['pairs']} pairs, labels {b['labels']}")
+    lines.append(f"  git {m.get('git_revision', 'unknown')}, created {d['created_at']}")
+    _emit(d, as_json, "\n".join(lines))
+
+
+@app.command("calibrate")
+def calibrate_cmd(
+    task: Annotated[Optional[list[str]], typer.Option(help="Task to calibrate (repeat); default all ten MetaWorld tasks.")] = None,
+    episodes: Annotated[int, typer.Option(help="Episodes per grid point of p.")] = 24,
+    horizon: Annotated[int, typer.Option(help="Episode length.")] = 250,
+    write: Annotated[bool, typer.Option(help="Store the result in trainer/calibration.json.")] = False,
+) -> None:
+    """Measure the degraded expert's success over p and choose p for each quality level."""
+    from trainer.behaviour import calibrate as cal
+    from trainer.sim.envs import METAWORLD_TASKS, check_task
+
+    tasks = task or list(METAWORLD_TASKS)
+    for t in tasks:
+        check_task(t)
+    table = cal.load_table()
+    for t in tasks:
+        bar, tick = _progress(len(cal.P_GRID) * episodes, f"calibrate {t}")
+        with bar:
+            entry = cal.calibrate(t, horizon=horizon, episodes=episodes, progress=tick)
+        table[t] = entry
+        typer.echo(f"{t}: p_random {entry['p_random']}  success over p {entry['success']}")
+    if write:
+        cal.CALIBRATION_FILE.write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        typer.echo(f"wrote {cal.CALIBRATION_FILE}")
+
+
+# --- labels ------------------------------------------------------------------------------------
+
+@label_app.command("oracle")
+def label_oracle_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    pairs: Annotated[Optional[int], typer.Option(help="Number of comparisons to create.")] = None,
+    teacher: Annotated[str, typer.Option(help="expert (summed expert log-likelihood) or return (summed reward).")] = "expert",
+    seed: Annotated[int, typer.Option(help="Seed for pair sampling and noisy answers.")] = 0,
+    scheme: Annotated[str, typer.Option(help="Pairing: sparse (each segment once) or uniform.")] = "sparse",
+    batch: Annotated[Optional[int], typer.Option(help="Label an existing batch instead of drawing pairs.")] = None,
+    sigma: Annotated[float, typer.Option(help="Std of the Gaussian around the scripted expert.")] = 0.3,
+    beta: Annotated[Optional[float], typer.Option(help="Boltzmann rationality (default: deterministic).")] = None,
+    mistake_rate: Annotated[float, typer.Option(help="Probability of flipping an answer.")] = 0.0,
+    equal_threshold: Annotated[float, typer.Option(help="Score gap at or below which the answer is equal.")] = 0.0,
+    checkpoint: Annotated[Optional[str], typer.Option(help="SAC checkpoint to use as the expert.")] = None,
+) -> None:
+    """Have an oracle teacher label comparisons; re-running adds nothing twice."""
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
+    if (pairs is None) == (batch is None):
+        raise CliError("give exactly one of --pairs N (draw new comparisons) or --batch ID")
+    if checkpoint and not Path(checkpoint).is_file():
+        raise CliError(f"checkpoint {checkpoint!r} does not exist")
+    cfg = TeacherConfig(name=teacher, sigma=sigma, beta=beta, mistake_rate=mistake_rate,
+                        equal_threshold=equal_threshold, checkpoint=checkpoint)
+    r = label_oracle(dataset, pairs or 0, cfg, seed=seed, scheme=scheme, batch_id=batch)
+    typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons, {r.new_labels} new labels by "
+               f"{r.labeller}; batch label counts {r.counts}")
+    typer.echo(str(r.batch_id))
+
+
+# --- export / import ---------------------------------------------------------------------------
+
+@app.command("export")
+def export_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    out: Annotated[Path, typer.Option(help="Path to create (must not exist).")],
+    format: Annotated[str, typer.Option(help="paws (folder) or cpl (.npz).")] = "paws",
+    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
+) -> None:
+    """Export a labelled dataset for other tools."""
+
+    with db.session() as s:
+        path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch)
+    typer.echo(str(path))
+
+
+@app.command("import")
+def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder.")]) -> None:
+    """Import a `paws` export into this data folder as a new dataset."""
+
+    with db.session() as s:
+        row = import_export(s, path)
+        typer.echo(f"imported {path} as dataset {row.name}")
+        typer.echo(str(row.id))
+
+
+# --- SAC -----------------------------------------------------------------------------------------
+
+@sac_app.command("train")
+def sac_train_cmd(
+    task: Annotated[str, typer.Option(help="Task name.")],
+    steps: Annotated[int, typer.Option(help="Environment steps.")] = 1_000_000,
+    checkpoint_every: Annotated[int, typer.Option(help="Save a checkpoint every this many steps.")] = 10_000,
+    out: Annotated[Optional[Path], typer.Option(help="Folder for checkpoints (default: data folder sac/<task>-s<seed>).")] = None,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    learning_starts: Annotated[int, typer.Option(help="Random steps before learning.")] = 5000,
+) -> None:
+    """Train SAC on a task, saving checkpoints and their evaluation along the way."""
+    from trainer.behaviour.sac import train_sac
+    from trainer.sim.envs import check_task
+
+    check_task(task)
+    if steps < 1 or checkpoint_every < 1:
+        raise CliError("--steps and --checkpoint-every must be >= 1")
+    folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=out, seed=seed,
+                       learning_starts=learning_starts)
+    typer.echo(str(folder))
+
+
+@app.command("demo")
+def demo_cmd(
+    task: Annotated[str, typer.Option(help="Task for the demo dataset.")] = "door-open-v3",
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 10,
+    segments: Annotated[int, typer.Option(help="Segments to sample.")] = 200,
+    pairs: Annotated[int, typer.Option(help="Oracle-labelled comparisons.")] = 50,
+    human_pairs: Annotated[int, typer.Option(help="Comparisons for you to label in the browser.")] = 20,
+    serve: Annotated[bool, typer.Option(help="Start the label page (server and clip worker).")] = True,
+    host: Annotated[str, typer.Option(help="Bind address for the label page.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port (a free one is taken if it is busy).")] = 8000,
+) -> None:
+    """The main job: a small dataset, an oracle batch and a batch for you to label in the browser.
+
+    The URL of the label page is printed; Ctrl-C stops the server and the worker."""
+    from trainer.behaviour.datasets import create_dataset
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
+    with db.session() as s:
+        existing = [d for d in list_datasets(s) if d.task == task and d.source == "generated"]
+    if existing:
+        row = existing[0]
+        typer.echo(f"using dataset {row.id} ({row.name})")
+    else:
+        bar, tick = _progress(4 * episodes_per_level, f"rollouts {task}")
+        with bar:
+            row = create_dataset(task, episodes_per_level, segments, seed=0, progress=tick)
+        typer.echo(f"created dataset {row.id} ({row.name})")
+    r = label_oracle(row.id, min(pairs, row.n_segments // 2), TeacherConfig("expert"), seed=0)
+    typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons labelled by {r.labeller}: {r.counts}")
+    if not serve:
+        typer.echo(str(r.batch_id))
+        return
+    _studio.run_demo(row.id, human_pairs, host, port)
+
+
+from trainer.cli import studio as _studio  # noqa: E402  (label batch, annotator, serve, worker)
+
+_studio.register(app, label_app)
+
+
+# --- training ----------------------------------------------------------------------------------
+
+run_app = typer.Typer(help="Headless pipelines.", no_args_is_help=True)
+app.add_typer(run_app, name="run")
+
+
+def _train_options(steps: Optional[int], device: Optional[str], threads: Optional[int],
+                   option: Optional[list[str]]) -> dict:
+    opts: dict = {}
+    for item in option or []:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise CliError(f"--option takes KEY=VALUE (dots for nesting), got {item!r}")
+        try:
+            value = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        node = opts
+        *parents, leaf = key.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[leaf] = value
+    if steps is not None:
+        opts["steps"] = steps
+    if device is not None or threads is not None:
+        rt = opts.setdefault("runtime", {})
+        if device is not None:
+            rt["device"] = device
+        if threads is not None:
+            rt["threads"] = threads
+    return opts
+
+
+@app.command("train")
+def train_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl or piql.")] = "paws",
+    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
+    labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
+    human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    preset: Annotated[str, typer.Option(help="cpu (minutes here) or paper (Table 10 sizes).")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
+    device: Annotated[Optional[str], typer.Option(help="auto (cuda when present), cpu or cuda.")] = None,
+    threads: Annotated[Optional[int], typer.Option(help="torch CPU threads.")] = None,
+    option: Annotated[Optional[list[str]], typer.Option(help="Config override KEY=VALUE, e.g. eval.every=500 (repeat).")] = None,
+) -> None:
+    """Train a policy in this process (a run in the store, with metrics and checkpoints)."""
+    from trainer.service.pipeline import results_table, run_summary
+    from trainer.service.train_job import train_in_process
+
+    spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset, batch_id=batch,
+                        labeller=labeller, human=human,
+                        options=_train_options(steps, device, threads, option)).to_json()
+
+    bar = tqdm(total=None, desc=f"train {algo}", unit="step", file=sys.stderr, dynamic_ncols=True)
+
+    def tick(step: int, total: int) -> None:
+        bar.total = total
+        bar.n = step
+        bar.refresh()
+
+    with bar:
+        run_id, status = train_in_process(spec, progress=tick)
+    typer.echo(results_table([run_summary(run_id)]))
+    if status != "succeeded":
+        raise CliError(f"run {run_id} {status}: {run_summary(run_id)['error'] or ''}")
+    typer.echo(str(run_id))
+
+
+@run_app.command("oracle-pipeline")
+def oracle_pipeline_cmd(
+    task: Annotated[str, typer.Option(help="Task name.")],
+    pairs: Annotated[int, typer.Option(help="Oracle preferences.")] = 500,
+    algo: Annotated[str, typer.Option(help="Algorithm.")] = "paws",
+    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 25,
+    segments: Annotated[Optional[int], typer.Option(help="Segments (default max(4 x pairs, 200)).")] = None,
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
+    device: Annotated[Optional[str], typer.Option(help="auto, cpu or cuda.")] = None,
+) -> None:
+    """Dataset -> oracle labels -> training -> evaluation, headless; prints the results table."""
+    from trainer.service.pipeline import oracle_pipeline, results_table
+    from trainer.sim.envs import check_task
+
+    check_task(task)
+    row = oracle_pipeline(task, pairs, algo=algo, seed=seed, episodes_per_level=episodes_per_level,
+                          segments=segments, preset=preset,
+                          options=_train_options(steps, device, None, None))
+    typer.echo(results_table([row]))
+    if row["status"] != "succeeded":
+        raise CliError(f"run {row['id']} {row['status']}: {row['error'] or ''}")
+    typer.echo(str(row["id"]))
+
+
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def main() -> None:
+
+    # Off-screen rendering: the backend must be chosen before anything imports mujoco.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    # SIGTERM (docker stop, a service manager) stops as Ctrl-C does: jobs are released, not lost.
+    signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        app(standalone_mode=False)
+    except (CliError, ValueError, FileExistsError, CorruptDataError, DatasetNotFound, NotFound) as e:
+        typer.echo(f"error: {e}", err=True)
+        sys.exit(2)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(130)
+    except Exception as e:  # click usage errors
+
+        if isinstance(e, click.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,236 @@
+"""The labelling commands of `paws`: label batch, annotator create|list, serve, worker, and the demo
+that puts them together. Registered on the CLI by `register(app, label_app)`."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from sqlmodel import select
+
+from storage import clips as clipstore
+from storage import db, paths
+from storage import jobs as jobstore
+from storage import labels as store
+from storage.labels import create_annotator, labeller_by_token, new_token
+from storage.models import Labeller
+
+log = logging.getLogger(__name__)
+annotator_app = typer.Typer(help="Human annotators (each has a token for the label page).",
+                            no_args_is_help=True)
+
+
+def _bar(total: int, desc: str):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="clip", file=sys.stderr, dynamic_ncols=True)
+
+
+def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed: int = 0,
+                       labels_per_pair: int = 1, camera: str = "default", size: int = 256,
+                       fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None):
+    """A batch for the label page with its clip renders queued. Returns (batch, job)."""
+    from trainer.sim.render import ClipSpec
+
+    ClipSpec(camera=camera, size=size, fps=fps, fmt=fmt)  # validates
+    with db.session() as s:
+        return clipstore.create_labelling_batch(
+            s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
+            labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt)
+
+
+def render_now(batch_id: int, workers: Optional[int] = None) -> dict:
+    """Render a batch's pending clips in this process tree, with a progress bar."""
+    from trainer.labelling.clips import render_batch
+
+    bar = _bar(0, f"clips of batch {batch_id}")
+    with bar:
+        def tick(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+        return render_batch(batch_id, workers=workers, progress=tick)
+
+
+def label_batch_cmd(
+    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    pairs: Annotated[int, typer.Option(help="Number of comparisons.")],
+    scheme: Annotated[str, typer.Option(help="sparse (each segment once) or uniform.")] = "sparse",
+    labels_per_pair: Annotated[int, typer.Option(help="Human labels wanted per pair (>1 for agreement).")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed for pair sampling.")] = 0,
+    camera: Annotated[str, typer.Option(help="Camera (default: corner for MetaWorld).")] = "default",
+    size: Annotated[int, typer.Option(help="Clip size in pixels (multiple of 16).")] = 256,
+    fps: Annotated[float, typer.Option(help="Clip playback frames per second.")] = 20.0,
+    fmt: Annotated[str, typer.Option("--format", help="mp4 (H.264) or webm (VP9).")] = "mp4",
+    wait: Annotated[bool, typer.Option(help="Render the clips here and now instead of by a worker.")] = False,
+) -> None:
+    """Create a batch for human labelling and queue its clip renders; prints the batch id last."""
+    batch, job = create_human_batch(dataset, pairs, scheme, seed, labels_per_pair, camera, size,
+                                    fps, fmt)
+    if wait:
+
+        with db.session() as s:  # this process does the job's work: take it off the queue
+            jobstore.request_cancel(s, job_id=job.id)
+        r = render_now(batch.id)
+        typer.echo(f"rendered {r['rendered']} clips, {r['failed']} failed")
+    else:
+        typer.echo(f"render job {job.id} queued; `paws worker` renders it")
+    typer.echo(f"batch {batch.name}: {batch.n_pairs} comparisons")
+    typer.echo(str(batch.id))
+
+
+@annotator_app.command("create")
+def annotator_create(name: Annotated[str, typer.Argument(help="A unique name.")]) -> None:
+    """Create an annotator; prints its token last (shown once)."""
+
+    with db.session() as s:
+        row, token = create_annotator(s, name)
+        typer.echo(f"annotator {row.name} (id {row.id}); label page: /label?token=<token>")
+    typer.echo(token)
+
+
+@annotator_app.command("list")
+def annotator_list() -> None:
+    """List human annotators."""
+
+
+    with db.session() as s:
+        rows = list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(Labeller.id)))
+    typer.echo("\n".join(f"{r.id:>4}  {r.name}" for r in rows) or "no annotators")
+
+
+def serve_cmd(
+    host: Annotated[Optional[str], typer.Option(help="Bind address (default 127.0.0.1, PAWS_HOST).")] = None,
+    port: Annotated[Optional[int], typer.Option(help="Port (default 8000, PAWS_PORT).")] = None,
+) -> None:
+    """Run the labelling server (the API, clip files and pages)."""
+    from server.app import serve
+    from server.settings import Settings
+
+    settings = Settings()
+    settings.host = host or settings.host
+    settings.port = port or settings.port
+    if not settings.admin_token:
+        settings.admin_token = new_token()
+        typer.echo(f"admin token (set PAWS_ADMIN_TOKEN to choose one): {settings.admin_token}")
+    typer.echo(f"serving on http://{settings.host}:{settings.port}/label")
+    serve(settings)
+
+
+def worker_cmd(
+    kind: Annotated[Optional[list[str]], typer.Option(help="Job kinds to serve (default: all known).")] = None,
+    poll: Annotated[float, typer.Option(help="Seconds between polls of an empty queue.")] = 1.0,
+) -> None:
+    """Claim and run queued jobs (clip renders, training) until Ctrl-C."""
+    from trainer.service.worker import main_loop
+    from trainer.sim.render import choose_backend, configure_gl
+
+    logging.getLogger().setLevel(logging.INFO)
+    configure_gl(choose_backend())
+    main_loop(kind, poll_s=poll)
+
+
+# --- the demo ----------------------------------------------------------------------------------
+
+def _free_port(host: str, preferred: int) -> int:
+    with socket.socket() as sock:
+        try:
+            sock.bind((host, preferred))
+            return preferred
+        except OSError:
+            sock.bind((host, 0))
+            return sock.getsockname()[1]
+
+
+def _demo_annotator() -> str:
+    """The demo annotator's token, kept in the data folder so that a rerun reuses it."""
+
+    file = paths.data_dir() / "demo-annotator.json"
+    with db.session() as s:
+        if file.is_file():
+            token = json.loads(file.read_text())["token"]
+            if labeller_by_token(s, token) is not None:
+                return token
+        name = f"demo-{int(time.time())}"
+        _, token = create_annotator(s, name)
+    file.write_text(json.dumps({"name": name, "token": token}))
+    file.chmod(0o600)
+    return token
+
+
+def _wait_healthy(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the server exited with status {proc.returncode}")
+        try:
+            with urllib.request.urlopen(url + "/api/health", timeout=2) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            time.sleep(0.3)
+    raise RuntimeError(f"the server did not answer at {url} within {timeout:.0f} s")
+
+
+def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
+    """Queue the demo's human batch (once), start the server and a worker, print the URL."""
+    from trainer.service.worker import run_worker
+    from trainer.sim.render import choose_backend, configure_gl
+
+    configure_gl(choose_backend())
+    with db.session() as s:
+        batches = [b for b in store.list_batches(s, dataset_id)
+                   if b.name == "demo-human" and clipstore.batch_view(s, batch_id=b.id)]
+        ds_segments = s.get(store.Dataset, dataset_id).n_segments
+    if batches:
+        batch_id = batches[0].id
+        with db.session() as s:  # a previous demo may have stopped mid-render
+            if clipstore.clip_counts(s, batch_id=batch_id)["pending"]:
+
+                jobstore.enqueue(s, kind="render", payload={"batch_id": batch_id, "workers": None})
+    else:
+        batch, _ = create_human_batch(dataset_id, min(human_pairs, ds_segments // 2), seed=1,
+                                      name="demo-human")
+        batch_id = batch.id
+    token = _demo_annotator()
+    port = _free_port(host, port)
+    env = dict(os.environ, PAWS_HOST=host, PAWS_PORT=str(port),
+               PAWS_ADMIN_TOKEN=os.environ.get("PAWS_ADMIN_TOKEN") or new_token(),
+               PAWS_DATA_DIR=str(paths.data_dir()))
+    base = f"http://{host}:{port}"
+    server = subprocess.Popen([sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
+                               "--host", host, "--port", str(port), "--log-level", "warning"],
+                              env=env, cwd=Path(__file__).resolve().parents[2])
+    stop = threading.Event()
+    try:
+        _wait_healthy(base, server)
+        typer.echo(f"admin token: {env['PAWS_ADMIN_TOKEN']}")
+        typer.echo("label pairs in your browser (Ctrl-C stops the server and the worker):")
+        typer.echo(f"{base}/label?batch={batch_id}&token={token}")
+        run_worker(["render"], stop=stop)  # renders the batch's clips, first pairs first
+    except KeyboardInterrupt:
+        typer.echo("stopping")
+    finally:
+        stop.set()
+        server.terminate()
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+
+
+def register(app: typer.Typer, label_app: typer.Typer) -> None:
+    label_app.command("batch")(label_batch_cmd)
+    app.add_typer(annotator_app, name="annotator")
+    app.command("serve")(serve_cmd)
+    app.command("worker")(worker_cmd)

@@ -1,0 +1,65 @@
+"""Oracle labelling: a teacher answers a batch's comparisons and writes ordinary label rows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from storage import db
+from storage import labels as store
+from storage.datasets import get_dataset, segment_arrays
+from storage.pairs import sample_pairs
+from trainer.labelling.teachers import TeacherConfig, decide, segment_scores
+
+SCORE_KEYS = ("obs", "obs_full", "action", "reward")
+
+
+@dataclass
+class OracleResult:
+    batch_id: int
+    labeller: str
+    comparisons: int
+    new_labels: int
+    counts: dict[str, int]
+
+
+def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
+    """The batch drawn from this dataset with this scheme, size and seed; created on first use."""
+    with db.session() as s:
+        ds = get_dataset(s, dataset_id)
+        found = store.find_batch(s, dataset_id=dataset_id, scheme=scheme, n_pairs=n_pairs, seed=seed)
+        if found is not None:
+            return found.id
+        pairs = sample_pairs(scheme, ds.n_segments, n_pairs, seed)
+        batch = store.create_batch(s, dataset_id=dataset_id, pairs=[tuple(p) for p in pairs],
+                                   scheme=scheme, seed=seed, name=f"{scheme}-{n_pairs}-s{seed}")
+        return batch.id
+
+
+def label_batch(batch_id: int, teacher: TeacherConfig, seed: int = 0) -> OracleResult:
+    """Have `teacher` answer every comparison of a batch it has not answered yet."""
+    with db.session() as s:
+        batch = store.get_batch(s, batch_id)
+        ds = get_dataset(s, batch.dataset_id)
+        comps = store.comparisons(s, batch_id)
+    used = np.unique([c.seg_1 for c in comps] + [c.seg_2 for c in comps])
+    segs = segment_arrays(ds, SCORE_KEYS, indices=used)
+    scores = np.zeros(ds.n_segments)
+    scores[used] = segment_scores(teacher, ds.task, {k: segs[k] for k in SCORE_KEYS})
+    rng = np.random.default_rng([seed, batch_id])
+    choices = decide(scores[[c.seg_1 for c in comps]], scores[[c.seg_2 for c in comps]], teacher, rng)
+    with db.session() as s:
+        who = store.get_or_create_oracle(s, teacher.labeller_name(), teacher.to_dict())
+        new = store.write_labels(s, labeller_id=who.id, labels=[
+            store.LabelIn(comparison_id=c.id, choice=ch) for c, ch in zip(comps, choices)])
+        counts = store.count_labels(s, batch_id)
+        return OracleResult(batch_id, who.name, len(comps), new, counts)
+
+
+def label_oracle(dataset_id: int, n_pairs: int, teacher: TeacherConfig, seed: int = 0,
+                 scheme: str = "sparse", batch_id: Optional[int] = None) -> OracleResult:
+    if batch_id is None:
+        batch_id = batch_for(dataset_id, n_pairs, scheme, seed)
+    return label_batch(batch_id, teacher, seed)

@@ -1,0 +1,110 @@
+"""Oracle teachers: score each segment, then decide a pair, optionally with B-Pref's noise.
+
+Scores (higher is better):
+- `expert`: the expert's summed log-likelihood of the segment's actions, the paper's oracle. A
+  scripted MetaWorld expert is treated as N(a*(s), sigma^2 I); a SAC checkpoint (locomotion, or
+  any task given `checkpoint`) uses its own log-probability.
+- `return`: the summed true reward.
+
+Decisions (B-Pref, Lee et al. 2021): with `equal_threshold` > 0 pairs whose scores differ by less
+are `equal`; with `beta` set the teacher is Boltzmann-rational, P[right] = sigmoid(beta (s2 - s1));
+with `mistake_rate` > 0 a decided answer is flipped with that probability.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any, Optional
+
+import numpy as np
+
+TEACHERS = ("expert", "return")
+
+
+@dataclass(frozen=True)
+class TeacherConfig:
+    name: str = "expert"
+    """Score: `expert` (summed expert log-likelihood) or `return` (summed true reward)."""
+    sigma: float = 0.3
+    """Std of the Gaussian around a scripted expert's action."""
+    beta: Optional[float] = None
+    """Boltzmann rationality; None answers deterministically."""
+    mistake_rate: float = 0.0
+    """Probability of flipping a decided answer."""
+    equal_threshold: float = 0.0
+    """Score differences at or below this are labelled `equal` (0: only exact ties)."""
+    checkpoint: Optional[str] = None
+    """A SAC checkpoint to use as the expert instead of the scripted one."""
+
+    def __post_init__(self) -> None:
+        if self.name not in TEACHERS:
+            raise ValueError(f"unknown teacher {self.name!r}; known teachers: {', '.join(TEACHERS)}")
+        if self.sigma <= 0:
+            raise ValueError(f"sigma must be > 0, got {self.sigma}")
+        if self.beta is not None and self.beta <= 0:
+            raise ValueError(f"beta must be > 0, got {self.beta}")
+        if not 0.0 <= self.mistake_rate <= 1.0:
+            raise ValueError(f"mistake rate must be in [0, 1], got {self.mistake_rate}")
+        if self.equal_threshold < 0:
+            raise ValueError(f"equal threshold must be >= 0, got {self.equal_threshold}")
+
+    def labeller_name(self) -> str:
+        """A stable name: the same teacher always writes as the same labeller."""
+        parts = [f"oracle:{self.name}"]
+        if self.name == "expert":
+            parts.append(f"ckpt={self.checkpoint}" if self.checkpoint else f"sigma={self.sigma:g}")
+        if self.beta is not None:
+            parts.append(f"beta={self.beta:g}")
+        if self.mistake_rate:
+            parts.append(f"mistake={self.mistake_rate:g}")
+        if self.equal_threshold:
+            parts.append(f"equal={self.equal_threshold:g}")
+        return ":".join(parts)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def gaussian_log_likelihood(actions: np.ndarray, expert_actions: np.ndarray, sigma: float) -> np.ndarray:
+    """sum_t log N(a_t; a*(s_t), sigma^2 I) over the last two axes: (K, T, D) -> (K,)."""
+    d = actions.shape[-1]
+    sq = ((actions - expert_actions) ** 2).sum(axis=-1)  # (K, T)
+    per_step = -0.5 * sq / sigma**2 - d * np.log(sigma) - 0.5 * d * np.log(2 * np.pi)
+    return per_step.sum(axis=-1)
+
+
+def summed_reward(rewards: np.ndarray) -> np.ndarray:
+    """(K, T) -> (K,)."""
+    return rewards.sum(axis=-1)
+
+
+def decide(score_1: np.ndarray, score_2: np.ndarray, cfg: TeacherConfig,
+           rng: np.random.Generator) -> list[str]:
+    """left / right / equal for each pair from the two segments' scores."""
+    diff = np.asarray(score_2, dtype=np.float64) - np.asarray(score_1, dtype=np.float64)
+    if cfg.beta is None:
+        right = diff > 0
+    else:
+        p_right = 1.0 / (1.0 + np.exp(-np.clip(cfg.beta * diff, -500, 500)))
+        right = rng.random(len(diff)) < p_right
+    flip = rng.random(len(diff)) < cfg.mistake_rate
+    right = np.where(flip, ~right, right)
+    equal = np.abs(diff) <= cfg.equal_threshold  # threshold 0: exact ties only
+    return ["equal" if e else ("right" if r else "left") for e, r in zip(equal, right)]
+
+
+def segment_scores(cfg: TeacherConfig, task: str, segments: dict[str, np.ndarray]) -> np.ndarray:
+    """Scores for segments given as (K, T, ...) arrays with obs, obs_full, action, reward."""
+    if cfg.name == "return":
+        return summed_reward(segments["reward"])
+    if cfg.checkpoint:
+        from trainer.behaviour.policies import SACPolicy
+
+        return SACPolicy(cfg.checkpoint).log_prob(segments["obs"], segments["action"]).sum(axis=-1)
+    from trainer.behaviour.policies import ScriptedExpert
+    from trainer.sim.envs import METAWORLD_TASKS
+
+    if task not in METAWORLD_TASKS:
+        raise ValueError(f"{task} has no scripted expert: give the expert teacher a SAC checkpoint")
+    expert = ScriptedExpert(task).actions(segments["obs_full"].astype(np.float64))
+    return gaussian_log_likelihood(segments["action"].astype(np.float64), expert, cfg.sigma)

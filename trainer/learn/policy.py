@@ -1,0 +1,269 @@
+"""What every algorithm shares so that comparisons are fair: the policy network, its optimiser and
+the loop that fits it, evaluates it every E steps, logs, checkpoints and honours cancellation.
+
+- `GaussianPolicy`: an MLP (2 hidden layers of 512, dropout 0.25, Table 10) with a tanh-bounded
+  mean and, by default, a fixed standard deviation sigma = 1/sqrt(2), so that
+  log pi(a|s) = -||a - mu(s)||^2 up to a constant: the likelihood of CPL's deterministic actor
+  (`SquashedDeterministicActor`), whose code the paper's baselines and policy network come from.
+  `fixed_std=None` learns a state-dependent log standard deviation instead. Where the weights
+  concentrate on nearly deterministic actions (the scripted expert's own, which the advantage
+  model picks out) that standard deviation falls to its floor, the gradient on the mean scales
+  with 1/sigma^2 and the mean is fitted only where it already fits: on drawer-open the
+  state-level ablation's learned policy sat at log std -5 in the gripper dimension and was
+  further from the expert's action than BC's in y and z, with 0 % success.
+  The deterministic action is the mean.
+- `PolicyFitter.run(loss_fn, until)`: gradient steps with Adam (lr 3e-4, Table 10) on whatever loss
+  an algorithm gives; every `eval.every` steps the shared evaluation, a metrics line and a
+  checkpoint (`checkpoints/last.pt`) from which a crashed run resumes exactly.
+- `weighted_mle_loss`: - sum_t w_{i,t} log pi(a_t|s_t) over D (Eq. 6-7 with segment weights
+  broadcast over t; BC is w = 1; per-step weights give the state-level ablation and IQL's
+  advantage-weighted regression), estimated on batches of segments drawn in proportion to weight.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from trainer.learn.data import OfflineData, segment_batch
+from trainer.learn.evaluation import EvalConfig, Evaluator, summarise
+from trainer.learn.metrics import Tracker
+
+
+@dataclass
+class PolicyConfig:
+    hidden: int = 512
+    """Width of each hidden layer (Table 10: 512)."""
+    depth: int = 2
+    """Number of hidden layers (Table 10: 2)."""
+    dropout: float = 0.25
+    """Dropout after each hidden layer (Table 10: 0.25)."""
+    lr: float = 3e-4
+    """Adam learning rate (Table 10: 3e-4)."""
+    batch_segments: int = 16
+    """Segments of D per gradient step for likelihood losses (x T steps each)."""
+    fixed_std: Optional[float] = 0.5 ** 0.5
+    """Standard deviation shared by every state and action dimension (1/sqrt 2: CPL's
+    deterministic actor, log pi = -||a - mu||^2 up to a constant); None learns log std per state."""
+    log_std_min: float = -5.0
+    """Lower bound of the log standard deviation."""
+    log_std_max: float = 2.0
+    """Upper bound of the log standard deviation."""
+
+
+@dataclass
+class RuntimeConfig:
+    device: str = "auto"
+    """`auto` (cuda when present), `cpu` or `cuda`."""
+    threads: int = 2
+    """torch CPU threads (use 1 when running runs in parallel)."""
+    bf16: bool = True
+    """bf16 autocast for network forwards on CPU (losses and log-probabilities stay fp32)."""
+
+
+def setup(rt: RuntimeConfig, seed: int) -> torch.device:
+    """Seeds, threads and denormal flushing (DESIGN.md section 5); returns the device."""
+    torch.set_flush_denormal(True)
+    torch.set_num_threads(max(1, min(rt.threads, os.cpu_count() or 1)))
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    if rt.device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if rt.device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda requested but no CUDA device is present")
+    return torch.device(rt.device)
+
+
+def autocast(rt: RuntimeConfig, device: torch.device):
+    if device.type == "cpu" and rt.bf16:
+        return torch.autocast("cpu", dtype=torch.bfloat16)
+    if device.type == "cuda":
+        return torch.autocast("cuda", dtype=torch.bfloat16)
+    return contextlib.nullcontext()
+
+
+def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    d = inp
+    for _ in range(depth):
+        layers += [nn.Linear(d, hidden), nn.ReLU()]
+        if dropout > 0:
+            layers.append(nn.Dropout(dropout))
+        d = hidden
+    layers.append(nn.Linear(d, out))
+    return nn.Sequential(*layers)
+
+
+class GaussianPolicy(nn.Module):
+    def __init__(self, obs_dim: int, action_dim: int, cfg: PolicyConfig):
+        super().__init__()
+        self.cfg = cfg
+        if cfg.fixed_std is not None and not cfg.fixed_std > 0:
+            raise ValueError(f"fixed_std must be positive or None, got {cfg.fixed_std}")
+        outputs = action_dim if cfg.fixed_std is not None else 2 * action_dim
+        self.net = mlp(obs_dim, cfg.hidden, cfg.depth, outputs, cfg.dropout)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs (..., D_obs) -> mean (..., D_act) in [-1, 1], log_std (..., D_act)."""
+        out = self.net(obs).float()
+        if self.cfg.fixed_std is not None:
+            return torch.tanh(out), torch.full_like(out, math.log(self.cfg.fixed_std))
+        mu, log_std = out.chunk(2, dim=-1)
+        return torch.tanh(mu), log_std.clamp(self.cfg.log_std_min, self.cfg.log_std_max)
+
+    def log_prob(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s) summed over action dims: (..., D_obs), (..., D_act) -> (...).
+
+        With a fixed standard deviation the normalising constant (the same for every policy) is
+        left out, as in CPL: -0.5 ||(a - mu) / sigma||^2, which is -||a - mu||^2 at 1/sqrt 2.
+        """
+        mean, log_std = self(obs)
+        z = (action.float() - mean) / log_std.exp()
+        if self.cfg.fixed_std is not None:
+            return (-0.5 * z.square()).sum(-1)
+        return (-0.5 * z.square() - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self(obs)[0]
+
+
+@dataclass
+class Result:
+    """What `train(cfg)` returns: the summary numbers and the trained policy."""
+
+    summary: dict[str, float]
+    policy: GaussianPolicy
+    history: dict[str, list[tuple[int, float]]]
+
+
+LossFn = Callable[[np.random.Generator], tuple[torch.Tensor, dict[str, float]]]
+
+
+class PolicyFitter:
+    """The shared policy, its optimiser and the fit/evaluate/checkpoint loop."""
+
+    def __init__(self, data: OfflineData, cfg: PolicyConfig, eval_cfg: EvalConfig,
+                 rt: RuntimeConfig, tracker: Tracker, device: torch.device, seed: int,
+                 total_steps: int, lr: Optional[float] = None):
+        self.data, self.cfg, self.eval_cfg, self.rt = data, cfg, eval_cfg, rt
+        self.tracker, self.device, self.seed, self.total_steps = tracker, device, seed, total_steps
+        self.policy = GaussianPolicy(data.obs_dim, data.action_dim, cfg).to(device)
+        self.opt = torch.optim.Adam(self.policy.parameters(), lr=lr if lr is not None else cfg.lr)
+        self.step = 0
+        self.extra: dict[str, Any] = {}
+        self._evaluator: Optional[Evaluator] = None
+
+    # --- checkpoints ---------------------------------------------------------------------
+    def restore(self, ckpt: Optional[dict[str, Any]]) -> bool:
+        if not ckpt or "policy" not in ckpt:
+            return False
+        self.policy.load_state_dict(ckpt["policy"])
+        self.opt.load_state_dict(ckpt["opt"])
+        self.step = int(ckpt["step"])
+        return True
+
+    def checkpoint(self) -> None:
+        self.tracker.save_checkpoint({"step": self.step, "policy": self.policy.state_dict(),
+                                      "opt": self.opt.state_dict(), **self.extra})
+
+    # --- the loop ------------------------------------------------------------------------
+    def run(self, loss_fn: LossFn, until: int, samples_per_step: int) -> None:
+        """Gradient steps on `loss_fn` until step `until`, evaluating every `eval.every` steps."""
+        every = self.eval_cfg.every
+        while self.step < until:
+            end = min(until, (self.step // every + 1) * every)
+            # Batches and dropout are seeded by position, so a resumed run repeats itself.
+            rng = np.random.default_rng([self.seed, self.step])
+            torch.manual_seed(self.seed * 1_000_003 + self.step)
+            sums: dict[str, float] = {}
+            n = end - self.step
+            self.policy.train()
+            t0 = time.perf_counter()
+            for _ in range(n):
+                loss, stats = loss_fn(rng)
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                self.opt.step()
+                for k, v in stats.items():
+                    sums[k] = sums.get(k, 0.0) + float(v)
+            dt = max(time.perf_counter() - t0, 1e-9)
+            self.step = end
+            values = {k: v / n for k, v in sums.items()}
+            values["perf/steps_per_s"] = n / dt
+            values["perf/samples_per_s"] = n * samples_per_step / dt
+            if self.step % every == 0 or self.step == self.total_steps:
+                values.update(self.evaluate())
+            self.tracker.log(self.step, values)
+            self.tracker.line(self.step, self.total_steps, {
+                k: values[k] for k in ("train/policy_loss", "eval/success_rate", "eval/return")
+                if k in values})
+            self.checkpoint()
+            self.tracker.check_cancel()
+
+    def evaluate(self) -> dict[str, float]:
+        if self._evaluator is None:
+            self._evaluator = Evaluator(self.data.task, self.eval_cfg, self.seed)
+        self.policy.eval()
+
+        def act(obs: np.ndarray) -> np.ndarray:
+            with autocast(self.rt, self.device):
+                return self.policy.act(torch.as_tensor(obs, device=self.device)).float().cpu().numpy()
+
+        out = self._evaluator(act)
+        self.policy.train()
+        return out
+
+    def weighted_mle_loss(self, weights: np.ndarray) -> LossFn:
+        """Eq. 6-7: - sum_{i,t} w_{i,t} log pi(a_t|s_t) over D, weights (K, T), estimated per batch.
+
+        Segments are drawn with probability proportional to their mean weight (with replacement)
+        and each step keeps its weight relative to its segment's mean (1 for segment weights), so
+        the batch loss is an unbiased estimate of the weighted objective up to a constant factor.
+        Drawing uniformly and multiplying by w instead gives the same expectation, but with
+        n_eff = 10 % of D about nine in ten drawn segments carry almost no weight: the batch is
+        effectively a tenth of its size. With uniform weights (BC) this is uniform sampling.
+        """
+        w = np.asarray(weights, dtype=np.float64)  # (K, T)
+        seg_mean = w.mean(-1)  # (K,)
+        if not np.isfinite(w).all() or (w < 0).any() or seg_mean.sum() <= 0:
+            raise ValueError("policy weights must be finite, non-negative and not all zero")
+        p = seg_mean / seg_mean.sum()
+        rel = torch.as_tensor(w / np.maximum(seg_mean, 1e-300)[:, None], dtype=torch.float32,
+                              device=self.device)  # (K, T): step weight / its segment's mean
+        k = len(self.data.obs)
+
+        def loss_fn(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
+            idx = rng.choice(k, size=self.cfg.batch_segments, replace=True, p=p)
+            batch = segment_batch(self.data, idx, self.device)  # obs (B, T, D_obs), action (B, T, D_act)
+            with autocast(self.rt, self.device):
+                logp = self.policy.log_prob(batch["obs"], batch["action"])  # (B, T)
+            loss = -(rel[idx] * logp).mean()
+            return loss, {"train/policy_loss": loss.item(), "train/log_prob": logp.mean().item()}
+
+        return loss_fn
+
+    # --- the end -------------------------------------------------------------------------
+    def finish(self, stats: dict[str, float]) -> Result:
+        if self._evaluator is not None:
+            self._evaluator.close()
+        self.tracker.save_artifact("policy.pt", {
+            "state_dict": self.policy.state_dict(), "obs_dim": self.data.obs_dim,
+            "action_dim": self.data.action_dim, "policy_config": vars(self.cfg)})
+        w = self.eval_cfg.window
+        summary = dict(stats)
+        for key in ("eval/success_rate", "eval/return"):
+            s = summarise(self.tracker.curve(key), w)
+            summary[f"{key}/max_smoothed"] = s["max_smoothed"]
+            summary[f"{key}/last"] = s["last"]
+        summary["steps"] = self.step
+        return Result(summary=summary, policy=self.policy, history=self.tracker.history)

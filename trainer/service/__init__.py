@@ -1,0 +1,2 @@
+"""The trainer service: the worker that claims queued jobs from the store, the job handlers
+(render, train) and the oracle pipeline."""

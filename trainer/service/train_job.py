@@ -1,0 +1,125 @@
+"""Running a training run: from a `Run` row to a trained, evaluated policy and a final status.
+
+Used in-process by `paws train` and by the worker's `train` job handler. A run resumes from its
+folder's last checkpoint, so a worker killed mid-run leaves it recoverable: the job is re-queued
+(`storage.jobs.recover_stale`), the next worker calls `execute` again and training continues from
+the checkpoint; a job out of attempts fails and the run with it (`storage.runs.sync_with_job`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import traceback
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any, Optional
+
+from storage import db
+from storage import runs as runstore
+from storage.datasets import get_dataset
+from storage.runspec import RunSpec
+from trainer.algos import algo_module
+from trainer.learn.config import build, merge, to_dict
+from trainer.learn.metrics import Cancelled, Tracker
+from trainer.provenance import git_revision
+
+log = logging.getLogger(__name__)
+
+def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
+    """The algorithm module and its typed Config: preset, then the options, then data and seed."""
+    run = RunSpec.model_validate(spec)
+    mod, fixed = algo_module(run.algo)
+    opts = merge(merge(mod.PRESETS.get(run.preset, {}), fixed), run.options)
+    opts = merge(opts, {"data": run.data.model_dump(exclude_none=True), "seed": run.seed})
+    return mod, build(mod.Config, opts)
+
+
+def create_local_run(spec: dict[str, Any]) -> int:
+    """A run row for in-process training (no job); validates the spec first."""
+    _, cfg = resolve(spec)
+    with db.session() as s:
+        ds = get_dataset(s, spec["data"]["dataset_id"])
+        row = runstore.create_run(s, task=ds.task, algo=spec["algo"], seed=spec["seed"],
+                                  dataset_id=ds.id, config=spec, git_revision=git_revision(),
+                                  total_steps=cfg.steps)
+        return row.id
+
+
+class StoreSink:
+    """Tracker sink writing metric points to the store (and dropping redone ones on resume)."""
+
+    def __init__(self, run_id: int):
+        self.run_id = run_id
+
+    def __call__(self, step: int, values: dict[str, float]) -> None:
+        with db.session() as s:
+            runstore.add_metrics(s, self.run_id, step, values)
+
+    def truncate(self, step: int, keep: tuple[str, ...] = ()) -> None:
+        with db.session() as s:
+            runstore.drop_metrics_after(s, self.run_id, step, keep)
+
+
+def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
+            progress: Optional[Callable[[int, int], None]] = None, echo: bool = False) -> str:
+    """Train run `run_id` to its end; returns the final status (succeeded, failed or cancelled)."""
+    with db.session() as s:
+        row = runstore.get_run(s, run_id)
+        if row.status in runstore.FINAL:
+            return row.status
+        runstore.mark_running(s, run_id, git_revision=git_revision())
+        spec = json.loads(row.config_json)
+        folder = runstore.run_folder(row)
+    try:
+        mod, cfg = resolve(spec)
+        runstore.write_json(folder / "config.json", {"algo": spec["algo"], "preset": spec.get("preset"),
+                                                     "config": to_dict(cfg)})
+        runstore.write_json(folder / "provenance.json", {"git_revision": git_revision()})
+    except Exception as e:  # noqa: BLE001 - a bad spec fails the run with the reason
+        return _finish(run_id, "failed", error=f"invalid run options: {e}")
+
+    def stop() -> bool:
+        if should_stop is not None and should_stop():
+            return True
+        with db.session() as s:
+            return runstore.cancel_requested(s, run_id)
+
+    def on_progress(step: int, total: int) -> None:
+        with db.session() as s:
+            runstore.set_progress(s, run_id, step, total)
+        if progress is not None:
+            progress(step, total)
+
+    tracker = Tracker(folder, sink=StoreSink(run_id), should_stop=stop, progress=on_progress,
+                      echo=echo)
+    try:
+        result = mod.train(cfg, tracker)
+    except Cancelled:
+        return _finish(run_id, "cancelled")
+    except Exception as e:  # noqa: BLE001 - recorded on the run
+        log.error("run %s failed:\n%s", run_id, traceback.format_exc())
+        return _finish(run_id, "failed", error=f"{type(e).__name__}: {e}")
+    runstore.write_json(folder / "summary.json", result.summary)
+    return _finish(run_id, "succeeded", summary=result.summary)
+
+
+def _finish(run_id: int, status: str, summary: Optional[dict] = None,
+            error: Optional[str] = None) -> str:
+    with db.session() as s:
+        runstore.finish_run(s, run_id, status, summary=_finite(summary), error=error)
+    return status
+
+
+def _finite(summary: Optional[dict]) -> Optional[dict]:
+    if summary is None:
+        return None
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
+
+
+def train_in_process(spec: dict[str, Any], echo: bool = True,
+                     progress: Optional[Callable[[int, int], None]] = None) -> tuple[int, str]:
+    """`paws train`: create a run and train it here; returns (run id, final status)."""
+    run_id = create_local_run(spec)
+    return run_id, execute(run_id, progress=progress, echo=echo)

@@ -1,0 +1,177 @@
+"""`paws worker`: claim queued jobs from the store and run them, one at a time.
+
+A handler is `handler(job, ctx) -> None`, registered by kind in `HANDLERS`:
+
+    HANDLERS["render"] = render_handler
+
+- `job` is the claimed `storage.jobs.Job` (`job.payload` is its JSON arguments as a dict);
+- `ctx.heartbeat(progress=None, message=None)` records progress (0..1) and a short message;
+  a background thread heartbeats anyway, so a slow step never looks like a dead worker;
+- `ctx.cancelled()` is true once someone asked to cancel: stop early and return (or raise
+  `Cancelled`); the job then ends as `cancelled`;
+- return normally to succeed (`ctx.result` may hold a JSON-able summary); raise to fail (the
+  message is stored on the job).
+
+Jobs of a worker that died (no heartbeat for `stale_s`) are re-queued by the next worker loop.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import socket
+import threading
+import traceback
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+from storage import db
+from storage import jobs as jobstore
+from storage import runs as runstore
+from storage.jobs import Job
+from trainer.labelling.clips import render_batch
+from trainer.learn.metrics import Cancelled
+from trainer.service import train_job
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class JobContext:
+    job_id: int
+    worker_id: str
+    result: Optional[dict[str, Any]] = None
+    _cancelled: bool = field(default=False, repr=False)
+
+    def heartbeat(self, progress: Optional[float] = None, message: Optional[str] = None) -> None:
+        with db.session() as s:
+            jobstore.heartbeat(s, job_id=self.job_id, worker_id=self.worker_id, progress=progress,
+                               message=message)
+
+    def cancelled(self) -> bool:
+        if not self._cancelled:
+            with db.session() as s:
+                self._cancelled = jobstore.cancel_requested(s, job_id=self.job_id)
+        return self._cancelled
+
+
+Handler = Callable[[Job, JobContext], None]
+
+
+def render_handler(job: Job, ctx: JobContext) -> None:
+    """payload: {"batch_id": int, "workers": int | null, "retry_failed": bool}."""
+    p = job.payload
+    ctx.result = render_batch(int(p["batch_id"]), workers=p.get("workers"),
+                              retry_failed=bool(p.get("retry_failed", False)),
+                              progress=lambda done, total: ctx.heartbeat(done / max(total, 1),
+                                                                         f"{done}/{total} clips"),
+                              should_stop=ctx.cancelled)
+    if ctx.cancelled():
+        raise Cancelled()
+    if ctx.result["failed"]:
+        raise RuntimeError(f"{ctx.result['failed']} of {ctx.result['total']} clips failed; "
+                           f"first error: {ctx.result['first_error']}")
+
+
+def train_handler(job: Job, ctx: JobContext) -> None:
+    """The worker's `train` handler: payload {"run_id": int}."""
+    run_id = int(job.payload["run_id"])
+    state = train_job.execute(run_id, should_stop=ctx.cancelled,
+                              progress=lambda step, total: ctx.heartbeat(step / max(total, 1),
+                                                                         f"step {step}/{total}"))
+    with db.session() as s:
+        row = runstore.get_run(s, run_id)
+        ctx.result = {"run_id": run_id, "status": state,
+                      "summary": json.loads(row.summary_json or "null")}
+    if state == "cancelled":
+        raise Cancelled()
+    if state == "failed":
+        raise RuntimeError(row.error or "run failed")
+
+
+HANDLERS: dict[str, Handler] = {
+    "render": render_handler,
+    "train": train_handler,
+}
+
+
+def new_worker_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+
+
+def _beat_while(ctx: JobContext, every_s: float, stop: threading.Event) -> None:
+    while not stop.wait(every_s):
+        try:
+            ctx.heartbeat()
+        except Exception:
+            log.exception("heartbeat for job %s failed", ctx.job_id)
+
+
+def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
+    """Run one claimed job to its end state; returns that state."""
+    ctx = JobContext(job.id, worker_id)
+    handler = HANDLERS.get(job.kind)
+    stop = threading.Event()
+    beat = threading.Thread(target=_beat_while, args=(ctx, heartbeat_s, stop), daemon=True)
+    beat.start()
+    try:
+        if handler is None:
+            raise RuntimeError(f"no handler for job kind {job.kind!r}; known: {', '.join(HANDLERS)}")
+        handler(job, ctx)
+    except Cancelled:
+        with db.session() as s:
+            jobstore.mark_cancelled(s, job_id=job.id, worker_id=worker_id)
+        return "cancelled"
+    except KeyboardInterrupt:
+        with db.session() as s:  # leave it for the next worker rather than failing it
+            jobstore.release(s, job_id=job.id, worker_id=worker_id)
+        raise
+    except Exception as e:  # noqa: BLE001 - recorded on the job
+        log.error("job %s failed:\n%s", job.id, traceback.format_exc())
+        with db.session() as s:
+            jobstore.fail(s, job_id=job.id, worker_id=worker_id, error=f"{type(e).__name__}: {e}")
+        return "failed"
+    finally:
+        stop.set()
+        beat.join(timeout=5)
+    with db.session() as s:
+        jobstore.finish(s, job_id=job.id, worker_id=worker_id, result=ctx.result)
+    return "succeeded"
+
+
+def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = None,
+               poll_s: float = 1.0, stale_s: float = 60.0, once: bool = False,
+               stop: Optional[threading.Event] = None) -> int:
+    """Claim and run jobs until stopped (or, with `once`, until the queue is empty).
+
+    Returns how many jobs ran.
+    """
+    kinds = kinds or list(HANDLERS)
+    worker_id = worker_id or new_worker_id()
+    stop = stop or threading.Event()
+    log.info("worker %s serving %s", worker_id, ", ".join(kinds))
+    ran = 0
+    while not stop.is_set():
+        with db.session() as s:
+            jobstore.recover_stale(s, older_than_s=stale_s)
+            job = jobstore.claim(s, kinds=kinds, worker_id=worker_id)
+        if job is None:
+            if once:
+                break
+            stop.wait(poll_s)
+            continue
+        state = run_job(job, worker_id, heartbeat_s=max(1.0, stale_s / 6))
+        log.info("job %s (%s) %s", job.id, job.kind, state)
+        ran += 1
+    return ran
+
+
+def main_loop(kinds: Optional[list[str]] = None, poll_s: float = 1.0) -> None:
+    """The `paws worker` entry point: runs until Ctrl-C."""
+    try:
+        run_worker(kinds, poll_s=poll_s)
+    except KeyboardInterrupt:
+        log.info("worker stopped")

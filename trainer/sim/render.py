@@ -1,0 +1,329 @@
+"""Off-screen clips of stored segments: restore each stored step's simulator state, render, encode.
+
+No re-simulation: a segment's frames come from its stored qpos/qvel/mocap state (DESIGN.md
+section 5), so a clip shows exactly the behaviour the label will be about.
+
+- Backend: MUJOCO_GL must be chosen before mujoco (or metaworld) is first imported, so
+  `configure_gl()` runs at the top of every function here that imports them. EGL by default (the
+  GPU where there is one, Mesa's llvmpipe otherwise), OSMesa as an option; `choose_backend()` probes
+  in a subprocess and names the missing Debian packages when neither works.
+- Speed: multisampling off and shadows/reflections off (10 fps -> ~90 fps at 256 px on CPU).
+- One renderer per process (`SegmentRenderer`); `render_clips` fans a batch's clips out to one
+  spawned process per core.
+- Encoding: H.264 yuv420p with +faststart (plays in every browser, starts before it has fully
+  loaded), or VP9 webm, through imageio's bundled ffmpeg.
+"""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("egl", "osmesa")
+DEBIAN_PACKAGES = {"egl": "libegl1 libopengl0 libegl-mesa0 libgl1-mesa-dri", "osmesa": "libosmesa6"}
+FORMATS = {"mp4": "video/mp4", "webm": "video/webm"}
+# MetaWorld's corner cameras look at the table from above and come out rotated by 180 degrees.
+FLIPPED_CAMERAS = ("corner", "corner2", "corner3", "corner4")
+STATE_KEYS = ("qpos", "qvel", "mocap_pos", "mocap_quat")
+
+
+class RenderBackendError(RuntimeError):
+    """No off-screen OpenGL backend works on this machine."""
+
+
+@dataclass(frozen=True)
+class ClipSpec:
+    """How a clip looks; part of a clip's identity in the store."""
+
+    camera: str = "default"  # "default": corner for MetaWorld, the tracking camera for locomotion
+    size: int = 256  # width = height in pixels
+    fps: float = 20.0  # playback rate; 64 steps at MetaWorld's 80 Hz control are 0.8 s of sim time
+    fmt: str = "mp4"  # mp4 (H.264) | webm (VP9)
+
+    def __post_init__(self) -> None:
+        if self.fmt not in FORMATS:
+            raise ValueError(f"unknown clip format {self.fmt!r}; expected one of {', '.join(FORMATS)}")
+        if not 16 <= self.size <= 2048 or self.size % 16:
+            raise ValueError(f"clip size must be a multiple of 16 in [16, 2048], got {self.size}")
+        if not 1 <= self.fps <= 240:
+            raise ValueError(f"clip fps must be in [1, 240], got {self.fps}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# --- backend -----------------------------------------------------------------------------------
+
+def configure_gl(backend: Optional[str] = None) -> str:
+    """Set MUJOCO_GL (and PyOpenGL's platform) before mujoco is imported; returns the backend."""
+    backend = (backend or os.environ.get("MUJOCO_GL") or "egl").lower()
+    if backend not in BACKENDS:
+        raise RenderBackendError(f"MUJOCO_GL={backend!r} is not supported; use one of {', '.join(BACKENDS)}")
+    if "mujoco" in sys.modules and os.environ.get("MUJOCO_GL", "").lower() != backend:
+        raise RenderBackendError(
+            f"mujoco was imported with MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}; cannot switch to "
+            f"{backend!r} in the same process")
+    os.environ["MUJOCO_GL"] = backend
+    os.environ["PYOPENGL_PLATFORM"] = backend
+    return backend
+
+
+_PROBE = ("import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); "
+          "from OpenGL import GL; print(GL.glGetString(GL.GL_RENDERER).decode()); c.free()")
+
+
+def probe_backend(backend: str, timeout: float = 60.0) -> tuple[bool, str]:
+    """Whether an off-screen context opens with `backend` (in a fresh process); and why not."""
+    env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
+    try:
+        r = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                           timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return False, f"timed out after {timeout:.0f} s"
+    if r.returncode == 0:
+        return True, r.stdout.strip()
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    return False, lines[-1] if lines else f"exit status {r.returncode}"
+
+
+def choose_backend(preferred: Optional[str] = None) -> str:
+    """The preferred backend (MUJOCO_GL, default egl) if it works, else the other; else an error."""
+    first = (preferred or os.environ.get("MUJOCO_GL") or "egl").lower()
+    order = [first] + [b for b in BACKENDS if b != first]
+    errors = []
+    for b in order:
+        ok, info = probe_backend(b)
+        if ok:
+            if b != first:
+                log.warning("MUJOCO_GL=%s failed (%s); rendering with %s", first, errors[0][1], b)
+            log.info("off-screen rendering with %s on %s", b, info)
+            return b
+        errors.append((b, info))
+    detail = "; ".join(f"{b}: {e}" for b, e in errors)
+    raise RenderBackendError(
+        f"no off-screen OpenGL backend works ({detail}). Install the Debian packages "
+        f"{DEBIAN_PACKAGES['egl']} (EGL) or {DEBIAN_PACKAGES['osmesa']} (OSMesa), e.g. "
+        f"`sudo apt-get install {DEBIAN_PACKAGES['egl']} {DEBIAN_PACKAGES['osmesa']}`")
+
+
+# --- rendering ---------------------------------------------------------------------------------
+
+def resolve_camera(task: str, camera: str) -> str:
+    from trainer.sim.envs import METAWORLD_TASKS
+
+    if camera == "default":  # the locomotion models' `track` camera follows the body
+        return "corner" if task in METAWORLD_TASKS else "track"
+    return camera
+
+
+class SegmentRenderer:
+    """One environment and one off-screen context, reused for every segment of one task."""
+
+    def __init__(self, task: str, spec: ClipSpec = ClipSpec()):
+        configure_gl()
+        try:
+            import mujoco
+        except Exception as e:  # an unusable backend fails at import on some systems
+            raise RenderBackendError(_backend_hint(e)) from e
+        from trainer.sim.envs import make_env
+
+        self.task, self.spec = task, spec
+        self.env = make_env(task, seed=0)
+        model = self.env.model
+        # Fast settings (DESIGN.md section 5): no multisampling, no shadows or reflections.
+        model.vis.quality.offsamples = 0
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.size)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, spec.size)
+        try:
+            self.renderer = mujoco.Renderer(model, height=spec.size, width=spec.size)
+        except Exception as e:
+            raise RenderBackendError(_backend_hint(e)) from e
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        camera = resolve_camera(task, spec.camera)
+        if camera == "free":
+            self.camera: Any = -1
+        else:
+            cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+            if cam_id < 0:
+                names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+                raise ValueError(f"task {task} has no camera {camera!r}; cameras: {', '.join(names)}, free")
+            self.camera = cam_id
+        self.flip = camera in FLIPPED_CAMERAS
+        # Free the GL context before interpreter teardown unloads EGL (else noisy errors at exit).
+        atexit.register(self.close)
+
+    def frame(self) -> np.ndarray:
+        """The current simulator state as an upright (H, W, 3) uint8 image."""
+        self.renderer.update_scene(self.env.data, camera=self.camera)
+        img = self.renderer.render()
+        return np.ascontiguousarray(img[::-1, ::-1]) if self.flip else img.copy()
+
+    def frames(self, layout: np.ndarray, states: dict[str, np.ndarray]) -> np.ndarray:
+        """(T, H, W, 3) uint8 frames of one segment from its layout and (T, ...) stored states."""
+        from trainer.sim.envs import SimState
+
+        self.env.set_layout(layout)
+        out = np.empty((len(states["qpos"]), self.spec.size, self.spec.size, 3), np.uint8)
+        for t in range(len(out)):
+            self.env.restore(SimState(*(states[k][t] for k in STATE_KEYS)))
+            out[t] = self.frame()
+        return out
+
+    def close(self) -> None:
+        atexit.unregister(self.close)
+        self.renderer.close()
+        self.env.close()
+
+
+def _backend_hint(e: Exception) -> str:
+    b = os.environ.get("MUJOCO_GL", "egl")
+    return (f"cannot open an off-screen OpenGL context with MUJOCO_GL={b}: {e}. "
+            f"EGL needs the Debian packages {DEBIAN_PACKAGES['egl']}; OSMesa (MUJOCO_GL=osmesa) "
+            f"needs {DEBIAN_PACKAGES['osmesa']}")
+
+
+def encode(frames: np.ndarray, path: Path, fps: float, fmt: str = "mp4") -> int:
+    """Write (T, H, W, 3) uint8 frames as a browser-playable video atomically; returns its bytes."""
+    import imageio.v2 as iio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.part.{fmt}")
+    if fmt == "mp4":
+        kw = dict(codec="libx264", pixelformat="yuv420p",
+                  ffmpeg_params=["-preset", "veryfast", "-crf", "23", "-movflags", "+faststart"])
+    elif fmt == "webm":
+        kw = dict(codec="libvpx-vp9", pixelformat="yuv420p",
+                  ffmpeg_params=["-deadline", "realtime", "-cpu-used", "8", "-b:v", "0", "-crf", "33"])
+    else:
+        raise ValueError(f"unknown clip format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    try:
+        with iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, quality=None,
+                            macro_block_size=16, ffmpeg_log_level="error", **kw) as w:
+            for f in frames:
+                w.append_data(f)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path.stat().st_size
+
+
+# --- a batch of clips on all cores -------------------------------------------------------------
+
+@dataclass
+class ClipTask:
+    """One clip to make: where it goes and the stored segment it shows."""
+
+    clip_id: int
+    path: Path
+    layout: np.ndarray
+    states: dict[str, np.ndarray]  # STATE_KEYS -> (T, ...)
+
+
+@dataclass
+class ClipResult:
+    clip_id: int
+    ok: bool
+    frames: int = 0
+    bytes: int = 0
+    seconds: float = 0.0
+    error: Optional[str] = None
+
+
+_renderer: Optional[SegmentRenderer] = None
+
+
+def _renderer_for(task: str, spec: ClipSpec) -> SegmentRenderer:
+    global _renderer
+    if _renderer is None or _renderer.task != task or _renderer.spec != spec:
+        if _renderer is not None:
+            _renderer.close()
+        _renderer = SegmentRenderer(task, spec)
+    return _renderer
+
+
+def render_one(task: str, spec: ClipSpec, job: ClipTask) -> ClipResult:
+    """Render and encode one clip; any failure is returned, not raised, so others go on."""
+    t0 = time.perf_counter()
+    try:
+        frames = _renderer_for(task, spec).frames(job.layout, job.states)
+        size = encode(frames, job.path, spec.fps, spec.fmt)
+    except RenderBackendError:
+        raise  # the whole machine is unfit; no point in trying the next clip
+    except Exception as e:
+        log.exception("clip %s failed", job.clip_id)
+        return ClipResult(job.clip_id, False, seconds=time.perf_counter() - t0,
+                          error=f"{type(e).__name__}: {e}")
+    return ClipResult(job.clip_id, True, len(frames), size, time.perf_counter() - t0)
+
+
+def _init_child(backend: str) -> None:
+    configure_gl(backend)
+
+
+def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: Optional[int] = None,
+                 on_result: Optional[Callable[[ClipResult], None]] = None,
+                 should_stop: Optional[Callable[[], bool]] = None) -> list[ClipResult]:
+    """Render clips on `workers` processes (default: all cores), each with its own renderer.
+
+    `on_result` sees each result as it comes (progress, store updates); `should_stop` is polled
+    between clips and stops handing out new ones.
+    """
+    jobs = list(jobs)
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs) or 1))
+    results: list[ClipResult] = []
+
+    def _done(r: ClipResult) -> None:
+        results.append(r)
+        if on_result is not None:
+            on_result(r)
+
+    if workers == 1:
+        configure_gl()
+        for job in jobs:
+            if should_stop is not None and should_stop():
+                break
+            _done(render_one(task, spec, job))
+        return results
+    import multiprocessing as mp
+
+    backend = configure_gl()
+    # spawn, not fork: an EGL/OSMesa context must not be inherited half-made from the parent.
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_child,
+                             initargs=(backend,)) as pool:
+        pending = iter(jobs)
+        running = {}
+        # Keep only about two clips per process in flight, so that a stop request is honoured
+        # quickly and clips finish roughly in the order given (first pairs first).
+        for job in pending:
+            running[pool.submit(render_one, task, spec, job)] = job
+            if len(running) >= 2 * workers:
+                break
+        while running:
+            fut = next(as_completed(running))
+            running.pop(fut)
+            if fut.cancelled():
+                continue
+            _done(fut.result())
+            if should_stop is not None and should_stop():
+                for f in running:
+                    f.cancel()
+                continue
+            nxt = next(pending, None)
+            if nxt is not None:
+                running[pool.submit(render_one, task, spec, nxt)] = nxt
+    return results
