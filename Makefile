@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test bench calibrate clean
+.PHONY: setup demo test test-quick lint bench calibrate clean
 
 setup: $(VENV)/.installed
 
@@ -12,8 +12,16 @@ $(VENV)/.installed: pyproject.toml scripts/setup.sh
 demo: setup
 	$(BIN)/paws demo
 
-test: setup
+test: lint
 	$(BIN)/python -m pytest -q
+
+test-quick: setup  # the inner loop: lint, then the tests not marked slow (under a minute)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -m "not slow"
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: setup
 	$(BIN)/python bench/bench_generation.py

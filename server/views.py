@@ -9,7 +9,7 @@ from sqlmodel import Session
 from server import schemas
 from storage import annotation
 from storage import clips as clipstore
-from storage.models import Batch
+from storage.models import Batch, row_id
 
 
 def clip_public(clip: clipstore.Clip) -> schemas.ClipPublic:
@@ -19,10 +19,10 @@ def clip_public(clip: clipstore.Clip) -> schemas.ClipPublic:
 
 
 def comparisons_public(s: Session, leased: list[annotation.Leased]) -> list[schemas.ComparisonPublic]:
-    pairs = clipstore.comparison_clips(s, comparison_ids=[x.comparison.id for x in leased])
+    pairs = clipstore.comparison_clips(s, comparison_ids=[row_id(x.comparison) for x in leased])
     out = []
     for x in leased:
-        left, right = pairs[x.comparison.id]
+        left, right = pairs[row_id(x.comparison)]
         out.append(schemas.ComparisonPublic(
             id=x.comparison.id, batch_id=x.comparison.batch_id, position=x.comparison.position,
             left=clip_public(left), right=clip_public(right), lease_expires_at=x.expires_at))
@@ -35,12 +35,13 @@ def progress_public(s: Session, batch_id: int, labeller_id: Optional[int]) -> sc
 
 
 def batch_public(s: Session, batch: Batch) -> schemas.BatchPublic:
-    view = clipstore.batch_view(s, batch_id=batch.id)
+    batch_id = row_id(batch)
+    view = clipstore.batch_view(s, batch_id=batch_id)
     extra = {}
     if view is not None:
         extra = dict(camera=view.camera, size=view.size, fps=view.fps, fmt=view.fmt,
-                     clips=schemas.ClipCounts(**clipstore.clip_counts(s, batch_id=batch.id)),
-                     ready_pairs=clipstore.ready_comparisons(s, batch_id=batch.id),
+                     clips=schemas.ClipCounts(**clipstore.clip_counts(s, batch_id=batch_id)),
+                     ready_pairs=clipstore.ready_comparisons(s, batch_id=batch_id),
                      render_job_id=view.render_job_id)
     return schemas.BatchPublic(**batch.model_dump(), **extra)
 

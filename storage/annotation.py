@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Optional
 
 from sqlalchemy import delete, text
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlmodel import Session, select
+from sqlmodel import Session, col, select
 
 from storage import db
 from storage import labels as store
@@ -71,6 +72,13 @@ class Leased:
     expires_at: float
 
 
+def _leased(s: Session, comparison_id: int, expires_at: float) -> Leased:
+    comparison = s.get(Comparison, comparison_id)
+    if comparison is None:  # a lease points at an existing comparison (foreign key)
+        raise store.NotFound(f"no comparison with id {comparison_id}")
+    return Leased(comparison, expires_at)
+
+
 # The pairs this annotator holds and has not answered yet (several leases on one pair: the latest).
 _HELD = text("""
 SELECT x.comparison_id, max(x.expires_at) FROM lease x JOIN comparison c ON c.id = x.comparison_id
@@ -100,7 +108,7 @@ def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
                 if row is None:
                     break
                 got.append((int(row[0]), float(row[1])))
-    return [Leased(s.get(Comparison, cid), exp) for cid, exp in got]
+    return [_leased(s, cid, exp) for cid, exp in got]
 
 
 @dataclass
@@ -110,7 +118,7 @@ class LabelResult:
 
 
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
-               request_id: str, shown_at=None, response_ms: Optional[float] = None) -> LabelResult:
+               request_id: str, shown_at: Optional[datetime] = None, response_ms: Optional[float] = None) -> LabelResult:
     """Record an answer once: a retried request id, or a second answer to the same pair, returns
     the stored label instead of adding one; a request id whose label was undone is a conflict."""
     if s.get(Comparison, comparison_id) is None:
@@ -118,8 +126,8 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
     with db.write_transaction(s):
         # The delete comes first: it opens the write transaction, so the checks below read the
         # latest state and nothing can change it before the commit.
-        s.execute(delete(Lease).where(Lease.comparison_id == comparison_id,
-                                      Lease.labeller_id == labeller_id))
+        s.execute(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
+                                      col(Lease.labeller_id) == labeller_id))
         if s.get(RetractedRequest, request_id) is not None:
             raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
         prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
@@ -139,13 +147,13 @@ def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 3
     """Delete this annotator's most recent label in the batch, keep its request id consumed, and
     lease its pair back to them."""
     with db.write_transaction(s):
-        last = s.exec(select(Label).join(Comparison, Comparison.id == Label.comparison_id)
+        last = s.exec(select(Label).join(Comparison, col(Comparison.id) == Label.comparison_id)
                       .where(Comparison.batch_id == batch_id, Label.labeller_id == labeller_id)
-                      .order_by(Label.answered_at.desc(), Label.id.desc())).first()
+                      .order_by(col(Label.answered_at).desc(), col(Label.id).desc())).first()
         if last is None:
             return None
         now, cid = time.time(), last.comparison_id
-        s.execute(delete(Label).where(Label.id == last.id))
+        s.execute(delete(Label).where(col(Label.id) == last.id))
         s.expunge(last)
         if last.request_id is not None:
             s.execute(sqlite_insert(RetractedRequest).values(
@@ -153,7 +161,7 @@ def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 3
                 retracted_at=now).on_conflict_do_nothing())
         s.add(Lease(comparison_id=cid, labeller_id=labeller_id, batch_id=batch_id, leased_at=now,
                     expires_at=now + lease_s))
-    return Leased(s.get(Comparison, cid), now + lease_s)
+    return _leased(s, cid, now + lease_s)
 
 
 # --- progress and statistics -------------------------------------------------------------------

@@ -18,7 +18,7 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+        np.savez_compressed(f, allow_pickle=True, **arrays)  # the default; named so **arrays can't be it
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)

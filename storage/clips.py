@@ -15,12 +15,12 @@ from typing import Optional
 
 from sqlalchemy import bindparam, func, text, update
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlmodel import Session, select
+from sqlmodel import Session, col, select
 
 from storage import jobs, paths
 from storage.datasets import get_dataset
 from storage.labels import create_batch
-from storage.models import Batch, BatchView, Clip, Comparison, Job, utcnow
+from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
 from storage.pairs import sample_pairs
 
 log = logging.getLogger(__name__)
@@ -58,7 +58,7 @@ def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
     segs: list[int] = []
     seen: set[int] = set()
     for c in s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
-                    .order_by(Comparison.position)):
+                    .order_by(col(Comparison.position))):
         for seg in (c.seg_1, c.seg_2):
             if seg not in seen:
                 seen.add(seg)
@@ -68,7 +68,7 @@ def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
              "created_at": utcnow()} for seg in segs]
     new = 0
     for i in range(0, len(rows), 500):
-        new += s.execute(sqlite_insert(Clip).values(rows[i:i + 500]).on_conflict_do_nothing()).rowcount
+        new += s.exec(sqlite_insert(Clip).values(rows[i:i + 500]).on_conflict_do_nothing()).rowcount
     s.flush()
     return new
 
@@ -81,12 +81,12 @@ def batch_clips(s: Session, *, batch_id: int, status: Optional[str] = None) -> l
         return []
     order: dict[int, int] = {}
     for c in s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
-                    .order_by(Comparison.position)):
+                    .order_by(col(Comparison.position))):
         order.setdefault(c.seg_1, len(order))
         order.setdefault(c.seg_2, len(order))
     q = select(Clip).where(Clip.dataset_id == batch.dataset_id, Clip.camera == view.camera,
                            Clip.size == view.size, Clip.fps == view.fps, Clip.fmt == view.fmt,
-                           Clip.segment.in_(list(order)))
+                           col(Clip.segment).in_(list(order)))
     if status is not None:
         q = q.where(Clip.status == status)
     return sorted(s.exec(q), key=lambda c: order[c.segment])
@@ -98,11 +98,11 @@ def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
     segs = (select(Comparison.seg_1).where(Comparison.batch_id == batch_id)
             .union(select(Comparison.seg_2).where(Comparison.batch_id == batch_id)))
     q = (select(Clip.status, func.count()).select_from(Clip)
-         .join(Batch, Batch.id == batch_id)
-         .join(BatchView, BatchView.batch_id == batch_id)
+         .join(Batch, col(Batch.id) == batch_id)
+         .join(BatchView, col(BatchView.batch_id) == batch_id)
          .where(Clip.dataset_id == Batch.dataset_id, Clip.camera == BatchView.camera,
                 Clip.size == BatchView.size, Clip.fps == BatchView.fps, Clip.fmt == BatchView.fmt,
-                Clip.segment.in_(segs))
+                col(Clip.segment).in_(segs))
          .group_by(Clip.status))
     counts.update({k: int(n) for k, n in s.exec(q)})
     return counts
@@ -130,7 +130,7 @@ def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, 
         return {}
     pairs = s.execute(_COMPARISON_CLIPS, {"ids": ids}).all()
     clips = {c.id: c for c in s.exec(select(Clip).where(
-        Clip.id.in_([k for _, a, b in pairs for k in (a, b)])))}
+        col(Clip.id).in_([k for _, a, b in pairs for k in (a, b)])))}
     return {cid: (clips[a], clips[b]) for cid, a, b in pairs}
 
 
@@ -147,7 +147,7 @@ SELECT count(*) FROM comparison c WHERE c.batch_id = :b AND c.seg_1 IN r AND c.s
 
 def ready_comparisons(s: Session, *, batch_id: int) -> int:
     """How many comparisons of a batch have both clips rendered."""
-    return int(s.execute(_READY, {"b": batch_id}).scalar())
+    return int(s.execute(_READY, {"b": batch_id}).scalar_one())
 
 
 def get_clip(s: Session, *, clip_id: int) -> Clip:
@@ -158,21 +158,21 @@ def get_clip(s: Session, *, clip_id: int) -> Clip:
 
 
 def mark_rendered(s: Session, *, clip_id: int, path: str, frames: int, nbytes: int) -> None:
-    s.execute(update(Clip).where(Clip.id == clip_id).values(
+    s.execute(update(Clip).where(col(Clip.id) == clip_id).values(
         status="rendered", path=path, frames=frames, bytes=nbytes, error=None,
         rendered_at=utcnow()))
 
 
 def mark_failed(s: Session, *, clip_id: int, error: str) -> None:
     log.warning("clip %s failed: %s", clip_id, error)
-    s.execute(update(Clip).where(Clip.id == clip_id).values(status="failed", error=error[:4000]))
+    s.execute(update(Clip).where(col(Clip.id) == clip_id).values(status="failed", error=error[:4000]))
 
 
 def reset_failed(s: Session, *, batch_id: int) -> int:
     """Send a batch's failed clips back to pending (to retry a render)."""
     ids = [c.id for c in batch_clips(s, batch_id=batch_id, status="failed")]
     if ids:
-        s.execute(update(Clip).where(Clip.id.in_(ids)).values(status="pending", error=None))
+        s.execute(update(Clip).where(col(Clip.id).in_(ids)).values(status="pending", error=None))
     return len(ids)
 
 
@@ -197,14 +197,17 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
     pending clips and a queued render job. Returns (batch, job)."""
     ds = get_dataset(s, dataset_id)
     pairs = sample_pairs(scheme, ds.n_segments, n_pairs, seed)
-    batch = create_batch(s, dataset_id=ds.id, pairs=[(int(a), int(b)) for a, b in pairs],
+    batch = create_batch(s, dataset_id=row_id(ds), pairs=[(int(a), int(b)) for a, b in pairs],
                          scheme=scheme, seed=seed, name=name or f"human-{scheme}-{n_pairs}-s{seed}",
                          labels_per_pair=labels_per_pair)
-    set_batch_view(s, batch_id=batch.id, camera=camera, size=size, fps=fps, fmt=fmt)
-    ensure_batch_clips(s, batch_id=batch.id)
+    batch_id = row_id(batch)
+    set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
+    ensure_batch_clips(s, batch_id=batch_id)
     s.commit()
-    job = jobs.enqueue(s, kind="render", payload={"batch_id": batch.id, "workers": workers})
-    view = s.get(BatchView, batch.id)
+    job = jobs.enqueue(s, kind="render", payload={"batch_id": batch_id, "workers": workers})
+    view = batch_view(s, batch_id=batch_id)
+    if view is None:  # set just above
+        raise ClipNotFound(f"batch {batch_id} has no clip view")
     view.render_job_id = job.id
     s.add(view)
     s.commit()

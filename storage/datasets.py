@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlmodel import Session, select
+from sqlmodel import Session, col, select
 
 from storage import paths
 from storage.arrays import CorruptDataError, gather_segments, load_npz
@@ -121,7 +121,7 @@ def get_dataset(s: Session, dataset_id: int) -> Dataset:
 
 
 def list_datasets(s: Session) -> list[Dataset]:
-    return list(s.exec(select(Dataset).order_by(Dataset.id)))
+    return list(s.exec(select(Dataset).order_by(col(Dataset.id))))
 
 
 def dataset_folder(row: Dataset) -> Path:
@@ -171,7 +171,7 @@ def segment_arrays(row: Dataset, keys: tuple[str, ...] = ("obs", "action"),
 
 
 def describe(row: Dataset, with_metadata: bool = False) -> dict[str, Any]:
-    d = {
+    d: dict[str, Any] = {
         "id": row.id, "name": row.name, "task": row.task, "path": row.path,
         "segment_len": row.segment_len, "horizon": row.horizon, "episodes": row.n_episodes,
         "segments": row.n_segments, "seed": row.seed, "source": row.source,

@@ -38,7 +38,7 @@ from storage.datasets import (
     segment_arrays,
     write_metadata,
 )
-from storage.models import Dataset, utcnow
+from storage.models import Dataset, row_id, utcnow
 
 FORMATS = ("paws", "cpl")
 EXPORT_KIND = "paws-export"
@@ -203,13 +203,13 @@ def _import_labels(s: Session, ds: Dataset, table: list[dict[str, str]],
             pairs.setdefault(int(r["pair"]), (int(r["seg_1"]), int(r["seg_2"])))
         order = sorted(pairs)
         info = batch_info.get(batch_name, {})
-        batch = store.create_batch(s, dataset_id=ds.id, pairs=[pairs[p] for p in order],
+        batch = store.create_batch(s, dataset_id=row_id(ds), pairs=[pairs[p] for p in order],
                                    scheme=info.get("scheme", "uniform"), seed=info.get("seed", 0),
                                    name=batch_name, labels_per_pair=info.get("labels_per_pair", 1))
-        comp_id = {p: c.id for p, c in zip(order, store.comparisons(s, batch.id))}
+        comp_id = {p: row_id(c) for p, c in zip(order, store.comparisons(s, row_id(batch)))}
         for r in rows:
             who = store.get_or_create_labeller(s, r["labeller"], r["labeller_kind"])
-            store.write_labels(s, labeller_id=who.id, labels=[store.LabelIn(
+            store.write_labels(s, labeller_id=row_id(who), labels=[store.LabelIn(
                 comparison_id=comp_id[int(r["pair"])], choice=r["choice"],
                 shown_at=datetime.fromisoformat(r["shown_at"]) if r["shown_at"] else None,
                 answered_at=datetime.fromisoformat(r["answered_at"]),

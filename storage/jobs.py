@@ -16,8 +16,8 @@ from collections.abc import Sequence
 from datetime import datetime, timedelta
 from typing import Any, Optional
 
-from sqlalchemy import update
-from sqlmodel import Session, select
+from sqlalchemy import ColumnElement, update
+from sqlmodel import Session, col, select
 
 from storage.models import Job, utcnow
 
@@ -54,7 +54,7 @@ def get(s: Session, *, job_id: int) -> Job:
 
 def list_jobs(s: Session, *, kind: Optional[str] = None, status: Optional[str] = None,
               limit: int = 100) -> list[Job]:
-    q = select(Job).order_by(Job.id.desc()).limit(limit)
+    q = select(Job).order_by(col(Job.id).desc()).limit(limit)
     if kind is not None:
         q = q.where(Job.kind == kind)
     if status is not None:
@@ -65,26 +65,26 @@ def list_jobs(s: Session, *, kind: Optional[str] = None, status: Optional[str] =
 def claim(s: Session, *, kinds: Sequence[str], worker_id: str) -> Optional[Job]:
     """Atomically take the oldest queued job of one of `kinds`, or None."""
     now = _now()
-    oldest = (select(Job.id).where(Job.status == "queued", Job.kind.in_(list(kinds)))
-              .order_by(Job.id).limit(1).scalar_subquery())
-    stmt = (update(Job).where(Job.id == oldest, Job.status == "queued")
+    oldest = (select(Job.id).where(Job.status == "queued", col(Job.kind).in_(list(kinds)))
+              .order_by(col(Job.id)).limit(1).scalar_subquery())
+    stmt = (update(Job).where(col(Job.id) == oldest, col(Job.status) == "queued")
             .values(status="running", worker_id=worker_id, claimed_at=now, heartbeat_at=now,
                     attempts=Job.attempts + 1)
-            .returning(Job.id))
+            .returning(col(Job.id)))
     row = s.execute(stmt).first()
     s.commit()
     if row is None:
         return None
-    job = s.get(Job, row[0])
+    job = get(s, job_id=row[0])
     s.refresh(job)
     log.info("worker %s claimed %s job %s", worker_id, job.kind, job.id)
     return job
 
 
-def _owned(job_id: int, worker_id: Optional[str]):
-    cond = [Job.id == job_id, Job.status == "running"]
+def _owned(job_id: int, worker_id: Optional[str]) -> list[ColumnElement[bool]]:
+    cond = [col(Job.id) == job_id, col(Job.status) == "running"]
     if worker_id is not None:
-        cond.append(Job.worker_id == worker_id)
+        cond.append(col(Job.worker_id) == worker_id)
     return cond
 
 
@@ -96,14 +96,14 @@ def heartbeat(s: Session, *, job_id: int, worker_id: Optional[str] = None,
         values["progress"] = float(progress)
     if message is not None:
         values["message"] = message
-    n = s.execute(update(Job).where(*_owned(job_id, worker_id)).values(**values)).rowcount
+    n = s.exec(update(Job).where(*_owned(job_id, worker_id)).values(**values)).rowcount
     s.commit()
     return n == 1
 
 
 def _end(s: Session, job_id: int, worker_id: Optional[str], **values: Any) -> bool:
-    n = s.execute(update(Job).where(*_owned(job_id, worker_id))
-                  .values(finished_at=_now(), heartbeat_at=_now(), **values)).rowcount
+    n = s.exec(update(Job).where(*_owned(job_id, worker_id))
+               .values(finished_at=_now(), heartbeat_at=_now(), **values)).rowcount
     s.commit()
     return n == 1
 
@@ -126,9 +126,9 @@ def mark_cancelled(s: Session, *, job_id: int, worker_id: Optional[str] = None) 
 
 def release(s: Session, *, job_id: int, worker_id: Optional[str] = None) -> bool:
     """Put a running job back in the queue (its worker is shutting down cleanly)."""
-    n = s.execute(update(Job).where(*_owned(job_id, worker_id))
-                  .values(status="queued", worker_id=None, claimed_at=None,
-                          attempts=Job.attempts - 1)).rowcount
+    n = s.exec(update(Job).where(*_owned(job_id, worker_id))
+               .values(status="queued", worker_id=None, claimed_at=None,
+                       attempts=Job.attempts - 1)).rowcount
     s.commit()
     return n == 1
 
@@ -137,10 +137,10 @@ def request_cancel(s: Session, *, job_id: int) -> Job:
     """Cancel a queued job now; ask a running one to stop (its handler polls `cancelled()`)."""
     job = get(s, job_id=job_id)
     if job.status == "queued":
-        s.execute(update(Job).where(Job.id == job_id, Job.status == "queued")
+        s.execute(update(Job).where(col(Job.id) == job_id, col(Job.status) == "queued")
                   .values(status="cancelled", cancel_requested=True, finished_at=_now()))
     elif job.status == "running":
-        s.execute(update(Job).where(Job.id == job_id).values(cancel_requested=True))
+        s.execute(update(Job).where(col(Job.id) == job_id).values(cancel_requested=True))
     s.commit()
     s.refresh(job)
     return job
@@ -154,9 +154,9 @@ def recover_stale(s: Session, *, older_than_s: float) -> list[Job]:
     """Jobs whose worker has not heartbeaten for `older_than_s`: re-queued, or failed when out of
     attempts (or cancelled when cancellation was asked). Returns the jobs touched."""
     cutoff = _now() - timedelta(seconds=older_than_s)
-    stale = list(s.exec(select(Job).where(Job.status == "running", Job.heartbeat_at < cutoff)))
+    stale = list(s.exec(select(Job).where(Job.status == "running", col(Job.heartbeat_at) < cutoff)))
     for job in stale:
-        base = [Job.id == job.id, Job.status == "running", Job.heartbeat_at < cutoff]
+        base = [col(Job.id) == job.id, col(Job.status) == "running", col(Job.heartbeat_at) < cutoff]
         if job.cancel_requested:
             values: dict[str, Any] = {"status": "cancelled", "finished_at": _now()}
         elif job.attempts >= job.max_attempts:

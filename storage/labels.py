@@ -17,9 +17,9 @@ from typing import Any, Optional
 
 import numpy as np
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
-from sqlmodel import Session, func, select
+from sqlmodel import Session, col, func, select
 
-from storage.models import Batch, Comparison, Dataset, Label, Labeller, utcnow
+from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
 from storage.pairs import SCHEMES
 
 CHOICES = ("left", "right", "equal", "skip")
@@ -108,7 +108,7 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
                   labels_per_pair=labels_per_pair)
     s.add(batch)
     s.flush()
-    s.add_all(Comparison(batch_id=batch.id, position=i, seg_1=int(a), seg_2=int(b))
+    s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b))
               for i, (a, b) in enumerate(pairs))
     s.flush()
     return batch
@@ -117,7 +117,7 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
 def find_batch(s: Session, *, dataset_id: int, scheme: str, n_pairs: int, seed: int) -> Optional[Batch]:
     return s.exec(
         select(Batch).where(Batch.dataset_id == dataset_id, Batch.scheme == scheme,
-                            Batch.n_pairs == n_pairs, Batch.seed == seed).order_by(Batch.id)
+                            Batch.n_pairs == n_pairs, Batch.seed == seed).order_by(col(Batch.id))
     ).first()
 
 
@@ -129,7 +129,7 @@ def get_batch(s: Session, batch_id: int) -> Batch:
 
 
 def list_batches(s: Session, dataset_id: Optional[int] = None) -> list[Batch]:
-    q = select(Batch).order_by(Batch.id)
+    q = select(Batch).order_by(col(Batch.id))
     if dataset_id is not None:
         q = q.where(Batch.dataset_id == dataset_id)
     return list(s.exec(q))
@@ -137,7 +137,7 @@ def list_batches(s: Session, dataset_id: Optional[int] = None) -> list[Batch]:
 
 def comparisons(s: Session, batch_id: int) -> list[Comparison]:
     return list(s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
-                       .order_by(Comparison.position)))
+                       .order_by(col(Comparison.position))))
 
 
 # --- labels ------------------------------------------------------------------------------------
@@ -170,7 +170,7 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
     new = 0
     for i in range(0, len(rows), 500):
         stmt = sqlite_insert(Label).values(rows[i:i + 500]).on_conflict_do_nothing()
-        new += s.execute(stmt).rowcount
+        new += s.exec(stmt).rowcount
     return new
 
 
@@ -196,9 +196,9 @@ def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
                labeller: Optional[str] = None, labeller_kind: Optional[str] = None,
                include_skips: bool = True) -> list[LabelRow]:
     q = (select(Label, Comparison, Batch, Labeller)
-         .join(Comparison, Label.comparison_id == Comparison.id)
-         .join(Batch, Comparison.batch_id == Batch.id)
-         .join(Labeller, Label.labeller_id == Labeller.id)
+         .join(Comparison, col(Label.comparison_id) == Comparison.id)
+         .join(Batch, col(Comparison.batch_id) == Batch.id)
+         .join(Labeller, col(Label.labeller_id) == Labeller.id)
          .where(Batch.dataset_id == dataset_id))
     if batch_id is not None:
         q = q.where(Batch.id == batch_id)
@@ -208,9 +208,9 @@ def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
         q = q.where(Labeller.kind == labeller_kind)
     if not include_skips:
         q = q.where(Label.choice != "skip")
-    q = q.order_by(Batch.id, Comparison.position, Labeller.name)
+    q = q.order_by(col(Batch.id), col(Comparison.position), col(Labeller.name))
     return [
-        LabelRow(c.id, b.id, b.name, c.position, c.seg_1, c.seg_2, who.name, who.kind, lab.choice,
+        LabelRow(row_id(c), row_id(b), b.name, c.position, c.seg_1, c.seg_2, who.name, who.kind, lab.choice,
                  lab.shown_at, lab.answered_at, lab.response_ms)
         for lab, c, b, who in s.exec(q)
     ]
@@ -227,7 +227,7 @@ def preference_arrays(rows: Sequence[LabelRow]) -> dict[str, np.ndarray]:
 
 
 def count_labels(s: Session, batch_id: int) -> dict[str, int]:
-    q = (select(Label.choice, func.count()).join(Comparison, Label.comparison_id == Comparison.id)
+    q = (select(Label.choice, func.count()).join(Comparison, col(Label.comparison_id) == Comparison.id)
          .where(Comparison.batch_id == batch_id).group_by(Label.choice))
     counts = {c: 0 for c in CHOICES}
     counts.update({c: n for c, n in s.exec(q)})

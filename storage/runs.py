@@ -18,10 +18,11 @@ from pathlib import Path
 from typing import Any, Optional
 
 from sqlalchemy import delete
-from sqlmodel import Session, func, select
+from sqlalchemy import select as sa_select
+from sqlmodel import Session, col, func, select
 
 from storage import jobs, paths
-from storage.models import Batch, Comparison, Label, Labeller, Metric, Run, utcnow
+from storage.models import Batch, Comparison, Label, Labeller, Metric, Run, row_id, utcnow
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +79,7 @@ def get_run(s: Session, run_id: int) -> Run:
 
 def list_runs(s: Session, *, dataset_id: Optional[int] = None, status: Optional[str] = None,
               limit: int = 200) -> list[Run]:
-    q = select(Run).order_by(Run.id.desc()).limit(limit)
+    q = select(Run).order_by(col(Run.id).desc()).limit(limit)
     if dataset_id is not None:
         q = q.where(Run.dataset_id == dataset_id)
     if status is not None:
@@ -147,18 +148,19 @@ def add_metrics(s: Session, run_id: int, step: int, values: dict[str, float]) ->
 def drop_metrics_after(s: Session, run_id: int, step: int, keep: tuple[str, ...] = ()) -> None:
     """Forget points logged after `step` (a resumed run logs them again from its checkpoint),
     except keys starting with a prefix in `keep`."""
-    q = delete(Metric).where(Metric.run_id == run_id, Metric.step > step)
+    q = delete(Metric).where(col(Metric.run_id) == run_id, col(Metric.step) > step)
     for prefix in keep:
-        q = q.where(Metric.key.not_like(prefix + "%"))
+        q = q.where(col(Metric.key).not_like(prefix + "%"))
     s.execute(q)
 
 
 def metrics(s: Session, run_id: int, *, keys: Optional[Iterable[str]] = None,
             after_id: int = 0) -> list[Metric]:
     """A run's metric points in insertion order; `after_id` returns only newer ones (live updates)."""
-    q = select(Metric).where(Metric.run_id == run_id, Metric.id > after_id).order_by(Metric.id)
+    q = (select(Metric).where(Metric.run_id == run_id, col(Metric.id) > after_id)
+         .order_by(col(Metric.id)))
     if keys is not None:
-        q = q.where(Metric.key.in_(list(keys)))
+        q = q.where(col(Metric.key).in_(list(keys)))
     return list(s.exec(q))
 
 
@@ -197,23 +199,25 @@ def sync_with_job(s: Session, row: Run) -> Run:
     if job is None or job.status not in jobs.FINISHED:
         return row
     if job.status == "succeeded":  # the worker finished the job but not the run: should not happen
-        return finish_run(s, row.id, "failed", error="job ended without finishing the run")
-    return finish_run(s, row.id, job.status,
+        return finish_run(s, row_id(row), "failed", error="job ended without finishing the run")
+    return finish_run(s, row_id(row), job.status,
                       error=job.error or (None if job.status == "cancelled" else "job failed"))
 
 
 def label_counts(s: Session, *, dataset_id: Optional[int] = None) -> list[dict[str, Any]]:
     """Labels per batch and labeller (skips apart): what a training run can draw on."""
-    q = (select(Batch.id, Batch.name, Batch.dataset_id, Labeller.name, Labeller.kind, Label.choice,
-                func.count())
-         .join(Comparison, Label.comparison_id == Comparison.id)
-         .join(Batch, Comparison.batch_id == Batch.id)
-         .join(Labeller, Label.labeller_id == Labeller.id)
-         .group_by(Batch.id, Labeller.id, Label.choice).order_by(Batch.id, Labeller.name))
+    # SQLAlchemy's select: SQLModel's is typed for at most four columns.
+    q = (sa_select(col(Batch.id), col(Batch.name), col(Batch.dataset_id), col(Labeller.name),
+                   col(Labeller.kind), col(Label.choice), func.count())
+         .join(Comparison, col(Label.comparison_id) == Comparison.id)
+         .join(Batch, col(Comparison.batch_id) == Batch.id)
+         .join(Labeller, col(Label.labeller_id) == Labeller.id)
+         .group_by(col(Batch.id), col(Labeller.id), col(Label.choice))
+         .order_by(col(Batch.id), col(Labeller.name)))
     if dataset_id is not None:
-        q = q.where(Batch.dataset_id == dataset_id)
+        q = q.where(col(Batch.dataset_id) == dataset_id)
     out: dict[tuple[int, str], dict[str, Any]] = {}
-    for batch_id, batch_name, ds_id, who, kind, choice, n in s.exec(q):
+    for batch_id, batch_name, ds_id, who, kind, choice, n in s.execute(q):
         row = out.setdefault((batch_id, who), {
             "batch_id": batch_id, "batch": batch_name, "dataset_id": ds_id, "labeller": who,
             "kind": kind, "labels": 0, "skips": 0})

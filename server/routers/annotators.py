@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException, status
-from sqlmodel import select
+from sqlmodel import col, select
 
 from server import schemas
 from server.deps import AdminDep, SessionDep
@@ -24,4 +24,4 @@ def create(s: SessionDep, _: AdminDep, body: schemas.AnnotatorCreate) -> schemas
 
 @router.get("", response_model=list[schemas.AnnotatorPublic])
 def list_all(s: SessionDep, _: AdminDep) -> list[Labeller]:
-    return list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(Labeller.id)))
+    return list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(col(Labeller.id))))

@@ -11,6 +11,7 @@ from server.deps import AnnotatorDep, SessionDep, SettingsDep
 from storage import annotation
 from storage import clips as clipstore
 from storage import labels as store
+from storage.models import row_id
 
 router = APIRouter(prefix="/api/label", tags=["label"])
 
@@ -18,7 +19,7 @@ router = APIRouter(prefix="/api/label", tags=["label"])
 @router.get("/batches", response_model=list[schemas.BatchPublic])
 def open_batches(s: SessionDep, who: AnnotatorDep) -> list[schemas.BatchPublic]:
     """Batches shown with clips (human batches), newest first."""
-    rows = [b for b in store.list_batches(s) if clipstore.batch_view(s, batch_id=b.id)]
+    rows = [b for b in store.list_batches(s) if clipstore.batch_view(s, batch_id=row_id(b))]
     return [views.batch_public(s, b) for b in reversed(rows)]
 
 
@@ -28,7 +29,7 @@ def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
                n: Annotated[int, Query(ge=1, le=5, description="How many (current + preloads).")] = 2,
                ) -> schemas.NextPublic:
     """The pairs this annotator holds, then new leases, up to n; both clips of each are rendered."""
-    leased = annotation.next_comparisons(s, batch_id=batch, labeller_id=who.id, n=n,
+    leased = annotation.next_comparisons(s, batch_id=batch, labeller_id=row_id(who), n=n,
                                          lease_s=settings.lease_s)
     progress = views.progress_public(s, batch, who.id)
     # The clip counts only matter for saying why nothing came back.
@@ -41,10 +42,13 @@ def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
 @router.post("", response_model=schemas.LabelPublic)
 def post_label(s: SessionDep, who: AnnotatorDep, body: schemas.LabelCreate) -> schemas.LabelPublic:
     """Record an answer. Idempotent on request_id: a retry returns the stored label."""
-    r = annotation.post_label(s, labeller_id=who.id, comparison_id=body.comparison_id,
+    r = annotation.post_label(s, labeller_id=row_id(who), comparison_id=body.comparison_id,
                               choice=body.choice, request_id=body.request_id,
                               shown_at=body.shown_at, response_ms=body.response_ms)
-    batch_id = s.get(store.Comparison, body.comparison_id).batch_id
+    comparison = s.get(store.Comparison, body.comparison_id)
+    if comparison is None:  # post_label found it
+        raise store.NotFound(f"no comparison with id {body.comparison_id}")
+    batch_id = comparison.batch_id
     return schemas.LabelPublic(id=r.label.id, comparison_id=r.label.comparison_id,
                                choice=r.label.choice, answered_at=r.label.answered_at,
                                created=r.created, progress=views.progress_public(s, batch_id, who.id))
@@ -55,7 +59,7 @@ def undo(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
          body: schemas.UndoCreate) -> schemas.UndoPublic:
     """Delete your last label in the batch; its pair comes back to you."""
     store.get_batch(s, body.batch_id)
-    leased = annotation.undo_last(s, batch_id=body.batch_id, labeller_id=who.id,
+    leased = annotation.undo_last(s, batch_id=body.batch_id, labeller_id=row_id(who),
                                   lease_s=settings.lease_s)
     undone = views.comparisons_public(s, [leased])[0] if leased else None
     return schemas.UndoPublic(undone=undone, progress=views.progress_public(s, body.batch_id, who.id))

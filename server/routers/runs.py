@@ -12,14 +12,14 @@ from typing import Any, Optional
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field, field_validator
-from sqlmodel import select
+from sqlmodel import Session, select
 
 from server.deps import AdminDep, SessionDep
 from storage import jobs
 from storage import labels as labelstore
 from storage import runs as runstore
 from storage.datasets import get_dataset
-from storage.models import Labeller
+from storage.models import Labeller, row_id
 from storage.runspec import ALGO_NAMES, RunSpec, check_algo, check_preset
 
 router = APIRouter(prefix="/api", tags=["runs"])
@@ -105,16 +105,16 @@ class LabelCount(BaseModel):
     skips: int
 
 
-def _metrics(s, run_id: int, after_id: int) -> MetricsPublic:
+def _metrics(s: Session, run_id: int, after_id: int) -> MetricsPublic:
     out: dict[str, list[tuple[int, float]]] = {}
     last = after_id
     for m in runstore.metrics(s, run_id, after_id=after_id):
         out.setdefault(m.key, []).append((m.step, m.value))
-        last = m.id
+        last = row_id(m)
     return MetricsPublic(metrics=out, last_metric_id=last)
 
 
-def _run(s, run_id: int) -> runstore.Run:
+def _run(s: Session, run_id: int) -> runstore.Run:
     try:
         return runstore.sync_with_job(s, runstore.get_run(s, run_id))
     except runstore.RunNotFound as e:
@@ -132,11 +132,12 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
     if sel.labeller is not None and s.exec(
             select(Labeller).where(Labeller.name == sel.labeller)).first() is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"no labeller named {sel.labeller!r}")
-    spec = RunSpec.make(dataset_id=ds.id, algo=body.algo, seed=body.seed, preset=body.preset,
+    dataset_id = row_id(ds)
+    spec = RunSpec.make(dataset_id=dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
                         batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
                         options=body.options)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
-                                  dataset_id=ds.id, config=spec.to_json())
+                                  dataset_id=dataset_id, config=spec.to_json())
     return RunQueued(run_id=row.id, name=row.name, job_id=row.job_id)
 
 

@@ -36,6 +36,7 @@ def data_dir_of_dataset(dataset: int):
     return Path(os.environ["PAWS_DATA_DIR"])
 
 
+@pytest.mark.slow
 def test_post_train_runs_to_succeeded_with_metrics(api):
     from trainer.service.worker import run_worker
 

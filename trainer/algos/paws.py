@@ -36,6 +36,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from trainer import seeds
 from trainer.learn import data as offline
 from trainer.learn import maths
 from trainer.learn.data import DataConfig, OfflineData
@@ -186,9 +187,9 @@ def train_advantage(cfg: Config, data: OfflineData, tracker: Tracker,
         raise ValueError("no labelled pairs to learn the advantage model from")
     model = build_advantage_model(cfg, data.obs_dim, data.action_dim).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.adv_lr)
-    rng = np.random.default_rng([cfg.seed, 3])
+    rng = seeds.rng(cfg.seed, seeds.ADVANTAGE_BATCHES)
     held_out = len(data.val["label"]) > 0
-    best: tuple[float, float] = (-1.0, math.inf)  # (accuracy, -loss) on the monitored split
+    best: tuple[float, float] = (-1.0, math.inf)  # (accuracy, loss) on the monitored split
     best_state, best_step, step = copy.deepcopy(model.state_dict()), 0, 0
     train_loss = train_acc = val_loss = val_acc = float("nan")
     while step < cfg.adv_max_steps:

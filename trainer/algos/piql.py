@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from trainer import seeds
 from trainer.learn import data as offline
 from trainer.learn import maths
 from trainer.learn.data import DataConfig, OfflineData
@@ -93,7 +94,7 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
         raise ValueError("no labelled pairs to learn the reward model from")
     model = StepNet(data.obs_dim + data.action_dim, cfg.hidden, 3).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    rng = np.random.default_rng([cfg.seed, 5])
+    rng = seeds.rng(cfg.seed, seeds.PIQL_REWARD_BATCHES)
     monitor = data.val if len(data.val["label"]) else data.train
     best_acc, best_state = -1.0, copy.deepcopy(model.state_dict())
 
@@ -138,7 +139,7 @@ def train_critic(cfg: Config, data: OfflineData, rewards: np.ndarray, tracker: T
     q1_t, q2_t = copy.deepcopy(q1), copy.deepcopy(q2)
     q_opt = torch.optim.Adam([*q1.parameters(), *q2.parameters()], lr=cfg.lr)
     v_opt = torch.optim.Adam(v.parameters(), lr=cfg.lr)
-    rng = np.random.default_rng([cfg.seed, 6])
+    rng = seeds.rng(cfg.seed, seeds.PIQL_CRITIC_BATCHES)
     n_trans = k * (t - 1)  # (i, j) with j < T - 1 has a successor inside its segment
     for step in range(1, cfg.critic_steps + 1):
         flat = rng.integers(0, n_trans, size=cfg.critic_batch)

@@ -8,12 +8,11 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Optional
 
-import numpy as np
-
 from storage import db
 from storage.arrays import save_npz
 from storage.datasets import FORMAT_VERSION, LABEL_CONVENTION, new_stage_dir, register_staged, write_metadata
 from storage.models import Dataset
+from trainer import seeds
 from trainer.behaviour import calibrate
 from trainer.behaviour.policies import BehaviourSpec
 from trainer.behaviour.rollouts import collect, episode_summary
@@ -54,7 +53,7 @@ def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
                        progress=progress)
     summary = episode_summary(rollouts)
     segs = sample_segments(len(rollouts["level"]), horizon, segment_len, segments,
-                           np.random.default_rng([seed, 1]))
+                           seeds.rng(seed, seeds.SEGMENT_SAMPLING))
 
     created = datetime.now(UTC)
     name = f"{task}__s{seed}__{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"

@@ -178,7 +178,7 @@ def label_oracle_cmd(
                         equal_threshold=equal_threshold, checkpoint=checkpoint)
     r = label_oracle(dataset, pairs or 0, cfg, seed=seed, scheme=scheme, batch_id=batch)
     typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons, {r.new_labels} new labels by "
-               f"{r.labeller}; batch label counts {r.counts}")
+               f"{r.labeller}; exact ties {r.ties} ({100 * r.tie_share:.1f} %); batch label counts {r.counts}")
     typer.echo(str(r.batch_id))
 
 

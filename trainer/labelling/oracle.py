@@ -11,7 +11,8 @@ from storage import db
 from storage import labels as store
 from storage.datasets import get_dataset, segment_arrays
 from storage.pairs import sample_pairs
-from trainer.labelling.teachers import TeacherConfig, decide, segment_scores
+from trainer import seeds
+from trainer.labelling.teachers import TeacherConfig, decide, exact_ties, segment_scores
 
 SCORE_KEYS = ("obs", "obs_full", "action", "reward")
 
@@ -23,6 +24,12 @@ class OracleResult:
     comparisons: int
     new_labels: int
     counts: dict[str, int]
+    ties: int
+    """Comparisons whose two segments this teacher scores as an exact tie (labelled equal)."""
+
+    @property
+    def tie_share(self) -> float:
+        return self.ties / max(self.comparisons, 1)
 
 
 def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
@@ -48,14 +55,16 @@ def label_batch(batch_id: int, teacher: TeacherConfig, seed: int = 0) -> OracleR
     segs = segment_arrays(ds, SCORE_KEYS, indices=used)
     scores = np.zeros(ds.n_segments)
     scores[used] = segment_scores(teacher, ds.task, {k: segs[k] for k in SCORE_KEYS})
-    rng = np.random.default_rng([seed, batch_id])
-    choices = decide(scores[[c.seg_1 for c in comps]], scores[[c.seg_2 for c in comps]], teacher, rng)
+    rng = seeds.oracle_rng(seed, batch_id)
+    s1, s2 = scores[[c.seg_1 for c in comps]], scores[[c.seg_2 for c in comps]]
+    choices = decide(s1, s2, teacher, rng)
+    ties = int(exact_ties(s1, s2, teacher.tie_rtol).sum())
     with db.session() as s:
         who = store.get_or_create_oracle(s, teacher.labeller_name(), teacher.to_dict())
         new = store.write_labels(s, labeller_id=who.id, labels=[
             store.LabelIn(comparison_id=c.id, choice=ch) for c, ch in zip(comps, choices)])
         counts = store.count_labels(s, batch_id)
-        return OracleResult(batch_id, who.name, len(comps), new, counts)
+        return OracleResult(batch_id, who.name, len(comps), new, counts, ties)
 
 
 def label_oracle(dataset_id: int, n_pairs: int, teacher: TeacherConfig, seed: int = 0,

@@ -6,8 +6,10 @@ Scores (higher is better):
   any task given `checkpoint`) uses its own log-probability.
 - `return`: the summed true reward.
 
-Decisions (B-Pref, Lee et al. 2021): with `equal_threshold` > 0 pairs whose scores differ by less
-are `equal`; with `beta` set the teacher is Boltzmann-rational, P[right] = sigmoid(beta (s2 - s1));
+Decisions (B-Pref, Lee et al. 2021): pairs whose scores agree to within `tie_rtol` of their size
+are exact ties and always `equal` (two segments of a deterministic expert's own actions score the
+same, up to float round-off, and a coin must not decide them); with `equal_threshold` > 0 pairs
+whose scores differ by less are `equal` too; with `beta` set the teacher is Boltzmann-rational, P[right] = sigmoid(beta (s2 - s1));
 with `mistake_rate` > 0 a decided answer is flipped with that probability.
 """
 
@@ -35,6 +37,8 @@ class TeacherConfig:
     """Score differences at or below this are labelled `equal` (0: only exact ties)."""
     checkpoint: Optional[str] = None
     """A SAC checkpoint to use as the expert instead of the scripted one."""
+    tie_rtol: float = 1e-6
+    """Scores within this relative distance are an exact tie: `equal`, whatever beta or mistakes."""
 
     def __post_init__(self) -> None:
         if self.name not in TEACHERS:
@@ -47,6 +51,8 @@ class TeacherConfig:
             raise ValueError(f"mistake rate must be in [0, 1], got {self.mistake_rate}")
         if self.equal_threshold < 0:
             raise ValueError(f"equal threshold must be >= 0, got {self.equal_threshold}")
+        if not 0.0 <= self.tie_rtol < 1.0:
+            raise ValueError(f"tie tolerance must be in [0, 1), got {self.tie_rtol}")
 
     def labeller_name(self) -> str:
         """A stable name: the same teacher always writes as the same labeller."""
@@ -59,6 +65,8 @@ class TeacherConfig:
             parts.append(f"mistake={self.mistake_rate:g}")
         if self.equal_threshold:
             parts.append(f"equal={self.equal_threshold:g}")
+        if self.tie_rtol != 1e-6:
+            parts.append(f"tie={self.tie_rtol:g}")
         return ":".join(parts)
 
     def to_dict(self) -> dict[str, Any]:
@@ -78,6 +86,12 @@ def summed_reward(rewards: np.ndarray) -> np.ndarray:
     return rewards.sum(axis=-1)
 
 
+def exact_ties(score_1: np.ndarray, score_2: np.ndarray, rtol: float) -> np.ndarray:
+    """Pairs whose scores agree up to round-off: |s2 - s1| <= rtol * max(|s1|, |s2|, 1) -> (N,) bool."""
+    s1, s2 = np.asarray(score_1, dtype=np.float64), np.asarray(score_2, dtype=np.float64)
+    return np.abs(s2 - s1) <= rtol * np.maximum(np.maximum(np.abs(s1), np.abs(s2)), 1.0)
+
+
 def decide(score_1: np.ndarray, score_2: np.ndarray, cfg: TeacherConfig,
            rng: np.random.Generator) -> list[str]:
     """left / right / equal for each pair from the two segments' scores."""
@@ -89,7 +103,7 @@ def decide(score_1: np.ndarray, score_2: np.ndarray, cfg: TeacherConfig,
         right = rng.random(len(diff)) < p_right
     flip = rng.random(len(diff)) < cfg.mistake_rate
     right = np.where(flip, ~right, right)
-    equal = np.abs(diff) <= cfg.equal_threshold  # threshold 0: exact ties only
+    equal = (np.abs(diff) <= cfg.equal_threshold) | exact_ties(score_1, score_2, cfg.tie_rtol)
     return ["equal" if e else ("right" if r else "left") for e, r in zip(equal, right)]
 
 

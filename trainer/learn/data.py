@@ -22,6 +22,7 @@ import torch
 from storage import db
 from storage.datasets import get_dataset, segment_arrays
 from storage.labels import label_rows, preference_arrays
+from trainer import seeds
 
 
 @dataclass
@@ -72,7 +73,7 @@ def load(cfg: DataConfig, seed: int) -> OfflineData:
         prefs = {k: v[:cfg.max_pairs] for k, v in prefs.items()}
     n = len(prefs["label"])
     segs = segment_arrays(ds, ("obs", "action"))
-    rng = np.random.default_rng([seed, 17])
+    rng = seeds.rng(seed, seeds.PREFERENCE_SPLIT)
     order = rng.permutation(n)
     n_val = int(round(cfg.val_fraction * n)) if n >= 10 else 0
     val_idx, train_idx = order[:n_val], order[n_val:]

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trainer import seeds
 from trainer.sim.envs import DEFAULT_HORIZON, make_env
 
 
@@ -39,10 +40,10 @@ class Evaluator:
         if cfg.episodes < 1 or cfg.horizon < 1:
             raise ValueError("evaluation needs at least one episode of at least one step")
         self.cfg = cfg
-        self.envs = [make_env(task, seed=seed * 1000 + i, horizon=cfg.horizon)
+        self.envs = [make_env(task, seed=seeds.eval_env_seed(seed, i), horizon=cfg.horizon)
                      for i in range(cfg.episodes)]
         self.episode_seeds = [int(x) for x in
-                              np.random.default_rng([seed, 99]).integers(0, 2**31 - 1, cfg.episodes)]
+                              seeds.rng(seed, seeds.EVAL_EPISODES).integers(0, 2**31 - 1, cfg.episodes)]
 
     def __call__(self, act: Callable[[np.ndarray], np.ndarray]) -> dict[str, float]:
         """act: obs (E, D_obs) -> action (E, D_act)."""

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+from trainer import seeds
 from trainer.learn.data import OfflineData, segment_batch
 from trainer.learn.evaluation import EvalConfig, Evaluator, summarise
 from trainer.learn.metrics import Tracker
@@ -182,9 +183,8 @@ class PolicyFitter:
         every = self.eval_cfg.every
         while self.step < until:
             end = min(until, (self.step // every + 1) * every)
-            # Batches and dropout are seeded by position, so a resumed run repeats itself.
-            rng = np.random.default_rng([self.seed, self.step])
-            torch.manual_seed(self.seed * 1_000_003 + self.step)
+            rng, torch_seed = seeds.policy_step_rng(self.seed, self.step)
+            torch.manual_seed(torch_seed)
             sums: dict[str, float] = {}
             n = end - self.step
             self.policy.train()

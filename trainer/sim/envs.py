@@ -16,7 +16,6 @@ exactly (DESIGN.md section 5), and ``full_obs`` (the raw 39-dim MetaWorld observ
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -55,10 +54,6 @@ def check_task(task: str) -> str:
     if task not in TASKS:
         raise UnknownTaskError(task)
     return task
-
-
-def is_metaworld(task: str) -> bool:
-    return check_task(task) in METAWORLD_TASKS
 
 
 @dataclass
@@ -322,7 +317,3 @@ def env_spec(task: str, horizon: int = DEFAULT_HORIZON) -> dict[str, Any]:
                     early_termination=False)
     return spec
 
-
-def mujoco_gl_default() -> str:
-    """Off-screen backend: MUJOCO_GL if set, else EGL (GPU or Mesa's software EGL)."""
-    return os.environ.get("MUJOCO_GL", "egl")

@@ -55,6 +55,7 @@ def test_paws_weights_favour_preferred_and_bt_loss_falls(labelled, tmp_path):
     ("paws-transformer", {"steps": 10, "transformer_width": 16, "transformer_layers": 1,
                           "transformer_heads": 2, "adv_max_steps": 20, "adv_min_steps": 20}),
 ])
+@pytest.mark.slow
 def test_every_algorithm_trains_and_evaluates(labelled, algo, over, tmp_path):
     mod, cfg = tiny(algo, labelled, **over)
     tracker = Tracker(tmp_path / "run")
@@ -67,6 +68,7 @@ def test_every_algorithm_trains_and_evaluates(labelled, algo, over, tmp_path):
         assert res.summary["train/n_eff_fraction"] == pytest.approx(0.1, abs=1e-3)
 
 
+@pytest.mark.slow
 def test_cpl_loss_improves_preference_accuracy(labelled):
     mod, cfg = tiny("cpl", labelled, steps=160, bc_steps=0, pair_batch=30,
                     eval={"every": 80, "episodes": 1, "horizon": 5},

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from trainer.behaviour.calibrate import TARGETS, choose_p, levels_for, load_table
 from trainer.behaviour.rollouts import collect, episode_summary
@@ -26,6 +27,7 @@ def test_shipped_table_covers_every_task_with_ordered_levels():
         assert len(p) == len(TARGETS) and all(a >= b for a, b in zip(p, p[1:])), task
 
 
+@pytest.mark.slow
 def test_calibrated_levels_separate():
     levels = levels_for("button-press-v3", 250)
     r = collect("button-press-v3", 250, [levels[0], levels[3]], 8, seed=99, workers=2)

@@ -21,6 +21,7 @@ def paws(*args, env_dir: Path, check=True, timeout=600):
     return p
 
 
+@pytest.mark.slow
 def test_help_explains_options(tmp_path):
     out = paws("dataset", "create", "--help", env_dir=tmp_path).stdout
     for opt in ("--task", "--episodes-per-level", "--segments", "--seed", "--segment-len",
@@ -31,6 +32,7 @@ def test_help_explains_options(tmp_path):
         assert opt in out
 
 
+@pytest.mark.slow
 def test_create_list_show_label_export(tmp_path):
     d = tmp_path / "data"
     p = paws("dataset", "create", "--task", "button-press-v3", "--episodes-per-level", "2",
@@ -71,6 +73,7 @@ def test_bad_input_clear_error(tmp_path, args, message):
     assert message in p.stderr
 
 
+@pytest.mark.slow
 def test_killed_create_registers_nothing(tmp_path):
     env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path))
     proc = subprocess.Popen(PAWS + ["dataset", "create", "--task", "drawer-open-v3",
@@ -111,6 +114,7 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path):
     assert "4 new labels by oracle:expert:ckpt=" in lab.stdout
 
 
+@pytest.mark.slow
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
     import shutil
 

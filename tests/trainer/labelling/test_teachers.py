@@ -61,3 +61,31 @@ def test_expert_teacher_prefers_better_behaviour(dataset):
     assert len(worst) and len(best)
     # the expert's own (p=0) actions score highest; mostly-random actions score far lower
     assert np.median(best) > np.median(worst) + 50
+
+
+def test_exact_ties_are_equal_whatever_the_noise():
+    # 72.0 vs 72.0 + 1e-11 is float round-off (relative 1e-13): a tie; 72 vs 72.5 is not.
+    s1, s2 = np.array([72.0, 72.0, -3.0]), np.array([72.0 + 1e-11, 72.5, -3.0])
+    rng = np.random.default_rng(0)
+    assert decide(s1, s2, TeacherConfig("expert"), rng) == ["equal", "right", "equal"]
+    # a Boltzmann teacher and a teacher that always errs still call exact ties equal
+    assert decide(s1, s2, TeacherConfig("expert", beta=1.0, mistake_rate=1.0), rng)[::2] == ["equal", "equal"]
+    # tie_rtol 0 gives back the old behaviour: only bit-identical scores are equal
+    assert decide(s1, s2, TeacherConfig("expert", tie_rtol=0.0), rng) == ["right", "right", "equal"]
+    with pytest.raises(ValueError, match="tie tolerance"):
+        TeacherConfig("expert", tie_rtol=-1e-3)
+
+
+def test_two_segments_of_the_expert_s_own_actions_tie(dataset):
+    """Segments of the undegraded expert (level 3) score the same up to round-off (about 1e-11 apart
+    after the float32 store): the expert teacher calls them equal, where a zero tolerance would
+    have let the round-off decide."""
+    with db.session() as s:
+        row = get_dataset(s, dataset)
+    segs = segment_arrays(row, ("obs", "obs_full", "action", "reward"))
+    scores = segment_scores(TeacherConfig("expert"), row.task, segs)
+    best = np.sort(scores[segs["level"] == 3])[-2:]
+    assert best[1] != best[0] and best[1] - best[0] < 1e-6 * abs(best[1])
+    rng = np.random.default_rng(0)
+    assert decide(best[:1], best[1:], TeacherConfig("expert"), rng) == ["equal"]
+    assert decide(best[:1], best[1:], TeacherConfig("expert", tie_rtol=0.0), rng) == ["right"]

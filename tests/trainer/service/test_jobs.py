@@ -9,6 +9,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from storage import db
 from storage import jobs as jobstore
 
@@ -27,6 +29,7 @@ def _claim_all(data_dir: str, worker: str) -> list[int]:
         got.append(job.id)
 
 
+@pytest.mark.slow
 def test_several_workers_never_claim_the_same_job(data_dir):
     with db.session() as s:
         ids = [jobstore.enqueue(s, kind="train", payload={"i": i}).id for i in range(60)]
@@ -51,6 +54,7 @@ os._exit(9)  # killed mid-run: no finish, no release
 """
 
 
+@pytest.mark.slow
 def test_a_killed_worker_leaves_its_job_recoverable(data_dir):
     with db.session() as s:
         job_id = jobstore.enqueue(s, kind="train", payload={}, max_attempts=2).id

@@ -6,7 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.render
 
+
+@pytest.mark.slow
 def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     import imageio.v3 as iio
     import mujoco

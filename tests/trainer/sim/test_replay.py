@@ -35,6 +35,7 @@ def _renderer(model):
         pytest.skip(f"off-screen rendering unavailable: {e}")
 
 
+@pytest.mark.render
 def test_stored_states_reproduce_pixels():
     task = "door-open-v3"
     env = make_env(task, seed=0)

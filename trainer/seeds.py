@@ -1,0 +1,38 @@
+"""Every random stream of the trainer, named in one place.
+
+A run or dataset has one seed; each consumer draws from its own stream `rng(seed, STREAM)` so that
+changing how much one consumer draws never shifts another's numbers. The values are part of the
+reproducibility contract: changing one changes every result that depends on it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Streams: np.random.default_rng([seed, STREAM]).
+SEGMENT_SAMPLING = 1  # which (episode, start) windows a dataset keeps
+ADVANTAGE_BATCHES = 3  # PAWS's advantage-model minibatches
+PIQL_REWARD_BATCHES = 5
+PIQL_CRITIC_BATCHES = 6
+PREFERENCE_SPLIT = 17  # training / held-out split of the labelled pairs
+EVAL_EPISODES = 99  # the evaluation episodes' reset seeds
+
+
+def rng(seed: int, stream: int) -> np.random.Generator:
+    return np.random.default_rng([seed, stream])
+
+
+def oracle_rng(seed: int, batch_id: int) -> np.random.Generator:
+    """A noisy oracle's answers on one batch (Boltzmann draws, mistakes)."""
+    return np.random.default_rng([seed, batch_id])
+
+
+def policy_step_rng(seed: int, step: int) -> tuple[np.random.Generator, int]:
+    """The policy fitter's batches and its torch seed (dropout) from `step` on: seeded by position,
+    so a resumed run repeats itself."""
+    return np.random.default_rng([seed, step]), seed * 1_000_003 + step
+
+
+def eval_env_seed(seed: int, episode: int) -> int:
+    """The construction seed of evaluation env `episode` (its hand-start randomness)."""
+    return seed * 1000 + episode
