@@ -2,8 +2,9 @@
 
 1. Advantage model A_phi(s, a) (an MLP or an encoder-only transformer with a per-step head) trained
    with the Bradley-Terry loss over summed per-step advantages (Eq. 1-2), with early stopping on
-   the preference accuracy (Eq. 3) of a held-out split: stop at accuracy >= alpha = 0.995 or at a
-   step cap, keeping the best checkpoint.
+   the preference accuracy (Eq. 3): stop at accuracy >= alpha = 0.995 or at a step cap. `stop_on`
+   picks the pairs: the training preferences (Eq. 3 as written) or a held-out split (keeping the
+   best checkpoint on it).
 2. Every segment of the offline set D is scored, A(tau) = sum_t gamma^t A_phi(s_t, a_t), optionally
    standardised over D; weights w_i = exp(A_i / lambda) (Eq. 5-6), self-normalised, with lambda from
    the dual g(lambda) (Eq. 8) and epsilon adapted until n_eff (Eq. 9) is the target fraction of |D|
@@ -18,8 +19,9 @@ Differences from the paper:
 - CPU defaults are smaller (advantage MLP 3x256, transformer width 64 with 2 layers and 4 heads,
   a few thousand policy steps); the `paper` preset has Table 10's sizes. The paper does not give
   the number of advantage or policy steps or batch sizes; ours are in `Config` and `PRESETS`.
-- Early stopping reads the held-out split's accuracy (DESIGN.md section 6); with fewer than 10
-  labelled pairs nothing is held out and the training accuracy is used.
+- Early stopping reads the held-out split's accuracy by default (`stop_on="heldout"`, DESIGN.md
+  section 6); `stop_on="train"` is Eq. 3 as written. With fewer than 10 labelled pairs nothing is
+  held out and the training accuracy is used.
 - The policy loss averages log pi over the steps of a batch of segments drawn from D with
   probability w_i (self-normalised); an unbiased estimate of Eq. 6 up to a constant factor, with
   the whole batch carrying weight (`PolicyFitter.weighted_mle_loss`).
@@ -84,7 +86,11 @@ class Config:
     adv_check_every: int = 25
     """Measure both splits' accuracy every this many advantage-model steps."""
     stop_accuracy: float = 0.995
-    """Early stopping: held-out preference accuracy (Eq. 3) at which to stop (Table 10: 0.995)."""
+    """Early stopping: preference accuracy (Eq. 3) at which to stop (Table 10: alpha = 0.995)."""
+    stop_on: Literal["heldout", "train"] = "heldout"
+    """Which pairs Eq. 3's accuracy is measured on. `train`: the training preferences D_pref, as
+    the paper writes it, and the model at the stop is kept. `heldout`: the held-out split, and the
+    best model on it is kept. Both splits' accuracy is logged either way."""
     gamma: float = 1.0
     """Discount inside a segment's summed advantage (Table 10: 1.0)."""
     standardise: bool = True
@@ -188,7 +194,7 @@ def train_advantage(cfg: Config, data: OfflineData, tracker: Tracker,
     model = build_advantage_model(cfg, data.obs_dim, data.action_dim).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.adv_lr)
     rng = seeds.rng(cfg.seed, seeds.ADVANTAGE_BATCHES)
-    held_out = len(data.val["label"]) > 0
+    held_out = cfg.stop_on == "heldout" and len(data.val["label"]) > 0
     best: tuple[float, float] = (-1.0, math.inf)  # (accuracy, loss) on the monitored split
     best_state, best_step, step = copy.deepcopy(model.state_dict()), 0, 0
     train_loss = train_acc = val_loss = val_acc = float("nan")
@@ -208,7 +214,7 @@ def train_advantage(cfg: Config, data: OfflineData, tracker: Tracker,
         tracker.log(step, {"train/adv_loss": train_loss, "train/adv_accuracy": train_acc,
                            "train/adv_val_loss": val_loss, "train/adv_val_accuracy": val_acc})
         acc, mon_loss = (val_acc, val_loss) if held_out else (train_acc, train_loss)
-        if (acc, -mon_loss) > (best[0], -best[1]):
+        if not held_out or (acc, -mon_loss) > (best[0], -best[1]):  # Eq. 3 on D_pref keeps the last
             best, best_state, best_step = (acc, mon_loss), copy.deepcopy(model.state_dict()), step
         if step >= cfg.adv_min_steps and acc >= cfg.stop_accuracy:  # Eq. 3 early stopping
             break

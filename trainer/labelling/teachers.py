@@ -20,6 +20,9 @@ from typing import Any, Optional
 
 import numpy as np
 
+from trainer.behaviour.policies import SACPolicy, ScriptedExpert
+from trainer.sim.envs import METAWORLD_TASKS
+
 TEACHERS = ("expert", "return")
 
 
@@ -112,12 +115,7 @@ def segment_scores(cfg: TeacherConfig, task: str, segments: dict[str, np.ndarray
     if cfg.name == "return":
         return summed_reward(segments["reward"])
     if cfg.checkpoint:
-        from trainer.behaviour.policies import SACPolicy
-
         return SACPolicy(cfg.checkpoint).log_prob(segments["obs"], segments["action"]).sum(axis=-1)
-    from trainer.behaviour.policies import ScriptedExpert
-    from trainer.sim.envs import METAWORLD_TASKS
-
     if task not in METAWORLD_TASKS:
         raise ValueError(f"{task} has no scripted expert: give the expert teacher a SAC checkpoint")
     expert = ScriptedExpert(task).actions(segments["obs_full"].astype(np.float64))

@@ -18,6 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Optional
 
+import torch
+
 log = logging.getLogger(__name__)
 
 
@@ -72,8 +74,6 @@ class Tracker:
         """Write `checkpoints/last.pt` atomically and forget nothing already logged."""
         if self.folder is None:
             return
-        import torch
-
         path = self.folder / "checkpoints" / "last.pt"
         tmp = path.with_suffix(".pt.part")
         torch.save(state, tmp)
@@ -89,8 +89,6 @@ class Tracker:
         if not path.is_file():
             self.truncate(-1)
             return None
-        import torch
-
         state = torch.load(path, map_location="cpu", weights_only=False)
         self.truncate(int(state["step"]), keep)
         log.info("resuming from %s at step %s", path, state["step"])
@@ -99,8 +97,6 @@ class Tracker:
     def save_artifact(self, name: str, obj: Any) -> None:
         if self.folder is None:
             return
-        import torch
-
         torch.save(obj, self.folder / "checkpoints" / name)
 
     def truncate(self, step: int, keep: tuple[str, ...] = ()) -> None:
@@ -139,4 +135,5 @@ class Tracker:
 
 
 def _bad(v: Any) -> bool:
-    return isinstance(v, float) and (math.isnan(v) or math.isinf(v))
+    """NaN or infinite, whatever the number's type (Python, numpy or a 0-d tensor)."""
+    return not math.isfinite(float(v))

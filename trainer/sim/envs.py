@@ -12,6 +12,10 @@ Locomotion (HalfCheetah, Hopper, Walker2d, v5): fixed horizon, no early terminat
 
 Every env exposes ``sim_state()`` / ``restore()`` so that a stored step can be re-rendered
 exactly (DESIGN.md section 5), and ``full_obs`` (the raw 39-dim MetaWorld observation).
+
+mujoco, metaworld and gymnasium are imported inside the functions that build environments: the
+off-screen GL backend (MUJOCO_GL) is fixed at mujoco's first import, and the renderer and the CLI
+choose it first (trainer.sim.render.configure_gl).
 """
 
 from __future__ import annotations

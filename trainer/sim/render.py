@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import atexit
 import logging
+import multiprocessing as mp
 import os
 import subprocess
 import sys
@@ -28,7 +29,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+import imageio.v2 as iio
 import numpy as np
+
+from trainer.sim.envs import METAWORLD_TASKS, SimState, make_env
 
 log = logging.getLogger(__name__)
 
@@ -122,8 +126,6 @@ def choose_backend(preferred: Optional[str] = None) -> str:
 # --- rendering ---------------------------------------------------------------------------------
 
 def resolve_camera(task: str, camera: str) -> str:
-    from trainer.sim.envs import METAWORLD_TASKS
-
     if camera == "default":  # the locomotion models' `track` camera follows the body
         return "corner" if task in METAWORLD_TASKS else "track"
     return camera
@@ -138,7 +140,6 @@ class SegmentRenderer:
             import mujoco
         except Exception as e:  # an unusable backend fails at import on some systems
             raise RenderBackendError(_backend_hint(e)) from e
-        from trainer.sim.envs import make_env
 
         self.task, self.spec = task, spec
         self.env = make_env(task, seed=0)
@@ -174,8 +175,6 @@ class SegmentRenderer:
 
     def frames(self, layout: np.ndarray, states: dict[str, np.ndarray]) -> np.ndarray:
         """(T, H, W, 3) uint8 frames of one segment from its layout and (T, ...) stored states."""
-        from trainer.sim.envs import SimState
-
         self.env.set_layout(layout)
         out = np.empty((len(states["qpos"]), self.spec.size, self.spec.size, 3), np.uint8)
         for t in range(len(out)):
@@ -198,8 +197,6 @@ def _backend_hint(e: Exception) -> str:
 
 def encode(frames: np.ndarray, path: Path, fps: float, fmt: str = "mp4") -> int:
     """Write (T, H, W, 3) uint8 frames as a browser-playable video atomically; returns its bytes."""
-    import imageio.v2 as iio
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.part.{fmt}")
@@ -299,7 +296,6 @@ def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: O
                 break
             _done(render_one(task, spec, job))
         return results
-    import multiprocessing as mp
 
     backend = configure_gl()
     # spawn, not fork: an EGL/OSMesa context must not be inherited half-made from the parent.
