@@ -1,7 +1,9 @@
 """Behaviour cloning: the shared Gaussian policy maximises sum_t log pi(a_t|s_t) over every segment
-of D with uniform weights (Eq. 6 with w = 1). The PAWS paper's BC numbers come from CPL's BC phase.
+of D with uniform weights (Eq. 6 with w = 1). The PAWS paper's BC numbers come from CPL's BC phase,
+so BC runs with CPL's settings: learning rate 1e-4 (Table 9), the same policy network.
 
-Differences from the paper: none in the objective; steps and batch sizes are ours (CPU defaults).
+Differences from the paper: none in the objective; the number of steps and the batch (16 segments
+of 64 steps, CPL: 96 pairs = 192 segments) are CPU-sized; the `paper` preset has CPL's batch.
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ from trainer.learn.policy import PolicyConfig, PolicyFitter, Result, RuntimeConf
 class Config:
     data: DataConfig = field(default_factory=DataConfig)
     """Which dataset (labels are not used, only the segments of D)."""
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    """The shared policy network and its optimiser."""
+    policy: PolicyConfig = field(default_factory=lambda: PolicyConfig(lr=1e-4))
+    """The shared policy network and its optimiser; CPL's BC phase uses lr 1e-4 (Table 9)."""
     eval: EvalConfig = field(default_factory=EvalConfig)
     """The shared evaluation schedule."""
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
@@ -34,8 +36,8 @@ class Config:
     """Policy gradient steps."""
 
 
-PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"steps": 50000, "policy": {"batch_segments": 64},
-                                                 "runtime": {"bf16": False}}}
+PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"steps": 200000, "policy": {"batch_segments": 192},
+                                                 "eval": {"every": 5000}, "runtime": {"bf16": False}}}
 
 
 def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:

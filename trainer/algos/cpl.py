@@ -4,10 +4,13 @@ The policy's scaled log-likelihood plays the advantage: A(s, a) = alpha log pi(a
 segment (gamma = 1), in CPL's conservative "biased" Bradley-Terry loss (the form of Eq. 1-2 with
 the rejected segment's score scaled by the bias lambda = 0.5; `maths.biased_bce_with_logits`).
 A BC phase over every segment of D comes first (CPL's `bc_steps`), then the CPL phase on the
-labelled pairs. Table 9: alpha = 0.1, bias 0.5, learning rate 1e-4.
+labelled pairs. At the switch the optimiser starts afresh and its learning rate warms up linearly
+(CPL's code: a new Adam and a 10k-step linear warm-up after 200k BC steps). Table 9: alpha = 0.1,
+bias 0.5, learning rate 1e-4.
 
-Differences from the paper/CPL's code: steps and batch sizes are CPU defaults (CPL uses 200k BC
-steps); the CPL phase uses only the labelled pairs (no extra BC term, CPL's default for MetaWorld).
+Differences from the paper/CPL's code: steps, warm-up and batch sizes are CPU defaults (CPL: 200k
+BC steps, 10k warm-up, 96 pairs a batch; the `paper` preset has them); the CPL phase uses only the
+labelled pairs (no extra BC term, CPL's default for MetaWorld).
 """
 
 from __future__ import annotations
@@ -47,12 +50,15 @@ class Config:
     steps: int = 3500
     """Total policy gradient steps, BC phase included."""
     pair_batch: int = 16
-    """Labelled pairs per CPL step."""
+    """Labelled pairs per CPL step (CPL's code: 96)."""
+    warmup_steps: Optional[int] = None
+    """Linear learning-rate warm-up after the switch to the CPL loss, with a fresh optimiser
+    (default: 1/30 of the CPL phase, CPL's 10k of 300k steps)."""
 
 
-PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"bc_steps": 200000, "steps": 500000,
-                                                 "pair_batch": 64, "eval": {"every": 5000},
-                                                 "runtime": {"bf16": False}}}
+PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"bc_steps": 200000, "steps": 500000, "warmup_steps": 10000,
+                                                 "pair_batch": 96, "policy": {"batch_segments": 192},
+                                                 "eval": {"every": 5000}, "runtime": {"bf16": False}}}
 
 
 def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
@@ -74,7 +80,14 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
     fitter.run(fitter.weighted_mle_loss(np.ones(data.obs.shape[:2], dtype=np.float32)),
                bc_steps, cfg.policy.batch_segments * seg_len)
 
-    # Phase 2: CPL on the labelled pairs.
+    # Phase 2: CPL on the labelled pairs, with a fresh optimiser whose learning rate warms up.
+    warmup = max(1, (cfg.steps - bc_steps) // 30) if cfg.warmup_steps is None else cfg.warmup_steps
+    if warmup < 1:
+        raise ValueError(f"warmup_steps must be >= 1, got {warmup}")
+    if fitter.step <= bc_steps:  # a run resumed inside the CPL phase restored its optimiser already
+        fitter.reset_optimizer()
+    fitter.schedule = lambda step: min(1.0, (step - bc_steps + 1) / warmup)
+
     def cpl_loss(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
         idx = offline.batch_indices(len(pairs["label"]), cfg.pair_batch, rng)
         b = offline.pair_batch(data, pairs, idx, device)  # (B, T, D) each, label (B,)

@@ -1,7 +1,8 @@
 """P-IQL: a preference reward model, then Implicit Q-Learning (Kostrikov et al. 2022) on D.
 
 1. Reward model r_psi(s, a) trained with the Bradley-Terry loss over summed per-step rewards
-   (the form of Eq. 1-2 with r in place of A), early-stopped on held-out accuracy (Eq. 3).
+   (the form of Eq. 1-2 with r in place of A) until its held-out loss stops improving (no better
+   value for `reward_patience` checks) or a step cap; the best model on the held-out pairs is kept.
 2. Every step of D is relabelled with r_psi. IQL on the transitions (s_t, a_t, r_t, s_{t+1}) inside
    each segment: V by expectile regression on min(Q1, Q2)_target (expectile 0.7), Q1, Q2 by
    r + gamma V(s') (gamma 0.99), targets by Polyak averaging (0.005).
@@ -10,7 +11,9 @@
 
 Differences from the paper/CPL's P-IQL: the critic is trained first and the policy after (IQL's
 critic does not depend on the policy, so the result is the same as training them together up to
-the schedule); steps and network widths are CPU defaults (Table 9 trains the reward net 50k steps).
+the schedule); the reward net stops at its held-out plateau instead of a fixed 50k steps (Table 9),
+which on a few hundred pairs comes far earlier; critic and policy steps and network widths are CPU
+defaults.
 """
 
 from __future__ import annotations
@@ -48,8 +51,10 @@ class Config:
     """Width of the reward, Q and V networks (2 hidden layers; reward net 3)."""
     lr: float = 3e-4
     """Learning rate of reward model and critics (Table 9: 3e-4)."""
-    reward_steps: int = 500
-    """Reward-model steps (Table 9: 50000)."""
+    reward_steps: int = 20000
+    """Cap on reward-model steps (Table 9: 50000); the held-out plateau usually ends it first."""
+    reward_patience: int = 10
+    """Stop after this many checks without a lower held-out loss."""
     reward_batch: int = 64
     """Labelled pairs per reward-model step."""
     reward_check_every: int = 25
@@ -96,7 +101,8 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rng = seeds.rng(cfg.seed, seeds.PIQL_REWARD_BATCHES)
     monitor = data.val if len(data.val["label"]) else data.train
-    best_acc, best_state = -1.0, copy.deepcopy(model.state_dict())
+    best_loss, best_acc, best_step, stale = float("inf"), -1.0, 0, 0
+    best_state = copy.deepcopy(model.state_dict())
 
     def scores(b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         with autocast(cfg.runtime, device):
@@ -104,7 +110,9 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
             r2 = model(b["obs_2"], b["action_2"])
         return maths.segment_scores(r1.float()), maths.segment_scores(r2.float())
 
-    for step in range(1, cfg.reward_steps + 1):
+    step = 0
+    while step < cfg.reward_steps and stale < cfg.reward_patience:
+        step += 1
         b = offline.pair_batch(data, data.train, offline.batch_indices(
             len(data.train["label"]), cfg.reward_batch, rng), device)
         loss = maths.bt_loss(*scores(b), b["label"])  # Eq. 2 with r in place of A
@@ -115,15 +123,22 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
             with torch.no_grad():
                 model.eval()
                 mb = offline.pair_batch(data, monitor, np.arange(len(monitor["label"])), device)
-                acc = maths.preference_accuracy(*scores(mb), mb["label"]).item()
+                s1, s2 = scores(mb)
+                val_loss = maths.bt_loss(s1, s2, mb["label"]).item()
+                acc = maths.preference_accuracy(s1, s2, mb["label"]).item()
                 model.train()
-            tracker.log(step, {"train/reward_loss": loss.item(), "train/reward_val_accuracy": acc})
-            if acc > best_acc:
-                best_acc, best_state = acc, copy.deepcopy(model.state_dict())
+            tracker.log(step, {"train/reward_loss": loss.item(), "train/reward_val_loss": val_loss,
+                               "train/reward_val_accuracy": acc})
+            if val_loss < best_loss:
+                best_loss, best_acc, best_step, stale = val_loss, acc, step, 0
+                best_state = copy.deepcopy(model.state_dict())
+            else:
+                stale += 1
             tracker.check_cancel()
     model.load_state_dict(best_state)
     model.eval()
-    return model, {"train/reward_val_accuracy_best": best_acc}
+    return model, {"train/reward_val_accuracy_best": best_acc, "train/reward_val_loss_best": best_loss,
+                   "train/reward_steps": step, "train/reward_best_step": best_step}
 
 
 def train_critic(cfg: Config, data: OfflineData, rewards: np.ndarray, tracker: Tracker,

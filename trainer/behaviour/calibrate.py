@@ -4,7 +4,15 @@ The paper mixes four SAC checkpoints whose success rates spread from poor to exp
 We degrade MetaWorld's scripted expert instead: with probability p each action is replaced by a
 uniform random one (Gaussian noise barely hurts these experts, DESIGN.md section 5). Success
 falls with p in task-specific steps, so p is chosen per task: measure success on a grid of p,
-make the curve non-increasing, and read off the p that hits each level's target.
+fit a non-increasing curve to it (isotonic regression: measured success is noisy and need not be
+monotone, and a running minimum would let one unlucky point pull a level onto the expert), read
+off the p that hits each level's target, and keep the four p apart by at least MIN_GAP. Where the
+expert itself barely reaches a level's target (door-open's expert succeeds about 72 % of the time
+under the randomised hand start, against level 2's 70 %), that level aims EXPERT_MARGIN below the
+expert instead, so it is not the expert again with a few random actions.
+
+These levels are a quick stand-in (the demo's data): the paper's levels are checkpoints of one
+SAC run (`--behaviour checkpoints`), whose suboptimality comes from inexperience.
 
 The shipped table (calibration.json beside this file) is what `paws dataset create` uses; the
 success each level actually reaches is measured again on the generated data and stored there.
@@ -29,6 +37,8 @@ TARGETS = (0.05, 0.40, 0.70, 1.0)
 BANDS = ((0.0, 0.15), (0.30, 0.50), (0.60, 0.80), (0.90, 1.0))
 P_GRID = (0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0)
 NOISE = 0.0
+MIN_GAP = 0.05  # smallest difference in p between neighbouring levels
+EXPERT_MARGIN = 0.10  # a degraded level aims at least this far below the expert's own success
 CALIBRATION_FILE = Path(__file__).with_name("calibration.json")
 
 
@@ -42,24 +52,48 @@ def measure_curve(task: str, horizon: int, episodes: int, seed: int, workers: in
     return succ.mean(axis=1)
 
 
+def isotonic_decreasing(y: np.ndarray) -> np.ndarray:
+    """The non-increasing sequence closest to y in least squares (pool adjacent violators)."""
+    blocks: list[list[float]] = []  # [mean, count]
+    for v in np.asarray(y, dtype=float):
+        blocks.append([v, 1.0])
+        while len(blocks) > 1 and blocks[-2][0] < blocks[-1][0]:
+            (m2, n2), (m1, n1) = blocks.pop(), blocks.pop()
+            blocks.append([(m1 * n1 + m2 * n2) / (n1 + n2), n1 + n2])
+    return np.concatenate([np.full(int(n), m) for m, n in blocks])
+
+
 def choose_p(p_grid: tuple[float, ...], success: np.ndarray,
-             targets: tuple[float, ...] = TARGETS) -> list[float]:
-    """The p for each target success rate, on the non-increasing envelope of the measured curve."""
+             targets: tuple[float, ...] = TARGETS, min_gap: float = MIN_GAP,
+             expert_margin: float = EXPERT_MARGIN) -> list[float]:
+    """The p for each target success rate (ascending: worst level first) on the isotonic fit of
+    the measured curve; targets below 1 at most `expert_margin` under the expert's fitted success;
+    neighbouring levels at least `min_gap` apart (the best level, target 1, is p = 0)."""
+    if list(targets) != sorted(targets):
+        raise ValueError(f"targets must be ascending (worst level first), got {targets}")
     p = np.asarray(p_grid, dtype=float)
-    curve = np.minimum.accumulate(np.asarray(success, dtype=float))  # success never rises with p
+    curve = isotonic_decreasing(success)
     chosen = []
     for target in targets:
+        if target < 1.0:
+            target = min(target, curve[0] - expert_margin)
         if curve[0] <= target:  # even the expert is at or below the target
             chosen.append(float(p[0]))
         elif curve[-1] >= target:  # even pure random reaches it
             chosen.append(float(p[-1]))
         else:
-            # np.interp needs increasing x: interpolate p as a function of reversed success.
-            chosen.append(float(np.interp(target, curve[::-1], p[::-1])))
+            # the last grid point still at or above the target, then linear to the next one
+            i = int(np.nonzero(curve >= target)[0][-1])
+            frac = (curve[i] - target) / (curve[i] - curve[i + 1])
+            chosen.append(float(p[i] + frac * (p[i + 1] - p[i])))
+    for i in range(len(chosen) - 2, -1, -1):  # from the best level down: keep them apart
+        chosen[i] = min(float(p[-1]), max(chosen[i], chosen[i + 1] + min_gap))
+    for i in range(1, len(chosen) - 1):  # and from the worst up, where p = 1 capped them
+        chosen[i] = min(chosen[i], chosen[i - 1] - min_gap)
     return [round(c, 3) for c in chosen]
 
 
-def calibrate(task: str, horizon: int = 250, episodes: int = 24, seed: int = 12345,
+def calibrate(task: str, horizon: int = 250, episodes: int = 48, seed: int = 12345,
               workers: int | None = None, progress: Callable[[int], None] | None = None) -> dict:
     check_task(task)
     if task not in METAWORLD_TASKS:

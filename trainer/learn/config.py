@@ -36,8 +36,19 @@ def build(cls: type[T], options: dict[str, Any] | None = None) -> T:
                          f"known: {', '.join(fields)}")
     kwargs = {}
     for name, value in options.items():
+        default = _default(fields[name])
+        if isinstance(value, dict) and dataclasses.is_dataclass(default):
+            # options for a nested config refine the algorithm's own default for it (CPL's policy
+            # has lr 1e-4), they do not start over from the nested class's defaults
+            value = merge(to_dict(default), value)
         kwargs[name] = _coerce(hints[name], value, name)
     return cls(**kwargs)
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None if f.default is dataclasses.MISSING else f.default
 
 
 def _coerce(tp: Any, value: Any, name: str) -> Any:

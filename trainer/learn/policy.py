@@ -159,7 +159,10 @@ class PolicyFitter:
         self.data, self.cfg, self.eval_cfg, self.rt = data, cfg, eval_cfg, rt
         self.tracker, self.device, self.seed, self.total_steps = tracker, device, seed, total_steps
         self.policy = GaussianPolicy(data.obs_dim, data.action_dim, cfg).to(device)
-        self.opt = torch.optim.Adam(self.policy.parameters(), lr=lr if lr is not None else cfg.lr)
+        self.lr = lr if lr is not None else cfg.lr
+        self.opt = torch.optim.Adam(self.policy.parameters(), lr=self.lr)
+        self.schedule: Callable[[int], float] = lambda step: 1.0
+        """Learning-rate multiplier for the update at `step` (0-based)."""
         self.step = 0
         self.extra: dict[str, Any] = {}
         self._evaluator: Optional[Evaluator] = None
@@ -172,6 +175,10 @@ class PolicyFitter:
         self.opt.load_state_dict(ckpt["opt"])
         self.step = int(ckpt["step"])
         return True
+
+    def reset_optimizer(self) -> None:
+        """A fresh Adam (no moments), as CPL does when it switches from BC to its own loss."""
+        self.opt = torch.optim.Adam(self.policy.parameters(), lr=self.lr)
 
     def checkpoint(self) -> None:
         self.tracker.save_checkpoint({"step": self.step, "policy": self.policy.state_dict(),
@@ -189,7 +196,9 @@ class PolicyFitter:
             n = end - self.step
             self.policy.train()
             t0 = time.perf_counter()
-            for _ in range(n):
+            for i in range(n):
+                for group in self.opt.param_groups:
+                    group["lr"] = self.lr * self.schedule(self.step + i)
                 loss, stats = loss_fn(rng)
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()

@@ -112,3 +112,12 @@ def test_merged_options_build():
 def test_to_dict_round_trips():
     cfg = build(paws.Config, {"steps": 7, "policy": {"fixed_std": None}, "data": {"labeller": "bob"}})
     assert build(paws.Config, to_dict(cfg)) == cfg
+
+
+def test_nested_options_refine_the_field_s_own_default():
+    """CPL's policy default has lr 1e-4; setting only its width must keep that learning rate."""
+    from trainer.algos import cpl
+
+    cfg = build(cpl.Config, {"policy": {"hidden": 64}})
+    assert cfg.policy.hidden == 64 and cfg.policy.lr == 1e-4
+    assert build(cpl.Config, {"policy": {"lr": 3e-4}}).policy.lr == 3e-4
