@@ -1,14 +1,21 @@
-"""Reproduction benchmark: success rates of PAWS (MLP, transformer), the state-level ablation, BC,
-CPL and P-IQL at 50 and 500 oracle preferences over seeds, as in the paper's Tables 1 and 3.
+"""The reproduction, in one command that survives being cut off and resumes.
 
-    .venv/bin/python bench/bench_repro.py --tasks door-open-v3 drawer-open-v3 sweep-into-v3 \\
-        --algos paws paws-state bc cpl --pairs 500 --seeds 0 1 2
+    PAWS_DATA_DIR=paws-repro python bench/bench_repro.py --out bench/repro
 
-Per task one dataset (4 behaviour levels); per (seed, pairs) one oracle batch drawn with that seed,
-shared by every algorithm so they train on identical data. Independent runs go to a process pool
-(all cores by default, one torch thread each). Writes, under --out: results.json (every run),
-results.md (success %, mean +- 2 standard errors of the max smoothed curve, and of the last
-value) and results.html (a plotly bar chart).
+What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size):
+- main: every task x {paws, paws-state, bc, cpl, piql} x 5 seeds at 500 preferences;
+- few labels: {paws, bc} at 50 preferences;
+- early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`) beside the
+  default held-out rule;
+- n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`.
+One dataset per task (`--behaviour checkpoints`: the shipped SAC checkpoints, the paper's kind of
+data), oracle labels from the best level's log-probability, one sparse batch per seed and size.
+
+Resuming: `plan.json` in `--out` records the dataset, batch and run id of every run as soon as
+they exist, and `results.json` gets a row after every finished run. Started again with the same
+arguments, the script skips finished runs, continues unfinished ones from their last checkpoint
+(the store's run resumes) and starts the rest. `results.md` and the plots are rewritten after
+every run, so a cut-off reproduction still has its table.
 """
 
 from __future__ import annotations
@@ -20,145 +27,308 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from storage.runspec import ALGO_NAMES
+MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
+NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
+# The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
+PAPER = {
+    "door-open-v3": {"bc": (48, 52), "piql": (52, 83), "cpl": (36, 71), "paws": (65, 98)},
+    "drawer-open-v3": {"bc": (54, 60), "piql": (58, 71), "cpl": (53, 79), "paws": (40, 75)},
+    "sweep-into-v3": {"bc": (30, 58), "piql": (35, 66), "cpl": (26, 66), "paws": (36, 74)},
+}
+PAPER_TABLE3 = {"paws": 78, "paws-state": 67}  # all ten tasks, 500 preferences, MLP
 
 
-def one_run(spec: dict, pairs: int) -> dict:
+@dataclass(frozen=True)
+class RunKey:
+    task: str
+    algo: str
+    pairs: int
+    seed: int
+    variant: str = "default"  # default | stop=train | neff=0.3 ...
+    options: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def id(self) -> str:
+        return f"{self.task}/{self.algo}/n{self.pairs}/s{self.seed}/{self.variant}"
+
+
+def matrix(args: argparse.Namespace) -> list[RunKey]:
+    keys: list[RunKey] = []
+    for task in args.tasks:
+        for seed in args.seeds:
+            keys += [RunKey(task, algo, args.pairs, seed) for algo in args.algos]
+            keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos]
+            if "paws" in args.algos and args.stop_on_train:
+                keys.append(RunKey(task, "paws", args.pairs, seed, "stop=train", {"stop_on": "train"}))
+    if args.ablation_task:
+        for seed in args.seeds:
+            for neff in args.neff:
+                if neff != 0.1 or args.ablation_task not in args.tasks:  # 0.1 is the main run
+                    keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, f"neff={neff:g}",
+                                       {"target_neff": neff}))
+    return keys
+
+
+# --- running ------------------------------------------------------------------------------------
+
+def execute_run(run_id: int) -> dict[str, Any]:
+    """In a worker process: train (or resume) one run to its end; its summary row."""
     from trainer.service.pipeline import run_summary
-    from trainer.service.train_job import train_in_process
+    from trainer.service.train_job import execute
 
     t0 = time.monotonic()
-    run_id, _ = train_in_process(spec, echo=False)
+    execute(run_id)
     row = run_summary(run_id)
     row["wall_s"] = time.monotonic() - t0
-    row["pairs"] = pairs
     return row
 
 
-def mean_2se(xs: list[float]) -> tuple[float, float]:
-    xs = [x for x in xs if x is not None and not math.isnan(x)]
-    if not xs:
-        return float("nan"), float("nan")
-    m = sum(xs) / len(xs)
-    if len(xs) < 2:
-        return m, float("nan")
-    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
-    return m, 2 * sd / math.sqrt(len(xs))
+class Plan:
+    """plan.json: what exists in the store for this reproduction (datasets, batches, run ids)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.data: dict[str, dict] = json.loads(path.read_text()) if path.is_file() else {}
+        for k in ("datasets", "batches", "runs"):
+            self.data.setdefault(k, {})
+
+    def save(self) -> None:
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(self.data, indent=1, sort_keys=True))
+        os.replace(tmp, self.path)
 
 
-def table(rows: list[dict], key: str) -> list[tuple[str, str, int, float, float, int]]:
-    groups: dict[tuple[str, str, int], list[float]] = {}
-    for r in rows:
-        v = (r.get("summary") or {}).get(key)
-        groups.setdefault((r["task"], r["algo"], r["pairs"]), []).append(v)
-    return [(t, a, p, *mean_2se(v), len(v)) for (t, a, p), v in sorted(groups.items())]
-
-
-def markdown(rows: list[dict], args: argparse.Namespace) -> str:
-    out = [f"Command: `{' '.join(sys.argv)}`", "",
-           "| task | algorithm | preferences | success max smoothed (%) | success last (%) | seeds |",
-           "| --- | --- | ---: | ---: | ---: | ---: |"]
-    last = {(t, a, p): (m, se) for t, a, p, m, se, _ in table(rows, "eval/success_rate/last")}
-    for t, a, p, m, se, n in table(rows, "eval/success_rate/max_smoothed"):
-        lm, lse = last[(t, a, p)]
-        out.append(f"| {t} | {a} | {p} | {100 * m:.0f} ± {100 * se:.0f} | "
-                   f"{100 * lm:.0f} ± {100 * lse:.0f} | {n} |")
-    failed = [r for r in rows if r["status"] != "succeeded"]
-    if failed:
-        out += ["", f"{len(failed)} run(s) did not succeed: " +
-                ", ".join(f"{r['name']} ({r['status']}: {r['error']})" for r in failed)]
-    return "\n".join(out) + "\n"
-
-
-def write_results(rows: list[dict], args: argparse.Namespace) -> str:
-    (args.out / "results.json").write_text(json.dumps(rows, indent=2, default=str))
-    md = markdown(rows, args)
-    (args.out / "results.md").write_text(md)
-    return md
-
-
-def plot(rows: list[dict], path: Path) -> None:
-    import plotly.graph_objects as go
-
-    fig = go.Figure()
-    data = table(rows, "eval/success_rate/max_smoothed")
-    for algo in sorted({a for _, a, _, _, _, _ in data}):
-        pts = [(f"{t} n={p}", m, se) for t, a, p, m, se, _ in data if a == algo]
-        fig.add_bar(name=algo, x=[x for x, _, _ in pts], y=[100 * m for _, m, _ in pts],
-                    error_y={"type": "data", "array": [100 * (0 if math.isnan(s) else s)
-                                                       for _, _, s in pts]})
-    fig.update_layout(barmode="group", yaxis_title="success % (max smoothed, ± 2 SE)")
-    fig.write_html(path, include_plotlyjs=True)
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
-    ap.add_argument("--algos", nargs="+", default=list(ALGO_NAMES), choices=ALGO_NAMES)
-    ap.add_argument("--pairs", nargs="+", type=int, default=[50, 500])
-    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
-    ap.add_argument("--episodes-per-level", type=int, default=50)
-    ap.add_argument("--segments", type=int, default=2000)
-    ap.add_argument("--preset", default="cpu", choices=["cpu", "paper"])
-    ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
-    ap.add_argument("--workers", type=int, default=os.cpu_count())
-    ap.add_argument("--out", type=Path, default=Path("bench/results"))
-    ap.add_argument("--merge", nargs="+", type=Path, metavar="DIR",
-                    help="Run nothing: combine the results.json of earlier --out folders into --out")
-    args = ap.parse_args()
-    if args.merge:
-        rows = [r for d in args.merge for r in json.loads((d / "results.json").read_text())]
-        args.out.mkdir(parents=True, exist_ok=True)
-        print(write_results(rows, args))
-        plot(rows, args.out / "results.html")
-        return
-
-    from storage import db
-    from storage.datasets import list_datasets
+def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[str, int]:
+    """Datasets, oracle batches and run rows for every key (made once, found again on resume)."""
     from storage.runspec import RunSpec
     from trainer.behaviour.datasets import create_dataset
     from trainer.labelling.oracle import label_oracle
     from trainer.labelling.teachers import TeacherConfig
+    from trainer.service.train_job import create_local_run
 
-    if 2 * max(args.pairs) > args.segments:
-        ap.error(f"{max(args.pairs)} sparse pairs need at least {2 * max(args.pairs)} segments")
     threads = max(1, (os.cpu_count() or 1) // args.workers)
-    specs = []
-    for task in args.tasks:
+    for task in sorted({k.task for k in keys}):
+        if task not in plan.data["datasets"]:
+            ds = create_dataset(task, args.episodes_per_level, args.segments, seed=0,
+                                behaviour=args.behaviour)
+            plan.data["datasets"][task] = ds.id
+            plan.save()
+    run_ids: dict[str, int] = {}
+    for key in keys:
+        ds_id = plan.data["datasets"][key.task]
+        batch_key = f"{key.task}/n{key.pairs}/s{key.seed}"
+        if batch_key not in plan.data["batches"]:
+            # the expert teacher: the best level's log-probability on checkpoint data
+            lab = label_oracle(ds_id, key.pairs, TeacherConfig("expert"), seed=key.seed)
+            plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties}
+            plan.save()
+        run_id = plan.data["runs"].get(key.id)
+        if run_id is None:
+            opts = json.loads(args.option) | key.options
+            opts.setdefault("runtime", {})["threads"] = threads
+            spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=args.preset,
+                                batch_id=plan.data["batches"][batch_key]["batch_id"], options=opts)
+            run_id = create_local_run(spec.to_json())
+            plan.data["runs"][key.id] = run_id
+            plan.save()
+        run_ids[key.id] = run_id
+    return run_ids
+
+
+# --- results ------------------------------------------------------------------------------------
+
+def mean_2se(xs: list[float]) -> tuple[float, float, int]:
+    xs = [x for x in xs if x is not None and not math.isnan(x)]
+    if not xs:
+        return float("nan"), float("nan"), 0
+    m = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return m, float("nan"), 1
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
+    return m, 2 * sd / math.sqrt(len(xs)), len(xs)
+
+
+def groups(rows: list[dict], metric: str = "eval/success_rate/max_smoothed") -> dict[tuple, list[float]]:
+    out: dict[tuple, list[float]] = {}
+    for r in rows:
+        if r["status"] == "succeeded":
+            out.setdefault((r["task"], r["algo"], r["pairs"], r["variant"]), []).append(
+                (r.get("summary") or {}).get(metric))
+    return out
+
+
+def pct(m: float, se: float) -> str:
+    if math.isnan(m):
+        return "-"
+    return f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}")
+
+
+def data_table(plan: Plan) -> list[str]:
+    """The datasets' own Table 8: each level's measured success and return."""
+    from storage import db
+    from storage.datasets import get_dataset, load_metadata
+
+    out = ["| task | level | behaviour | success (%) | mean return |", "| --- | --- | --- | ---: | ---: |"]
+    for task, ds_id in sorted(plan.data["datasets"].items()):
         with db.session() as s:
-            have = [d for d in list_datasets(s) if d.task == task and d.n_segments == args.segments
-                    and d.n_episodes == 4 * args.episodes_per_level]
-        ds = have[0] if have else create_dataset(task, args.episodes_per_level, args.segments, seed=0)
-        for seed in args.seeds:
-            for n in args.pairs:
-                batch = label_oracle(ds.id, n, TeacherConfig("expert"), seed=seed).batch_id
-                for algo in args.algos:
-                    opts = json.loads(args.option)
-                    opts.setdefault("runtime", {})["threads"] = threads
-                    spec = RunSpec.make(dataset_id=ds.id, algo=algo, seed=seed, preset=args.preset,
-                                        batch_id=batch, options=opts)
-                    specs.append((spec.to_json(), n))
-    print(f"{len(specs)} runs on {args.workers} workers x {threads} threads", flush=True)
-    rows = []
-    t0 = time.monotonic()
+            meta = load_metadata(get_dataset(s, ds_id))
+        for i, lvl in enumerate(meta["levels"]):
+            b = lvl["behaviour"]
+            what = f"SAC {Path(b['checkpoint']).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"
+            out.append(f"| {task} | L{i} | {what} | {100 * lvl['success_rate']:.0f} | {lvl['mean_return']:.0f} |")
+    return out
+
+
+def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
+    g = groups(rows)
+    last = groups(rows, "eval/success_rate/last")
+    out = [f"Command: `{' '.join(sys.argv)}`; {len(rows)} runs finished.", "",
+           "Success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
+           "| task | algorithm | preferences | variant | success | last | seeds | paper |",
+           "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
+    for (task, algo, pairs, variant), v in sorted(g.items()):
+        m, se, n = mean_2se(v)
+        lm, lse, _ = mean_2se(last[(task, algo, pairs, variant)])
+        paper = PAPER.get(task, {}).get(algo)
+        ref = "-" if paper is None or variant != "default" or pairs not in (50, 500) else str(paper[pairs == 500])
+        out.append(f"| {task} | {algo} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} | {ref} |")
+    # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
+    out += ["", f"Average over tasks at {args.pairs} preferences (default variant):", "",
+            "| algorithm | tasks | success | paper (same tasks) |", "| --- | ---: | ---: | ---: |"]
+    for algo in args.algos:
+        per_task = {t: mean_2se(v)[0] for (t, a, p, var), v in g.items()
+                    if a == algo and p == args.pairs and var == "default"}
+        if per_task:
+            paper = [PAPER[t][algo][1] for t in per_task if algo in PAPER.get(t, {})]
+            ref = f"{sum(paper) / len(paper):.0f}" if len(paper) == len(per_task) and args.pairs == 500 else "-"
+            out.append(f"| {algo} | {len(per_task)} | {100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan)]
+    failed = [r for r in rows if r["status"] != "succeeded"]
+    if failed:
+        out += ["", f"{len(failed)} run(s) did not succeed: " +
+                ", ".join(f"{r['key']} ({r['status']}: {r['error']})" for r in failed)]
+    return "\n".join(out) + "\n"
+
+
+def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = groups(rows)
+    tasks = sorted({t for t, _, _, _ in g})
+    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4.2 * max(1, len(tasks)), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for algo in MAIN_ALGOS:
+            pts = sorted((p, *mean_2se(v)[:2]) for (t, a, p, var), v in g.items()
+                         if t == task and a == algo and var == "default")
+            if pts:
+                ax.errorbar([p for p, _, _ in pts], [100 * m for _, m, _ in pts],
+                            yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts],
+                            marker="o", capsize=3, label=algo)
+        ax.set_xscale("log")
+        ticks = sorted({p for (t, _, p, _) in g if t == task})
+        ax.set_xticks(ticks, [str(p) for p in ticks])
+        ax.set_title(task)
+        ax.set_xlabel("preferences")
+        ax.set_ylim(0, 100)
+    axes[0][0].set_ylabel("success % (max smoothed, ± 2 SE)")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "success_vs_preferences.png", dpi=110)
+    plt.close(fig)
+    if ablation_task:
+        pts = []
+        for (t, a, p, var), v in g.items():
+            if t == ablation_task and a == "paws" and p == pairs and (var.startswith("neff=") or var == "default"):
+                pts.append((float(var[5:]) if var.startswith("neff=") else 0.1, *mean_2se(v)[:2]))
+        if pts:
+            pts.sort()
+            fig, ax = plt.subplots(figsize=(4.5, 3.6))
+            ax.errorbar([x for x, _, _ in pts], [100 * m for _, m, _ in pts],
+                        yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts], marker="o", capsize=3)
+            ax.set_xscale("log")
+            ax.set_xlabel("target n_eff (fraction of D)")
+            ax.set_ylabel("success % (max smoothed, ± 2 SE)")
+            ax.set_title(f"PAWS, {ablation_task}, {pairs} preferences")
+            ax.set_ylim(0, 100)
+            fig.tight_layout()
+            fig.savefig(out / "success_vs_neff.png", dpi=110)
+            plt.close(fig)
+
+
+def write(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
+    tmp = args.out / "results.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=1, default=str))
+    os.replace(tmp, args.out / "results.json")
+    md = markdown(rows, args, plan)
+    (args.out / "results.md").write_text(md)
+    plots(rows, args.out, args.ablation_task, args.pairs)
+    return md
+
+
+def main() -> None:
+    from storage.runspec import PRESET_NAMES
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
+    ap.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="at 500 preferences")
+    ap.add_argument("--few-label-algos", nargs="*", default=["paws", "bc"], help="also at 50 preferences")
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    ap.add_argument("--pairs", type=int, default=500, help="preferences of the main runs")
+    ap.add_argument("--few-pairs", type=int, default=50, help="preferences of the few-label runs")
+    ap.add_argument("--ablation-task", default="drawer-open-v3", help="n_eff ablation task ('' for none)")
+    ap.add_argument("--neff", nargs="+", type=float, default=list(NEFF_GRID))
+    ap.add_argument("--no-stop-on-train", dest="stop_on_train", action="store_false",
+                    help="leave out the PAWS arm with Eq. 3 on the training preferences")
+    ap.add_argument("--behaviour", default="checkpoints", choices=["checkpoints", "scripted"])
+    ap.add_argument("--episodes-per-level", type=int, default=50)
+    ap.add_argument("--segments", type=int, default=2000)
+    ap.add_argument("--preset", default="cpu", choices=PRESET_NAMES)
+    ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", type=Path, default=Path("bench/repro"))
+    ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots from results.json")
+    args = ap.parse_args()
+    from trainer.algos import ALGOS
+
+    for algo in [*args.algos, *args.few_label_algos]:
+        if algo not in ALGOS:
+            ap.error(f"unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")
     args.out.mkdir(parents=True, exist_ok=True)
+    plan = Plan(args.out / "plan.json")
+    results_file = args.out / "results.json"
+    rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []
+    if args.report_only:
+        print(write(rows, args, plan))
+        return
+
+    keys = matrix(args)
+    done = {r["key"] for r in rows}
+    todo = [k for k in keys if k.id not in done]
+    print(f"{len(keys)} runs: {len(done & {k.id for k in keys})} finished before, {len(todo)} to go "
+          f"on {args.workers} workers", flush=True)
+    run_ids = prepare(todo, args, plan)
+    t0 = time.monotonic()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futures = [pool.submit(one_run, spec, n) for spec, n in specs]
+        futures = {pool.submit(execute_run, run_ids[k.id]): k for k in todo}
         for f in as_completed(futures):
-            r = f.result()
-            rows.append(r)
-            sm = (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
-            print(f"[{len(rows)}/{len(specs)}] {r['task']} {r['algo']} n={r['pairs']} s{r['seed']} "
-                  f"{r['status']} success(max smoothed)={sm} in {r['wall_s']:.0f}s", flush=True)
-            write_results(rows, args)  # after every run, so a cut-off benchmark keeps what finished
-    md = write_results(rows, args)
-    plot(rows, args.out / "results.html")
-    print(md)
-    print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md,html}}")
+            key = futures[f]
+            row = {**f.result(), **{k: v for k, v in asdict(key).items() if k != "options"}, "key": key.id}
+            rows.append(row)
+            sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+            print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
+                  f"in {row['wall_s']:.0f}s", flush=True)
+            write(rows, args, plan)
+    print(write(rows, args, plan))
+    print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md}} and plots")
 
 
 if __name__ == "__main__":

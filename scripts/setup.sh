@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Set up everything PAWS Studio needs on a fresh Debian machine: system packages (when root),
-# a virtual environment in .venv and the project with its test extra.
+# a virtual environment in .venv and the project with its test and bench extras.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -29,6 +29,6 @@ fi
 .venv/bin/pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
 # torch first, pinned to the CPU build this machine carries; the project's range then keeps it.
 .venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/pip install -q "torch==2.13.0" 2>&1 | grep -v '^WARNING: Location' || true
-.venv/bin/pip install -q -e ".[test]" 2>&1 | grep -v '^WARNING: Location' || true
+.venv/bin/pip install -q -e ".[test,bench]" 2>&1 | grep -v '^WARNING: Location' || true
 .venv/bin/python -c "import torch, mujoco, metaworld, fastapi, sqlmodel" || { echo "installation failed" >&2; exit 1; }
 touch .venv/.installed

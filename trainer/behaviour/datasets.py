@@ -6,6 +6,7 @@ import shutil
 import uuid
 from collections.abc import Callable
 from datetime import UTC, datetime
+from pathlib import Path
 from typing import Optional
 
 from storage import db
@@ -14,25 +15,45 @@ from storage.datasets import FORMAT_VERSION, LABEL_CONVENTION, new_stage_dir, re
 from storage.models import Dataset
 from trainer import seeds
 from trainer.behaviour import calibrate
+from trainer.behaviour.levels import MANIFEST, SHIPPED_DIR, level_checkpoints
 from trainer.behaviour.policies import BehaviourSpec
 from trainer.behaviour.rollouts import collect, episode_summary
 from trainer.behaviour.segments import DEFAULT_SEGMENT_LEN, sample_segments
 from trainer.provenance import git_revision
 from trainer.sim.envs import DEFAULT_HORIZON, METAWORLD_TASKS, check_task, env_spec
 
+BEHAVIOURS = ("auto", "checkpoints", "scripted")
 
-def resolve_levels(task: str, horizon: int, checkpoints: Optional[list[str]],
+
+def shipped_manifest(task: str) -> Optional[Path]:
+    path = SHIPPED_DIR / task / MANIFEST
+    return path if path.is_file() else None
+
+
+def resolve_levels(task: str, horizon: int, checkpoints: Optional[list[str]], behaviour: str = "auto",
                    progress: Optional[Callable[[int], None]] = None) -> tuple[list[BehaviourSpec], str]:
-    """Behaviour levels: given SAC checkpoints, else the shipped (or a fresh) calibration."""
+    """Behaviour levels, worst first: the given SAC checkpoints; else `checkpoints`, the four
+    checkpoints of one SAC run shipped for the task (the paper's kind of data); else `scripted`,
+    the calibrated degraded scripted expert (a quick stand-in). `auto` takes shipped checkpoints
+    where the task has them and the scripted levels elsewhere."""
+    if behaviour not in BEHAVIOURS:
+        raise ValueError(f"unknown behaviour {behaviour!r}; known: {', '.join(BEHAVIOURS)}")
     if checkpoints:
         return [BehaviourSpec("sac", checkpoint=c) for c in checkpoints], "sac checkpoints"
+    manifest = shipped_manifest(task)
+    if behaviour == "checkpoints" or (behaviour == "auto" and manifest is not None):
+        if manifest is None:
+            raise ValueError(f"{task} has no shipped behaviour checkpoints: make them with "
+                             f"`paws behaviour train --task {task} --ship`, or use --behaviour scripted")
+        return ([BehaviourSpec("sac", checkpoint=c) for c in level_checkpoints(manifest)],
+                f"shipped SAC checkpoints (trainer/behaviour/checkpoints/{task})")
     if task not in METAWORLD_TASKS:
         raise ValueError(
-            f"{task} has no scripted expert: pass SAC checkpoints (train them with `paws sac train`)"
+            f"{task} has no scripted expert: pass SAC checkpoints (train them with `paws behaviour train`)"
         )
     levels = calibrate.levels_for(task, horizon)
     if levels is not None:
-        return levels, "shipped calibration (trainer/calibration.json)"
+        return levels, "shipped calibration (trainer/behaviour/calibration.json)"
     entry = calibrate.calibrate(task, horizon=horizon, progress=progress)
     return [BehaviourSpec("scripted", p, entry["noise"]) for p in entry["p_random"]], "calibrated now"
 
@@ -40,7 +61,7 @@ def resolve_levels(task: str, horizon: int, checkpoints: Optional[list[str]],
 def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
                    segment_len: int = DEFAULT_SEGMENT_LEN, horizon: int = DEFAULT_HORIZON,
                    checkpoints: Optional[list[str]] = None, workers: Optional[int] = None,
-                   progress: Optional[Callable[[int], None]] = None) -> Dataset:
+                   progress: Optional[Callable[[int], None]] = None, behaviour: str = "auto") -> Dataset:
     check_task(task)
     if episodes_per_level < 1:
         raise ValueError(f"episodes per level must be >= 1, got {episodes_per_level}")
@@ -48,7 +69,7 @@ def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
         raise ValueError(f"number of segments must be >= 1, got {segments}")
     if not 1 <= segment_len <= horizon:
         raise ValueError(f"segment length must be in [1, horizon={horizon}], got {segment_len}")
-    levels, levels_source = resolve_levels(task, horizon, checkpoints)
+    levels, levels_source = resolve_levels(task, horizon, checkpoints, behaviour)
     rollouts = collect(task, horizon, levels, episodes_per_level, seed, workers=workers,
                        progress=progress)
     summary = episode_summary(rollouts)

@@ -1,15 +1,19 @@
-"""Oracle labelling: a teacher answers a batch's comparisons and writes ordinary label rows."""
+"""Oracle labelling: a teacher answers a batch's comparisons and writes ordinary label rows.
+
+On data whose levels are checkpoints of one SAC run the `expert` teacher is the paper's oracle,
+the best level's own log-probability of a segment's actions, unless another checkpoint is named.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
 
 from storage import db
 from storage import labels as store
-from storage.datasets import get_dataset, segment_arrays
+from storage.datasets import get_dataset, load_metadata, segment_arrays
 from storage.pairs import sample_pairs
 from trainer import seeds
 from trainer.labelling.teachers import TeacherConfig, decide, exact_ties, segment_scores
@@ -45,12 +49,21 @@ def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
         return batch.id
 
 
+def teacher_for(metadata: dict, teacher: TeacherConfig) -> TeacherConfig:
+    """The expert teacher scores with the best level's SAC checkpoint where the data has one."""
+    best = metadata["levels"][-1]["behaviour"]
+    if teacher.name == "expert" and teacher.checkpoint is None and best["kind"] == "sac":
+        return replace(teacher, checkpoint=best["checkpoint"])
+    return teacher
+
+
 def label_batch(batch_id: int, teacher: TeacherConfig, seed: int = 0) -> OracleResult:
     """Have `teacher` answer every comparison of a batch it has not answered yet."""
     with db.session() as s:
         batch = store.get_batch(s, batch_id)
         ds = get_dataset(s, batch.dataset_id)
         comps = store.comparisons(s, batch_id)
+    teacher = teacher_for(load_metadata(ds), teacher)
     used = np.unique([c.seg_1 for c in comps] + [c.seg_2 for c in comps])
     segs = segment_arrays(ds, SCORE_KEYS, indices=used)
     scores = np.zeros(ds.n_segments)
