@@ -1,0 +1,46 @@
+"""Where a dataset's behaviour levels come from: shipped SAC checkpoints, the scripted stand-in,
+or checkpoints given by hand; and the oracle that goes with each."""
+
+from __future__ import annotations
+
+import pytest
+
+from trainer.behaviour import datasets
+from trainer.behaviour.datasets import resolve_levels
+from trainer.labelling.oracle import teacher_for
+from trainer.labelling.teachers import TeacherConfig
+
+
+def test_scripted_levels_on_request_and_checkpoints_by_hand():
+    levels, source = resolve_levels("door-open-v3", 250, None, "scripted")
+    assert [lv.kind for lv in levels] == ["scripted"] * 4 and levels[-1].p_random == 0.0
+    assert "calibration" in source
+    levels, source = resolve_levels("door-open-v3", 250, ["a.pt", "b.pt"], "scripted")
+    assert [lv.checkpoint for lv in levels] == ["a.pt", "b.pt"] and source == "sac checkpoints"
+    with pytest.raises(ValueError, match="unknown behaviour 'noisy'"):
+        resolve_levels("door-open-v3", 250, None, "noisy")
+
+
+def test_checkpoint_levels_need_a_shipped_manifest(tmp_path, monkeypatch):
+    monkeypatch.setattr(datasets, "SHIPPED_DIR", tmp_path)
+    with pytest.raises(ValueError, match="no shipped behaviour checkpoints.*paws behaviour train --task lever-pull-v3"):
+        resolve_levels("lever-pull-v3", 250, None, "checkpoints")
+    # auto falls back to the scripted levels where nothing is shipped
+    assert resolve_levels("lever-pull-v3", 250, None, "auto")[0][0].kind == "scripted"
+    (tmp_path / "lever-pull-v3").mkdir()
+    (tmp_path / "lever-pull-v3" / "manifest.json").write_text(
+        '{"levels": [{"path": "a.pt"}, {"path": "b.pt"}, {"path": "c.pt"}, {"path": "d.pt"}]}')
+    for behaviour in ("auto", "checkpoints"):
+        levels, source = resolve_levels("lever-pull-v3", 250, None, behaviour)
+        assert [lv.checkpoint for lv in levels] == [str(tmp_path / "lever-pull-v3" / f) for f in
+                                                    ("a.pt", "b.pt", "c.pt", "d.pt")]
+        assert "shipped SAC checkpoints" in source
+
+
+def test_the_expert_oracle_on_checkpoint_data_is_the_best_level():
+    sac = {"levels": [{"behaviour": {"kind": "sac", "checkpoint": f"l{i}.pt"}} for i in range(4)]}
+    scripted = {"levels": [{"behaviour": {"kind": "scripted", "p_random": 0.0, "checkpoint": None}}]}
+    assert teacher_for(sac, TeacherConfig("expert")).checkpoint == "l3.pt"
+    assert teacher_for(sac, TeacherConfig("expert", checkpoint="mine.pt")).checkpoint == "mine.pt"
+    assert teacher_for(sac, TeacherConfig("return")).checkpoint is None
+    assert teacher_for(scripted, TeacherConfig("expert")).checkpoint is None
