@@ -106,6 +106,9 @@ class Plan:
 
 def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[str, int]:
     """Datasets, oracle batches and run rows for every key (made once, found again on resume)."""
+    from storage import db
+    from storage import runs as runstore
+    from storage.datasets import list_datasets
     from storage.runspec import RunSpec
     from trainer.behaviour.datasets import create_dataset
     from trainer.labelling.oracle import label_oracle
@@ -113,23 +116,30 @@ def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[st
     from trainer.service.train_job import create_local_run
 
     threads = max(1, (os.cpu_count() or 1) // args.workers)
+    with db.session() as s:  # a store that lost what the plan names (a new data folder): make it again
+        have_ds = {d.id: d.task for d in list_datasets(s)}
+        have_runs = {r.id for r in runstore.list_runs(s, limit=10**9)}
     for task in sorted({k.task for k in keys}):
-        if task not in plan.data["datasets"]:
+        if have_ds.get(plan.data["datasets"].get(task)) != task:
             ds = create_dataset(task, args.episodes_per_level, args.segments, seed=0,
                                 behaviour=args.behaviour)
             plan.data["datasets"][task] = ds.id
+            plan.data["runs"] = {k: v for k, v in plan.data["runs"].items() if not k.startswith(f"{task}/")}
             plan.save()
     run_ids: dict[str, int] = {}
+    labelled: set[str] = set()
     for key in keys:
         ds_id = plan.data["datasets"][key.task]
         batch_key = f"{key.task}/n{key.pairs}/s{key.seed}"
-        if batch_key not in plan.data["batches"]:
-            # the expert teacher: the best level's log-probability on checkpoint data
+        if batch_key not in labelled:
+            # the expert teacher: the best level's log-probability on checkpoint data; the same
+            # batch is found again and nothing is labelled twice, so this is cheap on resume
             lab = label_oracle(ds_id, key.pairs, TeacherConfig("expert"), seed=key.seed)
+            labelled.add(batch_key)
             plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties}
             plan.save()
         run_id = plan.data["runs"].get(key.id)
-        if run_id is None:
+        if run_id is None or run_id not in have_runs:
             opts = json.loads(args.option) | key.options
             opts.setdefault("runtime", {})["threads"] = threads
             spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=args.preset,

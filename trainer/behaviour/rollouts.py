@@ -34,6 +34,12 @@ def episode_seeds(seed: int, n_levels: int, episodes_per_level: int) -> np.ndarr
 def run_episodes(task: str, horizon: int, spec: dict[str, Any], level: int,
                  seeds: list[int]) -> dict[str, np.ndarray]:
     """Roll out one behaviour level for the given episode seeds in this process."""
+    if spec["kind"] == "sac":
+        import torch  # only SAC levels need it
+
+        # One observation at a time: a second thread only adds synchronisation, and beside other
+        # busy processes it made each action 35 ms instead of 0.4 ms (measured on 2 cores).
+        torch.set_num_threads(1)
     env = make_env(task, seed=int(seeds[0]), horizon=horizon)
     policy_rng = np.random.default_rng(int(seeds[0]) + 1)
     policy = build_policy(BehaviourSpec.from_dict(spec), task, policy_rng)
