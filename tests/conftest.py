@@ -37,7 +37,7 @@ def _session_dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, in
     try:
         from trainer.behaviour.datasets import create_dataset
 
-        row = create_dataset("door-open-v3", episodes_per_level=3, segments=60, seed=7, workers=2)
+        row = create_dataset("door-open-v3", episodes_per_level=3, segments=60, seed=7, workers=2, behaviour="scripted")
     finally:
         if old is None:
             os.environ.pop("PAWS_DATA_DIR", None)

@@ -12,6 +12,9 @@ from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
 import numpy as np
+import torch
+
+from trainer.behaviour.actor import load_actor, squashed_log_prob
 
 
 @dataclass(frozen=True)
@@ -24,7 +27,7 @@ class BehaviourSpec:
     noise: float = 0.0
     """Scripted: std of Gaussian noise added to the expert's action (before clipping)."""
     checkpoint: str | None = None
-    """SAC: path of a stable-baselines3 SAC .zip checkpoint."""
+    """SAC: path of an actor checkpoint (actor_<step>.pt, with its .json) of trainer/behaviour/sac.py."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -86,29 +89,33 @@ class DegradedExpert:
 
 
 class SACPolicy:
-    """A saved stable-baselines3 SAC checkpoint, acting stochastically (as a behaviour policy)."""
+    """An actor checkpoint of our SAC (trainer/behaviour/sac.py), acting stochastically (as a behaviour
+    policy does): a = tanh(u), u ~ N(mean(s), std(s)^2). `checkpoint` is the actor's .pt (or .json) path."""
 
-    def __init__(self, checkpoint: str, deterministic: bool = False):
-        from stable_baselines3 import SAC
-
-        self.model = SAC.load(checkpoint, device="cpu")
+    def __init__(self, checkpoint: str, deterministic: bool = False, rng: np.random.Generator | None = None):
+        self.actor, self.meta = load_actor(checkpoint)
         self.deterministic = deterministic
+        self.rng = rng if rng is not None else np.random.default_rng()
+
+    def _dist(self, obs: np.ndarray):
+        with torch.no_grad():
+            return self.actor(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
 
     def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
-        a, _ = self.model.predict(obs.astype(np.float32), deterministic=self.deterministic)
-        return np.asarray(a, dtype=np.float64)
+        mean, log_std = self._dist(obs)
+        if self.deterministic:
+            return np.tanh(mean.numpy().astype(np.float64))
+        eps = self.rng.standard_normal(mean.shape)
+        return np.tanh(mean.numpy().astype(np.float64) + torch.exp(log_std).numpy().astype(np.float64) * eps)
 
     def log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """log pi(a|s) for stacks (..., D_obs), (..., D_act) -> (...)."""
-        import torch
-
-        flat_o = torch.as_tensor(obs.reshape(-1, obs.shape[-1]), dtype=torch.float32)
-        flat_a = torch.as_tensor(actions.reshape(-1, actions.shape[-1]), dtype=torch.float32)
-        flat_a = flat_a.clamp(-1 + 1e-5, 1 - 1e-5)  # the tanh squash is undefined at +-1
-        actor = self.model.actor
+        """log pi(a|s) through the squashed Gaussian, for stacks (..., D_obs), (..., D_act) -> (...).
+        Actions are clipped to +-(1 - 1e-6): the tanh squash never reaches +-1."""
+        flat_o = np.asarray(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
+        flat_a = torch.as_tensor(np.asarray(actions, dtype=np.float64).reshape(-1, actions.shape[-1]))
+        mean, log_std = self._dist(flat_o)
         with torch.no_grad():
-            mean, log_std, kwargs = actor.get_action_dist_params(flat_o)
-            lp = actor.action_dist.proba_distribution(mean, log_std, **kwargs).log_prob(flat_a)
+            lp = squashed_log_prob(mean.double(), log_std.double(), flat_a)
         return lp.numpy().reshape(obs.shape[:-1])
 
 
@@ -118,5 +125,5 @@ def build_policy(spec: BehaviourSpec, task: str, rng: np.random.Generator) -> Po
     if spec.kind == "sac":
         if not spec.checkpoint:
             raise ValueError("a SAC behaviour level needs a checkpoint path")
-        return SACPolicy(spec.checkpoint)
+        return SACPolicy(spec.checkpoint, rng=rng)
     raise ValueError(f"unknown behaviour kind {spec.kind!r}; known: scripted, sac")

@@ -25,6 +25,7 @@ from storage.datasets import DatasetNotFound, describe, get_dataset, list_datase
 from storage.export import export, import_export
 from storage.labels import NotFound
 from storage.runspec import RunSpec
+from trainer.cli import studio
 
 app = typer.Typer(help="PAWS Studio: preference data, labels and PAWS training.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
@@ -34,7 +35,8 @@ sac_app = typer.Typer(help="Train SAC behaviour policies (checkpoints become beh
                       no_args_is_help=True)
 app.add_typer(dataset_app, name="dataset")
 app.add_typer(label_app, name="label")
-app.add_typer(sac_app, name="sac")
+app.add_typer(sac_app, name="behaviour")
+app.add_typer(sac_app, name="sac", hidden=True)  # the old name, an alias
 
 
 class CliError(Exception):
@@ -61,16 +63,21 @@ def dataset_create(
     seed: Annotated[int, typer.Option(help="Seed for rollouts and segment sampling.")] = 0,
     segment_len: Annotated[int, typer.Option(help="Segment length T in steps.")] = 64,
     horizon: Annotated[int, typer.Option(help="Episode length in steps.")] = 250,
+    behaviour: Annotated[str, typer.Option(
+        help="Behaviour levels: checkpoints (four checkpoints of one SAC run shipped for the task, the "
+             "paper's kind of data), scripted (the calibrated degraded scripted expert, a quick stand-in) "
+             "or auto (checkpoints where the task has them).")] = "auto",
     checkpoint: Annotated[Optional[list[str]], typer.Option(
-        help="SAC checkpoint to use as a behaviour level (repeat, worst first). Default for "
-             "MetaWorld: the calibrated degraded scripted expert.")] = None,
+        help="SAC actor checkpoint to use as a behaviour level instead (repeat, worst first).")] = None,
     workers: Annotated[Optional[int], typer.Option(help="Processes (default: all cores).")] = None,
 ) -> None:
     """Roll out the behaviour levels, sample segments, write and register a dataset."""
-    from trainer.behaviour.datasets import create_dataset
+    from trainer.behaviour.datasets import BEHAVIOURS, create_dataset
     from trainer.sim.envs import check_task
 
     check_task(task)
+    if behaviour not in BEHAVIOURS:
+        raise CliError(f"unknown behaviour {behaviour!r}; known: {', '.join(BEHAVIOURS)}")
     if checkpoint:
         for c in checkpoint:
             if not Path(c).is_file():
@@ -79,7 +86,8 @@ def dataset_create(
     bar, tick = _progress(n_levels * episodes_per_level, f"rollouts {task}")
     with bar:
         row = create_dataset(task, episodes_per_level, segments, seed, segment_len=segment_len,
-                             horizon=horizon, checkpoints=checkpoint, workers=workers, progress=tick)
+                             horizon=horizon, checkpoints=checkpoint, workers=workers, progress=tick,
+                             behaviour=behaviour)
 
     for lvl in load_metadata(row)["levels"]:
         typer.echo(f"level {lvl['level']}: success {lvl['success_rate']:.0%}  "
@@ -127,9 +135,9 @@ def dataset_show(
 @app.command("calibrate")
 def calibrate_cmd(
     task: Annotated[Optional[list[str]], typer.Option(help="Task to calibrate (repeat); default all ten MetaWorld tasks.")] = None,
-    episodes: Annotated[int, typer.Option(help="Episodes per grid point of p.")] = 24,
+    episodes: Annotated[int, typer.Option(help="Episodes per grid point of p.")] = 48,
     horizon: Annotated[int, typer.Option(help="Episode length.")] = 250,
-    write: Annotated[bool, typer.Option(help="Store the result in trainer/calibration.json.")] = False,
+    write: Annotated[bool, typer.Option(help="Store the result in trainer/behaviour/calibration.json.")] = False,
 ) -> None:
     """Measure the degraded expert's success over p and choose p for each quality level."""
     from trainer.behaviour import calibrate as cal
@@ -213,13 +221,19 @@ def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder
 @sac_app.command("train")
 def sac_train_cmd(
     task: Annotated[str, typer.Option(help="Task name.")],
-    steps: Annotated[int, typer.Option(help="Environment steps.")] = 1_000_000,
-    checkpoint_every: Annotated[int, typer.Option(help="Save a checkpoint every this many steps.")] = 10_000,
-    out: Annotated[Optional[Path], typer.Option(help="Folder for checkpoints (default: data folder sac/<task>-s<seed>).")] = None,
+    steps: Annotated[int, typer.Option(help="Environment steps.")] = 150_000,
+    checkpoint_every: Annotated[int, typer.Option(help="Save and evaluate the actor every this many steps.")] = 2_500,
+    out: Annotated[Optional[Path], typer.Option(help="Run folder (default: data folder sac/<task>-s<seed>); "
+                                                     "a folder with saved state is resumed.")] = None,
     seed: Annotated[int, typer.Option(help="Seed.")] = 0,
-    learning_starts: Annotated[int, typer.Option(help="Random steps before learning.")] = 5000,
+    eval_episodes: Annotated[int, typer.Option(help="Stochastic evaluation episodes per checkpoint.")] = 50,
+    learning_starts: Annotated[int, typer.Option(help="Random steps before learning.")] = 2_500,
+    demo_episodes: Annotated[int, typer.Option(help="Scripted-expert episodes in the demo buffer (MetaWorld).")] = 25,
+    ship: Annotated[bool, typer.Option(help="Copy the selected levels to trainer/behaviour/checkpoints/<task>/.")] = False,
 ) -> None:
-    """Train SAC on a task, saving checkpoints and their evaluation along the way."""
+    """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels and write manifest.json."""
+    from trainer.behaviour.levels import LevelsNotFound, write_manifest
+    from trainer.behaviour.levels import ship as ship_levels
     from trainer.behaviour.sac import train_sac
     from trainer.sim.envs import check_task
 
@@ -227,7 +241,18 @@ def sac_train_cmd(
     if steps < 1 or checkpoint_every < 1:
         raise CliError("--steps and --checkpoint-every must be >= 1")
     folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=out, seed=seed,
-                       learning_starts=learning_starts)
+                       learning_starts=learning_starts, eval_episodes=eval_episodes, demo_episodes=demo_episodes)
+    command = " ".join(["paws", *sys.argv[1:]])
+    try:
+        manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50))
+    except LevelsNotFound as e:
+        typer.echo(f"no behaviour levels yet: {e}", err=True)
+    else:
+        for lvl in manifest["levels"]:
+            typer.echo(f"L{lvl['level']}: step {lvl['step']} success {lvl['success_rate']:.2f} "
+                       f"return {lvl['mean_return']:.1f} ({lvl['path']})")
+        if ship:
+            typer.echo(f"shipped to {ship_levels(folder)}")
     typer.echo(str(folder))
 
 
@@ -264,12 +289,10 @@ def demo_cmd(
     if not serve:
         typer.echo(str(r.batch_id))
         return
-    _studio.run_demo(row.id, human_pairs, host, port)
+    studio.run_demo(row.id, human_pairs, host, port)
 
 
-from trainer.cli import studio as _studio  # noqa: E402  (label batch, annotator, serve, worker)
-
-_studio.register(app, label_app)
+studio.register(app, label_app)  # label batch, annotator, serve, worker
 
 
 # --- training ----------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ def paws(*args, env_dir: Path, check=True, timeout=600):
 def test_help_explains_options(tmp_path):
     out = paws("dataset", "create", "--help", env_dir=tmp_path).stdout
     for opt in ("--task", "--episodes-per-level", "--segments", "--seed", "--segment-len",
-                "--horizon", "--checkpoint", "--workers"):
+                "--horizon", "--behaviour", "--checkpoint", "--workers"):
         assert opt in out
     out = paws("label", "oracle", "--help", env_dir=tmp_path).stdout
     for opt in ("--dataset", "--pairs", "--teacher", "--beta", "--mistake-rate", "--equal-threshold"):
@@ -66,6 +66,7 @@ def test_create_list_show_label_export(tmp_path):
     (("label", "oracle", "--dataset", "1"), "exactly one of --pairs"),
     (("import", "/nonexistent/export"), "not a paws export folder"),
     (("dataset", "create", "--task", "Hopper-v5"), "Hopper-v5 has no scripted expert"),
+    (("dataset", "create", "--task", "door-open-v3", "--behaviour", "noisy"), "unknown behaviour 'noisy'; known: auto"),
 ])
 def test_bad_input_clear_error(tmp_path, args, message):
     p = paws(*args, env_dir=tmp_path, check=False)
@@ -96,25 +97,30 @@ def test_killed_create_registers_nothing(tmp_path):
     assert p.stdout.strip().splitlines()[-1] == "1"
 
 
+@pytest.mark.slow
 def test_sac_checkpoints_as_behaviour_levels(tmp_path):
-    """A tiny SAC run on a locomotion task, its checkpoints as levels, and the SAC teacher."""
+    """A tiny SAC run on a locomotion task, its actor checkpoints as levels, and the SAC teacher."""
     from trainer.behaviour.sac import train_sac
 
-    folder = train_sac("Hopper-v5", steps=300, checkpoint_every=150, out=tmp_path / "sac",
-                       learning_starts=100, hidden=(16, 16), eval_episodes=1)
+    folder = train_sac("Hopper-v5", steps=300, checkpoint_every=150, out=tmp_path / "sac", learning_starts=100,
+                       hidden=(16, 16), eval_episodes=1, batch_size=32, report=lambda msg: None)
     index = json.loads((folder / "checkpoints.json").read_text())
     assert [e["step"] for e in index] == [150, 300]
     d = tmp_path / "data"
-    ckpts = [e["path"] for e in index]
+    ckpts = [str(folder / e["path"]) for e in index]
+    assert all(c.endswith(".pt") and Path(c).with_suffix(".json").is_file() for c in ckpts)
     p = paws("dataset", "create", "--task", "Hopper-v5", "--episodes-per-level", "1",
              "--segments", "8", "--checkpoint", ckpts[0], "--checkpoint", ckpts[1], env_dir=d)
     shown = json.loads(paws("dataset", "show", p.stdout.split()[-1], "--json", env_dir=d).stdout)
     assert [lvl["behaviour"]["kind"] for lvl in shown["metadata"]["levels"]] == ["sac", "sac"]
     lab = paws("label", "oracle", "--dataset", "1", "--pairs", "4", "--checkpoint", ckpts[1], env_dir=d)
     assert "4 new labels by oracle:expert:ckpt=" in lab.stdout
+    # the command line: trains (resuming the folder), then reports that no levels exist yet
+    run = paws("behaviour", "train", "--task", "Hopper-v5", "--steps", "300", "--checkpoint-every", "150",
+               "--out", str(folder), "--learning-starts", "100", "--eval-episodes", "1", env_dir=d, check=False)
+    assert run.returncode == 2 and "other settings" in run.stderr  # hidden/batch differ from the CLI's defaults
 
 
-@pytest.mark.slow
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
     import shutil
 

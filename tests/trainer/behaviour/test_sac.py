@@ -1,0 +1,132 @@
+"""Our SAC: checkpoints, resuming, level selection and the SAC teacher's log-likelihood."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from trainer.behaviour.actor import Actor, save_actor
+from trainer.behaviour.levels import LevelsNotFound, level_checkpoints, select_levels, ship, write_manifest
+from trainer.behaviour.policies import BehaviourSpec, SACPolicy, build_policy
+from trainer.behaviour.sac import train_sac
+
+TINY = dict(horizon=50, hidden=(16, 16), eval_episodes=2, learning_starts=50, demo_episodes=1, batch_size=32,
+            report=lambda msg: None)
+
+
+def _weights(path):
+    return torch.load(path, weights_only=True)
+
+
+def test_tiny_run_on_metaworld_saves_evaluated_actor_checkpoints(tmp_path):
+    folder = train_sac("drawer-open-v3", steps=200, checkpoint_every=100, out=tmp_path / "run", **TINY)
+    index = json.loads((folder / "checkpoints.json").read_text())
+    assert [e["step"] for e in index] == [100, 200]
+    for e in index:
+        assert 0.0 <= e["success_rate"] <= 1.0 and e["episodes"] == 2 and np.isfinite(e["mean_return"])
+        meta = json.loads((folder / e["path"]).with_suffix(".json").read_text())
+        assert meta["obs_dim"] == 35 and meta["act_dim"] == 4 and meta["hidden"] == [16, 16]
+        assert meta["step"] == e["step"] and meta["seed"] == 0
+    assert index[1]["train"]["alpha"] > 0  # learning happened between the checkpoints
+    assert {p.name for p in (folder / "state").iterdir()} == {"learner.pt", "buffers.npz", "progress.json"}
+    assert json.loads((folder / "state" / "progress.json").read_text())["step"] == 200
+    # a checkpoint is a behaviour level
+    spec = BehaviourSpec("sac", checkpoint=str(folder / index[1]["path"]))
+    policy = build_policy(BehaviourSpec.from_dict(spec.to_dict()), "drawer-open-v3", np.random.default_rng(0))
+    a = policy.act(None, np.zeros(35))
+    assert a.shape == (4,) and np.all(np.abs(a) < 1)
+
+
+def test_resume_gives_the_same_next_checkpoint(tmp_path):
+    torch.set_num_threads(1)
+    whole = train_sac("drawer-open-v3", steps=200, checkpoint_every=100, out=tmp_path / "whole", **TINY)
+    cut = train_sac("drawer-open-v3", steps=100, checkpoint_every=100, out=tmp_path / "cut", **TINY)
+    assert json.loads((cut / "state" / "progress.json").read_text())["step"] == 100
+    assert not (cut / "actor_000000200.pt").exists()
+    cut = train_sac("drawer-open-v3", steps=200, checkpoint_every=100, out=cut, **TINY)  # resumes
+    a, b = _weights(whole / "actor_000000200.pt"), _weights(cut / "actor_000000200.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    ia, ib = (json.loads((f / "checkpoints.json").read_text()) for f in (whole, cut))
+    assert [(e["step"], e["success_rate"], e["mean_return"]) for e in ia] == \
+        [(e["step"], e["success_rate"], e["mean_return"]) for e in ib]
+    with pytest.raises(ValueError, match="other settings"):
+        train_sac("drawer-open-v3", steps=300, checkpoint_every=100, out=cut, **{**TINY, "batch_size": 64})
+
+
+def _entry(step, success, ret=None):
+    return {"step": step, "path": f"actor_{step:09d}.pt", "success_rate": success,
+            "mean_return": 10 * step if ret is None else ret, "episodes": 50}
+
+
+def test_level_selection_picks_one_checkpoint_per_band(tmp_path):
+    curve = [(5, 0.0), (10, 0.1), (15, 0.2), (20, 0.36), (25, 0.44), (30, 0.9), (35, 0.7), (40, 0.62),
+             (45, 0.96), (50, 0.98), (55, 0.98), (60, 0.5)]
+    index = [_entry(s * 1000, p) for s, p in curve]
+    levels = select_levels(index)
+    # earliest per band for L0-L2; L3 the best (ties: higher return); steps increase
+    assert [e["step"] for e in levels] == [5000, 20000, 35000, 55000]
+    # too few evaluation episodes do not count
+    index[4]["episodes"] = 10
+    assert [e["step"] for e in select_levels(index)] == [5000, 20000, 35000, 55000]
+    with pytest.raises(LevelsNotFound, match=r"\[0.60, 0.80\] after step 2000"):
+        select_levels([_entry(1000, 0.0), _entry(2000, 0.4), _entry(3000, 0.95)])
+    with pytest.raises(LevelsNotFound, match=r"\[0.90, 1.00\] after step 4000"):
+        select_levels([_entry(1000, 0.0), _entry(2000, 0.4), _entry(3000, 0.95), _entry(4000, 0.7)])
+    # the levels come in training order: a 30-50 % dip after the first 60-80 % checkpoint is L1
+    curve2 = [(1, 0.0), (2, 0.22), (3, 0.54), (4, 0.78), (5, 0.68), (6, 0.44), (7, 0.7), (8, 0.92), (9, 0.9)]
+    assert [e["step"] for e in select_levels([_entry(s * 1000, p) for s, p in curve2])] == [1000, 6000, 7000, 8000]
+
+    # the manifest and the shipped copy
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "door-open-v3", "seed": 3, "learning_starts": 2000}))
+    (run / "checkpoints.json").write_text(json.dumps([_entry(s * 1000, p) for s, p in curve]))
+    actor = Actor(35, 4, (8,))
+    for s, _ in curve:
+        save_actor(actor, run / f"actor_{s * 1000:09d}.pt", {"step": s * 1000})
+    manifest = write_manifest(run, "paws behaviour train --task door-open-v3 --seed 3")
+    assert manifest["task"] == "door-open-v3" and manifest["seed"] == 3
+    assert [lvl["step"] for lvl in manifest["levels"]] == [5000, 20000, 35000, 55000]
+    assert select_levels(json.loads((run / "checkpoints.json").read_text()), min_step=5000)[0]["step"] == 10000
+    assert manifest["levels"][3]["success_rate"] == 0.98 and manifest["levels"][3]["eval_episodes"] == 50
+    (tmp_path / "shipped").mkdir()
+    (tmp_path / "shipped" / "actor_000000001.pt").write_bytes(b"stale")
+    dest = ship(run, tmp_path / "shipped")
+    assert sorted(p.name for p in dest.iterdir()) == sorted(
+        ["manifest.json"] + [f"actor_{s:09d}.{x}" for s in (5000, 20000, 35000, 55000) for x in ("pt", "json")])
+    paths = level_checkpoints(dest / "manifest.json")
+    assert [SACPolicy(p).meta["step"] for p in paths] == [5000, 20000, 35000, 55000]
+
+
+def test_log_prob_matches_a_hand_computation(tmp_path):
+    torch.manual_seed(0)
+    actor = Actor(3, 2, (4,))
+    path = tmp_path / "actor.pt"
+    save_actor(actor, path, {"step": 0})
+    policy = SACPolicy(str(path))
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(5, 7, 3))
+    act = rng.uniform(-0.99, 0.99, size=(5, 7, 2))
+    lp = policy.log_prob(obs, act)
+    assert lp.shape == (5, 7)
+
+    sd = {k: v.double().numpy() for k, v in actor.state_dict().items()}
+    o, a = obs.reshape(-1, 3).astype(np.float32).astype(np.float64), act.reshape(-1, 2)
+    h = np.maximum(o @ sd["trunk.0.weight"].T + sd["trunk.0.bias"], 0)
+    out = h @ sd["head.weight"].T + sd["head.bias"]
+    mean, log_std = out[:, :2], np.clip(out[:, 2:], -5, 2)
+    u = np.arctanh(a)
+    std = np.exp(log_std)
+    log_n = -0.5 * ((u - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)
+    expected = (log_n - np.log(1 - np.tanh(u) ** 2)).sum(-1)
+    np.testing.assert_allclose(lp.reshape(-1), expected, rtol=1e-5, atol=1e-5)
+
+    # stochastic acting: a = tanh(mean + std * eps), reproducible from the policy's generator
+    policy.rng = np.random.default_rng(1)
+    a1 = policy.act(None, obs[0, 0])
+    policy.rng = np.random.default_rng(1)
+    eps = np.random.default_rng(1).standard_normal(2)
+    np.testing.assert_allclose(a1, np.tanh(mean[0] + std[0] * eps), rtol=1e-5)
+    np.testing.assert_allclose(policy.act(None, obs[0, 0]), a1)
