@@ -5,9 +5,9 @@ presets so the server can check a request without importing the trainer (torch, 
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 # The names `trainer.algos.ALGOS` implements (a test checks they agree).
 ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "piql")
@@ -24,6 +24,10 @@ def check_preset(name: str) -> str:
     if name not in PRESET_NAMES:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
     return name
+
+
+AlgoName = Annotated[str, AfterValidator(check_algo)]
+PresetName = Annotated[str, AfterValidator(check_preset)]
 
 
 class RunData(BaseModel):
@@ -43,21 +47,11 @@ class RunSpec(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    algo: str = "paws"
-    preset: str = "cpu"
+    algo: AlgoName = "paws"
+    preset: PresetName = "cpu"
     seed: int = Field(0, ge=0, le=2**31 - 1)
     data: RunData
     options: dict[str, Any] = Field(default_factory=dict)
-
-    @field_validator("algo")
-    @classmethod
-    def _algo(cls, v: str) -> str:
-        return check_algo(v)
-
-    @field_validator("preset")
-    @classmethod
-    def _preset(cls, v: str) -> str:
-        return check_preset(v)
 
     @classmethod
     def make(cls, *, dataset_id: int, algo: str, seed: int, preset: str = "cpu",

@@ -11,7 +11,7 @@ from typing import Any, Optional
 
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field
 from sqlmodel import Session, select
 
 from server.deps import AdminDep, SessionDep
@@ -20,7 +20,7 @@ from storage import labels as labelstore
 from storage import runs as runstore
 from storage.datasets import get_dataset
 from storage.models import Labeller, row_id
-from storage.runspec import ALGO_NAMES, RunSpec, check_algo, check_preset
+from storage.runspec import ALGO_NAMES, AlgoName, PresetName, RunSpec
 
 router = APIRouter(prefix="/api", tags=["runs"])
 pages = APIRouter(include_in_schema=False)
@@ -40,21 +40,11 @@ class TrainCreate(BaseModel):
 
     dataset_id: int = Field(ge=1)
     labels: LabelSelection = Field(default_factory=LabelSelection)
-    algo: str = Field("paws", description=f"One of {', '.join(ALGO_NAMES)}.")
-    preset: str = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
+    algo: AlgoName = Field("paws", description=f"One of {', '.join(ALGO_NAMES)}.")
+    preset: PresetName = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     options: dict[str, Any] = Field(default_factory=dict,
                                     description="Config overrides, e.g. {\"steps\": 2000}.")
-
-    @field_validator("algo")
-    @classmethod
-    def _algo(cls, v: str) -> str:
-        return check_algo(v)
-
-    @field_validator("preset")
-    @classmethod
-    def _preset(cls, v: str) -> str:
-        return check_preset(v)
 
 
 class RunQueued(BaseModel):
