@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -327,7 +328,9 @@ def main() -> None:
           f"on {args.workers} workers", flush=True)
     run_ids = prepare(todo, args, plan)
     t0 = time.monotonic()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    # spawn, not fork: the parent has run torch (the SAC oracle) and a forked child can hang in its
+    # thread pool before its first step
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn")) as pool:
         futures = {pool.submit(execute_run, run_ids[k.id]): k for k in todo}
         for f in as_completed(futures):
             key = futures[f]

@@ -11,6 +11,7 @@ import logging
 import os
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -43,9 +44,28 @@ class CliError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
-def _progress(total: int, desc: str):
+class _Progress:
+    """A progress bar that appears with the first unit of work, so input rejected before any work
+    starts prints its one error line and nothing else."""
 
-    bar = tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+    def __init__(self, total: int, desc: str):
+        self.total, self.desc, self.bar = total, desc, None
+
+    def update(self, n: int) -> None:
+        if self.bar is None:
+            self.bar = tqdm(total=self.total, desc=self.desc, unit="ep", file=sys.stderr, dynamic_ncols=True)
+        self.bar.update(n)
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _progress(total: int, desc: str) -> tuple[_Progress, Callable[[int], None]]:
+    bar = _Progress(total, desc)
     return bar, bar.update
 
 
@@ -396,7 +416,6 @@ def _interrupt(_signum: int, _frame: object) -> None:
 
 
 def main() -> None:
-
     # Off-screen rendering: the backend must be chosen before anything imports mujoco.
     os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -413,12 +432,10 @@ def main() -> None:
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(130)
-    except Exception as e:  # click usage errors
-
-        if isinstance(e, click.ClickException):
-            e.show()
-            sys.exit(e.exit_code)
-        raise
+    except (click.ClickException, typer.TyperException) as e:  # usage: unknown command, bad value
+        message = e.format_message() if hasattr(e, "format_message") else str(e)
+        typer.echo(f"error: {message}", err=True)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from pydantic import ValidationError
 from sqlmodel import select
 
 from storage import clips as clipstore
@@ -117,9 +118,11 @@ def serve_cmd(
     from server.app import serve
     from server.settings import Settings
 
-    settings = Settings()
-    settings.host = host or settings.host
-    settings.port = port or settings.port
+    given = {k: v for k, v in (("host", host), ("port", port)) if v is not None}
+    try:
+        settings = Settings(**given)  # validates: the port must be 1-65535
+    except ValidationError as e:
+        raise ValueError("; ".join(f"--{err['loc'][0]} {err['input']!r}: {err['msg']}" for err in e.errors())) from None
     if not settings.admin_token:
         settings.admin_token = new_token()
         typer.echo(f"admin token (set PAWS_ADMIN_TOKEN to choose one): {settings.admin_token}")

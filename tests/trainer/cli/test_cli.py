@@ -67,11 +67,19 @@ def test_create_list_show_label_export(tmp_path):
     (("import", "/nonexistent/export"), "not a paws export folder"),
     (("dataset", "create", "--task", "Hopper-v5"), "Hopper-v5 has no scripted expert"),
     (("dataset", "create", "--task", "door-open-v3", "--behaviour", "noisy"), "unknown behaviour 'noisy'; known: auto"),
+    # usage errors: the same one line and status 2, no traceback
+    (("dataset", "show", "abc"), "error: Invalid value for 'dataset_id'"),
+    (("dataset", "show", "-1"), "error: No such option: -1"),
+    (("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "abc"),
+     "error: Invalid value for '--episodes-per-level'"),
+    (("nonsense-command",), "error: No such command 'nonsense-command'"),
+    (("serve", "--port", "70000"), "error: --port 70000: Input should be less than or equal to 65535"),
 ])
 def test_bad_input_clear_error(tmp_path, args, message):
     p = paws(*args, env_dir=tmp_path, check=False)
     assert p.returncode == 2, p.stderr
     assert message in p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
 
 
 @pytest.mark.slow
