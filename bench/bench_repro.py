@@ -25,6 +25,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -78,6 +79,17 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
 
 # --- running ------------------------------------------------------------------------------------
 
+def die_with_parent() -> None:
+    """A worker stops when the reproduction process is killed (Linux's parent-death signal) instead
+    of training on unseen; its run resumes from its checkpoint on the next start."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def execute_run(run_id: int) -> dict[str, Any]:
     """In a worker process: train (or resume) one run to its end; its summary row."""
     from trainer.service.pipeline import run_summary
@@ -116,7 +128,9 @@ def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[st
     from trainer.labelling.teachers import TeacherConfig
     from trainer.service.train_job import create_local_run
 
-    threads = max(1, (os.cpu_count() or 1) // args.workers)
+    # one torch thread a run: runs go side by side, a second thread beside busy cores only waits, and
+    # results are reproducible bit for bit on one thread
+    threads = 1
     with db.session() as s:  # a store that lost what the plan names (a new data folder): make it again
         have_ds = {d.id: d.task for d in list_datasets(s)}
         have_runs = {r.id for r in runstore.list_runs(s, limit=10**9)}
@@ -330,7 +344,8 @@ def main() -> None:
     t0 = time.monotonic()
     # spawn, not fork: the parent has run torch (the SAC oracle) and a forked child can hang in its
     # thread pool before its first step
-    with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"),
+                             initializer=die_with_parent) as pool:
         futures = {pool.submit(execute_run, run_ids[k.id]): k for k in todo}
         for f in as_completed(futures):
             key = futures[f]
