@@ -39,9 +39,12 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     Only checkpoints after `min_step` count: `write_manifest` passes the run's `learning_starts`,
     since an actor saved before any learning is its random initialisation, not a stage of training.
 
-    L0-L2: the earliest checkpoint of its band that comes after the level before (greedy, so the
-    earliest such sequence; it leaves the most room for the later levels); L3: the best checkpoint
-    in the top band after L2 (highest success, then return, then the earliest)."""
+    L1-L2: the earliest checkpoint of its band that comes after the level before (greedy, so the
+    earliest such sequence; it leaves the most room for the later levels); L0: the latest
+    checkpoint of the bottom band before L1, the most experienced of the poor policies (the paper's
+    L0s have returns well above a random policy's, e.g. door-open 462 at 30k steps; an actor a few
+    thousand steps in acts almost at random); L3: the best checkpoint in the top band after L2
+    (highest success, then return, then the earliest)."""
     entries = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes
                       and e["step"] > min_step), key=lambda e: e["step"])
     chosen: list[dict[str, Any]] = []
@@ -53,6 +56,8 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
         last = b == len(bands) - 1
         chosen.append(max(candidates, key=lambda e: (e["success_rate"], e["mean_return"], -e["step"]))
                       if last else candidates[0])
+    # any bottom-band checkpoint before L1 leaves L1 (the earliest after it) and so the rest the same
+    chosen[0] = [e for e in entries if e["step"] < chosen[1]["step"] and _in_band(e, bands[0])][-1]
     return chosen
 
 

@@ -65,11 +65,12 @@ def test_level_selection_picks_one_checkpoint_per_band(tmp_path):
              (45, 0.96), (50, 0.98), (55, 0.98), (60, 0.5)]
     index = [_entry(s * 1000, p) for s, p in curve]
     levels = select_levels(index)
-    # earliest per band for L0-L2; L3 the best (ties: higher return); steps increase
-    assert [e["step"] for e in levels] == [5000, 20000, 35000, 55000]
+    # L0 the latest poor checkpoint before L1, L1-L2 the earliest of their band after the level
+    # below, L3 the best (ties: higher return); steps increase
+    assert [e["step"] for e in levels] == [10000, 20000, 35000, 55000]
     # too few evaluation episodes do not count
     index[4]["episodes"] = 10
-    assert [e["step"] for e in select_levels(index)] == [5000, 20000, 35000, 55000]
+    assert [e["step"] for e in select_levels(index)] == [10000, 20000, 35000, 55000]
     with pytest.raises(LevelsNotFound, match=r"\[0.60, 0.80\] after step 2000"):
         select_levels([_entry(1000, 0.0), _entry(2000, 0.4), _entry(3000, 0.95)])
     with pytest.raises(LevelsNotFound, match=r"\[0.90, 1.00\] after step 4000"):
@@ -88,16 +89,17 @@ def test_level_selection_picks_one_checkpoint_per_band(tmp_path):
         save_actor(actor, run / f"actor_{s * 1000:09d}.pt", {"step": s * 1000})
     manifest = write_manifest(run, "paws behaviour train --task door-open-v3 --seed 3")
     assert manifest["task"] == "door-open-v3" and manifest["seed"] == 3
-    assert [lvl["step"] for lvl in manifest["levels"]] == [5000, 20000, 35000, 55000]
-    assert select_levels(json.loads((run / "checkpoints.json").read_text()), min_step=5000)[0]["step"] == 10000
+    assert [lvl["step"] for lvl in manifest["levels"]] == [10000, 20000, 35000, 55000]
+    with pytest.raises(LevelsNotFound, match=r"\[0.00, 0.15\]"):  # min_step leaves no poor checkpoint
+        select_levels(json.loads((run / "checkpoints.json").read_text()), min_step=10000)
     assert manifest["levels"][3]["success_rate"] == 0.98 and manifest["levels"][3]["eval_episodes"] == 50
     (tmp_path / "shipped").mkdir()
     (tmp_path / "shipped" / "actor_000000001.pt").write_bytes(b"stale")
     dest = ship(run, tmp_path / "shipped")
     assert sorted(p.name for p in dest.iterdir()) == sorted(
-        ["manifest.json"] + [f"actor_{s:09d}.{x}" for s in (5000, 20000, 35000, 55000) for x in ("pt", "json")])
+        ["manifest.json"] + [f"actor_{s:09d}.{x}" for s in (10000, 20000, 35000, 55000) for x in ("pt", "json")])
     paths = level_checkpoints(dest / "manifest.json")
-    assert [SACPolicy(p).meta["step"] for p in paths] == [5000, 20000, 35000, 55000]
+    assert [SACPolicy(p).meta["step"] for p in paths] == [10000, 20000, 35000, 55000]
 
 
 def test_log_prob_matches_a_hand_computation(tmp_path):
