@@ -61,10 +61,14 @@ class RunKey:
 
 
 def matrix(args: argparse.Namespace) -> list[RunKey]:
+    """Every run, in the order they start: the main comparison seed by seed across tasks first, so
+    a reproduction cut off early still has whole seeds of it; then the variants."""
     keys: list[RunKey] = []
-    for task in args.tasks:
-        for seed in args.seeds:
+    for seed in args.seeds:
+        for task in args.tasks:
             keys += [RunKey(task, algo, args.pairs, seed) for algo in args.algos]
+    for seed in args.seeds:
+        for task in args.tasks:
             keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos]
             if "paws" in args.algos and args.stop_on_train:
                 keys.append(RunKey(task, "paws", args.pairs, seed, "stop=train", {"stop_on": "train"}))
