@@ -39,6 +39,7 @@ def test_tiny_run_on_metaworld_saves_evaluated_actor_checkpoints(tmp_path):
     assert a.shape == (4,) and np.all(np.abs(a) < 1)
 
 
+@pytest.mark.slow
 def test_resume_gives_the_same_next_checkpoint(tmp_path):
     torch.set_num_threads(1)
     whole = train_sac("drawer-open-v3", steps=200, checkpoint_every=100, out=tmp_path / "whole", **TINY)

@@ -75,6 +75,7 @@ def test_create_list_show_label_export(tmp_path):
     (("nonsense-command",), "error: No such command 'nonsense-command'"),
     (("serve", "--port", "70000"), "error: --port 70000: Input should be less than or equal to 65535"),
 ])
+@pytest.mark.slow  # a CLI subprocess each
 def test_bad_input_clear_error(tmp_path, args, message):
     p = paws(*args, env_dir=tmp_path, check=False)
     assert p.returncode == 2, p.stderr
@@ -129,6 +130,7 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path):
     assert run.returncode == 2 and "other settings" in run.stderr  # hidden/batch differ from the CLI's defaults
 
 
+@pytest.mark.slow
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
     import shutil
 
