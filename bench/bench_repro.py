@@ -43,7 +43,6 @@ PAPER = {
     "drawer-open-v3": {"bc": (54, 60), "piql": (58, 71), "cpl": (53, 79), "paws": (40, 75)},
     "sweep-into-v3": {"bc": (30, 58), "piql": (35, 66), "cpl": (26, 66), "paws": (36, 74)},
 }
-PAPER_TABLE3 = {"paws": 78, "paws-state": 67}  # all ten tasks, 500 preferences, MLP
 
 
 @dataclass(frozen=True)

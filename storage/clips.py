@@ -18,10 +18,8 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, select
 
 from storage import jobs, paths
-from storage.datasets import get_dataset
-from storage.labels import create_batch
+from storage.labels import draw_batch
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
-from storage.pairs import sample_pairs
 
 log = logging.getLogger(__name__)
 
@@ -195,11 +193,8 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                            fmt: str = "mp4", workers: Optional[int] = None) -> tuple[Batch, Job]:
     """A batch for human labelling: `n_pairs` comparisons drawn by `scheme`, its clip look,
     pending clips and a queued render job. Returns (batch, job)."""
-    ds = get_dataset(s, dataset_id)
-    pairs = sample_pairs(scheme, ds.n_segments, n_pairs, seed)
-    batch = create_batch(s, dataset_id=row_id(ds), pairs=[(int(a), int(b)) for a, b in pairs],
-                         scheme=scheme, seed=seed, name=name or f"human-{scheme}-{n_pairs}-s{seed}",
-                         labels_per_pair=labels_per_pair)
+    batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
+                       name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
     ensure_batch_clips(s, batch_id=batch_id)

@@ -20,7 +20,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, func, select
 
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
-from storage.pairs import SCHEMES
+from storage.pairs import SCHEMES, sample_pairs
 
 CHOICES = ("left", "right", "equal", "skip")
 _CHOICE_TO_LABEL = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
@@ -112,6 +112,17 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
               for i, (a, b) in enumerate(pairs))
     s.flush()
     return batch
+
+
+def draw_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str, seed: int, name: str,
+               labels_per_pair: int = 1) -> Batch:
+    """A batch of `n_pairs` comparisons drawn from the dataset's segments by `scheme`."""
+    ds = s.get(Dataset, dataset_id)
+    if ds is None:
+        raise NotFound(f"no dataset with id {dataset_id}")
+    pairs = sample_pairs(scheme, ds.n_segments, n_pairs, seed)
+    return create_batch(s, dataset_id=dataset_id, pairs=[(int(a), int(b)) for a, b in pairs], scheme=scheme,
+                        seed=seed, name=name, labels_per_pair=labels_per_pair)
 
 
 def find_batch(s: Session, *, dataset_id: int, scheme: str, n_pairs: int, seed: int) -> Optional[Batch]:
