@@ -7,6 +7,9 @@
   counting: the pair is back in the queue.
 - The lease is written by one INSERT ... SELECT: SQLite runs a write statement under its single
   write lock, so two concurrent requests cannot both see a pair as free and both take it.
+- A label answers a lease: only the annotator holding an unexpired lease on a pair may answer it
+  (a retry of an answer already stored returns it), so a pair leased to another annotator, one
+  never handed out or one of an oracle batch is a conflict.
 - A skip is the annotator's answer (they are not shown the pair again) but not a label, so a
   skipped pair stays open for others.
 - Undo deletes the label and keeps its request id as a `RetractedRequest`: the id stays consumed,
@@ -118,16 +121,20 @@ class LabelResult:
 
 
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
-               request_id: str, shown_at: Optional[datetime] = None, response_ms: Optional[float] = None) -> LabelResult:
-    """Record an answer once: a retried request id, or a second answer to the same pair, returns
-    the stored label instead of adding one; a request id whose label was undone is a conflict."""
+               request_id: str, shown_at: Optional[datetime] = None, response_ms: Optional[float] = None,
+               now: Optional[float] = None) -> LabelResult:
+    """Record an answer to a pair this annotator holds an unexpired lease on, once: a retried
+    request id, or a second answer to the same pair, returns the stored label instead of adding
+    one; a request id whose label was undone, or a pair not held, is a conflict."""
     if s.get(Comparison, comparison_id) is None:
         raise store.NotFound(f"no comparison with id {comparison_id}")
+    now = time.time() if now is None else now
     with db.write_transaction(s):
         # The delete comes first: it opens the write transaction, so the checks below read the
-        # latest state and nothing can change it before the commit.
-        s.execute(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
-                                      col(Lease.labeller_id) == labeller_id))
+        # latest state and nothing can change it before the commit. A failed check rolls it back.
+        held = s.execute(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
+                                             col(Lease.labeller_id) == labeller_id,
+                                             col(Lease.expires_at) > now)).rowcount
         if s.get(RetractedRequest, request_id) is not None:
             raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
         prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
@@ -135,6 +142,13 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
             if prior.comparison_id != comparison_id or prior.labeller_id != labeller_id:
                 raise Conflict(f"request id {request_id!r} was already used for another label")
             return LabelResult(prior, False)
+        answered = s.exec(select(Label).where(Label.comparison_id == comparison_id,
+                                              Label.labeller_id == labeller_id)).first()
+        if not held and answered is None:
+            raise Conflict(f"comparison {comparison_id} is not leased to you: its lease expired "
+                           "or it was never handed to you (ask for the next pair)")
+        if answered is not None:
+            return LabelResult(answered, False)
         new = store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
             comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
             request_id=request_id)])

@@ -117,6 +117,39 @@ def test_undone_request_id_stays_consumed(client, rendered, admin_h, annotator):
     assert counts["right"] == 1 and counts["left"] == 0
 
 
+def test_a_label_answers_a_lease_the_caller_holds(client, rendered, admin_h, annotator):
+    """Another annotator's pair, a pair never handed out and an oracle batch's pair are refused
+    with 409 and store nothing; the holder's answer and its retry go through."""
+    b = rendered["batch_id"]
+    a, other = annotator("holder"), annotator("intruder")
+    held = client.get(f"/api/label/next?batch={b}&n=1", headers=a).json()["comparisons"][0]["id"]
+    r = client.post("/api/label", headers=other, json={"comparison_id": held, "choice": "left",
+                                                       "request_id": rid()})
+    assert r.status_code == 409 and "not leased to you" in r.json()["detail"]
+    from storage import db
+    from storage import labels as store
+    from trainer.labelling.oracle import batch_for
+
+    with db.session() as s:
+        never = next(c.id for c in store.comparisons(s, b) if c.id != held)
+    oracle_batch = batch_for(rendered["dataset_id"], 2, "sparse", 0)
+    with db.session() as s:
+        oracle_pair = store.comparisons(s, oracle_batch)[0].id
+    for cid in (never, oracle_pair):
+        r = client.post("/api/label", headers=a, json={"comparison_id": cid, "choice": "left",
+                                                       "request_id": rid()})
+        assert r.status_code == 409, r.text
+    body = {"comparison_id": held, "choice": "right", "request_id": rid()}
+    assert client.post("/api/label", headers=a, json=body).json()["created"] is True
+    assert client.post("/api/label", headers=a, json=body).json()["created"] is False
+    # once answered, another answer to the same pair returns the stored label
+    again = client.post("/api/label", headers=a, json=dict(body, request_id=rid(), choice="left"))
+    assert again.status_code == 200 and again.json()["created"] is False
+    assert again.json()["choice"] == "right"
+    stats = client.get(f"/api/batches/{b}/stats", headers=admin_h).json()
+    assert stats["counts"] == {"left": 0, "right": 1, "equal": 0, "skip": 0}
+
+
 def test_clip_range_and_content_type(client, rendered, admin_h, annotator):
     h = annotator("clips")
     comp = client.get(f"/api/label/next?batch={rendered['batch_id']}", headers=h).json()["comparisons"][0]
@@ -220,12 +253,17 @@ def test_labels_per_pair_and_expired_leases(rendered):
         # a third annotator does not get the pair while both leases run ...
         x3 = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=1, lease_s=10, now=1005)
         assert x3[0].comparison.id != first
+        annotation.post_label(s, labeller_id=a2.id, comparison_id=first, choice="left",
+                              request_id=rid(), now=1006)
         # ... but does once a1's lease has expired
         x3b = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=2, lease_s=10, now=1020)
         assert first in [x.comparison.id for x in x3b]
-        for who, choice in ((a2, "left"), (a3, "right")):
-            annotation.post_label(s, labeller_id=who.id, comparison_id=first, choice=choice,
-                                  request_id=rid())
+        # a1's lease is gone: its late answer is refused and stores nothing
+        with pytest.raises(annotation.Conflict, match="not leased to you"):
+            annotation.post_label(s, labeller_id=a1.id, comparison_id=first, choice="right",
+                                  request_id=rid(), now=1021)
+        annotation.post_label(s, labeller_id=a3.id, comparison_id=first, choice="right",
+                              request_id=rid(), now=1021)
         store.write_labels(s, labeller_id=oracle.id, labels=[store.LabelIn(first, "left")])
         s.commit()
         st = annotation.batch_stats(s, batch_id=b)
