@@ -132,9 +132,9 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
     with db.write_transaction(s):
         # The delete comes first: it opens the write transaction, so the checks below read the
         # latest state and nothing can change it before the commit. A failed check rolls it back.
-        held = s.execute(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
-                                             col(Lease.labeller_id) == labeller_id,
-                                             col(Lease.expires_at) > now)).rowcount
+        held = s.exec(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
+                                          col(Lease.labeller_id) == labeller_id,
+                                          col(Lease.expires_at) > now)).rowcount
         if s.get(RetractedRequest, request_id) is not None:
             raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
         prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
