@@ -4,9 +4,12 @@ leave the server; every route declares one of these as its response_model."""
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
+from fastapi import Path, Query
 from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from storage.db import MAX_INTEGER
 
 Choice = Literal["left", "right", "equal", "skip"]
 Scheme = Literal["sparse", "uniform"]
@@ -16,6 +19,12 @@ ClipFormat = Literal["mp4", "webm"]
 Camera = Literal["default", "free", "corner", "corner2", "corner3", "corner4", "topview",
                  "behindGripper", "gripperPOV", "track"]
 
+# Every id a caller names, in a body, a path or a query: 1 .. 2^63-1 (SQLite's INTEGER).
+Id = Annotated[int, Field(ge=1, le=MAX_INTEGER)]
+IdPath = Annotated[int, Path(ge=1, le=MAX_INTEGER)]
+IdQuery = Annotated[int, Query(ge=1, le=MAX_INTEGER)]
+Seed = Annotated[int, Field(ge=0, le=MAX_INTEGER)]
+
 
 class Public(BaseModel):
     model_config = ConfigDict(from_attributes=True)
@@ -24,10 +33,10 @@ class Public(BaseModel):
 class BatchCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dataset_id: int = Field(ge=1)
+    dataset_id: Id
     n_pairs: int = Field(ge=1, le=100_000, description="Number of comparisons to draw.")
     scheme: Scheme = Field("sparse", description="sparse: each segment once; uniform: independent pairs.")
-    seed: int = Field(0, ge=0)
+    seed: Seed = 0
     labels_per_pair: int = Field(1, ge=1, le=20, description=">1 for agreement studies.")
     name: Optional[str] = Field(None, min_length=1, max_length=100)
     camera: Camera = "default"
@@ -122,7 +131,7 @@ class NextPublic(BaseModel):
 class LabelCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    comparison_id: int = Field(ge=1)
+    comparison_id: Id
     choice: Choice
     request_id: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
                             description="Client-chosen; a retry with the same id adds nothing.")
@@ -142,7 +151,7 @@ class LabelPublic(BaseModel):
 class UndoCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    batch_id: int = Field(ge=1)
+    batch_id: Id
 
 
 class UndoPublic(BaseModel):

@@ -19,6 +19,9 @@ from storage import models, paths
 
 log = logging.getLogger(__name__)
 
+# The largest value an SQLite INTEGER holds: every id and seed a caller gives is at most this.
+MAX_INTEGER = 2**63 - 1
+
 
 @lru_cache(maxsize=8)
 def _engine_for(path: str) -> Engine:

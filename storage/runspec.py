@@ -9,6 +9,8 @@ from typing import Annotated, Any, Optional
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
+from storage.db import MAX_INTEGER
+
 # The names `trainer.algos.ALGOS` implements (a test checks they agree).
 ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "piql")
 PRESET_NAMES = ("cpu", "paper")
@@ -35,8 +37,8 @@ class RunData(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    dataset_id: int = Field(ge=1)
-    batch_id: Optional[int] = Field(None, ge=1, description="Only this batch's labels.")
+    dataset_id: int = Field(ge=1, le=MAX_INTEGER)
+    batch_id: Optional[int] = Field(None, ge=1, le=MAX_INTEGER, description="Only this batch's labels.")
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     labeller_kind: Optional[str] = Field(None, description="Only labels of this kind (human).")

@@ -42,12 +42,12 @@ def list_all(s: SessionDep, _: AdminDep) -> list[schemas.BatchPublic]:
 
 
 @router.get("/batches/{batch_id}", response_model=schemas.BatchPublic)
-def get_one(batch_id: int, s: SessionDep, _: AdminDep) -> schemas.BatchPublic:
+def get_one(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> schemas.BatchPublic:
     return views.batch_public(s, store.get_batch(s, batch_id))
 
 
 @router.get("/batches/{batch_id}/stats", response_model=schemas.StatsPublic)
-def stats(batch_id: int, s: SessionDep, _: AdminDep) -> schemas.StatsPublic:
+def stats(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> schemas.StatsPublic:
     """Counts per choice and annotator, agreement between annotators and with oracles."""
     st = annotation.batch_stats(s, batch_id=batch_id)
     return schemas.StatsPublic(**vars(st), clips=clipstore.clip_counts(s, batch_id=batch_id))
@@ -55,20 +55,20 @@ def stats(batch_id: int, s: SessionDep, _: AdminDep) -> schemas.StatsPublic:
 
 @router.post("/batches/{batch_id}/render", response_model=schemas.JobPublic,
              status_code=status.HTTP_202_ACCEPTED)
-def rerender(batch_id: int, s: SessionDep, _: AdminDep) -> jobs.Job:
+def rerender(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> jobs.Job:
     """Queue a render of the batch's pending clips, retrying failed ones."""
     store.get_batch(s, batch_id)
     return jobs.enqueue(s, kind="render", payload={"batch_id": batch_id, "retry_failed": True})
 
 
 @router.get("/jobs/{job_id}", response_model=schemas.JobPublic)
-def job(job_id: int, s: SessionDep, _: AdminDep) -> jobs.Job:
+def job(job_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> jobs.Job:
     return jobs.get(s, job_id=job_id)
 
 
 @router.get("/batches/{batch_id}/export", response_class=FileResponse,
             responses={200: {"content": {"application/zip": {}, "application/octet-stream": {}}}})
-def export_batch(batch_id: int, s: SessionDep, _: AdminDep, tasks: BackgroundTasks,
+def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: BackgroundTasks,
                  fmt: Annotated[Literal["paws", "cpl"], Query()] = "paws") -> FileResponse:
     """The batch's labelled dataset: `paws` (a zipped folder) or `cpl` (.npz)."""
     batch = store.get_batch(s, batch_id)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
+from server import schemas
 from server.deps import AnnotatorDep, SessionDep
 from storage import clips as clipstore
 
@@ -14,7 +15,7 @@ router = APIRouter(prefix="/api/clips", tags=["clips"])
 @router.get("/{clip_id}", response_class=FileResponse,
             responses={200: {"content": {"video/mp4": {}, "video/webm": {}}},
                        206: {"description": "Partial content (a Range request)"}})
-def clip_file(clip_id: int, s: SessionDep, who: AnnotatorDep) -> FileResponse:
+def clip_file(clip_id: schemas.IdPath, s: SessionDep, who: AnnotatorDep) -> FileResponse:
     """The clip's video. The path comes from the store and must resolve inside the clips folder."""
     clip = clipstore.get_clip(s, clip_id=clip_id)
     path = clipstore.clip_file(clip)

@@ -25,7 +25,7 @@ def open_batches(s: SessionDep, who: AnnotatorDep) -> list[schemas.BatchPublic]:
 
 @router.get("/next", response_model=schemas.NextPublic)
 def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
-               batch: Annotated[int, Query(ge=1)],
+               batch: schemas.IdQuery,
                n: Annotated[int, Query(ge=1, le=5, description="How many (current + preloads).")] = 2,
                ) -> schemas.NextPublic:
     """The pairs this annotator holds, then new leases, up to n; both clips of each are rendered."""

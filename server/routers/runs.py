@@ -7,18 +7,20 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import APIRouter, HTTPException, Query, Request, status
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, ConfigDict, Field
 from sqlmodel import Session, select
 
+from server import schemas
 from server.deps import AdminDep, SessionDep
 from storage import jobs
 from storage import labels as labelstore
 from storage import runs as runstore
 from storage.datasets import get_dataset
+from storage.db import MAX_INTEGER
 from storage.models import Labeller, row_id
 from storage.runspec import ALGO_NAMES, AlgoName, PresetName, RunSpec
 
@@ -29,7 +31,7 @@ pages = APIRouter(include_in_schema=False)
 class LabelSelection(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    batch_id: Optional[int] = Field(None, ge=1, description="Only this batch's labels.")
+    batch_id: Optional[schemas.Id] = Field(None, description="Only this batch's labels.")
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     human: bool = Field(False, description="Only human labels (all annotators).")
@@ -38,7 +40,7 @@ class LabelSelection(BaseModel):
 class TrainCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    dataset_id: int = Field(ge=1)
+    dataset_id: schemas.Id
     labels: LabelSelection = Field(default_factory=LabelSelection)
     algo: AlgoName = Field("paws", description=f"One of {', '.join(ALGO_NAMES)}.")
     preset: PresetName = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
@@ -132,26 +134,27 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
 
 
 @router.get("/runs", response_model=list[RunPublic])
-def list_runs(s: SessionDep, _: AdminDep, dataset_id: Optional[int] = None) -> list[RunPublic]:
+def list_runs(s: SessionDep, _: AdminDep, dataset_id: Optional[schemas.IdQuery] = None) -> list[RunPublic]:
     rows = [runstore.sync_with_job(s, r) for r in runstore.list_runs(s, dataset_id=dataset_id)]
     return [RunPublic(**runstore.describe(r)) for r in rows]
 
 
 @router.get("/runs/{run_id}", response_model=RunDetail)
-def get_run(run_id: int, s: SessionDep, _: AdminDep) -> RunDetail:
+def get_run(run_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> RunDetail:
     row = _run(s, run_id)
     return RunDetail(**runstore.describe(row), **_metrics(s, run_id, 0).model_dump())
 
 
 @router.get("/runs/{run_id}/metrics", response_model=MetricsPublic)
-def run_metrics(run_id: int, s: SessionDep, _: AdminDep, after_id: int = 0) -> MetricsPublic:
+def run_metrics(run_id: schemas.IdPath, s: SessionDep, _: AdminDep,
+                after_id: Annotated[int, Query(ge=0, le=MAX_INTEGER)] = 0) -> MetricsPublic:
     """Metric points newer than `after_id`, for live curves."""
     _run(s, run_id)
     return _metrics(s, run_id, after_id)
 
 
 @router.post("/runs/{run_id}/cancel", response_model=RunPublic)
-def cancel(run_id: int, s: SessionDep, _: AdminDep) -> RunPublic:
+def cancel(run_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> RunPublic:
     _run(s, run_id)
     row = runstore.request_cancel(s, run_id)
     if row.job_id is not None:
@@ -160,7 +163,7 @@ def cancel(run_id: int, s: SessionDep, _: AdminDep) -> RunPublic:
 
 
 @router.get("/label-counts", response_model=list[LabelCount])
-def label_counts(s: SessionDep, _: AdminDep, dataset_id: Optional[int] = None) -> list[LabelCount]:
+def label_counts(s: SessionDep, _: AdminDep, dataset_id: Optional[schemas.IdQuery] = None) -> list[LabelCount]:
     return [LabelCount(**c) for c in runstore.label_counts(s, dataset_id=dataset_id)]
 
 

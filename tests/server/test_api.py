@@ -48,6 +48,35 @@ def test_validation_and_unknown_ids(client, rendered, admin_h, annotator):
         assert p in paths
 
 
+BIG = [2**63, 334017508710568546302689280]
+
+
+@pytest.mark.parametrize("big", BIG)
+def test_ids_past_64_bits_are_422(client, rendered, admin_h, annotator, big):
+    """Every integer a caller names, in a path, a query or a body, is bounded to 1..2^63-1."""
+    h = annotator("big")
+    d, b = rendered["dataset_id"], rendered["batch_id"]
+    gets = [(f"/api/batches/{big}", admin_h), (f"/api/batches/{big}/stats", admin_h),
+            (f"/api/batches/{big}/export", admin_h), (f"/api/jobs/{big}", admin_h),
+            (f"/api/clips/{big}", h), (f"/api/label/next?batch={big}", h),
+            (f"/api/runs/{big}", admin_h), (f"/api/runs/{big}/metrics", admin_h),
+            (f"/api/runs?dataset_id={big}", admin_h), (f"/api/label-counts?dataset_id={big}", admin_h),
+            ("/api/runs/1/metrics?after_id=" + str(big), admin_h)]
+    posts = [(f"/api/batches/{big}/render", admin_h, None), (f"/api/runs/{big}/cancel", admin_h, None),
+             ("/api/batches", admin_h, {"dataset_id": big, "n_pairs": 2}),
+             ("/api/batches", admin_h, {"dataset_id": d, "n_pairs": 2, "seed": big}),
+             ("/api/label", h, {"comparison_id": big, "choice": "left", "request_id": rid()}),
+             ("/api/label/undo", h, {"batch_id": big}),
+             ("/api/train", admin_h, {"dataset_id": big}),
+             ("/api/train", admin_h, {"dataset_id": d, "seed": big}),
+             ("/api/train", admin_h, {"dataset_id": d, "labels": {"batch_id": big}})]
+    answers = [(url, client.get(url, headers=hd)) for url, hd in gets]
+    answers += [(url, client.post(url, headers=hd, json=body)) for url, hd, body in posts]
+    wrong = {url: r.status_code for url, r in answers if r.status_code != 422}
+    assert wrong == {}
+    assert client.get(f"/api/batches/{b}", headers=admin_h).status_code == 200
+
+
 def test_create_batch_queues_render(client, rendered, admin_h, annotator):
     r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
                                                            "n_pairs": 3, "scheme": "uniform"})

@@ -23,6 +23,7 @@ from storage import db
 from storage import labels as store
 from storage.arrays import CorruptDataError
 from storage.datasets import DatasetNotFound, describe, get_dataset, list_datasets, load_metadata
+from storage.db import MAX_INTEGER
 from storage.export import export, import_export
 from storage.labels import NotFound
 from storage.runspec import RunSpec
@@ -129,7 +130,7 @@ def dataset_list(as_json: Annotated[bool, typer.Option("--json", help="Print JSO
 
 @dataset_app.command("show")
 def dataset_show(
-    dataset_id: Annotated[int, typer.Argument(help="Dataset id.")],
+    dataset_id: Annotated[int, typer.Argument(help="Dataset id.", min=1, max=MAX_INTEGER)],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Show a dataset's metadata, behaviour levels and batches."""
@@ -182,12 +183,13 @@ def calibrate_cmd(
 
 @label_app.command("oracle")
 def label_oracle_cmd(
-    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     pairs: Annotated[Optional[int], typer.Option(help="Number of comparisons to create.")] = None,
     teacher: Annotated[str, typer.Option(help="expert (summed expert log-likelihood) or return (summed reward).")] = "expert",
-    seed: Annotated[int, typer.Option(help="Seed for pair sampling and noisy answers.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed for pair sampling and noisy answers.", min=0, max=MAX_INTEGER)] = 0,
     scheme: Annotated[str, typer.Option(help="Pairing: sparse (each segment once) or uniform.")] = "sparse",
-    batch: Annotated[Optional[int], typer.Option(help="Label an existing batch instead of drawing pairs.")] = None,
+    batch: Annotated[Optional[int], typer.Option(help="Label an existing batch instead of drawing pairs.",
+                                                 min=1, max=MAX_INTEGER)] = None,
     sigma: Annotated[float, typer.Option(help="Std of the Gaussian around the scripted expert.")] = 0.3,
     beta: Annotated[Optional[float], typer.Option(help="Boltzmann rationality (default: deterministic).")] = None,
     mistake_rate: Annotated[float, typer.Option(help="Probability of flipping an answer.")] = 0.0,
@@ -350,12 +352,12 @@ def _train_options(steps: Optional[int], device: Optional[str], threads: Optiona
 
 @app.command("train")
 def train_cmd(
-    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl or piql.")] = "paws",
-    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
+    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.", min=1, max=MAX_INTEGER)] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
-    seed: Annotated[int, typer.Option(help="Seed.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed.", min=0, max=2**31 - 1)] = 0,
     preset: Annotated[str, typer.Option(help="cpu (minutes here) or paper (Table 10 sizes).")] = "cpu",
     steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
     device: Annotated[Optional[str], typer.Option(help="auto (cuda when present), cpu or cuda.")] = None,

@@ -23,6 +23,8 @@ from storage import clips as clipstore
 from storage import db, paths
 from storage import jobs as jobstore
 from storage import labels as store
+from storage.datasets import get_dataset
+from storage.db import MAX_INTEGER
 from storage.labels import create_annotator, labeller_by_token, new_token
 from storage.models import Labeller
 
@@ -41,10 +43,11 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
                        labels_per_pair: int = 1, camera: str = "default", size: int = 256,
                        fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None):
     """A batch for the label page with its clip renders queued. Returns (batch, job)."""
-    from trainer.sim.render import ClipSpec
+    from trainer.sim.render import ClipSpec, check_camera
 
     ClipSpec(camera=camera, size=size, fps=fps, fmt=fmt)  # validates
     with db.session() as s:
+        check_camera(get_dataset(s, dataset_id).task, camera)
         return clipstore.create_labelling_batch(
             s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
             labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt)
@@ -64,11 +67,11 @@ def render_now(batch_id: int, workers: Optional[int] = None) -> dict:
 
 
 def label_batch_cmd(
-    dataset: Annotated[int, typer.Option(help="Dataset id.")],
+    dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     pairs: Annotated[int, typer.Option(help="Number of comparisons.")],
     scheme: Annotated[str, typer.Option(help="sparse (each segment once) or uniform.")] = "sparse",
     labels_per_pair: Annotated[int, typer.Option(help="Human labels wanted per pair (>1 for agreement).")] = 1,
-    seed: Annotated[int, typer.Option(help="Seed for pair sampling.")] = 0,
+    seed: Annotated[int, typer.Option(help="Seed for pair sampling.", min=0, max=MAX_INTEGER)] = 0,
     camera: Annotated[str, typer.Option(help="Camera (default: corner for MetaWorld).")] = "default",
     size: Annotated[int, typer.Option(help="Clip size in pixels (multiple of 16).")] = 256,
     fps: Annotated[float, typer.Option(help="Clip playback frames per second.")] = 20.0,

@@ -74,6 +74,12 @@ def test_create_list_show_label_export(tmp_path):
      "error: Invalid value for '--episodes-per-level'"),
     (("nonsense-command",), "error: No such command 'nonsense-command'"),
     (("serve", "--port", "70000"), "error: --port 70000: Input should be less than or equal to 65535"),
+    # ids past 64 bits
+    (("dataset", "show", "99999999999999999999999"), "error: Invalid value for 'dataset_id'"),
+    (("label", "oracle", "--dataset", "1", "--batch", str(2**63)), "error: Invalid value for '--batch'"),
+    (("label", "oracle", "--dataset", str(2**63), "--pairs", "2"), "error: Invalid value for '--dataset'"),
+    (("label", "batch", "--dataset", str(2**63), "--pairs", "2"), "error: Invalid value for '--dataset'"),
+    (("train", "--dataset", str(2**63)), "error: Invalid value for '--dataset'"),
 ])
 @pytest.mark.slow  # a CLI subprocess each
 def test_bad_input_clear_error(tmp_path, args, message):
