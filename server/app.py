@@ -4,11 +4,14 @@ one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -26,6 +29,22 @@ log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
 
+def _json_safe(value: Any) -> Any:
+    """A validation error echoes the input, which may hold NaN or Infinity (not JSON): as text."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+async def _invalid_request(_request: Request, exc: Exception) -> JSONResponse:
+    errors = exc.errors() if isinstance(exc, RequestValidationError) else [str(exc)]
+    return JSONResponse({"detail": _json_safe(jsonable_encoder(errors))}, status_code=422)
+
+
 def _error_handlers(app: FastAPI) -> None:
     def handler(code: int) -> Callable[[Request, Exception], Awaitable[JSONResponse]]:
         async def h(_request: Request, exc: Exception) -> JSONResponse:
@@ -38,6 +57,7 @@ def _error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(CorruptDataError, handler(500))
     app.add_exception_handler(FileExistsError, handler(409))
     app.add_exception_handler(ValueError, handler(422))
+    app.add_exception_handler(RequestValidationError, _invalid_request)
 
 
 def create_app(settings: Optional[Settings] = None) -> FastAPI:

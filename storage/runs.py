@@ -22,7 +22,10 @@ from sqlalchemy import select as sa_select
 from sqlmodel import Session, col, func, select
 
 from storage import jobs, paths
-from storage.models import Batch, Comparison, Label, Labeller, Metric, Run, row_id, utcnow
+from storage import labels as labelstore
+from storage.datasets import get_dataset
+from storage.models import Batch, Comparison, Dataset, Label, Labeller, Metric, Run, row_id, utcnow
+from storage.runspec import RunSpec
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +35,19 @@ FINAL = ("succeeded", "failed", "cancelled")
 
 class RunNotFound(LookupError):
     pass
+
+
+def check_selection(s: Session, spec: RunSpec) -> Dataset:
+    """The run's dataset, once its label selection names what exists: the batch is one of the
+    dataset's (NotFound, ValueError) and the labeller is known (NotFound)."""
+    data = spec.data
+    ds = get_dataset(s, data.dataset_id)
+    if data.batch_id is not None and labelstore.get_batch(s, data.batch_id).dataset_id != ds.id:
+        raise ValueError(f"batch {data.batch_id} is not a batch of dataset {ds.id}")
+    if data.labeller is not None and s.exec(
+            select(Labeller).where(Labeller.name == data.labeller)).first() is None:
+        raise labelstore.NotFound(f"no labeller named {data.labeller!r}")
+    return ds
 
 
 def run_name(task: str, algo: str, seed: int, when: datetime) -> str:

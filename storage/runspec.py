@@ -1,13 +1,18 @@
 """What a training run is asked to do, as both sides see it: the server validates and queues a
 `RunSpec`, the trainer resolves it into an algorithm's typed Config. It names the algorithms and
-presets so the server can check a request without importing the trainer (torch, MuJoCo).
+presets, and describes each algorithm's typed Config (`algo_options.json`, written from the
+trainer's dataclasses by `trainer.service.train_job.write_options_schema`; a test checks they
+agree), so the server can check a request's options without importing the trainer (torch, MuJoCo).
 """
 
 from __future__ import annotations
 
+import json
+import math
+from pathlib import Path
 from typing import Annotated, Any, Optional
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from storage.db import MAX_INTEGER
 
@@ -26,6 +31,65 @@ def check_preset(name: str) -> str:
     if name not in PRESET_NAMES:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
     return name
+
+
+OPTIONS_FILE = Path(__file__).with_name("algo_options.json")
+# algo -> its Config's fields; a field is {"fields": {...}} (a nested config), {"choices": [...]}
+# or {"type": "int" | "float" | "bool" | "str" | "any"}, with "nullable": true where None is allowed.
+OPTIONS: dict[str, dict[str, Any]] = json.loads(OPTIONS_FILE.read_text())
+# Top-level options with a lower bound of their own.
+AT_LEAST = {"steps": 1}
+
+
+def check_options(algo: str, options: dict[str, Any]) -> None:
+    """Raise ValueError naming the first option the algorithm's typed Config would not take: an
+    unknown key, a value of the wrong type, a non-finite number, or an integer out of range."""
+    _check_fields(OPTIONS[check_algo(algo)], options, "")
+    for key, least in AT_LEAST.items():
+        if key in options and options[key] < least:
+            raise ValueError(f"option {key!r} must be >= {least}, got {options[key]!r}")
+
+
+def _check_fields(fields: dict[str, Any], options: Any, prefix: str) -> None:
+    if not isinstance(options, dict):
+        raise ValueError(f"option {prefix.rstrip('.')!r} must be a mapping, got {options!r}")
+    for key, value in options.items():
+        name = prefix + str(key)
+        kind = fields.get(key)
+        if kind is None:
+            raise ValueError(f"unknown option {name!r}; known: {', '.join(fields)}")
+        if "fields" in kind:
+            _check_fields(kind["fields"], value, name + ".")
+        elif value is None:
+            if not kind.get("nullable"):
+                raise ValueError(f"option {name!r} must not be null")
+        elif "choices" in kind:
+            if value not in kind["choices"]:
+                raise ValueError(f"option {name!r} must be one of {', '.join(map(str, kind['choices']))}, "
+                                 f"got {value!r}")
+        else:
+            _check_value(kind["type"], value, name)
+
+
+def _fits(kind: str, value: Any) -> bool:
+    if kind == "bool":
+        return isinstance(value, bool)
+    if kind == "str":
+        return isinstance(value, str)
+    if kind not in ("int", "float") or isinstance(value, bool):
+        return kind == "any"
+    if isinstance(value, int):
+        return abs(value) <= MAX_INTEGER
+    return kind == "float" and isinstance(value, float) and math.isfinite(value)
+
+
+_EXPECTED = {"bool": "true or false", "str": "a string", "int": "an integer of at most 64 bits",
+             "float": "a finite number"}
+
+
+def _check_value(kind: str, value: Any, name: str) -> None:
+    if not _fits(kind, value):
+        raise ValueError(f"option {name!r} must be {_EXPECTED[kind]}, got {value!r}")
 
 
 AlgoName = Annotated[str, AfterValidator(check_algo)]
@@ -54,6 +118,11 @@ class RunSpec(BaseModel):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     data: RunData
     options: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _options_fit_the_config(self) -> RunSpec:
+        check_options(self.algo, self.options)
+        return self
 
     @classmethod
     def make(cls, *, dataset_id: int, algo: str, seed: int, preset: str = "cpu",

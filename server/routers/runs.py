@@ -11,18 +11,16 @@ from typing import Annotated, Any, Optional
 
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, ConfigDict, Field
-from sqlmodel import Session, select
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from sqlmodel import Session
 
 from server import schemas
 from server.deps import AdminDep, SessionDep
 from storage import jobs
-from storage import labels as labelstore
 from storage import runs as runstore
-from storage.datasets import get_dataset
 from storage.db import MAX_INTEGER
-from storage.models import Labeller, row_id
-from storage.runspec import ALGO_NAMES, AlgoName, PresetName, RunSpec
+from storage.models import row_id
+from storage.runspec import ALGO_NAMES, AlgoName, PresetName, RunSpec, check_options
 
 router = APIRouter(prefix="/api", tags=["runs"])
 pages = APIRouter(include_in_schema=False)
@@ -46,7 +44,15 @@ class TrainCreate(BaseModel):
     preset: PresetName = Field("cpu", description="cpu (minutes on a CPU) or paper (Table 10 sizes).")
     seed: int = Field(0, ge=0, le=2**31 - 1)
     options: dict[str, Any] = Field(default_factory=dict,
-                                    description="Config overrides, e.g. {\"steps\": 2000}.")
+                                    description="Config overrides, e.g. {\"steps\": 2000}; checked "
+                                                "against the algorithm's typed config.")
+
+    @field_validator("options")
+    @classmethod
+    def _fit_the_algorithm(cls, v: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if "algo" in info.data:  # an unknown algorithm is reported on its own field
+            check_options(info.data["algo"], v)
+        return v
 
 
 class RunQueued(BaseModel):
@@ -115,21 +121,15 @@ def _run(s: Session, run_id: int) -> runstore.Run:
 
 @router.post("/train", response_model=RunQueued, status_code=status.HTTP_202_ACCEPTED)
 def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
-    """Validate the dataset and label selection, then queue the run for a trainer worker."""
-    ds = get_dataset(s, body.dataset_id)
+    """Validate the options, the dataset and the label selection, then queue the run for a
+    trainer worker."""
     sel = body.labels
-    if sel.batch_id is not None and labelstore.get_batch(s, sel.batch_id).dataset_id != ds.id:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
-                            f"batch {sel.batch_id} is not a batch of dataset {ds.id}")
-    if sel.labeller is not None and s.exec(
-            select(Labeller).where(Labeller.name == sel.labeller)).first() is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"no labeller named {sel.labeller!r}")
-    dataset_id = row_id(ds)
-    spec = RunSpec.make(dataset_id=dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
+    spec = RunSpec.make(dataset_id=body.dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
                         batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
                         options=body.options)
+    ds = runstore.check_selection(s, spec)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
-                                  dataset_id=dataset_id, config=spec.to_json())
+                                  dataset_id=row_id(ds), config=spec.to_json())
     return RunQueued(run_id=row.id, name=row.name, job_id=row.job_id)
 
 

@@ -3,6 +3,8 @@ the API; cancellation; validation; the dashboard page and plotly.js."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from trainer.labelling.oracle import label_oracle
@@ -80,15 +82,55 @@ def test_cancel_a_queued_run_and_validation(api):
     assert c.post("/api/train", json={"dataset_id": dataset}).status_code == 401
 
 
-def test_bad_options_fail_the_run_with_the_reason(api):
-    from trainer.service.worker import run_worker
+def _other_dataset_batch() -> int:
+    """A batch of a second dataset registered in the same store."""
+    from storage import db
+    from storage import labels as store
+    from storage.models import Dataset
 
+    with db.session() as s:
+        other = Dataset(name="other", task="door-open-v3", path="datasets/other", segment_len=64,
+                        horizon=250, n_episodes=1, n_segments=4, seed=0)
+        s.add(other)
+        s.flush()
+        return store.create_batch(s, dataset_id=other.id, pairs=[(0, 1)], scheme="sparse", seed=0,
+                                  name="theirs").id
+
+
+@pytest.mark.parametrize("options, key", [
+    ({"no_such_option": 1, "steps": "many"}, "no_such_option"),
+    ({"steps": "many"}, "steps"),
+    ({"steps": 0}, "steps"),
+    ({"steps": 2**64}, "steps"),
+    ({"eval": {"evry": 3}}, "eval.evry"),
+    ({"policy": "big"}, "policy"),
+    ({"policy": {"lr": float("inf")}}, "policy.lr"),
+    ({"standardise": 1}, "standardise"),
+    ({"stop_on": "never"}, "stop_on"),
+])
+def test_options_are_checked_against_the_typed_config(api, options, key):
+    """Bad options are a 422 naming the key, and nothing is queued."""
     c, dataset, _ = api
-    run_id = c.post("/api/train", headers=H, json={"dataset_id": dataset, "algo": "bc",
-                                                   "options": {"stepz": 3}}).json()["run_id"]
-    run_worker(kinds=["train"], once=True, poll_s=0.1)
-    run = c.get(f"/api/runs/{run_id}", headers=H).json()
-    assert run["status"] == "failed" and "stepz" in run["error"]
+    body = json.dumps({"dataset_id": dataset, "algo": "paws", "options": options})  # Infinity too
+    r = c.post("/api/train", headers=dict(H, **{"Content-Type": "application/json"}), content=body)
+    assert r.status_code == 422, r.text
+    assert repr(key) in r.text
+    assert c.get("/api/runs", headers=H).json() == []
+
+
+def test_nan_options_and_another_datasets_batch_are_422(api):
+    c, dataset, _ = api
+    raw = json.dumps({"dataset_id": dataset, "algo": "bc", "options": {"steps": float("nan"),
+                                                                       "policy": {"lr": float("nan")}}})
+    r = c.post("/api/train", headers=dict(H, **{"Content-Type": "application/json"}), content=raw)
+    assert r.status_code == 422 and "'steps'" in r.text
+    theirs = _other_dataset_batch()
+    r = c.post("/api/train", headers=H, json={"dataset_id": dataset, "labels": {"batch_id": theirs}})
+    assert r.status_code == 422 and f"batch {theirs} is not a batch of dataset {dataset}" in r.text
+    ok = c.post("/api/train", headers=H, json={"dataset_id": dataset, "algo": "cpl",
+                                              "options": {"steps": 5, "bc_steps": None, "policy": {"lr": 1e-3}}})
+    assert ok.status_code == 202, ok.text
+    assert [r["id"] for r in c.get("/api/runs", headers=H).json()] == [ok.json()["run_id"]]
 
 
 def test_dashboard_and_plotly_are_served(api):

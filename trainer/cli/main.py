@@ -17,6 +17,7 @@ from typing import Annotated, Optional
 
 import click
 import typer
+from pydantic import ValidationError
 from tqdm import tqdm
 
 from storage import db
@@ -359,18 +360,22 @@ def train_cmd(
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
     seed: Annotated[int, typer.Option(help="Seed.", min=0, max=2**31 - 1)] = 0,
     preset: Annotated[str, typer.Option(help="cpu (minutes here) or paper (Table 10 sizes).")] = "cpu",
-    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.")] = None,
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.", min=1, max=MAX_INTEGER)] = None,
     device: Annotated[Optional[str], typer.Option(help="auto (cuda when present), cpu or cuda.")] = None,
     threads: Annotated[Optional[int], typer.Option(help="torch CPU threads.")] = None,
     option: Annotated[Optional[list[str]], typer.Option(help="Config override KEY=VALUE, e.g. eval.every=500 (repeat).")] = None,
 ) -> None:
     """Train a policy in this process (a run in the store, with metrics and checkpoints)."""
     from trainer.service.pipeline import results_table, run_summary
-    from trainer.service.train_job import train_in_process
+    from trainer.service.train_job import create_local_run, execute
 
-    spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset, batch_id=batch,
-                        labeller=labeller, human=human,
-                        options=_train_options(steps, device, threads, option)).to_json()
+    try:
+        spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset, batch_id=batch,
+                            labeller=labeller, human=human,
+                            options=_train_options(steps, device, threads, option)).to_json()
+    except ValidationError as e:
+        raise CliError("; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())) from None
+    run_id = create_local_run(spec)  # checks the label selection before anything is trained
 
     bar = tqdm(total=None, desc=f"train {algo}", unit="step", file=sys.stderr, dynamic_ncols=True)
 
@@ -380,7 +385,7 @@ def train_cmd(
         bar.refresh()
 
     with bar:
-        run_id, status = train_in_process(spec, progress=tick)
+        status = execute(run_id, progress=tick, echo=True)
     typer.echo(results_table([run_summary(run_id)]))
     if status != "succeeded":
         raise CliError(f"run {run_id} {status}: {run_summary(run_id)['error'] or ''}")

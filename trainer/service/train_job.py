@@ -8,18 +8,20 @@ the checkpoint; a job out of attempts fails and the run with it (`storage.runs.s
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
 import traceback
+import types
+import typing
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any, Optional
 
 from storage import db
 from storage import runs as runstore
-from storage.datasets import get_dataset
-from storage.runspec import RunSpec
+from storage.runspec import ALGO_NAMES, OPTIONS_FILE, RunSpec
 from trainer.algos import algo_module
 from trainer.learn.config import build, merge, to_dict
 from trainer.learn.metrics import Cancelled, Tracker
@@ -37,14 +39,41 @@ def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
 
 
 def create_local_run(spec: dict[str, Any]) -> int:
-    """A run row for in-process training (no job); validates the spec first."""
+    """A run row for in-process training (no job); validates the spec and its label selection
+    first (ValueError, or NotFound for what does not exist)."""
     _, cfg = resolve(spec)
     with db.session() as s:
-        ds = get_dataset(s, spec["data"]["dataset_id"])
+        ds = runstore.check_selection(s, RunSpec.model_validate(spec))
         row = runstore.create_run(s, task=ds.task, algo=spec["algo"], seed=spec["seed"],
                                   dataset_id=ds.id, config=spec, git_revision=git_revision(),
                                   total_steps=cfg.steps)
         return row.id
+
+
+def options_schema() -> dict[str, Any]:
+    """Each algorithm's typed Config described as `storage.runspec.check_options` reads it."""
+    return {name: _schema_fields(algo_module(name)[0].Config) for name in ALGO_NAMES}
+
+
+def write_options_schema() -> None:
+    OPTIONS_FILE.write_text(json.dumps(options_schema(), indent=1, sort_keys=True) + "\n")
+
+
+def _schema_fields(cls: type) -> dict[str, Any]:
+    hints = typing.get_type_hints(cls)
+    return {f.name: _schema_field(hints[f.name]) for f in dataclasses.fields(cls)}
+
+
+def _schema_field(tp: Any) -> dict[str, Any]:
+    """The same reading of a type as `trainer.learn.config.build`'s coercion."""
+    if dataclasses.is_dataclass(tp):
+        return {"fields": _schema_fields(tp)}
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Union or origin is types.UnionType:
+        return {**_schema_field([a for a in args if a is not type(None)][0]), "nullable": type(None) in args}
+    if origin is typing.Literal:
+        return {"choices": list(args)}
+    return {"type": {bool: "bool", int: "int", float: "float", str: "str"}.get(tp, "any")}
 
 
 class StoreSink:

@@ -156,3 +156,36 @@ def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
     assert p.returncode == 2 and not (tmp_path / "x").exists()
     # the registry itself is untouched
     assert [r["id"] for r in json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)] == [dataset]
+
+
+@pytest.mark.slow  # a CLI subprocess each
+def test_train_checks_its_options_and_labels_before_creating_a_run(dataset):
+    from storage import db
+    from storage import labels as store
+    from storage import runs as runstore
+    from storage.models import Dataset
+
+    with db.session() as s:
+        other = Dataset(name="other", task="door-open-v3", path="datasets/other", segment_len=64,
+                        horizon=250, n_episodes=1, n_segments=4, seed=0)
+        s.add(other)
+        s.flush()
+        theirs = store.create_batch(s, dataset_id=other.id, pairs=[(0, 1)], scheme="sparse", seed=0,
+                                    name="theirs").id
+    d = Path(os.environ["PAWS_DATA_DIR"])
+    ds = str(dataset)
+    for args, message in [
+        (("--batch", "999"), "error: no batch with id 999"),
+        (("--batch", str(theirs)), f"error: batch {theirs} is not a batch of dataset {dataset}"),
+        (("--labeller", "nobody"), "error: no labeller named 'nobody'"),
+        (("--steps", "0"), "error: Invalid value for '--steps'"),
+        (("--option", "no_such_option=1"), "error: unknown option 'no_such_option'"),
+        (("--option", "eval.every=often"), "error: option 'eval.every' must be an integer"),
+    ]:
+        p = paws("train", "--dataset", ds, *args, env_dir=d, check=False)
+        assert p.returncode == 2, (args, p.stderr)
+        assert message in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+        assert len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)
+    with db.session() as s:
+        assert runstore.list_runs(s) == []
+
