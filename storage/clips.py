@@ -18,6 +18,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, select
 
 from storage import jobs, paths
+from storage.datasets import check_arrays, get_dataset
 from storage.labels import draw_batch
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
 
@@ -193,6 +194,7 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                            fmt: str = "mp4", workers: Optional[int] = None) -> tuple[Batch, Job]:
     """A batch for human labelling: `n_pairs` comparisons drawn by `scheme`, its clip look,
     pending clips and a queued render job. Returns (batch, job)."""
+    check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
     batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
                        name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
     batch_id = row_id(batch)

@@ -13,6 +13,7 @@ import logging
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,21 +21,42 @@ import numpy as np
 from sqlmodel import Session, col, select
 
 from storage import paths
-from storage.arrays import CorruptDataError, gather_segments, load_npz
+from storage.arrays import (
+    ROLLOUT_EPISODE_KEYS,
+    ROLLOUT_STEP_KEYS,
+    CorruptDataError,
+    check_shapes,
+    gather_segments,
+    load_npz,
+    read_metadata,
+)
 from storage.models import Dataset
 
 log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
-ROLLOUT_STEP_KEYS = (
-    "obs", "obs_full", "action", "reward", "success", "qpos", "qvel", "mocap_pos", "mocap_quat",
-)
-ROLLOUT_EPISODE_KEYS = ("layout", "episode_seed", "level")
 SEGMENT_KEYS = ("episode", "start")
 LABEL_CONVENTION = {
     "choices": ["left", "right", "equal", "skip"],
     "label": "probability that segment 2 (right) is preferred: right 1.0, left 0.0, equal 0.5; "
     "skip is not a label",
+}
+
+# What each task asks for, in words (for dataset cards; a test checks every task has one).
+TASK_STATEMENTS = {
+    "button-press-v3": "press a button from the front",
+    "door-open-v3": "open a door with a revolving joint by pulling its handle",
+    "drawer-open-v3": "pull a drawer open by its handle",
+    "faucet-close-v3": "turn a faucet's handle to close it",
+    "lever-pull-v3": "pull a lever up to its goal",
+    "peg-insert-side-v3": "pick up a peg and insert it sideways into a hole",
+    "plate-slide-v3": "slide a plate along the table into a cabinet",
+    "push-back-v3": "push a puck backwards to a goal",
+    "sweep-into-v3": "sweep a puck into a hole in the table",
+    "window-close-v3": "slide a window closed",
+    "HalfCheetah-v5": "run forward as fast as possible (a two-legged planar cheetah)",
+    "Hopper-v5": "hop forward as fast as possible on one leg without falling",
+    "Walker2d-v5": "walk forward as fast as possible on two legs without falling",
 }
 
 
@@ -62,8 +84,12 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o)}")
 
 
-def register_staged(s: Session, stage: Path, metadata: dict[str, Any], *, source: str) -> Dataset:
-    """Move a fully written staged folder into datasets/ and register it in one step."""
+def register_staged(s: Session, stage: Path, metadata: dict[str, Any], *, source: str,
+                    fill: Callable[[Dataset], None] | None = None) -> Dataset:
+    """Move a fully written staged folder into datasets/ and register it in one step.
+
+    `fill(row)` adds rows that belong to the new dataset (an import's batches and labels) in the
+    same transaction: if it fails, neither the dataset nor any of them is registered."""
     validate_folder(stage)
     name = metadata["name"]
     final = paths.datasets_dir() / name
@@ -84,6 +110,9 @@ def register_staged(s: Session, stage: Path, metadata: dict[str, Any], *, source
     )
     try:
         s.add(row)
+        s.flush()
+        if fill is not None:
+            fill(row)
         s.commit()
     except BaseException:
         s.rollback()
@@ -96,16 +125,10 @@ def register_staged(s: Session, stage: Path, metadata: dict[str, Any], *, source
 
 def validate_folder(folder: Path) -> dict[str, Any]:
     """Check that a dataset folder is complete and consistent; return its metadata."""
-    meta_path = Path(folder) / "metadata.json"
-    if not meta_path.is_file():
-        raise CorruptDataError(f"dataset folder {folder} has no metadata.json")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise CorruptDataError(f"{meta_path} is not valid JSON: {e}") from e
+    meta = read_metadata(folder, "dataset folder")
     if meta.get("format_version") != FORMAT_VERSION:
         raise CorruptDataError(
-            f"{meta_path}: format_version {meta.get('format_version')!r}, expected {FORMAT_VERSION}"
+            f"{Path(folder) / 'metadata.json'}: format_version {meta.get('format_version')!r}, expected {FORMAT_VERSION}"
         )
     for f in ("rollouts.npz", "segments.npz"):
         if not (Path(folder) / f).is_file():
@@ -138,28 +161,43 @@ def load_metadata(row: Dataset) -> dict[str, Any]:
 def load_rollouts(row: Dataset) -> dict[str, np.ndarray]:
     load_metadata(row)
     arrays = load_npz(dataset_folder(row) / "rollouts.npz")
-    missing = [k for k in ROLLOUT_STEP_KEYS + ROLLOUT_EPISODE_KEYS if k not in arrays]
-    if missing:
-        raise CorruptDataError(f"dataset {row.id} rollouts lack {missing}")
+    check_shapes(arrays, step_keys=ROLLOUT_STEP_KEYS, item_keys=ROLLOUT_EPISODE_KEYS,
+                 what=f"dataset {row.id} rollouts")
     return arrays
 
 
-def load_segments(row: Dataset) -> dict[str, np.ndarray]:
+def load_segments(row: Dataset, rollouts: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """The (episode, start) references; with `rollouts`, checked to lie inside them."""
     arrays = load_npz(dataset_folder(row) / "segments.npz")
     if any(k not in arrays for k in SEGMENT_KEYS):
         raise CorruptDataError(f"dataset {row.id} segments file lacks {SEGMENT_KEYS}")
-    if len(arrays["episode"]) != row.n_segments:
+    if len(arrays["episode"]) != row.n_segments or len(arrays["start"]) != row.n_segments:
         raise CorruptDataError(
             f"dataset {row.id}: {len(arrays['episode'])} segments on disk, {row.n_segments} registered"
         )
+    if rollouts is not None:
+        episodes, horizon = rollouts["obs"].shape[:2]
+        ep, start = arrays["episode"], arrays["start"]
+        bad = np.flatnonzero((ep < 0) | (ep >= episodes) | (start < 0) | (start + row.segment_len > horizon))
+        if len(bad):
+            i = int(bad[0])
+            raise CorruptDataError(
+                f"dataset {row.id}: segment {i} is (episode {int(ep[i])}, start {int(start[i])}), outside "
+                f"{episodes} episodes of {horizon} steps with segments of {row.segment_len}")
     return arrays
+
+
+def check_arrays(row: Dataset) -> None:
+    """Read a dataset's array files whole and check them; what creates rows for a dataset calls it
+    first, so a corrupt dataset gets nothing new registered."""
+    load_segments(row, load_rollouts(row))
 
 
 def segment_arrays(row: Dataset, keys: tuple[str, ...] = ("obs", "action"),
                    indices: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Segments (all, or those at `indices`) as (K, T, ...) arrays, plus per-segment episode fields."""
     rollouts = load_rollouts(row)
-    segs = load_segments(row)
+    segs = load_segments(row, rollouts)
     if indices is not None:
         segs = {k: v[np.asarray(indices, dtype=np.int64)] for k, v in segs.items()}
     out = gather_segments(rollouts, segs["episode"], segs["start"], row.segment_len, keys)

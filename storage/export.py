@@ -1,25 +1,22 @@
-"""Exports of a labelled dataset, and import of a `paws` export into another data folder.
-
-- `paws`: a folder with metadata.json, segments.npz (every segment of the dataset as (K, T, ...)
-  arrays with the simulator state to re-render them) and labels.csv (one row per label: pair,
-  batch, seg_1, seg_2, labeller, labeller_kind, choice, label, shown_at, answered_at, response_ms).
-- `cpl`: one .npz with obs_1, action_1, obs_2, action_2 shaped (N, T, D) and label (N,), 1.0 =
-  segment 2 preferred, 0.5 = equal; skips are left out.
+"""Exports of a labelled dataset from the store, and import of a `paws` export into another data
+folder. The formats themselves, their versions and the numpy-only reader `load_export` are in
+`storage.export_format`.
 
 An imported dataset keeps its segments as episodes of length T (segment k = episode k, start 0),
-so exporting it again gives the same arrays and the same label table.
+so exporting it again gives the same arrays and the same label table. An import is checked whole
+before anything is written, and registers its dataset, batches and labels in one transaction.
 """
 
 from __future__ import annotations
 
 import csv
-import json
 import os
 import shutil
+import tempfile
 import uuid
 from datetime import datetime
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 from sqlmodel import Session
@@ -31,6 +28,7 @@ from storage.datasets import (
     LABEL_CONVENTION,
     ROLLOUT_EPISODE_KEYS,
     ROLLOUT_STEP_KEYS,
+    TASK_STATEMENTS,
     get_dataset,
     load_metadata,
     new_stage_dir,
@@ -38,16 +36,31 @@ from storage.datasets import (
     segment_arrays,
     write_metadata,
 )
+from storage.export_format import (  # noqa: F401  (load_export and LoadedExport: the public reader, here too)
+    CPL_ACTION_LIMIT,
+    EXPORT_FORMAT_VERSION,
+    EXPORT_KIND,
+    LABEL_COLUMNS,
+    LoadedExport,
+    check_label_table,
+    check_segments,
+    label_summary,
+    load_export,
+    read_label_table,
+    read_metadata,
+    upgrade_metadata,
+    write_card_and_schemas,
+)
 from storage.models import Dataset, row_id, utcnow
 
 FORMATS = ("paws", "cpl")
-EXPORT_KIND = "paws-export"
-LABEL_COLUMNS = ("pair", "batch", "seg_1", "seg_2", "labeller", "labeller_kind", "choice", "label",
-                 "shown_at", "answered_at", "response_ms")
 
 
-def export(s: Session, *, dataset_id: int, out: Path, fmt: str,
-           batch_id: Optional[int] = None) -> Path:
+def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Optional[int] = None,
+           command: Optional[str] = None) -> Path:
+    """Write the dataset's labelled comparisons (all, or one batch's) to `out`, a new path.
+
+    `command` is recorded in a `paws` export's metadata and card as the command that made it."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     out = Path(out)
@@ -65,24 +78,49 @@ def export(s: Session, *, dataset_id: int, out: Path, fmt: str,
         batches = [store.get_batch(s, b) for b in sorted({r.batch_id for r in rows})]
         info = [{"name": b.name, "scheme": b.scheme, "seed": b.seed, "n_pairs": b.n_pairs,
                  "labels_per_pair": b.labels_per_pair} for b in batches]
-        _export_paws(ds, rows, out, batch_id, info)
+        command = command or f"storage.export.export(dataset_id={dataset_id}, fmt='paws', batch_id={batch_id})"
+        _export_paws(ds, rows, out, batch_id, info, command)
     return out
 
 
+def export_download(s: Session, *, batch_id: int, fmt: str) -> Path:
+    """A batch's export as one file (`paws`: the folder zipped) in a fresh temporary folder, the
+    file's parent, which the caller removes once it is sent; removed here if the export fails."""
+    batch = store.get_batch(s, batch_id)
+    tmp = Path(tempfile.mkdtemp(prefix="paws-export-"))
+    try:
+        out = export(s, dataset_id=batch.dataset_id, out=tmp / f"batch{batch_id}", fmt=fmt, batch_id=batch_id,
+                     command=f"GET /api/batches/{batch_id}/export?format={fmt}")
+        if fmt == "paws":
+            zipped = Path(shutil.make_archive(str(out), "zip", root_dir=out))
+            shutil.rmtree(out)
+            return zipped
+        return out
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def _export_cpl(ds: Dataset, rows: list[store.LabelRow], out: Path) -> None:
+    """CPL's preference layout: the two segments of every answered pair side by side, float32."""
     prefs = store.preference_arrays(rows)
     if len(prefs["label"]) == 0:
         raise ValueError(f"dataset {ds.id} has no labels to export")
     used = np.unique(np.concatenate([prefs["seg_1"], prefs["seg_2"]]))
-    segs = segment_arrays(ds, ("obs", "action"), indices=used)
+    segs = segment_arrays(ds, ("obs", "action", "reward"), indices=used)
     where = {int(k): i for i, k in enumerate(used)}
     i1 = np.array([where[int(k)] for k in prefs["seg_1"]])
     i2 = np.array([where[int(k)] for k in prefs["seg_2"]])
+    obs = segs["obs"].astype(np.float32)  # (K_used, T, D_obs)
+    # CPL's loader clips actions to inside (-1, 1) itself; exported so, its clip changes nothing.
+    action = np.clip(segs["action"].astype(np.float32), -CPL_ACTION_LIMIT, CPL_ACTION_LIMIT)  # (K_used, T, D_act)
+    reward = segs["reward"].astype(np.float32)  # (K_used, T)
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_npz(out, {  # each (N, T, D), label (N,)
-        "obs_1": segs["obs"][i1], "action_1": segs["action"][i1],
-        "obs_2": segs["obs"][i2], "action_2": segs["action"][i2],
-        "label": prefs["label"],
+    save_npz(out, {  # each (N, T, ...), label (N,)
+        "obs_1": obs[i1], "action_1": action[i1], "reward_1": reward[i1],
+        "obs_2": obs[i2], "action_2": action[i2], "reward_2": reward[i2],
+        "label": prefs["label"].astype(np.float32),
+        "format_version": np.array(EXPORT_FORMAT_VERSION, dtype=np.int64),
     })
     # np.savez appends .npz when missing; keep the path the caller asked for.
     if not out.exists() and out.with_name(out.name + ".npz").exists():
@@ -90,7 +128,7 @@ def _export_cpl(ds: Dataset, rows: list[store.LabelRow], out: Path) -> None:
 
 
 def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: Optional[int],
-                 batches: list[dict]) -> None:
+                 batches: list[dict], command: str) -> None:
     meta = load_metadata(ds)
     segs = segment_arrays(ds, ROLLOUT_STEP_KEYS)
     # (episode, start) point into this store's rollouts; an export stands on its own without them.
@@ -100,15 +138,19 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
     try:
         save_npz(tmp / "segments.npz", segs)
         _write_label_table(tmp / "labels.csv", rows)
-        export_meta = {
-            "format_version": FORMAT_VERSION, "kind": EXPORT_KIND, "task": ds.task,
-            "segment_len": ds.segment_len, "env_spec": meta["env_spec"], "fps": meta["fps"],
-            "label_convention": LABEL_CONVENTION, "levels": meta.get("levels", []),
-            "counts": {"segments": ds.n_segments, "labels": len(rows)}, "batches": batches,
+        summary = label_summary(read_label_table(tmp / "labels.csv"))
+        export_meta: dict[str, Any] = {
+            "format_version": EXPORT_FORMAT_VERSION, "kind": EXPORT_KIND, "task": ds.task,
+            "statement": TASK_STATEMENTS.get(ds.task), "segment_len": ds.segment_len,
+            "env_spec": meta["env_spec"], "fps": meta["fps"], "label_convention": LABEL_CONVENTION,
+            "levels": meta.get("levels", []),
+            "counts": {"segments": ds.n_segments, "labels": len(rows), "pairs": summary.pop("pairs")},
+            "batches": batches, **summary,
             "source_dataset": {"name": ds.name, "id": ds.id, "batch_id": batch_id},
-            "exported_at": utcnow().isoformat(), "seed": ds.seed,
+            "exported_at": utcnow().isoformat(), "command": command, "seed": ds.seed,
         }
         write_metadata(tmp, export_meta)
+        write_card_and_schemas(tmp, export_meta)
         os.replace(tmp, out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -131,37 +173,22 @@ def _write_label_table(path: Path, rows: list[store.LabelRow]) -> None:
                         "" if r.response_ms is None else r.response_ms])
 
 
-def read_label_table(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != LABEL_COLUMNS:
-            raise CorruptDataError(f"{path}: columns {reader.fieldnames}, expected {list(LABEL_COLUMNS)}")
-        return list(reader)
-
-
 def import_export(s: Session, path: Path) -> Dataset:
-    """Bring a `paws` export into this data folder as a new dataset with its batches and labels."""
+    """Bring a `paws` export (this format version or an older one) into this data folder as a new
+    dataset with its batches and labels. Everything is checked before anything is written."""
     path = Path(path)
     if not path.is_dir():
         raise CorruptDataError(f"{path} is not a paws export folder")
-    meta_file = path / "metadata.json"
-    if not meta_file.is_file():
-        raise CorruptDataError(f"{path} has no metadata.json")
-    try:
-        meta = json.loads(meta_file.read_text())
-    except json.JSONDecodeError as e:
-        raise CorruptDataError(f"{meta_file} is not valid JSON: {e}") from e
-    if meta.get("kind") != EXPORT_KIND or meta.get("format_version") != FORMAT_VERSION:
-        raise CorruptDataError(f"{path} is not a paws export of format version {FORMAT_VERSION}")
-    segs = load_npz(path / "segments.npz")
-    missing = [k for k in ROLLOUT_STEP_KEYS + ROLLOUT_EPISODE_KEYS if k not in segs]
-    if missing:
-        raise CorruptDataError(f"{path}/segments.npz lacks {missing}")
+    raw = read_metadata(path)
     table = read_label_table(path / "labels.csv")
-    k, t = segs["obs"].shape[:2]
-    if k != meta["counts"]["segments"] or t != meta["segment_len"]:
-        raise CorruptDataError(f"{path}: segments are {segs['obs'].shape[:2]}, metadata says "
-                               f"({meta['counts']['segments']}, {meta['segment_len']})")
+    meta = upgrade_metadata(raw, table)
+    segs = load_npz(path / "segments.npz")
+    k, t = check_segments(segs, meta, f"{path}/segments.npz")
+    check_label_table(table, k, f"{path}/labels.csv")
+    batch_info = {b["name"]: b for b in meta.get("batches", [])}
+    unknown = sorted({r["batch"] for r in table} - set(batch_info))
+    if unknown:
+        raise CorruptDataError(f"{path}/labels.csv names batches {unknown} that metadata.json does not list")
 
     name = f"{meta['task']}__import__{utcnow():%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
     spec = dict(meta["env_spec"], horizon=t)  # an imported episode is one segment long
@@ -171,7 +198,8 @@ def import_export(s: Session, path: Path) -> Dataset:
         "segment_len": t, "fps": meta["fps"], "seed": meta.get("seed", 0),
         "label_convention": LABEL_CONVENTION, "levels": meta.get("levels", []),
         "counts": {"episodes": k, "segments": k, "steps": int(k * t)},
-        "imported_from": {"path": str(path.resolve()), "source_dataset": meta.get("source_dataset")},
+        "imported_from": {"path": str(path.resolve()), "source_dataset": meta.get("source_dataset"),
+                          "format_version": raw.get("format_version")},
         "created_at": utcnow().isoformat(), "generator": "paws import",
     }
     stage = new_stage_dir()
@@ -180,16 +208,10 @@ def import_export(s: Session, path: Path) -> Dataset:
         save_npz(stage / "segments.npz", {"episode": np.arange(k, dtype=np.int64),
                                           "start": np.zeros(k, dtype=np.int64)})
         write_metadata(stage, ds_meta)
-        ds = register_staged(s, stage, ds_meta, source="imported")
+        return register_staged(s, stage, ds_meta, source="imported",
+                               fill=lambda ds: _import_labels(s, ds, table, batch_info))
     finally:
         shutil.rmtree(stage, ignore_errors=True)
-    try:
-        _import_labels(s, ds, table, {b["name"]: b for b in meta.get("batches", [])})
-        s.commit()
-    except BaseException:
-        s.rollback()
-        raise
-    return ds
 
 
 def _import_labels(s: Session, ds: Dataset, table: list[dict[str, str]],
@@ -202,10 +224,10 @@ def _import_labels(s: Session, ds: Dataset, table: list[dict[str, str]],
         for r in rows:
             pairs.setdefault(int(r["pair"]), (int(r["seg_1"]), int(r["seg_2"])))
         order = sorted(pairs)
-        info = batch_info.get(batch_name, {})
+        info = batch_info[batch_name]
         batch = store.create_batch(s, dataset_id=row_id(ds), pairs=[pairs[p] for p in order],
-                                   scheme=info.get("scheme", "uniform"), seed=info.get("seed", 0),
-                                   name=batch_name, labels_per_pair=info.get("labels_per_pair", 1))
+                                   scheme=info["scheme"], seed=info["seed"], name=batch_name,
+                                   labels_per_pair=info["labels_per_pair"])
         comp_id = {p: row_id(c) for p, c in zip(order, store.comparisons(s, row_id(batch)))}
         for r in rows:
             who = store.get_or_create_labeller(s, r["labeller"], r["labeller_kind"])

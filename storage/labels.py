@@ -102,8 +102,13 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
         raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
     if labels_per_pair < 1:
         raise ValueError(f"labels_per_pair must be >= 1, got {labels_per_pair}")
-    if s.get(Dataset, dataset_id) is None:
+    ds = s.get(Dataset, dataset_id)
+    if ds is None:
         raise NotFound(f"no dataset with id {dataset_id}")
+    for i, (a, b) in enumerate(pairs):
+        if not (0 <= a < ds.n_segments and 0 <= b < ds.n_segments):
+            raise ValueError(f"pair {i}: segments ({a}, {b}) outside dataset {dataset_id}'s "
+                             f"{ds.n_segments} segments (0 to {ds.n_segments - 1})")
     batch = Batch(dataset_id=dataset_id, name=name, scheme=scheme, n_pairs=len(pairs), seed=seed,
                   labels_per_pair=labels_per_pair)
     s.add(batch)

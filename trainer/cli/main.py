@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shlex
 import signal
 import sys
 from collections.abc import Callable
@@ -225,13 +226,15 @@ def export_cmd(
     """Export a labelled dataset for other tools."""
 
     with db.session() as s:
-        path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch)
+        path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch,
+                      command=shlex.join(["paws", *sys.argv[1:]]))
     typer.echo(str(path))
 
 
 @app.command("import")
 def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder.")]) -> None:
-    """Import a `paws` export into this data folder as a new dataset."""
+    """Import a `paws` export (this format version or an older one) into this data folder as a new
+    dataset; the whole export is checked first, and nothing is registered if any of it is wrong."""
 
     with db.session() as s:
         row = import_export(s, path)

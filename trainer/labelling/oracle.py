@@ -13,7 +13,7 @@ import numpy as np
 
 from storage import db
 from storage import labels as store
-from storage.datasets import get_dataset, load_metadata, segment_arrays
+from storage.datasets import check_arrays, get_dataset, load_metadata, segment_arrays
 from trainer import seeds
 from trainer.labelling.teachers import TeacherConfig, decide, exact_ties, segment_scores
 
@@ -38,10 +38,11 @@ class OracleResult:
 def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
     """The batch drawn from this dataset with this scheme, size and seed; created on first use."""
     with db.session() as s:
-        get_dataset(s, dataset_id)  # a clear error for an unknown dataset
+        ds = get_dataset(s, dataset_id)  # a clear error for an unknown dataset
         found = store.find_batch(s, dataset_id=dataset_id, scheme=scheme, n_pairs=n_pairs, seed=seed)
         if found is not None:
             return found.id
+        check_arrays(ds)  # a corrupt dataset gets no batch
         return store.draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
                                 name=f"{scheme}-{n_pairs}-s{seed}").id
 

@@ -21,6 +21,7 @@ import torch
 
 from storage import db
 from storage.datasets import get_dataset, segment_arrays
+from storage.export_format import load_cpl
 from storage.labels import label_rows, preference_arrays
 from trainer import seeds
 
@@ -39,6 +40,11 @@ class DataConfig:
     """Use at most this many labelled pairs (the first in batch order)."""
     val_fraction: float = 0.1
     """Fraction of the labelled pairs held out for early stopping of reward/advantage models."""
+    cpl_file: Optional[str] = None
+    """Train on a `cpl` export file instead of the store: D is its 2N segments and the pairs are
+    (i, N + i) with the file's labels; no store is opened (the selectors above do not apply)."""
+    task: Optional[str] = None
+    """The task to evaluate in when training from `cpl_file` (a dataset in the store names its own)."""
 
 
 @dataclass
@@ -64,27 +70,42 @@ def load(cfg: DataConfig, seed: int) -> OfflineData:
         raise ValueError(f"val_fraction must be in [0, 1), got {cfg.val_fraction}")
     if cfg.labeller_kind not in (None, "human", "oracle"):
         raise ValueError(f"labeller_kind must be human or oracle, got {cfg.labeller_kind!r}")
-    with db.session() as s:
-        ds = get_dataset(s, cfg.dataset_id)
-        rows = label_rows(s, dataset_id=cfg.dataset_id, batch_id=cfg.batch_id,
-                          labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)
-    prefs = preference_arrays(rows)
+    if cfg.cpl_file is not None:
+        task, segs, prefs = _from_cpl_file(cfg.cpl_file, cfg.task)
+    else:
+        with db.session() as s:
+            ds = get_dataset(s, cfg.dataset_id)
+            rows = label_rows(s, dataset_id=cfg.dataset_id, batch_id=cfg.batch_id,
+                              labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)
+        task, segs, prefs = ds.task, segment_arrays(ds, ("obs", "action")), preference_arrays(rows)
     if cfg.max_pairs is not None:
         prefs = {k: v[:cfg.max_pairs] for k, v in prefs.items()}
     n = len(prefs["label"])
-    segs = segment_arrays(ds, ("obs", "action"))
     rng = seeds.rng(seed, seeds.PREFERENCE_SPLIT)
     order = rng.permutation(n)
     n_val = int(round(cfg.val_fraction * n)) if n >= 10 else 0
     val_idx, train_idx = order[:n_val], order[n_val:]
     return OfflineData(
-        task=ds.task,
+        task=task,
         obs=segs["obs"].astype(np.float32),
         action=segs["action"].astype(np.float32),
         train={k: v[train_idx] for k, v in prefs.items()},
         val={k: v[val_idx] for k, v in prefs.items()},
         n_labels=n,
     )
+
+
+def _from_cpl_file(path: str, task: Optional[str]) -> tuple[str, dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """A cpl export as D (its first segments, then its second ones) and the pairs (i, N + i)."""
+    if task is None:
+        raise ValueError("training from data.cpl_file needs data.task, the task to evaluate in")
+    z = load_cpl(path)
+    n = len(z["label"])
+    segs = {"obs": np.concatenate([z["obs_1"], z["obs_2"]]),  # (2N, T, D_obs)
+            "action": np.concatenate([z["action_1"], z["action_2"]])}  # (2N, T, D_act)
+    prefs = {"seg_1": np.arange(n, dtype=np.int64), "seg_2": np.arange(n, 2 * n, dtype=np.int64),
+             "label": z["label"]}
+    return task, segs, prefs
 
 
 def pair_batch(data: OfflineData, pairs: dict[str, np.ndarray], idx: np.ndarray,

@@ -131,6 +131,30 @@ def resolve_camera(task: str, camera: str) -> str:
     return camera
 
 
+def camera_id(model: Any, task: str, camera: str) -> int:
+    """The model's id of a named camera (-1 for MuJoCo's free camera); a ValueError naming the
+    task's cameras when it has no such camera."""
+    import mujoco  # after configure_gl() (the module docstring)
+
+    if camera == "free":
+        return -1
+    cam_id = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
+    if cam_id < 0:
+        names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+        raise ValueError(f"task {task} has no camera {camera!r}; cameras: {', '.join(names)}, free")
+    return cam_id
+
+
+def check_camera(task: str, camera: str) -> None:
+    """Fail before anything is queued when `camera` is not one of the task's (no rendering)."""
+    configure_gl()
+    env = make_env(task, seed=0)
+    try:
+        camera_id(env.model, task, resolve_camera(task, camera))
+    finally:
+        env.close()
+
+
 class SegmentRenderer:
     """One environment and one off-screen context, reused for every segment of one task."""
 
@@ -155,14 +179,7 @@ class SegmentRenderer:
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         camera = resolve_camera(task, spec.camera)
-        if camera == "free":
-            self.camera: Any = -1
-        else:
-            cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-            if cam_id < 0:
-                names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
-                raise ValueError(f"task {task} has no camera {camera!r}; cameras: {', '.join(names)}, free")
-            self.camera = cam_id
+        self.camera: Any = camera_id(model, task, camera)
         self.flip = camera in FLIPPED_CAMERAS
         # Free the GL context before interpreter teardown unloads EGL (else noisy errors at exit).
         atexit.register(self.close)

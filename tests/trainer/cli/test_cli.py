@@ -189,3 +189,38 @@ def test_train_checks_its_options_and_labels_before_creating_a_run(dataset):
     with db.session() as s:
         assert runstore.list_runs(s) == []
 
+
+@pytest.mark.slow
+def test_label_batch_and_import_refuse_bad_input_and_create_nothing(dataset, tmp_path):
+    import csv
+    import shutil
+
+    from storage import db
+    from storage.datasets import dataset_folder, get_dataset
+
+    d = Path(os.environ["PAWS_DATA_DIR"])
+    p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "3", "--camera", "nope", env_dir=d, check=False)
+    assert p.returncode == 2 and "error: task door-open-v3 has no camera 'nope'; cameras: " in p.stderr, p.stderr
+    paws("label", "oracle", "--dataset", str(dataset), "--pairs", "3", env_dir=d)
+    out = tmp_path / "exp"
+    paws("export", "--dataset", str(dataset), "--out", str(out), env_dir=d)
+    with open(out / "labels.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    rows[2][rows[0].index("seg_1")] = "999"
+    with open(out / "labels.csv", "w", newline="") as f:
+        csv.writer(f).writerows(rows)
+    other = tmp_path / "other"
+    p = paws("import", str(out), env_dir=other, check=False)
+    assert p.returncode == 2 and p.stderr.startswith("error: ") and "line 3: seg_1 999 is outside" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert json.loads(paws("dataset", "list", "--json", env_dir=other).stdout) == []
+    with db.session() as s:
+        shutil.rmtree(dataset_folder(get_dataset(s, dataset)))
+    p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "3", env_dir=d, check=False)
+    assert p.returncode == 2 and "is missing" in p.stderr, p.stderr
+    shown = json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)
+    assert [r["id"] for r in shown] == [dataset]
+    with db.session() as s:
+        from storage.labels import list_batches
+
+        assert len(list_batches(s, dataset)) == 1  # the oracle's, nothing from the refused commands
