@@ -15,7 +15,9 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
-from server.routers import annotators, batches, clips, label, pages, runs
+from server import accesslog
+from server.guard import BodyGuard
+from server.routers import annotators, batches, clips, label, pages, runs, session
 from server.settings import Settings
 from storage import paths
 from storage.annotation import Conflict
@@ -79,6 +81,9 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(pages.router)
     app.include_router(runs.router)
     app.include_router(runs.pages)
+    app.include_router(session.router)
+    app.add_middleware(BodyGuard, settings=settings)
+    accesslog.install()
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
 
     @app.get("/api/health", tags=["health"])

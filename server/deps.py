@@ -1,4 +1,8 @@
-"""Dependencies shared by the routers: a store session, the settings, and the two kinds of caller."""
+"""Dependencies shared by the routers: a store session, the settings, and the two kinds of caller.
+
+A token comes in the `Authorization: Bearer` header (or `X-Paws-Token`); an annotator's may also
+come in the session cookie the label page sets (`POST /api/session`), which is what lets a
+`<video>` element fetch clips without a token in its URL."""
 
 from __future__ import annotations
 
@@ -6,7 +10,7 @@ import hmac
 from collections.abc import Iterator
 from typing import Annotated, Optional
 
-from fastapi import Depends, Header, HTTPException, Query, Request, status
+from fastapi import Cookie, Depends, Header, HTTPException, Query, Request, status
 from sqlmodel import Session
 
 from server.settings import Settings
@@ -28,10 +32,28 @@ SessionDep = Annotated[Session, Depends(get_session)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
-def _token(authorization: Optional[str], x_paws_token: Optional[str], token: Optional[str]) -> Optional[str]:
+SESSION_COOKIE = "paws_annotator"
+
+
+def header_token(authorization: Optional[str], x_paws_token: Optional[str]) -> Optional[str]:
     if authorization and authorization.lower().startswith("bearer "):
         return authorization[7:].strip()
-    return x_paws_token or token
+    return x_paws_token
+
+
+def is_admin(settings: Settings, given: Optional[str]) -> bool:
+    return bool(given) and hmac.compare_digest(given or "", settings.admin_token or "")
+
+
+def known_caller(settings: Settings, given: Optional[str]) -> bool:
+    """Whether `given` is the admin token or an annotator's (which of the two a route wants, the
+    route's own dependency checks)."""
+    if not given:
+        return False
+    if is_admin(settings, given):
+        return True
+    with db.session() as s:
+        return annotator_labeller(s, token=given) is not None
 
 
 def require_admin(
@@ -39,8 +61,7 @@ def require_admin(
     authorization: Annotated[Optional[str], Header()] = None,
     x_paws_token: Annotated[Optional[str], Header()] = None,
 ) -> None:
-    given = _token(authorization, x_paws_token, None)
-    if not given or not hmac.compare_digest(given, settings.admin_token or ""):
+    if not is_admin(settings, header_token(authorization, x_paws_token)):
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "admin token required",
                             headers={"WWW-Authenticate": "Bearer"})
 
@@ -49,9 +70,11 @@ def require_annotator(
     s: SessionDep,
     authorization: Annotated[Optional[str], Header()] = None,
     x_paws_token: Annotated[Optional[str], Header()] = None,
-    token: Annotated[Optional[str], Query(description="Annotator token (for <video> URLs).")] = None,
+    session: Annotated[Optional[str], Cookie(alias=SESSION_COOKIE, description="The label page's session.")] = None,
+    token: Annotated[Optional[str], Query(description="Annotator token, for clients that cannot "
+                                                      "keep the session cookie.")] = None,
 ) -> Labeller:
-    given = _token(authorization, x_paws_token, token)
+    given = header_token(authorization, x_paws_token) or session or token
     who = annotator_labeller(s, token=given) if given else None
     if who is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid annotator token is required",

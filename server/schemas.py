@@ -94,7 +94,8 @@ class AnnotatorCreated(AnnotatorPublic):
 
 class ClipPublic(BaseModel):
     id: int
-    url: str = Field(description="Relative URL; add ?token=... for a <video> element.")
+    url: str = Field(description="Relative URL; a <video> element fetches it with the session cookie "
+                                 "(POST /api/session).")
     frames: int
     fps: float
     size: int

@@ -20,4 +20,6 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=1, le=65535)
     data_dir: Path = Field(default=DEFAULT_DATA_DIR, description="The data folder (PAWS_DATA_DIR).")
     lease_s: float = Field(default=300.0, gt=0, description="How long a pair handed out stays reserved.")
+    max_body_bytes: int = Field(default=1024 * 1024, ge=1, le=2**40,
+                                description="Largest request body accepted (413 above it).")
     web_dir: Optional[Path] = Field(default=None, description="Static web files (default: the repo's web/).")

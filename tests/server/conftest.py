@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import logging
 import shutil
 from pathlib import Path
 
@@ -57,6 +58,58 @@ def client(rendered: dict):
     app = create_app(Settings(admin_token=ADMIN, data_dir=rendered["dir"], lease_s=60))
     with TestClient(app) as c:
         yield c
+
+
+class AccessLog(logging.Handler):
+    """The formatted lines of uvicorn's access log."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.lines: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.lines.append(self.format(record))
+
+
+@pytest.fixture
+def access_log() -> AccessLog:
+    return AccessLog()
+
+
+@pytest.fixture
+def serve_app(rendered: dict, access_log: AccessLog):
+    """serve(**settings) -> the base URL of the real app under a real uvicorn, on a free port,
+    logging at uvicorn's default level (info); its access log is kept in `access_log.lines`."""
+    import socket
+    import threading
+    import time
+
+    import uvicorn
+
+    from server.app import create_app
+    from server.settings import Settings
+
+    servers = []
+
+    def serve(**settings) -> str:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        app = create_app(Settings(**{"admin_token": ADMIN, "data_dir": rendered["dir"], **settings}))
+        server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="info"))
+        thread = threading.Thread(target=server.run, daemon=True)
+        thread.start()
+        servers.append((server, thread))
+        while not server.started:
+            time.sleep(0.05)
+        logging.getLogger("uvicorn.access").addHandler(access_log)  # after uvicorn configured it
+        return f"http://127.0.0.1:{port}"
+
+    yield serve
+    logging.getLogger("uvicorn.access").removeHandler(access_log)
+    for server, thread in servers:
+        server.should_exit = True
+        thread.join(timeout=10)
 
 
 @pytest.fixture

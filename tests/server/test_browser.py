@@ -4,9 +4,6 @@ the dashboard shows runs from the store and updates live."""
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -20,29 +17,16 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow,
 
 
 @pytest.fixture
-def live_server(rendered):
-    import uvicorn
-
-    from server.app import create_app
-    from server.settings import Settings
+def live_server(rendered, serve_app, access_log):
+    """The real app under uvicorn; `log` is its access log."""
     from storage import db
     from storage.labels import create_annotator
 
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
-    app = create_app(Settings(admin_token="adm", data_dir=rendered["dir"]))
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    while not server.started:
-        time.sleep(0.05)
+    base = serve_app(admin_token="adm")
     with db.session() as s:
         who, token = create_annotator(s, "browser")
         labeller_id = who.id
-    yield {"base": f"http://127.0.0.1:{port}", "token": token, "labeller_id": labeller_id, **rendered}
-    server.should_exit = True
-    thread.join(timeout=10)
+    return {"base": base, "token": token, "labeller_id": labeller_id, "log": access_log, **rendered}
 
 
 def _wait_pair(page, previous: str | None = None) -> str:
@@ -68,9 +52,13 @@ def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(url)
         cur = _wait_pair(page)
-        # both clips really decode and play in the browser
+        # both clips really decode and play in the browser, fetched with the session cookie
         assert page.evaluate("[...document.querySelectorAll('.slot video')]"
-                             ".every(v => v.readyState >= 2 && v.videoWidth === 64)")
+                             ".every(v => v.readyState >= 2 && v.videoWidth === 64 && !v.src.includes('token'))")
+        assert "token" not in page.url and f"batch={live_server['batch_id']}" in page.url
+        cookie = next(c for c in page.context.cookies() if c["name"] == "paws_annotator")
+        assert cookie["httpOnly"] and cookie["sameSite"] == "Strict"
+        assert page.evaluate("document.cookie") == ""  # out of scripts' reach
         steps = [("key", "ArrowLeft", "left"), ("key", "ArrowRight", "right"),
                  ("button", "#btn-equal", "equal"), ("button", "#btn-right", "right"),
                  ("key", "ArrowDown", "skip")]
@@ -102,6 +90,8 @@ def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path):
     got = {r.comparison_id: r.choice for r in rows if r.labeller == "browser"}
     assert got == expected
     assert all(r.shown_at is not None and r.response_ms > 0 for r in rows)
+    logged = "\n".join(live_server["log"].lines)
+    assert "/api/clips/" in logged and live_server["token"] not in logged
 
 
 # --- the dashboard -----------------------------------------------------------------------------
@@ -135,6 +125,7 @@ def test_dashboard_overlays_runs_and_updates_live(live_server):
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(url)
         page.wait_for_function("document.body.dataset.ready === '1'", timeout=30_000)
+        assert "token" not in page.url and "runs=" in page.url
         rows = page.locator("#runs tbody tr")
         assert rows.count() == 2
         assert "running" in rows.nth(0).inner_text()

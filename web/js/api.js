@@ -11,6 +11,20 @@ export class ApiError extends Error {
   }
 }
 
+// A token that came in the page's link is kept in this browser and taken out of the address bar,
+// so that neither later loads of the page nor its history carry it.
+export function tokenFromLink(storageKey) {
+  const params = new URLSearchParams(location.search);
+  const token = params.get("token");
+  if (token) {
+    localStorage.setItem(storageKey, token);
+    params.delete("token");
+    const query = params.toString();
+    history.replaceState(null, "", location.pathname + (query ? `?${query}` : "") + location.hash);
+  }
+  return token || localStorage.getItem(storageKey);
+}
+
 export function makeApi({ token, base = "" }) {
   async function call(method, path, body) {
     const headers = { Authorization: `Bearer ${token}` };
@@ -24,6 +38,7 @@ export function makeApi({ token, base = "" }) {
     } catch (e) {
       throw new NetworkError(`server unreachable (${e.message || e})`);
     }
+    if (resp.status === 204) return null;
     if (resp.ok) return resp.json();
     let detail = resp.statusText;
     try { detail = (await resp.json()).detail ?? detail; } catch { /* not JSON */ }
@@ -36,8 +51,10 @@ export function makeApi({ token, base = "" }) {
     next: (batchId, n) => call("GET", `/api/label/next?batch=${batchId}&n=${n}`),
     postLabel: (label) => call("POST", "/api/label", label),
     undo: (batchId) => call("POST", "/api/label/undo", { batch_id: batchId }),
-    // <video> cannot send headers, so clip URLs carry the token as a query parameter.
-    clipUrl: (clip) => `${base}${clip.url}?token=${encodeURIComponent(token)}`,
+    // <video> cannot send headers: clips are fetched with the session cookie this sets (HttpOnly,
+    // SameSite=Strict), so no URL carries the token.
+    startSession: () => call("POST", "/api/session"),
+    clipUrl: (clip) => `${base}${clip.url}`,
     // training runs (dashboard)
     runs: () => call("GET", "/api/runs"),
     run: (runId) => call("GET", `/api/runs/${runId}`),

@@ -1,12 +1,13 @@
 // The training dashboard: runs and their status, live success-rate and return curves of the ticked
 // runs overlaid (plotly.js), the smoothed maximum and last value, label counts per batch/annotator.
-// The admin token comes from the URL (?token=...). All requests go through api.js.
-import { makeApi } from "./api.js";
+// The admin token comes from the link (?token=...), is kept in this browser and taken out of the
+// address bar. All requests go through api.js.
+import { makeApi, tokenFromLink } from "./api.js";
 
 const WINDOW = 8; // the paper's moving-average window (evaluation points)
 const POLL_MS = 3000;
 const params = new URLSearchParams(location.search);
-const api = makeApi({ token: params.get("token") || "" });
+const api = makeApi({ token: tokenFromLink("paws.admin") || "" });
 
 const curves = new Map(); // run id -> {lastId, metrics: {key: [[step, value], ...]}}
 const selected = new Set((params.get("runs") || "").split(",").filter(Boolean).map(Number));

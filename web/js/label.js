@@ -1,11 +1,11 @@
 // The labelling page: shows one pair, preloads the next, sends answers through the outbox.
-import { ApiError, NetworkError, makeApi } from "./api.js";
+import { ApiError, NetworkError, makeApi, tokenFromLink } from "./api.js";
 import { Outbox } from "./outbox.js";
 import { PairPlayer, makeVideo } from "./player.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
-const token = params.get("token") || localStorage.getItem("paws.token");
+const token = tokenFromLink("paws.token");
 let batchId = Number(params.get("batch")) || null;
 
 const KEYS = {
@@ -206,10 +206,10 @@ async function main() {
     setMessage("Open this page with the link you were given (it contains your token).", "error");
     return;
   }
-  localStorage.setItem("paws.token", token);
   if (!localStorage.getItem("paws.seenHelp")) $("help").open = true;
   $("help").addEventListener("toggle", () => localStorage.setItem("paws.seenHelp", "1"));
   try {
+    await api.startSession();
     if (!batchId) {
       const batches = await api.batches();
       if (!batches.length) { setMessage("There is no labelling batch yet.", "info"); return; }

@@ -1,0 +1,31 @@
+"""Secrets out of the access log: a token that must travel in a URL (a first link to the label
+page, a client that cannot keep the session cookie) is logged as `token=***`."""
+
+from __future__ import annotations
+
+import logging
+import re
+
+_SECRET = re.compile(r"(?i)([?&][^=&\s\"]*token[^=&\s\"]*=)[^&\s\"]*")
+
+
+def scrub(text: str) -> str:
+    return _SECRET.sub(r"\1***", text)
+
+
+class ScrubSecrets(logging.Filter):
+    """Rewrites a record's message and arguments (uvicorn's access log passes the path with its
+    query string as an argument) before any handler formats it."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str):
+            record.msg = scrub(record.msg)
+        if isinstance(record.args, tuple):
+            record.args = tuple(scrub(a) if isinstance(a, str) else a for a in record.args)
+        return True
+
+
+def install(logger_name: str = "uvicorn.access") -> None:
+    logger = logging.getLogger(logger_name)
+    if not any(isinstance(f, ScrubSecrets) for f in logger.filters):
+        logger.addFilter(ScrubSecrets())

@@ -1,0 +1,87 @@
+"""Request bodies: a caller without a token, or a body over the configured limit, is answered
+before the server reads the body; tokens stay out of the access log."""
+
+from __future__ import annotations
+
+import socket
+import uuid
+from urllib.parse import urlsplit
+
+import httpx
+
+from tests.server.conftest import ADMIN
+
+FIFTY_MB = 50 * 1024 * 1024
+
+
+def _post_head_only(base: str, path: str, length: int, headers: dict | None = None) -> bytes:
+    """Send a request's head and 1 KB of a body declared `length` long; return what the server
+    answers within 10 s (a server waiting for the rest of the body answers nothing)."""
+    url = urlsplit(base)
+    lines = [f"POST {path} HTTP/1.1", f"Host: {url.netloc}", "Content-Type: application/json",
+             f"Content-Length: {length}"] + [f"{k}: {v}" for k, v in (headers or {}).items()]
+    with socket.create_connection((url.hostname, url.port), timeout=10) as sock:
+        sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode() + b"[" + b" " * 1023)
+        return sock.recv(65536)
+
+
+def test_unauthenticated_or_oversized_bodies_are_refused_unread(serve_app, annotator):
+    base = serve_app()
+    answer = _post_head_only(base, "/api/batches", FIFTY_MB)
+    assert answer.startswith(b"HTTP/1.1 401"), answer[:200]
+    answer = _post_head_only(base, "/api/label", FIFTY_MB, {"Authorization": "Bearer not-a-token"})
+    assert answer.startswith(b"HTTP/1.1 401"), answer[:200]
+    answer = _post_head_only(base, "/api/batches", FIFTY_MB, {"Authorization": f"Bearer {ADMIN}"})
+    assert answer.startswith(b"HTTP/1.1 413") and b"over the limit of 1048576 bytes" in answer
+    # the server still serves after refusing them
+    assert httpx.get(f"{base}/api/health").status_code == 200
+
+
+def test_the_limit_is_configured_and_holds_for_chunked_bodies(serve_app, rendered):
+    base = serve_app(max_body_bytes=2000)
+    h = {"Authorization": f"Bearer {ADMIN}"}
+    small = {"dataset_id": rendered["dataset_id"], "n_pairs": 1, "name": "x" * 50}
+    assert httpx.post(f"{base}/api/batches", json=small, headers=h).status_code == 201
+    big = dict(small, name="x" * 3000)
+    r = httpx.post(f"{base}/api/batches", json=big, headers=h)
+    assert r.status_code == 413 and "2000 bytes" in r.json()["detail"]
+
+    def chunks(n: int):
+        body = httpx.Request("POST", "/", json=dict(small, name="y" * n)).content
+        for i in range(0, len(body), 500):
+            yield body[i:i + 500]
+
+    r = httpx.post(f"{base}/api/batches", content=chunks(3000), headers=dict(h, **{"Content-Type": "application/json"}))
+    assert r.status_code == 413
+    r = httpx.post(f"{base}/api/batches", content=chunks(60), headers=dict(h, **{"Content-Type": "application/json"}))
+    assert r.status_code == 201, r.text
+    r = httpx.post(f"{base}/api/batches", content=chunks(3000), headers={"Content-Type": "application/json"})
+    assert r.status_code == 401
+
+
+def test_tokens_stay_out_of_the_access_log_and_a_session_cookie_carries_them(serve_app, access_log, rendered,
+                                                                              annotator):
+    base = serve_app()
+    token = annotator("logged")["Authorization"].split()[1]
+    with httpx.Client(base_url=base) as c:
+        assert c.get(f"/label?batch={rendered['batch_id']}&token={token}").status_code == 200
+        assert c.get(f"/dashboard?token={ADMIN}").status_code == 200
+        nxt = c.get(f"/api/label/next?batch={rendered['batch_id']}", headers={"X-Paws-Token": token}).json()
+        clip = nxt["comparisons"][0]["left"]["url"]
+        assert c.get(f"{clip}?token={token}").status_code == 200
+        # the page's session: an HttpOnly, SameSite=Strict cookie, and clips need no token
+        assert c.get(clip).status_code == 401
+        r = c.post("/api/session", headers={"Authorization": f"Bearer {token}"})
+        assert r.status_code == 204
+        cookie = r.headers["set-cookie"].lower()
+        assert "httponly" in cookie and "samesite=strict" in cookie and "path=/" in cookie
+        assert c.get(clip).status_code == 200
+        body = {"comparison_id": nxt["comparisons"][0]["id"], "choice": "left", "request_id": uuid.uuid4().hex}
+        assert c.post("/api/label", json=body).status_code == 200  # the cookie alone
+        assert c.get("/api/batches").status_code == 401  # an annotator's cookie is no admin token
+        assert c.delete("/api/session").status_code == 204
+        assert c.get(clip).status_code == 401
+    assert httpx.post(f"{base}/api/session", headers={"Authorization": f"Bearer {ADMIN}"}).status_code == 401
+    logged = "\n".join(access_log.lines)
+    assert "/api/clips/" in logged and "token=***" in logged
+    assert token not in logged and ADMIN not in logged
