@@ -10,6 +10,7 @@ from fastapi import Path, Query
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from storage.db import MAX_INTEGER
+from storage.labels import ANNOTATOR_NAME_MAX, check_annotator_name
 
 Choice = Literal["left", "right", "equal", "skip"]
 Scheme = Literal["sparse", "uniform"]
@@ -79,7 +80,13 @@ class BatchPublic(Public):
 class AnnotatorCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@ -]+$")
+    name: str = Field(description=f"1-{ANNOTATOR_NAME_MAX} characters once surrounding spaces are "
+                                  "trimmed, no control characters.")
+
+    @field_validator("name")
+    @classmethod
+    def _a_name(cls, v: str) -> str:
+        return check_annotator_name(v)
 
 
 class AnnotatorPublic(Public):

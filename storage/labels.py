@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import json
 import secrets
+import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime
@@ -69,8 +70,26 @@ def new_token() -> str:
     return secrets.token_urlsafe(24)
 
 
+ANNOTATOR_NAME_MAX = 64
+
+
+def check_annotator_name(name: str) -> str:
+    """The name without surrounding spaces; ValueError unless it is 1-64 characters with no
+    control characters (the API and the CLI accept the same names)."""
+    name = name.strip()
+    if not name:
+        raise ValueError("an annotator name must not be empty or only spaces")
+    if len(name) > ANNOTATOR_NAME_MAX:
+        raise ValueError(f"an annotator name has at most {ANNOTATOR_NAME_MAX} characters, got {len(name)}")
+    bad = next((c for c in name if unicodedata.category(c).startswith("C")), None)
+    if bad is not None:
+        raise ValueError(f"an annotator name must not contain control characters, got {bad!r}")
+    return name
+
+
 def create_annotator(s: Session, name: str) -> tuple[Labeller, str]:
     """A human annotator and its token (returned once; only its hash is stored)."""
+    name = check_annotator_name(name)
     if s.exec(select(Labeller).where(Labeller.name == name)).first() is not None:
         raise ValueError(f"a labeller named {name!r} already exists")
     token = new_token()

@@ -73,9 +73,14 @@ def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: Ba
     """The batch's labelled dataset: `paws` (a zipped folder) or `cpl` (.npz)."""
     batch = store.get_batch(s, batch_id)
     tmp = Path(tempfile.mkdtemp(prefix="paws-export-"))
-    tasks.add_task(shutil.rmtree, tmp, ignore_errors=True)
-    out = export(s, dataset_id=batch.dataset_id, out=tmp / f"batch{batch_id}", fmt=fmt, batch_id=batch_id)
+    try:
+        out = export(s, dataset_id=batch.dataset_id, out=tmp / f"batch{batch_id}", fmt=fmt, batch_id=batch_id)
+        if fmt == "paws":
+            out = Path(shutil.make_archive(str(out), "zip", root_dir=out))
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    tasks.add_task(shutil.rmtree, tmp, ignore_errors=True)  # once the file is sent
     if fmt == "paws":
-        out = Path(shutil.make_archive(str(out), "zip", root_dir=out))
         return FileResponse(out, media_type="application/zip", filename=f"batch{batch_id}-paws.zip")
     return FileResponse(out, media_type="application/octet-stream", filename=f"batch{batch_id}-cpl.npz")

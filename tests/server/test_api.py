@@ -77,6 +77,18 @@ def test_ids_past_64_bits_are_422(client, rendered, admin_h, annotator, big):
     assert client.get(f"/api/batches/{b}", headers=admin_h).status_code == 200
 
 
+@pytest.mark.parametrize("name", ["", " ", "   ", "x" * 5000, "a\x00b", "tab\tname", "line\nbreak"])
+def test_annotator_names_are_checked(client, admin_h, name):
+    r = client.post("/api/annotators", json={"name": name}, headers=admin_h)
+    assert r.status_code == 422, r.text
+
+
+def test_annotator_names_are_trimmed(client, admin_h):
+    r = client.post("/api/annotators", json={"name": "  Zoë O'Neil  "}, headers=admin_h)
+    assert r.status_code == 201 and r.json()["name"] == "Zoë O'Neil"
+    assert client.post("/api/annotators", json={"name": "Zoë O'Neil "}, headers=admin_h).status_code == 409
+
+
 def test_create_batch_queues_render(client, rendered, admin_h, annotator):
     r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
                                                            "n_pairs": 3, "scheme": "uniform"})
@@ -222,6 +234,27 @@ def test_export_after_labels(client, rendered, admin_h, annotator):
     r = client.get(f"/api/batches/{b}/export?fmt=paws", headers=admin_h)
     assert r.status_code == 200 and r.content[:2] == b"PK"
     assert client.get(f"/api/batches/{b}/export?fmt=xml", headers=admin_h).status_code == 422
+
+
+def test_a_failed_export_leaves_no_temp_folder(client, rendered, admin_h, monkeypatch, tmp_path):
+    import tempfile
+
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    url = f"/api/batches/{rendered['batch_id']}/export"
+    r = client.get(url + "?fmt=cpl", headers=admin_h)  # the batch has no labels yet
+    assert r.status_code == 422 and "no labels" in r.text
+    import shutil
+
+    from storage import db
+    from storage.datasets import dataset_folder, get_dataset
+
+    with db.session() as s:
+        shutil.rmtree(dataset_folder(get_dataset(s, rendered["dataset_id"])))
+    r = client.get(url + "?fmt=paws", headers=admin_h)
+    assert r.status_code >= 400 and "missing" in r.text
+    assert list(temp.iterdir()) == []
 
 
 def test_many_annotators_at_once_no_double_lease_no_lost_label(client, rendered, admin_h, annotator):

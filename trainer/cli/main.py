@@ -206,6 +206,10 @@ def label_oracle_cmd(
         raise CliError("give exactly one of --pairs N (draw new comparisons) or --batch ID")
     if checkpoint and not Path(checkpoint).is_file():
         raise CliError(f"checkpoint {checkpoint!r} does not exist")
+    if batch is not None:
+        with db.session() as s:
+            if store.get_batch(s, batch).dataset_id != dataset:
+                raise CliError(f"batch {batch} is not a batch of dataset {dataset}")
     cfg = TeacherConfig(name=teacher, sigma=sigma, beta=beta, mistake_rate=mistake_rate,
                         equal_threshold=equal_threshold, checkpoint=checkpoint)
     r = label_oracle(dataset, pairs or 0, cfg, seed=seed, scheme=scheme, batch_id=batch)

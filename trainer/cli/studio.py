@@ -138,9 +138,13 @@ def worker_cmd(
     poll: Annotated[float, typer.Option(help="Seconds between polls of an empty queue.")] = 1.0,
 ) -> None:
     """Claim and run queued jobs (clip renders, training) until Ctrl-C."""
-    from trainer.service.worker import main_loop
+    from trainer.service.worker import HANDLERS, main_loop
     from trainer.sim.render import choose_backend, configure_gl
 
+    unknown = [k for k in kind or [] if k not in HANDLERS]
+    if unknown:
+        raise typer.BadParameter(f"unknown job kind {unknown[0]!r}; known: {', '.join(HANDLERS)}",
+                                 param_hint="--kind")
     logging.getLogger().setLevel(logging.INFO)
     configure_gl(choose_backend())
     main_loop(kind, poll_s=poll)

@@ -74,6 +74,12 @@ def test_create_list_show_label_export(tmp_path):
      "error: Invalid value for '--episodes-per-level'"),
     (("nonsense-command",), "error: No such command 'nonsense-command'"),
     (("serve", "--port", "70000"), "error: --port 70000: Input should be less than or equal to 65535"),
+    # names the API refuses, job kinds that do not exist
+    (("annotator", "create", ""), "error: an annotator name must not be empty"),
+    (("annotator", "create", " "), "error: an annotator name must not be empty"),
+    (("annotator", "create", "x" * 5000), "error: an annotator name has at most 64 characters"),
+    (("annotator", "create", "a\x07b"), "error: an annotator name must not contain control characters"),
+    (("worker", "--kind", "nope"), "error: Invalid value for --kind: unknown job kind 'nope'; known: render, train"),
     # ids past 64 bits
     (("dataset", "show", "99999999999999999999999"), "error: Invalid value for 'dataset_id'"),
     (("label", "oracle", "--dataset", "1", "--batch", str(2**63)), "error: Invalid value for '--batch'"),
@@ -188,6 +194,10 @@ def test_train_checks_its_options_and_labels_before_creating_a_run(dataset):
         assert len(p.stderr.strip().splitlines()) == 1, (args, p.stderr)
     with db.session() as s:
         assert runstore.list_runs(s) == []
+    p = paws("label", "oracle", "--dataset", ds, "--batch", str(theirs), env_dir=d, check=False)
+    assert p.returncode == 2 and f"error: batch {theirs} is not a batch of dataset {dataset}" in p.stderr
+    with db.session() as s:
+        assert store.count_labels(s, theirs) == {"left": 0, "right": 0, "equal": 0, "skip": 0}
 
 
 @pytest.mark.slow
