@@ -317,8 +317,8 @@ def main() -> None:
     ap.add_argument("--no-stop-on-train", dest="stop_on_train", action="store_false",
                     help="leave out the PAWS arm with Eq. 3 on the training preferences")
     ap.add_argument("--behaviour", default="checkpoints", choices=["checkpoints", "scripted"])
-    ap.add_argument("--episodes-per-level", type=int, default=50)
-    ap.add_argument("--segments", type=int, default=2000)
+    ap.add_argument("--episodes-per-level", type=int, default=250)
+    ap.add_argument("--segments", type=int, default=10000)
     ap.add_argument("--preset", default="cpu", choices=PRESET_NAMES)
     ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
@@ -338,6 +338,12 @@ def main() -> None:
         print(write(rows, args, plan))
         return
 
+    settings = {"behaviour": args.behaviour, "episodes_per_level": args.episodes_per_level,
+                "segments": args.segments, "preset": args.preset, "option": json.loads(args.option)}
+    if plan.data.setdefault("settings", settings) != settings:
+        ap.error(f"{args.out} holds a reproduction made with {plan.data['settings']}, not {settings}; "
+                 "give another --out or the same settings")
+    plan.save()
     keys = matrix(args)
     done = {r["key"] for r in rows}
     todo = [k for k in keys if k.id not in done]

@@ -32,7 +32,7 @@ class Config:
     """Device, threads, bf16."""
     seed: int = 0
     """Seed for batches, initialisation and evaluation layouts."""
-    steps: int = 3500
+    steps: int = 20000
     """Policy gradient steps."""
 
 

@@ -47,7 +47,7 @@ class Config:
     """Conservative bias on the rejected segment's score (Table 9: 0.5)."""
     bc_steps: Optional[int] = None
     """BC phase steps on all segments of D before the CPL phase (default: half of `steps`)."""
-    steps: int = 3500
+    steps: int = 20000
     """Total policy gradient steps, BC phase included."""
     pair_batch: int = 16
     """Labelled pairs per CPL step (CPL's code: 96)."""

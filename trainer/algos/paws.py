@@ -101,7 +101,7 @@ class Config:
     """`dual`: minimise Eq. 8 with epsilon adapted to the target; `bisection`: on log lambda."""
     weighting: Literal["segment", "state"] = "segment"
     """`segment`: PAWS (Eq. 6-7); `state`: the state-level ablation, per-step weights."""
-    steps: int = 3500
+    steps: int = 20000
     """Policy gradient steps."""
 
 

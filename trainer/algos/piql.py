@@ -59,7 +59,7 @@ class Config:
     """Labelled pairs per reward-model step."""
     reward_check_every: int = 25
     """Measure held-out accuracy every this many reward steps; the best model is kept."""
-    critic_steps: int = 2000
+    critic_steps: int = 10000
     """IQL critic steps."""
     critic_batch: int = 512
     """Transitions per critic step."""
@@ -73,7 +73,7 @@ class Config:
     """Clip of the AWR weights."""
     polyak: float = 0.005
     """Target network averaging rate."""
-    steps: int = 3500
+    steps: int = 20000
     """Policy gradient steps."""
 
 

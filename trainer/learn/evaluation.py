@@ -23,8 +23,9 @@ from trainer.sim.envs import DEFAULT_HORIZON, make_env
 
 @dataclass
 class EvalConfig:
-    every: int = 250
-    """Evaluate every this many policy gradient steps (Table 10: 250)."""
+    every: int = 1000
+    """Evaluate every this many policy gradient steps (Table 10: 250; 1000 keeps evaluation to about
+    a tenth of a CPU run of 20000 steps, 20 points)."""
     episodes: int = 25
     """Deterministic episodes per evaluation point, run in lockstep."""
     horizon: int = DEFAULT_HORIZON
