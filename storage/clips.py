@@ -19,7 +19,7 @@ from sqlmodel import Session, col, select
 
 from storage import jobs, paths
 from storage.datasets import check_arrays, get_dataset
-from storage.labels import draw_batch
+from storage.labels import create_batch, draw_batch
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
 
 log = logging.getLogger(__name__)
@@ -188,24 +188,61 @@ def clip_file(clip: Clip) -> Path:
     return path
 
 
-def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str = "sparse",
-                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
-                           camera: str = "default", size: int = 256, fps: float = 20.0,
-                           fmt: str = "mp4", workers: Optional[int] = None) -> tuple[Batch, Job]:
-    """A batch for human labelling: `n_pairs` comparisons drawn by `scheme`, its clip look,
-    pending clips and a queued render job. Returns (batch, job)."""
-    check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
-    batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
-                       name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
-    batch_id = row_id(batch)
-    set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
+def queue_render(s: Session, *, batch_id: int, workers: Optional[int] = None) -> Job:
+    """The pending clip rows a batch with a clip view needs, and a queued job that renders them."""
     ensure_batch_clips(s, batch_id=batch_id)
     s.commit()
     job = jobs.enqueue(s, kind="render", payload={"batch_id": batch_id, "workers": workers})
     view = batch_view(s, batch_id=batch_id)
-    if view is None:  # set just above
+    if view is None:  # ensure_batch_clips found it
         raise ClipNotFound(f"batch {batch_id} has no clip view")
     view.render_job_id = job.id
     s.add(view)
+    s.commit()
+    return job
+
+
+def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str = "sparse",
+                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
+                           camera: str = "default", size: int = 256, fps: float = 20.0,
+                           fmt: str = "mp4", workers: Optional[int] = None,
+                           pairs: Optional[Sequence[tuple[int, int]]] = None,
+                           selection: Optional[dict] = None) -> tuple[Batch, Job]:
+    """A batch for human labelling: `n_pairs` comparisons drawn by `scheme` (or the given `pairs`,
+    chosen as `selection` records), its clip look, pending clips and a queued render job.
+    Returns (batch, job)."""
+    check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
+    if pairs is None:
+        batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
+                           name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
+    else:
+        batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed,
+                             name=name or f"human-{scheme}-{n_pairs}-s{seed}",
+                             labels_per_pair=labels_per_pair, selection=selection)
+    batch_id = row_id(batch)
+    set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
+    return batch, queue_render(s, batch_id=batch_id, workers=workers)
+
+
+def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selection: dict,
+                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
+                           camera: str = "default", size: int = 256, fps: float = 20.0,
+                           fmt: str = "mp4") -> tuple[Batch, Job]:
+    """A `pending` batch for human labelling whose pairs a trainer worker chooses (a queued
+    `select` job, payload {"batch_id"}), with its clip look; the worker fills in the pairs and
+    queues their render. Returns (batch, select job)."""
+    check_arrays(get_dataset(s, dataset_id))
+    if n_pairs < 1:
+        raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
+    scheme = selection["scheme"]
+    batch = create_batch(s, dataset_id=dataset_id, pairs=[], scheme=scheme, seed=seed,
+                         name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair,
+                         selection=selection, n_pairs=n_pairs)
+    batch_id = row_id(batch)
+    set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
+    s.commit()
+    job = jobs.enqueue(s, kind="select", payload={"batch_id": batch_id})
+    batch.select_job_id = job.id
+    s.add(batch)
     s.commit()
     return batch, job

@@ -9,10 +9,13 @@ from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 
-from sqlalchemy import event
+from sqlalchemy import Column, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.engine.interfaces import DBAPIConnection
+from sqlalchemy.exc import OperationalError
 from sqlalchemy.pool import ConnectionPoolEntry
+from sqlalchemy.schema import CreateColumn
+from sqlalchemy.sql.schema import ScalarElementColumnDefault
 from sqlmodel import Session, create_engine
 
 from storage import models, paths
@@ -42,12 +45,53 @@ def _engine_for(path: str) -> Engine:
         cur.close()
 
     models.metadata.create_all(engine)
+    _add_new_columns(engine)
     # create_all makes the indexes of new tables only: add indexes introduced since a store was made.
     for table in models.metadata.sorted_tables:
         for index in table.indexes:
             index.create(engine, checkfirst=True)
     log.debug("opened store %s", path)
     return engine
+
+
+def _sql_literal(value: object) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    raise TypeError(f"no SQL literal for {value!r}")
+
+
+def _column_ddl(engine: Engine, column: Column) -> str:
+    """`name TYPE [NOT NULL] [DEFAULT x]` for ALTER TABLE ... ADD COLUMN: existing rows get the
+    column's scalar default (SQLite needs one for a NOT NULL column)."""
+    ddl = str(CreateColumn(column).compile(dialect=engine.dialect))
+    default = column.default
+    if isinstance(default, ScalarElementColumnDefault):
+        return f"{ddl} DEFAULT {_sql_literal(default.arg)}"
+    if not column.nullable:
+        raise RuntimeError(f"column {column.table.name}.{column.name} is NOT NULL without a scalar "
+                           "default: a store made before it cannot be upgraded in place")
+    return ddl
+
+
+def _add_new_columns(engine: Engine) -> None:
+    """create_all makes new tables only: add the columns introduced since a store was made, so an
+    existing SQLite file keeps every row and gains the new fields (with their defaults)."""
+    with engine.begin() as conn:
+        for table in models.metadata.sorted_tables:
+            have = {row[1] for row in conn.exec_driver_sql(f'PRAGMA table_info("{table.name}")')}
+            for column in table.columns:
+                if column.name in have:
+                    continue
+                try:
+                    conn.exec_driver_sql(f'ALTER TABLE "{table.name}" ADD COLUMN {_column_ddl(engine, column)}')
+                except OperationalError as e:  # another process added it first
+                    if "duplicate column" not in str(e):
+                        raise
+                log.info("store %s: added column %s.%s", engine.url.database, table.name, column.name)
 
 
 def engine(path: Path | None = None) -> Engine:

@@ -21,7 +21,7 @@ from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, func, select
 
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
-from storage.pairs import SCHEMES, sample_pairs
+from storage.pairs import SCHEMES, SELECTIONS, pair_key, sample_pairs
 
 CHOICES = ("left", "right", "equal", "skip")
 _CHOICE_TO_LABEL = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
@@ -29,6 +29,10 @@ _CHOICE_TO_LABEL = {"left": 0.0, "right": 1.0, "equal": 0.5, "skip": None}
 
 class NotFound(LookupError):
     pass
+
+
+class PairsTaken(ValueError):
+    """Pairs chosen for a batch entered another batch before they were stored."""
 
 
 def choice_to_label(choice: str) -> Optional[float]:
@@ -115,26 +119,42 @@ def get_or_create_labeller(s: Session, name: str, kind: str) -> Labeller:
 
 # --- batches and comparisons -------------------------------------------------------------------
 
+def _check_pairs(ds: Dataset, pairs: Sequence[tuple[int, int]]) -> None:
+    for i, (a, b) in enumerate(pairs):
+        if not (0 <= a < ds.n_segments and 0 <= b < ds.n_segments):
+            raise ValueError(f"pair {i}: segments ({a}, {b}) outside dataset {ds.id}'s "
+                             f"{ds.n_segments} segments (0 to {ds.n_segments - 1})")
+
+
+def _add_comparisons(s: Session, batch: Batch, pairs: Sequence[tuple[int, int]]) -> None:
+    s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b))
+              for i, (a, b) in enumerate(pairs))
+    s.flush()
+
+
 def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]], scheme: str,
-                 seed: int, name: str, labels_per_pair: int = 1) -> Batch:
-    if scheme not in SCHEMES:
-        raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
+                 seed: int, name: str, labels_per_pair: int = 1,
+                 selection: Optional[dict[str, Any]] = None, n_pairs: Optional[int] = None) -> Batch:
+    """A batch of these comparisons. With `selection` (how the pairs were chosen from earlier
+    labels, see `selection_record`) the scheme is a selection scheme, and with no pairs yet the
+    batch is `pending` until `fill_batch` gives it its `n_pairs` comparisons."""
+    known = SCHEMES + tuple(x for x in SELECTIONS if x not in SCHEMES)
+    if scheme not in known:
+        raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(known)}")
     if labels_per_pair < 1:
         raise ValueError(f"labels_per_pair must be >= 1, got {labels_per_pair}")
     ds = s.get(Dataset, dataset_id)
     if ds is None:
         raise NotFound(f"no dataset with id {dataset_id}")
-    for i, (a, b) in enumerate(pairs):
-        if not (0 <= a < ds.n_segments and 0 <= b < ds.n_segments):
-            raise ValueError(f"pair {i}: segments ({a}, {b}) outside dataset {dataset_id}'s "
-                             f"{ds.n_segments} segments (0 to {ds.n_segments - 1})")
-    batch = Batch(dataset_id=dataset_id, name=name, scheme=scheme, n_pairs=len(pairs), seed=seed,
-                  labels_per_pair=labels_per_pair)
+    _check_pairs(ds, pairs)
+    pending = selection is not None and not pairs
+    batch = Batch(dataset_id=dataset_id, name=name, scheme=scheme,
+                  n_pairs=n_pairs if pending and n_pairs is not None else len(pairs), seed=seed,
+                  labels_per_pair=labels_per_pair, status="pending" if pending else "ready",
+                  selection_json=None if selection is None else json.dumps(selection, sort_keys=True))
     s.add(batch)
     s.flush()
-    s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b))
-              for i, (a, b) in enumerate(pairs))
-    s.flush()
+    _add_comparisons(s, batch, pairs)
     return batch
 
 
@@ -150,9 +170,11 @@ def draw_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str, seed: 
 
 
 def find_batch(s: Session, *, dataset_id: int, scheme: str, n_pairs: int, seed: int) -> Optional[Batch]:
+    """The batch drawn by this pairing scheme, size and seed (a selected batch is never one)."""
     return s.exec(
         select(Batch).where(Batch.dataset_id == dataset_id, Batch.scheme == scheme,
-                            Batch.n_pairs == n_pairs, Batch.seed == seed).order_by(col(Batch.id))
+                            Batch.n_pairs == n_pairs, Batch.seed == seed,
+                            col(Batch.selection_json).is_(None)).order_by(col(Batch.id))
     ).first()
 
 
@@ -173,6 +195,113 @@ def list_batches(s: Session, dataset_id: Optional[int] = None) -> list[Batch]:
 def comparisons(s: Session, batch_id: int) -> list[Comparison]:
     return list(s.exec(select(Comparison).where(Comparison.batch_id == batch_id)
                        .order_by(col(Comparison.position))))
+
+
+# --- batches chosen from earlier labels -------------------------------------------------------
+
+def used_pairs(s: Session, *, dataset_id: int) -> set[tuple[int, int]]:
+    """Every pair (`pair_key`) in a batch of the dataset: labelled, or waiting in an open batch.
+    A selection never proposes one of them again."""
+    q = (select(Comparison.seg_1, Comparison.seg_2).join(Batch, col(Comparison.batch_id) == Batch.id)
+         .where(Batch.dataset_id == dataset_id))
+    return {pair_key(int(a), int(b)) for a, b in s.exec(q)}
+
+
+def check_selection_scheme(scheme: str) -> str:
+    if scheme not in SELECTIONS:
+        raise ValueError(f"unknown selection scheme {scheme!r}; expected one of {', '.join(SELECTIONS)}")
+    return scheme
+
+
+MAX_MEMBERS = 20
+
+
+def selection_record(s: Session, *, dataset_id: int, scheme: str, from_batches: Sequence[int],
+                     members: int = 5, diversity: bool = False, seed: int = 0) -> dict[str, Any]:
+    """How a batch's pairs are to be chosen, checked against the store: the scheme, the ensemble
+    size, the batches whose labels it learns from and the ids of those labels (skips apart, fixed
+    now, so labels that arrive later do not change the choice), the diversity step and the seed.
+
+    `disagreement` and `entropy` need at least one batch of this dataset with labels; `uniform`
+    uses none (batches given to it are recorded). NotFound for an unknown dataset or batch,
+    ValueError for anything else wrong."""
+    check_selection_scheme(scheme)
+    if not 2 <= members <= MAX_MEMBERS:
+        raise ValueError(f"an ensemble has 2 to {MAX_MEMBERS} members, got {members}")
+    ds = s.get(Dataset, dataset_id)
+    if ds is None:
+        raise NotFound(f"no dataset with id {dataset_id}")
+    batch_ids = list(dict.fromkeys(int(b) for b in from_batches))
+    if scheme != "uniform" and not batch_ids:
+        raise ValueError(f"selection {scheme!r} learns from labels: name the batches whose labels to use")
+    for b in batch_ids:
+        if get_batch(s, b).dataset_id != dataset_id:
+            raise ValueError(f"batch {b} is not a batch of dataset {dataset_id}")
+    label_ids = []
+    if batch_ids:
+        q = (select(Label.id).join(Comparison, col(Label.comparison_id) == Comparison.id)
+             .where(col(Comparison.batch_id).in_(batch_ids), Label.choice != "skip")
+             .order_by(col(Label.id)))
+        label_ids = [i for i in s.exec(q) if i is not None]
+    if scheme != "uniform" and not label_ids:
+        raise ValueError(f"batch(es) {', '.join(map(str, batch_ids))} have no labels yet "
+                         "(skips apart) to learn from")
+    return {"scheme": scheme, "members": members, "from_batches": batch_ids, "label_ids": label_ids,
+            "n_labels": len(label_ids), "diversity": bool(diversity), "seed": seed}
+
+
+def selection_labels(s: Session, *, dataset_id: int, label_ids: Sequence[int]) -> dict[str, np.ndarray]:
+    """The labels a selection recorded, as seg_1, seg_2 and label (P[segment 2 preferred]), in id
+    order; ValueError if one is gone (undone) or not of this dataset."""
+    ids = sorted({int(i) for i in label_ids})
+    rows: list[tuple[int, int, int, str]] = []
+    for i in range(0, len(ids), 500):
+        q = (select(Label.id, Comparison.seg_1, Comparison.seg_2, Label.choice)
+             .join(Comparison, col(Label.comparison_id) == Comparison.id)
+             .join(Batch, col(Comparison.batch_id) == Batch.id)
+             .where(col(Label.id).in_(ids[i:i + 500]), Batch.dataset_id == dataset_id))
+        rows += [(a, b, c, d) for a, b, c, d in s.exec(q) if a is not None]
+    if len(rows) != len(ids):
+        missing = sorted(set(ids) - {r[0] for r in rows})
+        raise ValueError(f"{len(missing)} recorded label(s) are no longer in dataset {dataset_id} "
+                         f"(first id {missing[0]})")
+    rows.sort()
+    return {"seg_1": np.array([r[1] for r in rows], dtype=np.int64),
+            "seg_2": np.array([r[2] for r in rows], dtype=np.int64),
+            "label": np.array([choice_to_label(r[3]) for r in rows], dtype=np.float32)}
+
+
+def fill_batch(s: Session, *, batch_id: int, pairs: Sequence[tuple[int, int]],
+               selection: dict[str, Any]) -> Batch:
+    """Give a pending batch the comparisons its selection chose (and the record, completed with
+    what the choice used); refused if one of them entered another batch meanwhile."""
+    batch = get_batch(s, batch_id)
+    if batch.status != "pending":
+        raise ValueError(f"batch {batch_id} is {batch.status}, not pending")
+    if len(pairs) != batch.n_pairs:
+        raise ValueError(f"batch {batch_id} wants {batch.n_pairs} pairs, got {len(pairs)}")
+    ds = s.get(Dataset, batch.dataset_id)
+    if ds is None:
+        raise NotFound(f"no dataset with id {batch.dataset_id}")
+    _check_pairs(ds, pairs)
+    taken = used_pairs(s, dataset_id=batch.dataset_id) & {pair_key(int(a), int(b)) for a, b in pairs}
+    if taken:
+        raise PairsTaken(f"{len(taken)} chosen pair(s) entered another batch meanwhile, e.g. {min(taken)}")
+    _add_comparisons(s, batch, pairs)
+    batch.status, batch.error = "ready", None
+    batch.selection_json = json.dumps(selection, sort_keys=True)
+    s.add(batch)
+    s.flush()
+    return batch
+
+
+def fail_batch(s: Session, *, batch_id: int, error: str) -> None:
+    """A pending batch whose pairs could not be chosen: `failed`, with the reason."""
+    batch = get_batch(s, batch_id)
+    if batch.status == "pending":
+        batch.status, batch.error = "failed", error[:4000]
+        s.add(batch)
+        s.flush()
 
 
 # --- labels ------------------------------------------------------------------------------------

@@ -54,16 +54,28 @@ class Labeller(SQLModel, table=True):
 
 
 class Batch(SQLModel, table=True):
-    """A set of comparisons drawn from one dataset with one pairing scheme."""
+    """A set of comparisons drawn from one dataset with one pairing scheme, or chosen from the
+    labels of earlier batches by a selection scheme (storage.pairs.SELECTIONS)."""
 
     id: Optional[int] = Field(default=None, primary_key=True)
     dataset_id: int = Field(foreign_key="dataset.id", index=True)
     name: str = Field(index=True)
-    scheme: str  # sparse | uniform
+    scheme: str  # sparse | uniform | disagreement | entropy
     n_pairs: int
     seed: int
     labels_per_pair: int = 1
     created_at: datetime = Field(default_factory=utcnow)
+    # pending: a selection job is choosing its pairs | ready: it has its comparisons | failed
+    status: str = "ready"
+    # How its pairs were chosen from earlier labels (scheme, ensemble, the label ids, seed, ...);
+    # None for a batch drawn by a pairing scheme alone.
+    selection_json: Optional[str] = None
+    select_job_id: Optional[int] = None  # the job that chooses a pending batch's pairs
+    error: Optional[str] = None  # why choosing its pairs failed
+
+    @property
+    def selection(self) -> Optional[dict[str, Any]]:
+        return None if self.selection_json is None else json.loads(self.selection_json)
 
 
 class Comparison(SQLModel, table=True):

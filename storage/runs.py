@@ -42,8 +42,9 @@ def check_selection(s: Session, spec: RunSpec) -> Dataset:
     dataset's (NotFound, ValueError) and the labeller is known (NotFound)."""
     data = spec.data
     ds = get_dataset(s, data.dataset_id)
-    if data.batch_id is not None and labelstore.get_batch(s, data.batch_id).dataset_id != ds.id:
-        raise ValueError(f"batch {data.batch_id} is not a batch of dataset {ds.id}")
+    for batch_id in ([data.batch_id] if data.batch_id is not None else []) + (data.batch_ids or []):
+        if labelstore.get_batch(s, batch_id).dataset_id != ds.id:
+            raise ValueError(f"batch {batch_id} is not a batch of dataset {ds.id}")
     if data.labeller is not None and s.exec(
             select(Labeller).where(Labeller.name == data.labeller)).first() is None:
         raise labelstore.NotFound(f"no labeller named {data.labeller!r}")

@@ -103,9 +103,19 @@ class RunData(BaseModel):
 
     dataset_id: int = Field(ge=1, le=MAX_INTEGER)
     batch_id: Optional[int] = Field(None, ge=1, le=MAX_INTEGER, description="Only this batch's labels.")
+    batch_ids: Optional[list[Annotated[int, Field(ge=1, le=MAX_INTEGER)]]] = Field(
+        None, min_length=1, max_length=1000, description="Only these batches' labels (e.g. the rounds "
+                                                         "of an active selection).")
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     labeller_kind: Optional[str] = Field(None, description="Only labels of this kind (human).")
+
+
+    @model_validator(mode="after")
+    def _one_way_to_name_batches(self) -> RunData:
+        if self.batch_id is not None and self.batch_ids is not None:
+            raise ValueError("give batch_id (one batch) or batch_ids (several), not both")
+        return self
 
 
 class RunSpec(BaseModel):
@@ -127,9 +137,10 @@ class RunSpec(BaseModel):
     @classmethod
     def make(cls, *, dataset_id: int, algo: str, seed: int, preset: str = "cpu",
              batch_id: Optional[int] = None, labeller: Optional[str] = None, human: bool = False,
-             options: Optional[dict[str, Any]] = None) -> RunSpec:
-        data = RunData(dataset_id=dataset_id, batch_id=batch_id, labeller=labeller,
-                       labeller_kind="human" if human else None)
+             options: Optional[dict[str, Any]] = None,
+             batch_ids: Optional[list[int]] = None) -> RunSpec:
+        data = RunData(dataset_id=dataset_id, batch_id=batch_id, batch_ids=batch_ids,
+                       labeller=labeller, labeller_kind="human" if human else None)
         return cls(algo=algo, preset=preset, seed=seed, data=data, options=options or {})
 
     def to_json(self) -> dict[str, Any]:

@@ -16,10 +16,17 @@ PIQL_REWARD_BATCHES = 5
 PIQL_CRITIC_BATCHES = 6
 PREFERENCE_SPLIT = 17  # training / held-out split of the labelled pairs
 EVAL_EPISODES = 99  # the evaluation episodes' reset seeds
+SELECTION_CANDIDATES = 23  # an active selection's candidate pairs (and uniform's choice among them)
+ENSEMBLE_MEMBERS = 29  # an ensemble member's bootstrap resample and its model seed
 
 
 def rng(seed: int, stream: int) -> np.random.Generator:
     return np.random.default_rng([seed, stream])
+
+
+def member_rng(seed: int, member: int) -> np.random.Generator:
+    """Ensemble member `member` of a selection: its bootstrap resample and its model's seed."""
+    return np.random.default_rng([seed, ENSEMBLE_MEMBERS, member])
 
 
 def oracle_rng(seed: int, batch_id: int) -> np.random.Generator:

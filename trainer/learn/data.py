@@ -7,7 +7,7 @@
 - Batches are dicts keyed obs_1, action_1, obs_2, action_2, label with arrays (B, T, D) and
   label (B,).
 
-Which labels: a batch, a labeller (human or oracle teacher), all human labels, or combinations;
+Which labels: a batch or several, a labeller (human or oracle teacher), all human labels, or combinations;
 with none given, every label of the dataset.
 """
 
@@ -32,6 +32,8 @@ class DataConfig:
     """The dataset whose segments form D and whose labels are used."""
     batch_id: Optional[int] = None
     """Only labels of this batch of comparisons."""
+    batch_ids: Optional[list[int]] = None
+    """Only labels of these batches (in the order given), e.g. the rounds of an active selection."""
     labeller: Optional[str] = None
     """Only labels by this labeller (an annotator's or an oracle teacher's name)."""
     labeller_kind: Optional[str] = None
@@ -75,8 +77,11 @@ def load(cfg: DataConfig, seed: int) -> OfflineData:
     else:
         with db.session() as s:
             ds = get_dataset(s, cfg.dataset_id)
-            rows = label_rows(s, dataset_id=cfg.dataset_id, batch_id=cfg.batch_id,
-                              labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)
+            if cfg.batch_id is not None and cfg.batch_ids is not None:
+                raise ValueError("give data.batch_id or data.batch_ids, not both")
+            rows = [row for batch_id in (list(dict.fromkeys(cfg.batch_ids)) if cfg.batch_ids else [cfg.batch_id])
+                    for row in label_rows(s, dataset_id=cfg.dataset_id, batch_id=batch_id,
+                                          labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)]
         task, segs, prefs = ds.task, segment_arrays(ds, ("obs", "action")), preference_arrays(rows)
     if cfg.max_pairs is not None:
         prefs = {k: v[:cfg.max_pairs] for k, v in prefs.items()}
