@@ -7,13 +7,14 @@ from datetime import datetime
 from typing import Annotated, Literal, Optional
 
 from fastapi import Path, Query
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from storage.db import MAX_INTEGER
-from storage.labels import ANNOTATOR_NAME_MAX, check_annotator_name
+from storage.labels import ANNOTATOR_NAME_MAX, MAX_MEMBERS, check_annotator_name
 
 Choice = Literal["left", "right", "equal", "skip"]
 Scheme = Literal["sparse", "uniform"]
+Selection = Literal["uniform", "disagreement", "entropy"]  # storage.pairs.SELECTIONS
 ClipFormat = Literal["mp4", "webm"]
 # Cameras of the MetaWorld scenes and the locomotion models' `track`, plus "default" (corner for
 # MetaWorld, track for locomotion) and "free" (MuJoCo's free camera).
@@ -44,6 +45,22 @@ class BatchCreate(BaseModel):
     size: int = Field(256, ge=64, le=1024, description="Clip width = height in pixels.")
     fps: float = Field(20.0, ge=1, le=120, description="Playback frames per second.")
     fmt: ClipFormat = "mp4"
+    select: Optional[Selection] = Field(
+        None, description="Choose the pairs from the labels so far instead of drawing them by `scheme`: "
+                          "uniform (fresh pairs at random), disagreement (the ensemble's variance of the "
+                          "preference probability) or entropy (of its mean). A trainer worker chooses "
+                          "them (202, the batch `pending` until then).")
+    from_labels: list[Id] = Field(default_factory=list, max_length=1000,
+                                  description="The batches whose labels the ensemble learns from.")
+    members: int = Field(5, ge=2, le=MAX_MEMBERS, description="Ensemble members (bootstrap resamples).")
+    diversity: bool = Field(False, description="Pick the batch among the best-scored candidates by "
+                                               "k-center over segment features.")
+
+    @model_validator(mode="after")
+    def _labels_only_with_a_selection(self) -> BatchCreate:
+        if self.from_labels and self.select is None:
+            raise ValueError("from_labels needs select (uniform, disagreement or entropy)")
+        return self
 
     @field_validator("size")
     @classmethod
@@ -75,6 +92,10 @@ class BatchPublic(Public):
     clips: ClipCounts = ClipCounts()
     ready_pairs: int = 0
     render_job_id: Optional[int] = None
+    status: str = "ready"
+    selection: Optional[dict] = None
+    select_job_id: Optional[int] = None
+    error: Optional[str] = None
 
 
 class AnnotatorCreate(BaseModel):

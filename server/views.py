@@ -43,7 +43,8 @@ def batch_public(s: Session, batch: Batch) -> schemas.BatchPublic:
                      clips=schemas.ClipCounts(**clipstore.clip_counts(s, batch_id=batch_id)),
                      ready_pairs=clipstore.ready_comparisons(s, batch_id=batch_id),
                      render_job_id=view.render_job_id)
-    return schemas.BatchPublic(**batch.model_dump(), **extra)
+    return schemas.BatchPublic(**batch.model_dump(exclude={"selection_json"}), selection=batch.selection,
+                               **extra)
 
 
 def next_state(progress: schemas.ProgressPublic, clips: dict[str, int], got: int) -> str:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, BackgroundTasks, Query, status
+from fastapi import APIRouter, BackgroundTasks, Query, Response, status
 from fastapi.responses import FileResponse
 
 from server import schemas, views
@@ -26,13 +26,23 @@ def datasets(s: SessionDep, _: AdminDep) -> list:
     return list_datasets(s)
 
 
-@router.post("/batches", response_model=schemas.BatchPublic, status_code=status.HTTP_201_CREATED)
-def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate) -> schemas.BatchPublic:
-    """Draw the comparisons, record the clip look and queue the render job."""
-    batch, _job = clipstore.create_labelling_batch(
-        s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed,
-        name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
-        fps=body.fps, fmt=body.fmt)
+@router.post("/batches", response_model=schemas.BatchPublic, status_code=status.HTTP_201_CREATED,
+             responses={202: {"model": schemas.BatchPublic, "description": "Pending: a worker chooses the pairs."}})
+def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate, response: Response) -> schemas.BatchPublic:
+    """Draw the comparisons, record the clip look and queue the render job; with `select`, a
+    pending batch and a `select` job that chooses its pairs from the labels of `from_labels`."""
+    look: dict[str, Any] = dict(name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
+                fps=body.fps, fmt=body.fmt)
+    if body.select is None:
+        batch, _job = clipstore.create_labelling_batch(
+            s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed, **look)
+        return views.batch_public(s, batch)
+    selection = store.selection_record(s, dataset_id=body.dataset_id, scheme=body.select,
+                                       from_batches=body.from_labels, members=body.members,
+                                       diversity=body.diversity, seed=body.seed)
+    batch, _job = clipstore.create_selection_batch(s, dataset_id=body.dataset_id, n_pairs=body.n_pairs,
+                                                   selection=selection, seed=body.seed, **look)
+    response.status_code = status.HTTP_202_ACCEPTED
     return views.batch_public(s, batch)
 
 

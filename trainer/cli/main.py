@@ -362,7 +362,8 @@ def _train_options(steps: Optional[int], device: Optional[str], threads: Optiona
 def train_cmd(
     dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl or piql.")] = "paws",
-    batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.", min=1, max=MAX_INTEGER)] = None,
+    batch: Annotated[Optional[list[int]], typer.Option(help="Only this batch's labels (repeat for several).",
+                                                       min=1, max=MAX_INTEGER)] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
     seed: Annotated[int, typer.Option(help="Seed.", min=0, max=2**31 - 1)] = 0,
@@ -377,7 +378,10 @@ def train_cmd(
     from trainer.service.train_job import create_local_run, execute
 
     try:
-        spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset, batch_id=batch,
+        several = batch is not None and len(set(batch)) > 1
+        spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset,
+                            batch_id=None if several or not batch else batch[0],
+                            batch_ids=list(dict.fromkeys(batch or [])) if several else None,
                             labeller=labeller, human=human,
                             options=_train_options(steps, device, threads, option)).to_json()
     except ValidationError as e:
@@ -419,6 +423,47 @@ def oracle_pipeline_cmd(
     row = oracle_pipeline(task, pairs, algo=algo, seed=seed, episodes_per_level=episodes_per_level,
                           segments=segments, preset=preset,
                           options=_train_options(steps, device, None, None))
+    typer.echo(results_table([row]))
+    if row["status"] != "succeeded":
+        raise CliError(f"run {row['id']} {row['status']}: {row['error'] or ''}")
+    typer.echo(str(row["id"]))
+
+
+@run_app.command("active-pipeline")
+def active_pipeline_cmd(
+    task: Annotated[str, typer.Option(help="Task name.")],
+    rounds: Annotated[int, typer.Option(help="Labelling rounds (the first drawn sparsely).", min=1, max=1000)] = 4,
+    per_round: Annotated[int, typer.Option(help="Oracle preferences per round.", min=1, max=100_000)] = 50,
+    select: Annotated[str, typer.Option(help="How later rounds choose their pairs: uniform, "
+                                             "disagreement or entropy.")] = "disagreement",
+    members: Annotated[int, typer.Option(help="Ensemble members.")] = 5,
+    diversity: Annotated[bool, typer.Option(help="k-center diversity step over segment features.")] = False,
+    algo: Annotated[str, typer.Option(help="Algorithm trained on all the rounds' labels.")] = "paws",
+    seed: Annotated[int, typer.Option(help="Seed.", min=0, max=2**31 - 1)] = 0,
+    dataset: Annotated[Optional[int], typer.Option(help="Use this dataset instead of making one.",
+                                                   min=1, max=MAX_INTEGER)] = None,
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level.")] = 25,
+    segments: Annotated[Optional[int], typer.Option(help="Segments (default max(4 x all pairs, 200)).")] = None,
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.", min=1, max=MAX_INTEGER)] = None,
+    device: Annotated[Optional[str], typer.Option(help="auto, cpu or cuda.")] = None,
+    threads: Annotated[Optional[int], typer.Option(help="torch CPU threads.")] = None,
+) -> None:
+    """Rounds of oracle labels, each later round's pairs chosen from the labels before it, then a
+    run on all of them; prints the rounds and the results table."""
+    from trainer.service.pipeline import active_pipeline, results_table, rounds_table
+    from trainer.sim.envs import check_task
+
+    check_task(task)
+    try:
+        out = active_pipeline(task, rounds, per_round, select, algo=algo, seed=seed, members=members,
+                              diversity=diversity, episodes_per_level=episodes_per_level, segments=segments,
+                              dataset_id=dataset, preset=preset,
+                              options=_train_options(steps, device, threads, None))
+    except ValidationError as e:
+        raise CliError("; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())) from None
+    typer.echo(rounds_table(out["rounds"]))
+    row = out["run"]
     typer.echo(results_table([row]))
     if row["status"] != "succeeded":
         raise CliError(f"run {row['id']} {row['status']}: {row['error'] or ''}")

@@ -41,16 +41,34 @@ def _bar(total: int, desc: str):
 
 def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed: int = 0,
                        labels_per_pair: int = 1, camera: str = "default", size: int = 256,
-                       fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None):
-    """A batch for the label page with its clip renders queued. Returns (batch, job)."""
+                       fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None,
+                       select: Optional[str] = None, from_labels: Optional[list[int]] = None,
+                       members: int = 5, diversity: bool = False):
+    """A batch for the label page with its clip renders queued. Returns (batch, job). With
+    `select`, its pairs are chosen here from the labels of the `from_labels` batches
+    (`trainer.labelling.active`) and the batch records how."""
     from trainer.sim.render import ClipSpec, check_camera
 
     ClipSpec(camera=camera, size=size, fps=fps, fmt=fmt)  # validates
     with db.session() as s:
         check_camera(get_dataset(s, dataset_id).task, camera)
+        if from_labels and select is None:
+            raise ValueError("--from-labels needs --select (uniform, disagreement or entropy)")
+        if select is not None:
+            record = store.selection_record(s, dataset_id=dataset_id, scheme=select, from_batches=from_labels or [],
+                                            members=members, diversity=diversity, seed=seed)
+    chosen = None
+    if select is not None:
+        from trainer.labelling.active import choose_pairs
+
+        chosen = choose_pairs(dataset_id, pairs, record)
+        scheme = select
+    with db.session() as s:
         return clipstore.create_labelling_batch(
             s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
-            labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt)
+            labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt,
+            pairs=None if chosen is None else [(int(a), int(b)) for a, b in chosen.pairs],
+            selection=None if chosen is None else chosen.record)
 
 
 def render_now(batch_id: int, workers: Optional[int] = None) -> dict:
@@ -66,6 +84,16 @@ def render_now(batch_id: int, workers: Optional[int] = None) -> dict:
         return render_batch(batch_id, workers=workers, progress=tick)
 
 
+def batch_ids(values: Optional[list[str]], option: str = "--from-labels") -> list[int]:
+    """Batch ids from repeated options, each possibly comma-separated ("1,2" "3")."""
+    out = []
+    for part in (p.strip() for v in values or [] for p in v.split(",")):
+        if not part.isdigit() or not 1 <= int(part) <= MAX_INTEGER:
+            raise ValueError(f"{option} takes batch ids (1 to {MAX_INTEGER}), got {part!r}")
+        out.append(int(part))
+    return out
+
+
 def label_batch_cmd(
     dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     pairs: Annotated[int, typer.Option(help="Number of comparisons.")],
@@ -77,10 +105,20 @@ def label_batch_cmd(
     fps: Annotated[float, typer.Option(help="Clip playback frames per second.")] = 20.0,
     fmt: Annotated[str, typer.Option("--format", help="mp4 (H.264) or webm (VP9).")] = "mp4",
     wait: Annotated[bool, typer.Option(help="Render the clips here and now instead of by a worker.")] = False,
+    select: Annotated[Optional[str], typer.Option(
+        help="Choose the pairs from the labels so far instead of by --scheme: uniform (fresh pairs), "
+             "disagreement (an ensemble's variance) or entropy (of its mean preference).")] = None,
+    from_labels: Annotated[Optional[list[str]], typer.Option(
+        help="Batches whose labels the ensemble learns from: repeat the option or give ids with "
+             "commas (1,2,3).")] = None,
+    members: Annotated[int, typer.Option(help="Ensemble members (bootstrap resamples of the labels).")] = 5,
+    diversity: Annotated[bool, typer.Option(help="Pick the batch among the best-scored candidates by "
+                                                 "k-center over segment features.")] = False,
 ) -> None:
     """Create a batch for human labelling and queue its clip renders; prints the batch id last."""
     batch, job = create_human_batch(dataset, pairs, scheme, seed, labels_per_pair, camera, size,
-                                    fps, fmt)
+                                    fps, fmt, select=select, from_labels=batch_ids(from_labels), members=members,
+                                    diversity=diversity)
     if wait:
 
         with db.session() as s:  # this process does the job's work: take it off the queue

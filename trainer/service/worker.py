@@ -32,6 +32,7 @@ from storage import db
 from storage import jobs as jobstore
 from storage import runs as runstore
 from storage.jobs import Job
+from trainer.labelling.active import fill_pending
 from trainer.labelling.clips import render_batch
 from trainer.learn.metrics import Cancelled
 from trainer.service import train_job
@@ -92,9 +93,17 @@ def train_handler(job: Job, ctx: JobContext) -> None:
         raise RuntimeError(row.error or "run failed")
 
 
+def select_handler(job: Job, ctx: JobContext) -> None:
+    """payload: {"batch_id": int}: choose a pending batch's pairs (`trainer.labelling.active`)."""
+    ctx.result = fill_pending(int(job.payload["batch_id"]),
+                              progress=lambda done, total: ctx.heartbeat(done / max(total, 1),
+                                                                         f"{done}/{total} ensemble members"))
+
+
 HANDLERS: dict[str, Handler] = {
     "render": render_handler,
     "train": train_handler,
+    "select": select_handler,
 }
 
 
