@@ -77,7 +77,8 @@ def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Option
     else:
         batches = [store.get_batch(s, b) for b in sorted({r.batch_id for r in rows})]
         info = [{"name": b.name, "scheme": b.scheme, "seed": b.seed, "n_pairs": b.n_pairs,
-                 "labels_per_pair": b.labels_per_pair} for b in batches]
+                 "labels_per_pair": b.labels_per_pair,
+                 **({} if b.selection is None else {"selection": b.selection})} for b in batches]
         command = command or f"storage.export.export(dataset_id={dataset_id}, fmt='paws', batch_id={batch_id})"
         _export_paws(ds, rows, out, batch_id, info, command)
     return out
@@ -227,7 +228,7 @@ def _import_labels(s: Session, ds: Dataset, table: list[dict[str, str]],
         info = batch_info[batch_name]
         batch = store.create_batch(s, dataset_id=row_id(ds), pairs=[pairs[p] for p in order],
                                    scheme=info["scheme"], seed=info["seed"], name=batch_name,
-                                   labels_per_pair=info["labels_per_pair"])
+                                   labels_per_pair=info["labels_per_pair"], selection=info.get("selection"))
         comp_id = {p: row_id(c) for p, c in zip(order, store.comparisons(s, row_id(batch)))}
         for r in rows:
             who = store.get_or_create_labeller(s, r["labeller"], r["labeller_kind"])

@@ -53,6 +53,10 @@ LABELLER_KINDS = ("human", "oracle")
 SCHEME_TEXT = {
     "sparse": "2n distinct segments, the first half compared with the second, each segment used once",
     "uniform": "independent pairs of two different segments, drawn with replacement across pairs",
+    "disagreement": "chosen from earlier labels: the fresh pairs on which an ensemble of advantage models "
+                    "disagreed most (variance of their preference probabilities)",
+    "entropy": "chosen from earlier labels: the fresh pairs whose mean preference probability under an "
+               "ensemble of advantage models was most uncertain (entropy)",
 }
 CPL_KEYS = ("obs_1", "action_1", "reward_1", "obs_2", "action_2", "reward_2", "label")
 CPL_ACTION_LIMIT = 1.0 - 1e-5

@@ -131,3 +131,30 @@ def test_bad_requests_are_refused(labelled, tmp_path):
         active.select_batch(ds, 4, "entropy", [labelled["labelled"]], members=1)
     with pytest.raises(ValueError, match=r"pair\(s\) in no batch yet; 5000 were asked for"):
         active.select_batch(ds, 5000, "uniform", [])
+
+
+def test_a_selected_batch_survives_export_and_import(labelled, tmp_path, monkeypatch):
+    import json
+
+    import jsonschema
+
+    from storage.export import export, import_export
+
+    ds = labelled["dataset"]
+    c = active.select_batch(ds, 5, "disagreement", [labelled["labelled"]], members=2, seed=3, model=TINY)
+    with db.session() as s:
+        b = store.create_batch(s, dataset_id=ds, pairs=[tuple(p) for p in c.pairs.tolist()],
+                               scheme="disagreement", seed=3, name="chosen", selection=c.record)
+        batch_id = b.id
+    label_oracle(ds, 0, TeacherConfig("expert"), batch_id=batch_id)
+    with db.session() as s:
+        out = export(s, dataset_id=ds, out=tmp_path / "exp", fmt="paws")
+    meta = json.loads((out / "metadata.json").read_text())
+    jsonschema.Draft202012Validator(json.loads((out / "schema" / "metadata.schema.json").read_text())).validate(meta)
+    assert "batch `chosen`: 5 pairs, disagreement (chosen from earlier labels" in (out / "README.md").read_text()
+    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "elsewhere"))
+    with db.session() as s:
+        row = import_export(s, out)
+        again = [x for x in store.list_batches(s, row.id) if x.name == "chosen"][0]
+        assert again.scheme == "disagreement" and again.status == "ready" and again.selection == c.record
+        assert [(x.seg_1, x.seg_2) for x in store.comparisons(s, again.id)] == [tuple(p) for p in c.pairs.tolist()]
