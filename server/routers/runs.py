@@ -30,6 +30,9 @@ class LabelSelection(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     batch_id: Optional[schemas.Id] = Field(None, description="Only this batch's labels.")
+    batch_ids: Optional[list[schemas.Id]] = Field(None, min_length=1, max_length=1000,
+                                                  description="Only these batches' labels (e.g. rounds of "
+                                                              "an active selection).")
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     human: bool = Field(False, description="Only human labels (all annotators).")
@@ -125,8 +128,8 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
     trainer worker."""
     sel = body.labels
     spec = RunSpec.make(dataset_id=body.dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
-                        batch_id=sel.batch_id, labeller=sel.labeller, human=sel.human,
-                        options=body.options)
+                        batch_id=sel.batch_id, batch_ids=sel.batch_ids, labeller=sel.labeller,
+                        human=sel.human, options=body.options)
     ds = runstore.check_selection(s, spec)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
                                   dataset_id=row_id(ds), config=spec.to_json())

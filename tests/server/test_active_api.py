@@ -9,7 +9,7 @@ from storage import db
 from storage import labels as store
 from storage.models import Dataset
 from storage.pairs import pair_key
-from trainer.labelling.oracle import label_batch
+from trainer.labelling.oracle import label_batch, label_oracle
 from trainer.labelling.teachers import TeacherConfig
 from trainer.service.worker import run_worker
 
@@ -94,3 +94,26 @@ def test_the_new_fields_are_validated(client, labelled, admin_h):
     # nothing was created by the refused requests
     names = [b["name"] for b in client.get("/api/batches", headers=admin_h).json()]
     assert not [n for n in names if n.startswith("human-entropy") or n.startswith("human-disagreement")]
+
+
+def test_a_run_can_train_on_several_batches(client, labelled, admin_h):
+    ds, src = labelled["dataset_id"], labelled["batch_id"]
+    second = label_oracle(ds, 8, TeacherConfig("expert"), seed=21).batch_id
+    tiny = {"steps": 5, "mlp_hidden": 16, "adv_max_steps": 10, "adv_min_steps": 10,
+            "policy": {"hidden": 16, "batch_segments": 2},
+            "eval": {"every": 5, "episodes": 1, "horizon": 5}, "runtime": {"threads": 1}}
+    r = client.post("/api/train", headers=admin_h, json={"dataset_id": ds, "algo": "paws", "options": tiny,
+                                                        "labels": {"batch_ids": [src, second]}})
+    assert r.status_code == 202, r.text
+    assert run_worker(["train"], once=True) == 1
+    run = client.get(f"/api/runs/{r.json()['run_id']}", headers=admin_h).json()
+    assert run["status"] == "succeeded", run["error"]
+    assert run["config"]["data"]["batch_ids"] == [src, second]
+    pairs = {k: v[-1][1] for k, v in run["metrics"].items() if k.startswith("labels/")}
+    assert pairs["labels/train_pairs"] + pairs["labels/val_pairs"] == 6 + 8
+    for labels, message in (({"batch_ids": []}, "at least 1 item"),
+                            ({"batch_ids": [98765]}, "no batch with id 98765"),
+                            ({"batch_id": src, "batch_ids": [second]}, "not both")):
+        r = client.post("/api/train", headers=admin_h, json={"dataset_id": ds, "labels": labels})
+        assert r.status_code in (404, 422) and message in r.text, (labels, r.text)
+
