@@ -174,6 +174,8 @@ def serve_cmd(
 def worker_cmd(
     kind: Annotated[Optional[list[str]], typer.Option(help="Job kinds to serve (default: all known).")] = None,
     poll: Annotated[float, typer.Option(help="Seconds between polls of an empty queue.")] = 1.0,
+    stale: Annotated[float, typer.Option(help="Seconds without a heartbeat after which a job's worker "
+                                              "counts as dead and its job is re-queued.", min=1.0)] = 60.0,
 ) -> None:
     """Claim and run queued jobs (clip renders, training) until Ctrl-C."""
     from trainer.service.worker import HANDLERS, main_loop
@@ -185,7 +187,7 @@ def worker_cmd(
                                  param_hint="--kind")
     logging.getLogger().setLevel(logging.INFO)
     configure_gl(choose_backend())
-    main_loop(kind, poll_s=poll)
+    main_loop(kind, poll_s=poll, stale_s=stale)
 
 
 # --- the demo ----------------------------------------------------------------------------------

@@ -12,7 +12,9 @@ A handler is `handler(job, ctx) -> None`, registered by kind in `HANDLERS`:
 - return normally to succeed (`ctx.result` may hold a JSON-able summary); raise to fail (the
   message is stored on the job).
 
-Jobs of a worker that died (no heartbeat for `stale_s`) are re-queued by the next worker loop.
+Jobs of a worker that died (no heartbeat for `stale_s`, `paws worker --stale`) are re-queued by
+any live worker, continuously, also while it runs a job of its own. Render processes die with
+their worker (`trainer.sim.render.die_with_parent`).
 """
 
 from __future__ import annotations
@@ -163,24 +165,41 @@ def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = Non
     stop = stop or threading.Event()
     log.info("worker %s serving %s", worker_id, ", ".join(kinds))
     ran = 0
-    while not stop.is_set():
-        with db.session() as s:
-            jobstore.recover_stale(s, older_than_s=stale_s)
-            job = jobstore.claim(s, kinds=kinds, worker_id=worker_id)
-        if job is None:
-            if once:
-                break
-            stop.wait(poll_s)
-            continue
-        state = run_job(job, worker_id, heartbeat_s=max(1.0, stale_s / 6))
-        log.info("job %s (%s) %s", job.id, job.kind, state)
-        ran += 1
+    # Other workers' dead jobs are recovered all along, also while this one runs a long job.
+    done = threading.Event()
+    recovery = threading.Thread(target=_recover_while, args=(stale_s, done), daemon=True)
+    recovery.start()
+    try:
+        while not stop.is_set():
+            with db.session() as s:
+                jobstore.recover_stale(s, older_than_s=stale_s)
+                job = jobstore.claim(s, kinds=kinds, worker_id=worker_id)
+            if job is None:
+                if once:
+                    break
+                stop.wait(poll_s)
+                continue
+            state = run_job(job, worker_id, heartbeat_s=max(0.1, stale_s / 6))
+            log.info("job %s (%s) %s", job.id, job.kind, state)
+            ran += 1
+    finally:
+        done.set()
+        recovery.join(timeout=5)
     return ran
 
 
-def main_loop(kinds: Optional[list[str]] = None, poll_s: float = 1.0) -> None:
+def _recover_while(stale_s: float, done: threading.Event) -> None:
+    while not done.wait(max(0.5, stale_s / 4)):
+        try:
+            with db.session() as s:
+                jobstore.recover_stale(s, older_than_s=stale_s)
+        except Exception:
+            log.exception("recovering stale jobs failed")
+
+
+def main_loop(kinds: Optional[list[str]] = None, poll_s: float = 1.0, stale_s: float = 60.0) -> None:
     """The `paws worker` entry point: runs until Ctrl-C."""
     try:
-        run_worker(kinds, poll_s=poll_s)
+        run_worker(kinds, poll_s=poll_s, stale_s=stale_s)
     except KeyboardInterrupt:
         log.info("worker stopped")

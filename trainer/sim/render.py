@@ -17,9 +17,11 @@ section 5), so a clip shows exactly the behaviour the label will be about.
 from __future__ import annotations
 
 import atexit
+import ctypes
 import logging
 import multiprocessing as mp
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -285,7 +287,20 @@ def render_one(task: str, spec: ClipSpec, job: ClipTask) -> ClipResult:
     return ClipResult(job.clip_id, True, len(frames), size, time.perf_counter() - t0)
 
 
-def _init_child(backend: str) -> None:
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent: int) -> None:
+    """Have the kernel kill this process when its parent dies (Linux's parent-death signal), so a
+    renderer never outlives a killed `paws worker`, writing clips the store never records."""
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before the signal was asked for
+        os._exit(1)
+
+
+def _init_child(backend: str, parent: int) -> None:
+    die_with_parent(parent)
     configure_gl(backend)
 
 
@@ -317,7 +332,7 @@ def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: O
     backend = configure_gl()
     # spawn, not fork: an EGL/OSMesa context must not be inherited half-made from the parent.
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_child,
-                             initargs=(backend,)) as pool:
+                             initargs=(backend, os.getpid())) as pool:
         pending = iter(jobs)
         running = {}
         # Keep only about two clips per process in flight, so that a stop request is honoured

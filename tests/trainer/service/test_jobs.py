@@ -73,3 +73,75 @@ def test_a_killed_worker_leaves_its_job_recoverable(data_dir):
             assert job.status == "queued" and job.worker_id is None
         else:
             assert job.status == "failed" and "stopped heartbeating (attempt 2 of 2)" in job.error
+
+
+def _wait_status(job_id: int, status: str, seconds: float) -> None:
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        with db.session() as s:
+            if jobstore.get(s, job_id=job_id).status == status:
+                return
+        time.sleep(0.05)
+
+
+def test_a_busy_worker_still_recovers_a_dead_workers_job(data_dir, monkeypatch):
+    """While a worker runs a long job of its own, the job of a worker that stopped heartbeating
+    is re-queued within the (configurable) stale interval, not after the long job."""
+    import threading
+
+    from trainer.service import worker
+
+    release = threading.Event()
+    monkeypatch.setitem(worker.HANDLERS, "long", lambda job, ctx: release.wait(30))
+    with db.session() as s:
+        long_id = jobstore.enqueue(s, kind="long", payload={}).id
+    stop = threading.Event()
+    thread = threading.Thread(target=worker.run_worker,
+                              kwargs={"kinds": ["long"], "stale_s": 2.0, "poll_s": 0.1, "stop": stop})
+    thread.start()
+    try:
+        _wait_status(long_id, "running", 20)
+        with db.session() as s:  # a worker claims a job and dies
+            dead_id = jobstore.enqueue(s, kind="train", payload={}).id
+            assert jobstore.claim(s, kinds=["train"], worker_id="dead-worker").id == dead_id
+        _wait_status(dead_id, "queued", 10)
+        with db.session() as s:
+            assert jobstore.get(s, job_id=dead_id).status == "queued"
+            assert jobstore.get(s, job_id=long_id).status == "running"  # still busy
+    finally:
+        release.set()
+        stop.set()
+        thread.join(timeout=30)
+
+
+RENDER_POOL = """
+import os, sys, time
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
+from trainer.sim import render
+pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=render._init_child,
+                           initargs=("egl", os.getpid()))
+print(pool.submit(os.getpid).result(), flush=True)
+time.sleep(120)
+"""
+
+
+@pytest.mark.slow
+def test_render_processes_die_with_their_worker():
+    import signal
+
+    parent = subprocess.Popen([sys.executable, "-c", RENDER_POOL], stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())
+    os.kill(child, 0)  # alive
+    parent.send_signal(signal.SIGKILL)  # kill -9: no clean-up runs in the parent
+    parent.wait()
+    deadline = time.time() + 10
+    while time.time() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(child, signal.SIGKILL)
+        raise AssertionError("the render process outlived its killed parent")
