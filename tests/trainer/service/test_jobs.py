@@ -3,7 +3,7 @@ recovered (re-queued, or failed with a reason) rather than left `running`."""
 
 from __future__ import annotations
 
-import multiprocessing as mp
+import json
 import os
 import subprocess
 import sys
@@ -14,19 +14,20 @@ import pytest
 from storage import db
 from storage import jobs as jobstore
 
-
-def _claim_all(data_dir: str, worker: str) -> list[int]:
-    os.environ["PAWS_DATA_DIR"] = data_dir
-    from storage import db
-    from storage import jobs as jobstore
-
-    got = []
-    while True:
-        with db.session() as s:
-            job = jobstore.claim(s, kinds=["train"], worker_id=worker)
-        if job is None:
-            return got
-        got.append(job.id)
+CLAIM_ALL = """
+import json
+import os
+from storage import db
+from storage import jobs as jobstore
+got = []
+while True:
+    with db.session() as s:
+        job = jobstore.claim(s, kinds=["train"], worker_id="w%d" % os.getpid())
+    if job is None:
+        break
+    got.append(job.id)
+print(json.dumps(got))
+"""
 
 
 @pytest.mark.slow
@@ -34,8 +35,11 @@ def test_several_workers_never_claim_the_same_job(data_dir):
     with db.session() as s:
         ids = [jobstore.enqueue(s, kind="train", payload={"i": i}).id for i in range(60)]
         jobstore.enqueue(s, kind="render", payload={})  # another kind is left alone
-    with mp.get_context("spawn").Pool(3) as pool:
-        claimed = pool.starmap(_claim_all, [(str(data_dir), f"w{i}") for i in range(3)])
+    env = dict(os.environ, PAWS_DATA_DIR=str(data_dir))
+    procs = [subprocess.Popen([sys.executable, "-c", CLAIM_ALL], env=env, stdout=subprocess.PIPE, text=True)
+             for _ in range(3)]  # separate processes racing for the same rows
+    claimed = [json.loads(p.communicate(timeout=120)[0]) for p in procs]
+    assert all(p.returncode == 0 for p in procs)
     flat = [j for c in claimed for j in c]
     assert sorted(flat) == ids  # every job once, none twice
     with db.session() as s:
