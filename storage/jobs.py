@@ -1,8 +1,11 @@
 """A generic job queue in the store: render and training work claimed by trainer workers.
 
 States: queued -> running -> succeeded | failed | cancelled. A running job carries its worker's
-id and a heartbeat; `recover_stale` puts the job of a worker that stopped heartbeating back in the
-queue (or fails it after `max_attempts`), so nothing stays "running" forever.
+id (`host:pid:tag`, `worker_id`) and a heartbeat; `recover_stale` puts the job of a worker that
+stopped heartbeating, or whose process on this host is gone, back in the queue (or fails it after
+`max_attempts`), so nothing stays "running" forever. Work a process does itself (`paws train`)
+is a job it `hold`s: running from the start, one attempt, so its death fails the job with the
+reason instead of handing the work to a worker.
 
 `claim` is one UPDATE ... WHERE id = (SELECT ...) AND status = 'queued' RETURNING: SQLite runs a
 write statement under its single write lock, so two workers can never claim the same job.
@@ -12,6 +15,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import socket
+import uuid
 from collections.abc import Sequence
 from datetime import datetime, timedelta
 from typing import Any, Optional
@@ -35,6 +41,27 @@ def _now() -> datetime:
     return utcnow()
 
 
+def new_worker_id(tag: str = "") -> str:
+    """This process's id as a job owner: `host:pid:tag` (a random tag by default)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{tag or uuid.uuid4().hex[:6]}"
+
+
+def owner_gone(worker_id: Optional[str]) -> bool:
+    """Whether `worker_id` names a process on this host that no longer exists. An owner on
+    another host, or an id of another form, is never known to be gone (its heartbeat tells)."""
+    host, _, rest = (worker_id or "").partition(":")
+    pid = rest.partition(":")[0]
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OverflowError):  # someone else's process, or no pid at all
+        return False
+    return False
+
+
 def enqueue(s: Session, *, kind: str, payload: dict[str, Any], max_attempts: int = 3) -> Job:
     job = Job(kind=kind, payload_json=json.dumps(payload, sort_keys=True), max_attempts=max_attempts,
               created_at=_now())
@@ -42,6 +69,19 @@ def enqueue(s: Session, *, kind: str, payload: dict[str, Any], max_attempts: int
     s.commit()
     s.refresh(job)
     log.info("queued %s job %s", kind, job.id)
+    return job
+
+
+def hold(s: Session, *, kind: str, payload: dict[str, Any], worker_id: str) -> Job:
+    """A job run by the process that makes it: running at once, owned by `worker_id`, with one
+    attempt, so no worker ever claims it and recovery fails it when its owner dies."""
+    now = _now()
+    job = Job(kind=kind, payload_json=json.dumps(payload, sort_keys=True), status="running",
+              worker_id=worker_id, attempts=1, max_attempts=1, created_at=now, claimed_at=now,
+              heartbeat_at=now)
+    s.add(job)
+    s.flush()
+    log.info("%s holds %s job %s", worker_id, kind, job.id)
     return job
 
 
@@ -150,24 +190,38 @@ def cancel_requested(s: Session, *, job_id: int) -> bool:
     return bool(s.exec(select(Job.cancel_requested).where(Job.id == job_id)).first())
 
 
-def recover_stale(s: Session, *, older_than_s: float) -> list[Job]:
-    """Jobs whose worker has not heartbeaten for `older_than_s`: re-queued, or failed when out of
-    attempts (or cancelled when cancellation was asked). Returns the jobs touched."""
-    cutoff = _now() - timedelta(seconds=older_than_s)
-    stale = list(s.exec(select(Job).where(Job.status == "running", col(Job.heartbeat_at) < cutoff)))
-    for job in stale:
-        base = [col(Job.id) == job.id, col(Job.status) == "running", col(Job.heartbeat_at) < cutoff]
+def recover_stale(s: Session, *, older_than_s: Optional[float],
+                  job_ids: Optional[Sequence[int]] = None) -> list[Job]:
+    """Running jobs whose worker has not heartbeaten for `older_than_s` (None: never by time), or
+    whose owner process on this host is gone (`owner_gone`): re-queued, or failed when out of
+    attempts (or cancelled when cancellation was asked). `job_ids` limits it to those jobs.
+    Returns the jobs touched."""
+    now = _now()
+    q = select(Job).where(Job.status == "running")
+    if job_ids is not None:
+        q = q.where(col(Job.id).in_(list(job_ids)))
+    cutoff = None if older_than_s is None else now - timedelta(seconds=older_than_s)
+    touched = []
+    for job in list(s.exec(q)):
+        base = [col(Job.id) == job.id, col(Job.status) == "running", col(Job.worker_id) == job.worker_id]
+        if owner_gone(job.worker_id):
+            why = "exited without finishing"
+        elif cutoff is not None and job.heartbeat_at is not None and job.heartbeat_at < cutoff:
+            why = "stopped heartbeating"
+            base.append(col(Job.heartbeat_at) < cutoff)  # not if it beat meanwhile
+        else:
+            continue
         if job.cancel_requested:
-            values: dict[str, Any] = {"status": "cancelled", "finished_at": _now()}
+            values: dict[str, Any] = {"status": "cancelled", "finished_at": now}
         elif job.attempts >= job.max_attempts:
-            values = {"status": "failed", "finished_at": _now(),
-                      "error": f"worker {job.worker_id} stopped heartbeating "
-                               f"(attempt {job.attempts} of {job.max_attempts})"}
+            values = {"status": "failed", "finished_at": now,
+                      "error": f"worker {job.worker_id} {why} (attempt {job.attempts} of {job.max_attempts})"}
         else:
             values = {"status": "queued", "worker_id": None, "claimed_at": None}
-        s.execute(update(Job).where(*base).values(**values))
-        log.warning("job %s of worker %s was stale: now %s", job.id, job.worker_id, values["status"])
+        if s.exec(update(Job).where(*base).values(**values)).rowcount == 1:
+            touched.append(job)
+            log.warning("job %s of worker %s %s: now %s", job.id, job.worker_id, why, values["status"])
     s.commit()
-    for job in stale:
+    for job in touched:
         s.refresh(job)
-    return stale
+    return touched

@@ -209,9 +209,11 @@ def queue_training(s: Session, *, task: str, algo: str, seed: int, dataset_id: i
 
 def sync_with_job(s: Session, row: Run) -> Run:
     """A run whose job ended without the run ending (its worker died for good, or the job was
-    cancelled while queued) takes the job's end state, so no run stays `running` forever."""
+    cancelled while queued) takes the job's end state, so no run stays `running` forever. A job
+    whose owner process on this host is gone (a killed `paws train`) is recovered first."""
     if row.job_id is None or row.status in FINAL:
         return row
+    jobs.recover_stale(s, older_than_s=None, job_ids=[row.job_id])
     job = s.get(jobs.Job, row.job_id)
     if job is None or job.status not in jobs.FINISHED:
         return row

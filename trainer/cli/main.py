@@ -375,7 +375,7 @@ def train_cmd(
 ) -> None:
     """Train a policy in this process (a run in the store, with metrics and checkpoints)."""
     from trainer.service.pipeline import results_table, run_summary
-    from trainer.service.train_job import create_local_run, execute
+    from trainer.service.train_job import create_local_run, run_local
 
     try:
         several = batch is not None and len(set(batch)) > 1
@@ -396,7 +396,7 @@ def train_cmd(
         bar.refresh()
 
     with bar:
-        status = execute(run_id, progress=tick, echo=True)
+        status = run_local(run_id, progress=tick, echo=True)
     typer.echo(results_table([run_summary(run_id)]))
     if status != "succeeded":
         raise CliError(f"run {run_id} {status}: {run_summary(run_id)['error'] or ''}")

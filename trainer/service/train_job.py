@@ -4,6 +4,10 @@ Used in-process by `paws train` and by the worker's `train` job handler. A run r
 folder's last checkpoint, so a worker killed mid-run leaves it recoverable: the job is re-queued
 (`storage.jobs.recover_stale`), the next worker calls `execute` again and training continues from
 the checkpoint; a job out of attempts fails and the run with it (`storage.runs.sync_with_job`).
+
+An in-process run (`create_local_run`, `run_local`) is a job its process holds
+(`storage.jobs.hold`: one attempt) and heartbeats, so when that process is killed the same
+recovery fails the job and the run with the reason, instead of leaving the run `running`.
 """
 
 from __future__ import annotations
@@ -20,14 +24,21 @@ from types import ModuleType
 from typing import Any, Optional
 
 from storage import db
+from storage import jobs as jobstore
 from storage import runs as runstore
+from storage.models import row_id
 from storage.runspec import ALGO_NAMES, OPTIONS_FILE, RunSpec
 from trainer.algos import algo_module
 from trainer.learn.config import build, merge, to_dict
 from trainer.learn.metrics import Cancelled, Tracker
 from trainer.provenance import git_revision
+from trainer.service.heartbeat import beating
 
 log = logging.getLogger(__name__)
+
+# How often an in-process run heartbeats its held job: well inside any worker's stale interval.
+HELD_HEARTBEAT_S = 1.0
+
 
 def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
     """The algorithm module and its typed Config: preset, then the options, then data and seed."""
@@ -39,15 +50,56 @@ def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
 
 
 def create_local_run(spec: dict[str, Any]) -> int:
-    """A run row for in-process training (no job); validates the spec and its label selection
-    first (ValueError, or NotFound for what does not exist)."""
+    """A run row for in-process training and the `train` job this process holds for it
+    (`run_local` trains it); validates the spec and its label selection first (ValueError, or
+    NotFound for what does not exist)."""
     _, cfg = resolve(spec)
     with db.session() as s:
         ds = runstore.check_selection(s, RunSpec.model_validate(spec))
         row = runstore.create_run(s, task=ds.task, algo=spec["algo"], seed=spec["seed"],
                                   dataset_id=ds.id, config=spec, git_revision=git_revision(),
                                   total_steps=cfg.steps)
+        job = jobstore.hold(s, kind="train", payload={"run_id": row.id},
+                            worker_id=jobstore.new_worker_id("train"))
+        row.job_id = job.id
+        s.add(row)
         return row.id
+
+
+def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = None,
+              echo: bool = False) -> str:
+    """Train a run of `create_local_run` in this process, heartbeating its held job, and end the
+    job with the run. Ctrl-C cancels both; returns the run's final status."""
+    with db.session() as s:
+        job = jobstore.get(s, job_id=runstore.get_run(s, run_id).job_id or 0)
+    job_id, owner = row_id(job), job.worker_id
+
+    def beat() -> None:
+        with db.session() as s:
+            jobstore.heartbeat(s, job_id=job_id, worker_id=owner)
+
+    try:
+        with beating(beat, HELD_HEARTBEAT_S):
+            state = execute(run_id, progress=progress, echo=echo)
+    except KeyboardInterrupt:
+        _finish(run_id, "cancelled", error="interrupted")
+        with db.session() as s:
+            jobstore.mark_cancelled(s, job_id=job_id, worker_id=owner)
+        raise
+    except Exception as e:  # a failure outside training (the store, the run folder): the run fails
+        _finish(run_id, "failed", error=f"{type(e).__name__}: {e}")
+        with db.session() as s:
+            jobstore.fail(s, job_id=job_id, worker_id=owner, error=f"{type(e).__name__}: {e}")
+        raise
+    with db.session() as s:
+        if state == "succeeded":
+            jobstore.finish(s, job_id=job_id, worker_id=owner, result={"run_id": run_id, "status": state})
+        elif state == "cancelled":
+            jobstore.mark_cancelled(s, job_id=job_id, worker_id=owner)
+        else:
+            jobstore.fail(s, job_id=job_id, worker_id=owner,
+                          error=runstore.get_run(s, run_id).error or "run failed")
+    return state
 
 
 def options_schema() -> dict[str, Any]:
@@ -151,4 +203,4 @@ def train_in_process(spec: dict[str, Any], echo: bool = True,
                      progress: Optional[Callable[[int, int], None]] = None) -> tuple[int, str]:
     """`paws train`: create a run and train it here; returns (run id, final status)."""
     run_id = create_local_run(spec)
-    return run_id, execute(run_id, progress=progress, echo=echo)
+    return run_id, run_local(run_id, progress=progress, echo=echo)

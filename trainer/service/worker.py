@@ -21,11 +21,8 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import socket
 import threading
 import traceback
-import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -38,6 +35,7 @@ from trainer.labelling.active import fill_pending
 from trainer.labelling.clips import render_batch
 from trainer.learn.metrics import Cancelled
 from trainer.service import train_job
+from trainer.service.heartbeat import beating
 
 log = logging.getLogger(__name__)
 
@@ -109,29 +107,15 @@ HANDLERS: dict[str, Handler] = {
 }
 
 
-def new_worker_id() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
-
-
-def _beat_while(ctx: JobContext, every_s: float, stop: threading.Event) -> None:
-    while not stop.wait(every_s):
-        try:
-            ctx.heartbeat()
-        except Exception:
-            log.exception("heartbeat for job %s failed", ctx.job_id)
-
-
 def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
     """Run one claimed job to its end state; returns that state."""
     ctx = JobContext(job.id, worker_id)
     handler = HANDLERS.get(job.kind)
-    stop = threading.Event()
-    beat = threading.Thread(target=_beat_while, args=(ctx, heartbeat_s, stop), daemon=True)
-    beat.start()
     try:
-        if handler is None:
-            raise RuntimeError(f"no handler for job kind {job.kind!r}; known: {', '.join(HANDLERS)}")
-        handler(job, ctx)
+        with beating(ctx.heartbeat, heartbeat_s):
+            if handler is None:
+                raise RuntimeError(f"no handler for job kind {job.kind!r}; known: {', '.join(HANDLERS)}")
+            handler(job, ctx)
     except Cancelled:
         with db.session() as s:
             jobstore.mark_cancelled(s, job_id=job.id, worker_id=worker_id)
@@ -145,9 +129,6 @@ def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
         with db.session() as s:
             jobstore.fail(s, job_id=job.id, worker_id=worker_id, error=f"{type(e).__name__}: {e}")
         return "failed"
-    finally:
-        stop.set()
-        beat.join(timeout=5)
     with db.session() as s:
         jobstore.finish(s, job_id=job.id, worker_id=worker_id, result=ctx.result)
     return "succeeded"
@@ -161,7 +142,7 @@ def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = Non
     Returns how many jobs ran.
     """
     kinds = kinds or list(HANDLERS)
-    worker_id = worker_id or new_worker_id()
+    worker_id = worker_id or jobstore.new_worker_id()
     stop = stop or threading.Event()
     log.info("worker %s serving %s", worker_id, ", ".join(kinds))
     ran = 0
