@@ -13,6 +13,11 @@ def root(request: Request) -> RedirectResponse:
     return RedirectResponse(f"/label?{request.url.query}" if request.url.query else "/label")
 
 
+@router.get("/favicon.ico")
+def favicon(request: Request) -> FileResponse:
+    return FileResponse(request.app.state.web_dir / "favicon.svg", media_type="image/svg+xml")
+
+
 @router.get("/label")
 def label_page(request: Request) -> FileResponse:
     return FileResponse(request.app.state.web_dir / "label.html", media_type="text/html",

@@ -125,3 +125,33 @@ def annotator(client, admin_h):
         assert r.status_code == 201, r.text
         return {"Authorization": f"Bearer {r.json()['token']}"}
     return make
+
+
+@pytest.fixture
+def label_page(rendered, serve_app, access_log):
+    """A real uvicorn server on the rendered batch with one annotator `page` and a headless
+    Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, errors}."""
+    from playwright.sync_api import sync_playwright
+
+    from storage import db
+    from storage.labels import create_annotator
+
+    base = serve_app(admin_token="adm")
+    with db.session() as s:
+        who, token = create_annotator(s, "page")
+        labeller_id = who.id
+    errors: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
+                                    args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                                          "--disable-component-update", "--disable-sync", "--no-first-run"])
+
+        def open_page(viewport: tuple[int, int] = (1366, 768), path: str = ""):
+            page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(path and f"{base}{path}" or f"{base}/label?batch={rendered['batch_id']}&token={token}")
+            return page
+
+        yield {"base": base, "token": token, "labeller_id": labeller_id, "open": open_page,
+               "errors": errors, "log": access_log, **rendered}
+        browser.close()

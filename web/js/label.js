@@ -1,7 +1,7 @@
 // The labelling page: shows one pair, preloads the next, sends answers through the outbox.
 import { ApiError, NetworkError, makeApi, tokenFromLink } from "./api.js";
 import { Outbox } from "./outbox.js";
-import { PairPlayer, makeVideo } from "./player.js";
+import { PairPlayer, SPEEDS, makeVideo } from "./player.js";
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -28,6 +28,11 @@ let shownAt = null;
 let refilling = false;
 let lastProgress = null;
 let outbox;
+// One retry loop for fetching pairs, backing off while the server cannot be reached.
+let retryTimer = null;
+let retryDelay = 2000;
+let offline = false;
+const SPEED_KEY = "paws.speed";
 
 const player = new PairPlayer({
   leftSlot: $("left-slot"), rightSlot: $("right-slot"),
@@ -46,32 +51,75 @@ function setReady(ready) {
   for (const b of document.querySelectorAll(".answer")) b.disabled = !ready;
 }
 
+// With no pair on screen the clips, playback and answer buttons are hidden, not left empty.
+function setEmpty(empty) {
+  $("stage").hidden = empty;
+  if (empty) {
+    $("pair-info").textContent = "";
+    $("frame").textContent = "";
+  }
+}
+
 function setSpeed(rate) {
   $("speed").value = String(rate);
   player.setRate(rate);
+  localStorage.setItem(SPEED_KEY, String(rate));
+}
+
+function plural(n, word) { return `${n} ${word}${n === 1 ? "" : "s"}`; }
+
+function showOffline() {
+  const el = $("offline");
+  el.hidden = !offline;
+  if (!offline) return;
+  const n = outbox ? outbox.size : 0;
+  const kept = n ? `Your ${plural(n, "answer")} ${n === 1 ? "is" : "are"} kept in this browser and ` +
+    "sent when it is back." : "Nothing of yours is waiting to be sent.";
+  el.textContent = current
+    ? `The server cannot be reached. You can go on with the ${plural(queue.length + 1, "pair")} already ` +
+      `loaded. ${kept}`
+    : `The server cannot be reached and no more pairs are loaded here. ${kept} ` +
+      `Trying again every ${Math.round(retryDelay / 1000)} s at most.`;
+}
+
+function setOffline(value) {
+  offline = value;
+  if (!value) retryDelay = 2000;
+  showOffline();
+}
+
+// Fetch pairs again in `ms`, unless a retry is already waiting (never two loops).
+function retryLater(ms) {
+  if (retryTimer) return;
+  retryTimer = setTimeout(() => { retryTimer = null; refill(); }, ms);
 }
 
 function showProgress(p) {
   if (p) lastProgress = p;
   p = lastProgress;
   if (!p) return;
-  const total = p.n_pairs * p.labels_per_pair;
-  const pending = outbox ? outbox.size : 0;
-  $("progress-bar").max = total;
-  $("progress-bar").value = Math.min(total, p.done_pairs);
+  // Answers still in the outbox are counted as yours; the server counts them once they arrive.
+  const mine = p.mine + (outbox ? outbox.size : 0);
+  const mineTotal = p.mine + p.open_for_me;
+  $("progress-bar").max = Math.max(1, mineTotal);
+  $("progress-bar").value = Math.min(mineTotal, mine);
   $("progress-text").textContent =
-    `batch: ${p.done_pairs} of ${p.n_pairs} pairs done · you: ${p.mine + pending} answered, ` +
-    `${Math.max(0, p.open_for_me - pending)} left`;
+    `your answers: ${Math.min(mine, mineTotal)} of ${mineTotal} · ` +
+    `batch: ${p.done_pairs} of ${p.n_pairs} pairs complete`;
 }
 
 function withVideos(comp) {
-  comp.videos = comp.videos || [makeVideo(api.clipUrl(comp.left)), makeVideo(api.clipUrl(comp.right))];
+  comp.videos = comp.videos || [makeVideo(api.clipUrl(comp.left), "left clip"),
+                                makeVideo(api.clipUrl(comp.right), "right clip")];
   return comp;
 }
+
+function setQueued() { document.body.dataset.queued = String(queue.length); }
 
 let refillAgain = false;
 
 async function refill() {
+  if (retryTimer) return; // a retry is already waiting: it fetches for this call too
   if (refilling) { refillAgain = true; return; } // run once more when this one is done
   refilling = true;
   refillAgain = false;
@@ -80,11 +128,15 @@ async function refill() {
     if (!outbox.size && !outbox.sending) showProgress(resp.progress);
     const known = new Set([current?.id, ...queue.map((c) => c.id)]);
     for (const c of resp.comparisons) {
-      if (!known.has(c.id) && !answered.has(c.id)) queue.push(withVideos(c));
+      // A pair answered here, or whose answer still waits in the outbox (say, from before a
+      // reload), is held by us on the server until that answer arrives: never show it again.
+      if (!known.has(c.id) && !answered.has(c.id) && !outbox.has(c.id)) queue.push(withVideos(c));
     }
-    $("offline").hidden = true;
+    setQueued();
+    setOffline(false);
     if (!current && queue.length) await showNext();
     if (!current) {
+      setEmpty(true);
       const text = {
         finished: "This batch is finished: there is nothing left for you to label. Thank you!",
         rendering: "Clips are still being rendered; pairs appear here as soon as they are ready…",
@@ -93,12 +145,14 @@ async function refill() {
       }[resp.state] || "";
       setMessage(text, resp.state === "finished" ? "done" : "info");
       document.body.dataset.state = resp.state;
-      if (resp.state !== "finished") setTimeout(refill, 2000);
+      if (resp.state !== "finished") retryLater(2000);
     }
   } catch (e) {
     if (e instanceof NetworkError) {
-      $("offline").hidden = false;
-      setTimeout(refill, 3000);
+      retryLater(retryDelay);
+      retryDelay = Math.min(2 * retryDelay, 16000);
+      if (!current) setEmpty(true);
+      setOffline(true);
     } else {
       setMessage(`Cannot load pairs: ${e.message}`, "error");
     }
@@ -110,11 +164,13 @@ async function refill() {
 
 async function showNext() {
   const comp = queue.shift();
+  setQueued();
   if (!comp) {
     current = null;
     setReady(false);
-    player.leftSlot.replaceChildren();
-    player.rightSlot.replaceChildren();
+    player.clear();
+    setEmpty(true);
+    showOffline();
     refill();
     return;
   }
@@ -126,6 +182,8 @@ async function present(comp) {
   withVideos(comp);
   current = comp;
   setReady(false);
+  setEmpty(false);
+  showOffline();
   setMessage("");
   document.body.dataset.comparison = String(comp.id);
   document.body.dataset.state = "ok";
@@ -198,7 +256,8 @@ function outboxStatus(box, err) {
   $("sync").textContent = n ? `${n} answer${n > 1 ? "s" : ""} being saved…` : "all answers saved";
   $("sync").dataset.kind = n ? "busy" : "ok";
   document.body.dataset.unsent = String(n);
-  if (err) $("offline").hidden = false;
+  if (err) setOffline(true);
+  else showOffline();
 }
 
 async function main() {
@@ -223,7 +282,11 @@ async function main() {
   $("batch-info").textContent = `batch ${batchId}`;
   outbox = new Outbox({
     api, storageKey: `paws.outbox.${batchId}.${token.slice(0, 8)}`,
-    onSent: (resp) => { $("offline").hidden = true; showProgress(resp.progress); },
+    onSent: (resp) => {
+      setOffline(false);
+      showProgress(resp.progress);
+      if (!current && retryTimer) { clearTimeout(retryTimer); retryTimer = null; refill(); }
+    },
     onError: (e) => setMessage(`An answer was refused: ${e.message}`, "error"),
     onStatus: outboxStatus,
   });
@@ -236,11 +299,18 @@ async function main() {
   $("btn-back").addEventListener("click", () => player.step(-1));
   $("btn-fwd").addEventListener("click", () => player.step(1));
   $("btn-undo").addEventListener("click", () => undo());
-  $("speed").addEventListener("change", (e) => setSpeed(Number(e.target.value)));
+  // After a choice in the menu the keys belong to the page again, not to the menu.
+  $("speed").addEventListener("change", (e) => { setSpeed(Number(e.target.value)); e.target.blur(); });
+  const saved = Number(localStorage.getItem(SPEED_KEY));
+  if (SPEEDS.includes(saved)) setSpeed(saved);
   document.addEventListener("keydown", (e) => {
-    if (e.ctrlKey || e.metaKey || e.altKey || e.target.tagName === "SELECT") return;
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
     const f = KEYS[e.key];
-    if (f) { e.preventDefault(); f(); }
+    if (!f) return;
+    // The page's keys win over a focused control (the speed menu would take the arrows);
+    // a held key's auto-repeat answers nothing more.
+    e.preventDefault();
+    if (!e.repeat) f();
   });
   await refill();
 }

@@ -1,8 +1,9 @@
 // Two clips played as one: the left video is the clock, the right one follows it; both loop.
 export const SPEEDS = [0.25, 0.5, 1, 1.5, 2];
 
-export function makeVideo(url) {
+export function makeVideo(url, label) {
   const v = document.createElement("video");
+  v.setAttribute("aria-label", label);
   v.muted = true;
   v.loop = true;
   v.playsInline = true;
@@ -48,6 +49,15 @@ export class PairPlayer {
     this.setRate(this.rate);
     this.restart();
     return true;
+  }
+
+  // Nothing on screen: stop both clips and take them out (the playing state stays as it was).
+  clear() {
+    this.left?.pause();
+    this.right?.pause();
+    this.left = this.right = null;
+    this.leftSlot.replaceChildren();
+    this.rightSlot.replaceChildren();
   }
 
   get duration() { return this.frames / this.fps; }
