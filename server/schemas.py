@@ -55,6 +55,9 @@ class BatchCreate(BaseModel):
     members: int = Field(5, ge=2, le=MAX_MEMBERS, description="Ensemble members (bootstrap resamples).")
     diversity: bool = Field(False, description="Pick the batch among the best-scored candidates by "
                                                "k-center over segment features.")
+    instructions: Optional[str] = Field(
+        None, max_length=500, description="The task statement annotators see above the clips and in the help "
+                                          "(1-500 characters); left out: the task's own.")
 
     @model_validator(mode="after")
     def _labels_only_with_a_selection(self) -> BatchCreate:
@@ -96,6 +99,8 @@ class BatchPublic(Public):
     selection: Optional[dict] = None
     select_job_id: Optional[int] = None
     error: Optional[str] = None
+    instructions: Optional[str] = Field(None, description="The batch's own task statement, if it has one.")
+    task_statement: str = Field("", description="What annotators are asked to judge: `instructions`, else the task's statement.")
 
 
 class AnnotatorCreate(BaseModel):

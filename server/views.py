@@ -9,6 +9,7 @@ from sqlmodel import Session
 from server import schemas
 from storage import annotation
 from storage import clips as clipstore
+from storage import labels as labelstore
 from storage.models import Batch, row_id
 
 
@@ -44,7 +45,7 @@ def batch_public(s: Session, batch: Batch) -> schemas.BatchPublic:
                      ready_pairs=clipstore.ready_comparisons(s, batch_id=batch_id),
                      render_job_id=view.render_job_id)
     return schemas.BatchPublic(**batch.model_dump(exclude={"selection_json"}), selection=batch.selection,
-                               **extra)
+                               task_statement=labelstore.task_statement(s, batch), **extra)
 
 
 def next_state(progress: schemas.ProgressPublic, clips: dict[str, int], got: int) -> str:

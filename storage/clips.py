@@ -19,7 +19,7 @@ from sqlmodel import Session, col, select
 
 from storage import jobs, paths
 from storage.datasets import check_arrays, get_dataset
-from storage.labels import create_batch, draw_batch
+from storage.labels import check_instructions, create_batch, draw_batch
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
 
 log = logging.getLogger(__name__)
@@ -207,10 +207,12 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                            camera: str = "default", size: int = 256, fps: float = 20.0,
                            fmt: str = "mp4", workers: Optional[int] = None,
                            pairs: Optional[Sequence[tuple[int, int]]] = None,
-                           selection: Optional[dict] = None) -> tuple[Batch, Job]:
+                           selection: Optional[dict] = None,
+                           instructions: Optional[str] = None) -> tuple[Batch, Job]:
     """A batch for human labelling: `n_pairs` comparisons drawn by `scheme` (or the given `pairs`,
-    chosen as `selection` records), its clip look, pending clips and a queued render job.
-    Returns (batch, job)."""
+    chosen as `selection` records), its clip look, its task statement (`instructions`, None for
+    the task's own), pending clips and a queued render job. Returns (batch, job)."""
+    instructions = check_instructions(instructions)
     check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
     if pairs is None:
         batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
@@ -219,6 +221,7 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
         batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed,
                              name=name or f"human-{scheme}-{n_pairs}-s{seed}",
                              labels_per_pair=labels_per_pair, selection=selection)
+    batch.instructions = instructions
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
     return batch, queue_render(s, batch_id=batch_id, workers=workers)
@@ -227,10 +230,11 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
 def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selection: dict,
                            seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
                            camera: str = "default", size: int = 256, fps: float = 20.0,
-                           fmt: str = "mp4") -> tuple[Batch, Job]:
+                           fmt: str = "mp4", instructions: Optional[str] = None) -> tuple[Batch, Job]:
     """A `pending` batch for human labelling whose pairs a trainer worker chooses (a queued
-    `select` job, payload {"batch_id"}), with its clip look; the worker fills in the pairs and
-    queues their render. Returns (batch, select job)."""
+    `select` job, payload {"batch_id"}), with its clip look and task statement; the worker fills
+    in the pairs and queues their render. Returns (batch, select job)."""
+    instructions = check_instructions(instructions)
     check_arrays(get_dataset(s, dataset_id))
     if n_pairs < 1:
         raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
@@ -238,6 +242,7 @@ def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selecti
     batch = create_batch(s, dataset_id=dataset_id, pairs=[], scheme=scheme, seed=seed,
                          name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair,
                          selection=selection, n_pairs=n_pairs)
+    batch.instructions = instructions
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
     s.commit()

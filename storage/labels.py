@@ -20,6 +20,7 @@ import numpy as np
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, func, select
 
+from storage.datasets import TASK_STATEMENTS
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
 from storage.pairs import SCHEMES, SELECTIONS, pair_key, sample_pairs
 
@@ -89,6 +90,34 @@ def check_annotator_name(name: str) -> str:
     if bad is not None:
         raise ValueError(f"an annotator name must not contain control characters, got {bad!r}")
     return name
+
+
+INSTRUCTIONS_MAX = 500
+
+
+def check_instructions(text: Optional[str]) -> Optional[str]:
+    """A batch's own task statement without surrounding spaces (None: the task's); ValueError
+    unless it is 1-500 characters with no control characters other than a line break."""
+    if text is None:
+        return None
+    text = text.strip()
+    if not text:
+        raise ValueError("instructions must not be empty or only spaces (leave them out for the task's statement)")
+    if len(text) > INSTRUCTIONS_MAX:
+        raise ValueError(f"instructions have at most {INSTRUCTIONS_MAX} characters, got {len(text)}")
+    bad = next((c for c in text if c != "\n" and unicodedata.category(c).startswith("C")), None)
+    if bad is not None:
+        raise ValueError(f"instructions must not contain control characters, got {bad!r}")
+    return text
+
+
+def task_statement(s: Session, batch: Batch) -> str:
+    """What annotators of this batch are asked to judge: its own instructions, else its task's statement."""
+    if batch.instructions:
+        return batch.instructions
+    ds = s.get(Dataset, batch.dataset_id)
+    task = ds.task if ds is not None else ""
+    return TASK_STATEMENTS.get(task, task)
 
 
 def create_annotator(s: Session, name: str) -> tuple[Labeller, str]:

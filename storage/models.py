@@ -72,6 +72,8 @@ class Batch(SQLModel, table=True):
     selection_json: Optional[str] = None
     select_job_id: Optional[int] = None  # the job that chooses a pending batch's pairs
     error: Optional[str] = None  # why choosing its pairs failed
+    # The task statement annotators see above the clips; None: the task's own (TASK_STATEMENTS).
+    instructions: Optional[str] = None
 
     @property
     def selection(self) -> Optional[dict[str, Any]]:

@@ -43,13 +43,14 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
                        labels_per_pair: int = 1, camera: str = "default", size: int = 256,
                        fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None,
                        select: Optional[str] = None, from_labels: Optional[list[int]] = None,
-                       members: int = 5, diversity: bool = False):
+                       members: int = 5, diversity: bool = False, instructions: Optional[str] = None):
     """A batch for the label page with its clip renders queued. Returns (batch, job). With
     `select`, its pairs are chosen here from the labels of the `from_labels` batches
     (`trainer.labelling.active`) and the batch records how."""
     from trainer.sim.render import ClipSpec, check_camera
 
     ClipSpec(camera=camera, size=size, fps=fps, fmt=fmt)  # validates
+    store.check_instructions(instructions)
     with db.session() as s:
         check_camera(get_dataset(s, dataset_id).task, camera)
         if from_labels and select is None:
@@ -68,7 +69,7 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
             s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
             labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt,
             pairs=None if chosen is None else [(int(a), int(b)) for a, b in chosen.pairs],
-            selection=None if chosen is None else chosen.record)
+            selection=None if chosen is None else chosen.record, instructions=instructions)
 
 
 def render_now(batch_id: int, workers: Optional[int] = None) -> dict:
@@ -114,11 +115,14 @@ def label_batch_cmd(
     members: Annotated[int, typer.Option(help="Ensemble members (bootstrap resamples of the labels).")] = 5,
     diversity: Annotated[bool, typer.Option(help="Pick the batch among the best-scored candidates by "
                                                  "k-center over segment features.")] = False,
+    instructions: Annotated[Optional[str], typer.Option(
+        help="The task statement shown to annotators above the clips and in the help (default: "
+             "the task's own, e.g. door-open: open a door with a revolving joint by pulling its handle).")] = None,
 ) -> None:
     """Create a batch for human labelling and queue its clip renders; prints the batch id last."""
     batch, job = create_human_batch(dataset, pairs, scheme, seed, labels_per_pair, camera, size,
                                     fps, fmt, select=select, from_labels=batch_ids(from_labels), members=members,
-                                    diversity=diversity)
+                                    diversity=diversity, instructions=instructions)
     if wait:
 
         with db.session() as s:  # this process does the job's work: take it off the queue

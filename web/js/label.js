@@ -249,6 +249,13 @@ function flash(choice) {
   setTimeout(() => el.classList.remove("pressed"), 150);
 }
 
+// The batch's task statement, above the clips and in the help.
+function showTask(statement) {
+  if (!statement) return;
+  for (const el of document.querySelectorAll(".task-statement")) el.textContent = statement;
+  $("task").hidden = false;
+}
+
 function toggleHelp() { $("help").open = !$("help").open; }
 
 function outboxStatus(box, err) {
@@ -269,11 +276,12 @@ async function main() {
   $("help").addEventListener("toggle", () => localStorage.setItem("paws.seenHelp", "1"));
   try {
     await api.startSession();
+    const batches = await api.batches();
     if (!batchId) {
-      const batches = await api.batches();
       if (!batches.length) { setMessage("There is no labelling batch yet.", "info"); return; }
       batchId = batches[0].id;
     }
+    showTask(batches.find((b) => b.id === batchId)?.task_statement);
   } catch (e) {
     setMessage(e instanceof ApiError && e.status === 401
       ? "Your token was not accepted; ask for a new link." : `Cannot reach the server: ${e.message}`, "error");
