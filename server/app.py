@@ -4,18 +4,17 @@ one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests
 from __future__ import annotations
 
 import logging
-import math
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
 from fastapi import FastAPI, Request
-from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server import accesslog
+from server import accesslog, schemas
 from server.guard import BodyGuard
 from server.routers import annotators, batches, clips, label, pages, runs, session
 from server.settings import Settings
@@ -31,26 +30,29 @@ log = logging.getLogger(__name__)
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
 
-def _json_safe(value: Any) -> Any:
-    """A validation error echoes the input, which may hold NaN or Infinity (not JSON): as text."""
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
+def error_body(detail: str, errors: Sequence[Any] = ()) -> dict[str, Any]:
+    """An `ErrorPublic` as JSON: the one shape of every error answer."""
+    return schemas.ErrorPublic(detail=detail, errors=list(errors)).model_dump()
 
 
 async def _invalid_request(_request: Request, exc: Exception) -> JSONResponse:
-    errors = exc.errors() if isinstance(exc, RequestValidationError) else [str(exc)]
-    return JSONResponse({"detail": _json_safe(jsonable_encoder(errors))}, status_code=422)
+    assert isinstance(exc, RequestValidationError)
+    items = [schemas.ErrorItem(loc=[x if isinstance(x, int) else str(x) for x in e["loc"]],
+                               msg=str(e["msg"]).removeprefix("Value error, "), type=str(e["type"]))
+             for e in exc.errors()]
+    detail = "; ".join(".".join(str(x) for x in i.loc) + ": " + i.msg for i in items) or "invalid request"
+    return JSONResponse(error_body(detail, items), status_code=422)
+
+
+async def _http_error(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    return JSONResponse(error_body(str(exc.detail)), status_code=exc.status_code, headers=exc.headers)
 
 
 def _error_handlers(app: FastAPI) -> None:
     def handler(code: int) -> Callable[[Request, Exception], Awaitable[JSONResponse]]:
         async def h(_request: Request, exc: Exception) -> JSONResponse:
-            return JSONResponse({"detail": str(exc)}, status_code=code)
+            return JSONResponse(error_body(str(exc)), status_code=code)
         return h
 
     for exc in (NotFound, DatasetNotFound, ClipNotFound, JobNotFound):
@@ -60,6 +62,7 @@ def _error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(FileExistsError, handler(409))
     app.add_exception_handler(ValueError, handler(422))
     app.add_exception_handler(RequestValidationError, _invalid_request)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
 
 
 def create_app(settings: Optional[Settings] = None) -> FastAPI:
@@ -74,14 +77,17 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.state.settings = settings
     app.state.web_dir = Path(settings.web_dir or WEB_DIR)
     _error_handlers(app)
-    app.include_router(batches.router)
-    app.include_router(annotators.router)
-    app.include_router(label.router)
-    app.include_router(clips.router)
+    # Every API route wants a token (401) and may get a body (413 over the limit, before it is
+    # read; 400 when it is not JSON) or invalid input (422); a route declares its own 404 and 409.
+    api_errors = schemas.errors(400, 401, 413, 422)
+    app.include_router(batches.router, responses=api_errors)
+    app.include_router(annotators.router, responses=api_errors)
+    app.include_router(label.router, responses=api_errors)
+    app.include_router(clips.router, responses=api_errors)
     app.include_router(pages.router)
-    app.include_router(runs.router)
+    app.include_router(runs.router, responses=api_errors)
     app.include_router(runs.pages)
-    app.include_router(session.router)
+    app.include_router(session.router, responses=api_errors)
     app.add_middleware(BodyGuard, settings=settings)
     accesslog.install()
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")

@@ -53,7 +53,8 @@ class BodyGuard:
 
 async def _refuse(code: int, detail: str, scope: Scope, receive: Receive, send: Send) -> None:
     headers = {"WWW-Authenticate": "Bearer"} if code == 401 else {"Connection": "close"}
-    await JSONResponse({"detail": detail}, status_code=code, headers=headers)(scope, receive, send)
+    body = {"detail": detail, "errors": []}  # server.schemas.ErrorPublic
+    await JSONResponse(body, status_code=code, headers=headers)(scope, receive, send)
 
 
 def _replay(body: bytes, receive: Receive) -> Receive:

@@ -1,10 +1,11 @@
-"""API models: what callers send (XCreate) and what they get back (XPublic). Table objects never
-leave the server; every route declares one of these as its response_model."""
+"""API models: what callers send (XCreate, strict: no unknown fields, no coercion) and what they
+get back (XPublic); every error is an `ErrorPublic`. Table objects never leave the server; every
+route declares one of these as its response_model, and its error statuses (`errors`)."""
 
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Literal, Optional
+from typing import Annotated, Any, Literal, Optional, Union
 
 from fastapi import Path, Query
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -32,9 +33,44 @@ class Public(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
 
-class BatchCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+class Strict(BaseModel):
+    """A request body: unknown fields and values of another type are refused (`true` is not an
+    id, `"3"` is not a number), not coerced."""
 
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class ErrorItem(BaseModel):
+    loc: list[Union[str, int]] = Field(description="Where: body, query, path or header, then the field.")
+    msg: str
+    type: str
+
+
+class ErrorPublic(BaseModel):
+    """The body of every error answer."""
+
+    detail: str = Field(description="What went wrong, in one line.")
+    errors: list[ErrorItem] = Field(default_factory=list,
+                                    description="Each invalid field of a request that does not fit the "
+                                                "schema (422); empty otherwise.")
+
+
+ERROR_STATUSES = {
+    400: "The request body could not be read (not JSON, or not UTF-8).",
+    401: "No valid token for this route.",
+    404: "Something the request names does not exist.",
+    409: "The request conflicts with what is stored.",
+    413: "The request body is over the configured limit.",
+    422: "The request is invalid.",
+}
+
+
+def errors(*codes: int) -> dict[Union[int, str], dict[str, Any]]:
+    """The `responses` of a route that can answer these error statuses."""
+    return {code: {"model": ErrorPublic, "description": ERROR_STATUSES[code]} for code in codes}
+
+
+class BatchCreate(Strict):
     dataset_id: Id
     n_pairs: int = Field(ge=1, le=100_000, description="Number of comparisons to draw.")
     scheme: Scheme = Field("sparse", description="sparse: each segment once; uniform: independent pairs.")
@@ -103,9 +139,7 @@ class BatchPublic(Public):
     task_statement: str = Field("", description="What annotators are asked to judge: `instructions`, else the task's statement.")
 
 
-class AnnotatorCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class AnnotatorCreate(Strict):
     name: str = Field(description=f"1-{ANNOTATOR_NAME_MAX} characters once surrounding spaces are "
                                   "trimmed, no control characters.")
 
@@ -162,14 +196,13 @@ class NextPublic(BaseModel):
     progress: ProgressPublic
 
 
-class LabelCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class LabelCreate(Strict):
     comparison_id: Id
     choice: Choice
     request_id: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$",
                             description="Client-chosen; a retry with the same id adds nothing.")
-    shown_at: Optional[datetime] = Field(None, description="When the pair appeared on screen.")
+    shown_at: Optional[datetime] = Field(None, strict=False, description="When the pair appeared on screen "
+                                                                       "(ISO 8601).")
     response_ms: Optional[float] = Field(None, ge=0, le=86_400_000)
 
 
@@ -182,9 +215,7 @@ class LabelPublic(BaseModel):
     progress: ProgressPublic
 
 
-class UndoCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class UndoCreate(Strict):
     batch_id: Id
 
 
@@ -205,6 +236,28 @@ class OracleAgreement(BaseModel):
     pairs: int
 
 
+class ResponseTimes(BaseModel):
+    p10: Optional[float] = None
+    p50: Optional[float] = None
+    p90: Optional[float] = None
+    n: int = 0
+
+
+class LabellerQuality(BaseModel):
+    name: str
+    kind: str
+    labels: int
+    gold_answered: int = Field(description="Gold pairs answered (not skipped).")
+    gold_correct: int
+    gold_accuracy: Optional[float] = Field(description="gold_correct / gold_answered; null with no gold pair answered.")
+    gold_ci: list[Optional[float]] = Field(description="95 % Wilson interval of the gold accuracy.")
+    kappa: Optional[float] = Field(description="Cohen's kappa with the other labellers on the pairs both answered.")
+    kappa_pairs: int
+    response_ms: ResponseTimes
+    skip_share: float
+    equal_share: float
+
+
 class StatsPublic(Public):
     batch_id: int
     n_pairs: int
@@ -216,6 +269,7 @@ class StatsPublic(Public):
     human_agreement_pairs: int
     oracle_agreement: dict[str, OracleAgreement]
     clips: ClipCounts
+    quality: list[LabellerQuality] = Field(default_factory=list, description="Per labeller (humans and oracles).")
 
 
 class JobPublic(Public):

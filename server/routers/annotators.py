@@ -13,7 +13,8 @@ from storage.models import Labeller
 router = APIRouter(prefix="/api/annotators", tags=["annotators"])
 
 
-@router.post("", response_model=schemas.AnnotatorCreated, status_code=status.HTTP_201_CREATED)
+@router.post("", response_model=schemas.AnnotatorCreated, status_code=status.HTTP_201_CREATED,
+             responses=schemas.errors(409))
 def create(s: SessionDep, _: AdminDep, body: schemas.AnnotatorCreate) -> schemas.AnnotatorCreated:
     if s.exec(select(Labeller).where(Labeller.name == body.name)).first() is not None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"a labeller named {body.name!r} already exists")

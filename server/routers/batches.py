@@ -27,7 +27,8 @@ def datasets(s: SessionDep, _: AdminDep) -> list:
 
 
 @router.post("/batches", response_model=schemas.BatchPublic, status_code=status.HTTP_201_CREATED,
-             responses={202: {"model": schemas.BatchPublic, "description": "Pending: a worker chooses the pairs."}})
+             responses={202: {"model": schemas.BatchPublic, "description": "Pending: a worker chooses the pairs."},
+                        **schemas.errors(404)})
 def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate, response: Response) -> schemas.BatchPublic:
     """Draw the comparisons, record the clip look and queue the render job; with `select`, a
     pending batch and a `select` job that chooses its pairs from the labels of `from_labels`."""
@@ -51,12 +52,12 @@ def list_all(s: SessionDep, _: AdminDep) -> list[schemas.BatchPublic]:
     return [views.batch_public(s, b) for b in store.list_batches(s)]
 
 
-@router.get("/batches/{batch_id}", response_model=schemas.BatchPublic)
+@router.get("/batches/{batch_id}", response_model=schemas.BatchPublic, responses=schemas.errors(404))
 def get_one(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> schemas.BatchPublic:
     return views.batch_public(s, store.get_batch(s, batch_id))
 
 
-@router.get("/batches/{batch_id}/stats", response_model=schemas.StatsPublic)
+@router.get("/batches/{batch_id}/stats", response_model=schemas.StatsPublic, responses=schemas.errors(404))
 def stats(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> schemas.StatsPublic:
     """Counts per choice and annotator, agreement between annotators and with oracles."""
     st = annotation.batch_stats(s, batch_id=batch_id)
@@ -64,20 +65,21 @@ def stats(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> schemas.Stats
 
 
 @router.post("/batches/{batch_id}/render", response_model=schemas.JobPublic,
-             status_code=status.HTTP_202_ACCEPTED)
+             status_code=status.HTTP_202_ACCEPTED, responses=schemas.errors(404))
 def rerender(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> jobs.Job:
     """Queue a render of the batch's pending clips, retrying failed ones."""
     store.get_batch(s, batch_id)
     return jobs.enqueue(s, kind="render", payload={"batch_id": batch_id, "retry_failed": True})
 
 
-@router.get("/jobs/{job_id}", response_model=schemas.JobPublic)
+@router.get("/jobs/{job_id}", response_model=schemas.JobPublic, responses=schemas.errors(404))
 def job(job_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> jobs.Job:
     return jobs.get(s, job_id=job_id)
 
 
 @router.get("/batches/{batch_id}/export", response_class=FileResponse,
-            responses={200: {"content": {"application/zip": {}, "application/octet-stream": {}}}})
+            responses={200: {"content": {"application/zip": {}, "application/octet-stream": {}}},
+                       **schemas.errors(404)})
 def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: BackgroundTasks,
                  fmt: Annotated[Literal["paws", "cpl"], Query()] = "paws") -> FileResponse:
     """The batch's labelled dataset: `paws` (a zipped folder) or `cpl` (.npz)."""

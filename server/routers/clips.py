@@ -14,7 +14,7 @@ router = APIRouter(prefix="/api/clips", tags=["clips"])
 
 @router.get("/{clip_id}", response_class=FileResponse,
             responses={200: {"content": {"video/mp4": {}, "video/webm": {}}},
-                       206: {"description": "Partial content (a Range request)"}})
+                       206: {"description": "Partial content (a Range request)"}, **schemas.errors(404)})
 def clip_file(clip_id: schemas.IdPath, s: SessionDep, who: AnnotatorDep) -> FileResponse:
     """The clip's video. The path comes from the store and must resolve inside the clips folder."""
     clip = clipstore.get_clip(s, clip_id=clip_id)

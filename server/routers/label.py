@@ -23,7 +23,7 @@ def open_batches(s: SessionDep, who: AnnotatorDep) -> list[schemas.BatchPublic]:
     return [views.batch_public(s, b) for b in reversed(rows)]
 
 
-@router.get("/next", response_model=schemas.NextPublic)
+@router.get("/next", response_model=schemas.NextPublic, responses=schemas.errors(404))
 def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
                batch: schemas.IdQuery,
                n: Annotated[int, Query(ge=1, le=5, description="How many (current + preloads).")] = 2,
@@ -39,7 +39,7 @@ def next_pairs(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
                               progress=progress)
 
 
-@router.post("", response_model=schemas.LabelPublic)
+@router.post("", response_model=schemas.LabelPublic, responses=schemas.errors(404, 409))
 def post_label(s: SessionDep, who: AnnotatorDep, body: schemas.LabelCreate) -> schemas.LabelPublic:
     """Record an answer. Idempotent on request_id: a retry returns the stored label."""
     r = annotation.post_label(s, labeller_id=row_id(who), comparison_id=body.comparison_id,
@@ -54,7 +54,7 @@ def post_label(s: SessionDep, who: AnnotatorDep, body: schemas.LabelCreate) -> s
                                created=r.created, progress=views.progress_public(s, batch_id, who.id))
 
 
-@router.post("/undo", response_model=schemas.UndoPublic)
+@router.post("/undo", response_model=schemas.UndoPublic, responses=schemas.errors(404, 409))
 def undo(s: SessionDep, who: AnnotatorDep, settings: SettingsDep,
          body: schemas.UndoCreate) -> schemas.UndoPublic:
     """Delete your last label in the batch; its pair comes back to you."""

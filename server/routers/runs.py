@@ -11,7 +11,7 @@ from typing import Annotated, Any, Optional
 
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, Field, ValidationInfo, WithJsonSchema, field_validator
 from sqlmodel import Session
 
 from server import schemas
@@ -26,9 +26,7 @@ router = APIRouter(prefix="/api", tags=["runs"])
 pages = APIRouter(include_in_schema=False)
 
 
-class LabelSelection(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class LabelSelection(schemas.Strict):
     batch_id: Optional[schemas.Id] = Field(None, description="Only this batch's labels.")
     batch_ids: Optional[list[schemas.Id]] = Field(None, min_length=1, max_length=1000,
                                                   description="Only these batches' labels (e.g. rounds of "
@@ -38,9 +36,7 @@ class LabelSelection(BaseModel):
     human: bool = Field(False, description="Only human labels (all annotators).")
 
 
-class TrainCreate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
+class TrainCreate(schemas.Strict):
     dataset_id: schemas.Id
     labels: LabelSelection = Field(default_factory=LabelSelection)
     algo: AlgoName = Field("paws", description=f"One of {', '.join(ALGO_NAMES)}.")
@@ -56,6 +52,13 @@ class TrainCreate(BaseModel):
         if "algo" in info.data:  # an unknown algorithm is reported on its own field
             check_options(info.data["algo"], v)
         return v
+
+
+# One metric point, [step, value], on the wire. Its schema is an array of two numbers rather than
+# the tuple's `prefixItems`, which tools that read 3.0-style tuples (`items: [...]`) get wrong.
+MetricPoint = Annotated[tuple[int, float], WithJsonSchema(
+    {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2,
+     "description": "[step, value]"})]
 
 
 class RunQueued(BaseModel):
@@ -87,12 +90,12 @@ class RunPublic(BaseModel):
 
 
 class RunDetail(RunPublic):
-    metrics: dict[str, list[tuple[int, float]]]
+    metrics: dict[str, list[MetricPoint]]
     last_metric_id: int
 
 
 class MetricsPublic(BaseModel):
-    metrics: dict[str, list[tuple[int, float]]]
+    metrics: dict[str, list[MetricPoint]]
     last_metric_id: int
 
 
@@ -107,7 +110,7 @@ class LabelCount(BaseModel):
 
 
 def _metrics(s: Session, run_id: int, after_id: int) -> MetricsPublic:
-    out: dict[str, list[tuple[int, float]]] = {}
+    out: dict[str, list[MetricPoint]] = {}
     last = after_id
     for m in runstore.metrics(s, run_id, after_id=after_id):
         out.setdefault(m.key, []).append((m.step, m.value))
@@ -122,7 +125,8 @@ def _run(s: Session, run_id: int) -> runstore.Run:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from e
 
 
-@router.post("/train", response_model=RunQueued, status_code=status.HTTP_202_ACCEPTED)
+@router.post("/train", response_model=RunQueued, status_code=status.HTTP_202_ACCEPTED,
+             responses=schemas.errors(404))
 def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
     """Validate the options, the dataset and the label selection, then queue the run for a
     trainer worker."""
@@ -142,13 +146,13 @@ def list_runs(s: SessionDep, _: AdminDep, dataset_id: Optional[schemas.IdQuery] 
     return [RunPublic(**runstore.describe(r)) for r in rows]
 
 
-@router.get("/runs/{run_id}", response_model=RunDetail)
+@router.get("/runs/{run_id}", response_model=RunDetail, responses=schemas.errors(404))
 def get_run(run_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> RunDetail:
     row = _run(s, run_id)
     return RunDetail(**runstore.describe(row), **_metrics(s, run_id, 0).model_dump())
 
 
-@router.get("/runs/{run_id}/metrics", response_model=MetricsPublic)
+@router.get("/runs/{run_id}/metrics", response_model=MetricsPublic, responses=schemas.errors(404))
 def run_metrics(run_id: schemas.IdPath, s: SessionDep, _: AdminDep,
                 after_id: Annotated[int, Query(ge=0, le=MAX_INTEGER)] = 0) -> MetricsPublic:
     """Metric points newer than `after_id`, for live curves."""
@@ -156,7 +160,7 @@ def run_metrics(run_id: schemas.IdPath, s: SessionDep, _: AdminDep,
     return _metrics(s, run_id, after_id)
 
 
-@router.post("/runs/{run_id}/cancel", response_model=RunPublic)
+@router.post("/runs/{run_id}/cancel", response_model=RunPublic, responses=schemas.errors(404))
 def cancel(run_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> RunPublic:
     _run(s, run_id)
     row = runstore.request_cancel(s, run_id)

@@ -1,13 +1,15 @@
 // The only module that talks to the server (the only place that calls fetch).
 // Errors come in two kinds: NetworkError (unreachable, 5xx: worth retrying) and ApiError (4xx: the
-// request itself is wrong and retrying will not help).
+// request itself is wrong and retrying will not help). Every error body is the server's
+// ErrorPublic: `detail`, one line to show, and `errors`, the invalid fields of a 422.
 
 export class NetworkError extends Error {}
 
 export class ApiError extends Error {
-  constructor(status, detail) {
-    super(typeof detail === "string" ? detail : JSON.stringify(detail));
+  constructor(status, detail, errors = []) {
+    super(detail);
     this.status = status;
+    this.errors = errors;
   }
 }
 
@@ -40,10 +42,10 @@ export function makeApi({ token, base = "" }) {
     }
     if (resp.status === 204) return null;
     if (resp.ok) return resp.json();
-    let detail = resp.statusText;
-    try { detail = (await resp.json()).detail ?? detail; } catch { /* not JSON */ }
-    if (resp.status >= 500) throw new NetworkError(`server error ${resp.status}: ${detail}`);
-    throw new ApiError(resp.status, detail);
+    let error = { detail: resp.statusText, errors: [] };
+    try { error = { ...error, ...(await resp.json()) }; } catch { /* not JSON (a proxy's page) */ }
+    if (resp.status >= 500) throw new NetworkError(`server error ${resp.status}: ${error.detail}`);
+    throw new ApiError(resp.status, String(error.detail), error.errors);
   }
 
   return {
