@@ -34,6 +34,7 @@ from storage import db
 from storage import labels as store
 from storage.clips import ready_comparisons
 from storage.models import Batch, Comparison, Label, Labeller, Lease, RetractedRequest
+from storage.quality import labeller_quality
 
 
 class Conflict(ValueError):
@@ -221,6 +222,7 @@ class BatchStats:
     human_agreement: Optional[float] = None  # over pairs answered (non-skip) by >= 2 humans
     human_agreement_pairs: int = 0
     oracle_agreement: dict[str, dict] = field(default_factory=dict)  # oracle -> {rate, pairs}
+    quality: list[dict] = field(default_factory=list)  # per labeller: storage.quality.labeller_quality
 
 
 def batch_stats(s: Session, *, batch_id: int) -> BatchStats:
@@ -264,7 +266,7 @@ def batch_stats(s: Session, *, batch_id: int) -> BatchStats:
         oracle_agreement[name] = {"rate": hits / n if n else None, "pairs": n}
     done = sum(1 for v in by_pair.values() if len(v) >= batch.labels_per_pair)
     return BatchStats(batch_id, batch.n_pairs, batch.labels_per_pair, done, counts, annotators,
-                      agree / total if total else None, total, oracle_agreement)
+                      agree / total if total else None, total, oracle_agreement, labeller_quality(rows))
 
 
 def annotator_labeller(s: Session, *, token: str) -> Optional[Labeller]:

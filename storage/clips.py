@@ -208,10 +208,12 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                            fmt: str = "mp4", workers: Optional[int] = None,
                            pairs: Optional[Sequence[tuple[int, int]]] = None,
                            selection: Optional[dict] = None,
-                           instructions: Optional[str] = None) -> tuple[Batch, Job]:
+                           instructions: Optional[str] = None,
+                           gold: Optional[Sequence[Optional[str]]] = None) -> tuple[Batch, Job]:
     """A batch for human labelling: `n_pairs` comparisons drawn by `scheme` (or the given `pairs`,
     chosen as `selection` records), its clip look, its task statement (`instructions`, None for
-    the task's own), pending clips and a queued render job. Returns (batch, job)."""
+    the task's own), pending clips and a queued render job. `gold` gives each of the `pairs` its
+    known answer (left | right) or None. Returns (batch, job)."""
     instructions = check_instructions(instructions)
     check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
     if pairs is None:
@@ -220,7 +222,7 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
     else:
         batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed,
                              name=name or f"human-{scheme}-{n_pairs}-s{seed}",
-                             labels_per_pair=labels_per_pair, selection=selection)
+                             labels_per_pair=labels_per_pair, selection=selection, gold=gold)
     batch.instructions = instructions
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)

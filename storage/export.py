@@ -52,6 +52,7 @@ from storage.export_format import (  # noqa: F401  (load_export and LoadedExport
     write_card_and_schemas,
 )
 from storage.models import Dataset, row_id, utcnow
+from storage.quality import gold_accuracy
 
 FORMATS = ("paws", "cpl")
 
@@ -140,6 +141,9 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
         save_npz(tmp / "segments.npz", segs)
         _write_label_table(tmp / "labels.csv", rows)
         summary = label_summary(read_label_table(tmp / "labels.csv"))
+        measured = gold_accuracy(rows)
+        for entry in summary["labellers"]:
+            entry["gold_accuracy"] = measured.get(entry["name"])
         export_meta: dict[str, Any] = {
             "format_version": EXPORT_FORMAT_VERSION, "kind": EXPORT_KIND, "task": ds.task,
             "statement": TASK_STATEMENTS.get(ds.task), "segment_len": ds.segment_len,

@@ -93,6 +93,19 @@ def check_annotator_name(name: str) -> str:
 
 
 INSTRUCTIONS_MAX = 500
+GOLD_FRACTION_MAX = 0.5
+
+
+def gold_count(n_pairs: int, gold_fraction: float) -> int:
+    """How many of a batch's `n_pairs` are gold pairs; ValueError unless 0 <= fraction <= 0.5 and,
+    when above 0, it makes at least one gold pair and leaves at least one ordinary pair."""
+    if not 0.0 <= gold_fraction <= GOLD_FRACTION_MAX:
+        raise ValueError(f"gold fraction must be in [0, {GOLD_FRACTION_MAX}], got {gold_fraction}")
+    n = round(gold_fraction * n_pairs)
+    if gold_fraction > 0 and n == 0:
+        raise ValueError(f"gold fraction {gold_fraction} of {n_pairs} pairs is not one gold pair")
+    return n
+
 
 
 def check_instructions(text: Optional[str]) -> Optional[str]:
@@ -155,15 +168,23 @@ def _check_pairs(ds: Dataset, pairs: Sequence[tuple[int, int]]) -> None:
                              f"{ds.n_segments} segments (0 to {ds.n_segments - 1})")
 
 
-def _add_comparisons(s: Session, batch: Batch, pairs: Sequence[tuple[int, int]]) -> None:
-    s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b))
+def _add_comparisons(s: Session, batch: Batch, pairs: Sequence[tuple[int, int]],
+                     gold: Optional[Sequence[Optional[str]]] = None) -> None:
+    if gold is not None and len(gold) != len(pairs):
+        raise ValueError(f"{len(gold)} gold answers for {len(pairs)} pairs")
+    bad = next((g for g in gold or [] if g not in (None, "left", "right")), None)
+    if bad is not None:
+        raise ValueError(f"a gold answer is left or right, got {bad!r}")
+    s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b),
+                         gold=None if gold is None else gold[i])
               for i, (a, b) in enumerate(pairs))
     s.flush()
 
 
 def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]], scheme: str,
                  seed: int, name: str, labels_per_pair: int = 1,
-                 selection: Optional[dict[str, Any]] = None, n_pairs: Optional[int] = None) -> Batch:
+                 selection: Optional[dict[str, Any]] = None, n_pairs: Optional[int] = None,
+                 gold: Optional[Sequence[Optional[str]]] = None) -> Batch:
     """A batch of these comparisons. With `selection` (how the pairs were chosen from earlier
     labels, see `selection_record`) the scheme is a selection scheme, and with no pairs yet the
     batch is `pending` until `fill_batch` gives it its `n_pairs` comparisons."""
@@ -181,9 +202,11 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
                   n_pairs=n_pairs if pending and n_pairs is not None else len(pairs), seed=seed,
                   labels_per_pair=labels_per_pair, status="pending" if pending else "ready",
                   selection_json=None if selection is None else json.dumps(selection, sort_keys=True))
+    if gold is not None:
+        batch.gold_fraction = sum(g is not None for g in gold) / max(1, len(pairs))
     s.add(batch)
     s.flush()
-    _add_comparisons(s, batch, pairs)
+    _add_comparisons(s, batch, pairs, gold)
     return batch
 
 
@@ -383,6 +406,7 @@ class LabelRow:
     shown_at: Optional[datetime]
     answered_at: datetime
     response_ms: Optional[float]
+    gold: Optional[str] = None  # the comparison's known answer, for a gold pair
 
 
 def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
@@ -404,7 +428,7 @@ def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
     q = q.order_by(col(Batch.id), col(Comparison.position), col(Labeller.name))
     return [
         LabelRow(row_id(c), row_id(b), b.name, c.position, c.seg_1, c.seg_2, who.name, who.kind, lab.choice,
-                 lab.shown_at, lab.answered_at, lab.response_ms)
+                 lab.shown_at, lab.answered_at, lab.response_ms, c.gold)
         for lab, c, b, who in s.exec(q)
     ]
 

@@ -74,6 +74,8 @@ class Batch(SQLModel, table=True):
     error: Optional[str] = None  # why choosing its pairs failed
     # The task statement annotators see above the clips; None: the task's own (TASK_STATEMENTS).
     instructions: Optional[str] = None
+    # Share of the batch's pairs that are gold pairs (an oracle fixed their answer; see Comparison.gold).
+    gold_fraction: float = 0.0
 
     @property
     def selection(self) -> Optional[dict[str, Any]]:
@@ -90,6 +92,9 @@ class Comparison(SQLModel, table=True):
     position: int
     seg_1: int
     seg_2: int
+    # A gold pair's known answer (left | right), fixed by an oracle teacher where its scores of the
+    # two segments are far apart; None for an ordinary pair. Never sent to annotators.
+    gold: Optional[str] = None
 
 
 class Label(SQLModel, table=True):

@@ -18,6 +18,7 @@ PREFERENCE_SPLIT = 17  # training / held-out split of the labelled pairs
 EVAL_EPISODES = 99  # the evaluation episodes' reset seeds
 SELECTION_CANDIDATES = 23  # an active selection's candidate pairs (and uniform's choice among them)
 ENSEMBLE_MEMBERS = 29  # an ensemble member's bootstrap resample and its model seed
+GOLD_PAIRS = 31  # a batch's gold pairs: the scored segments, the candidate pairs, their places in the batch
 
 
 def rng(seed: int, stream: int) -> np.random.Generator:

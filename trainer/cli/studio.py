@@ -27,6 +27,7 @@ from storage.datasets import get_dataset
 from storage.db import MAX_INTEGER
 from storage.labels import create_annotator, labeller_by_token, new_token
 from storage.models import Labeller
+from storage.pairs import sample_pairs
 
 log = logging.getLogger(__name__)
 annotator_app = typer.Typer(help="Human annotators (each has a token for the label page).",
@@ -43,14 +44,19 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
                        labels_per_pair: int = 1, camera: str = "default", size: int = 256,
                        fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None,
                        select: Optional[str] = None, from_labels: Optional[list[int]] = None,
-                       members: int = 5, diversity: bool = False, instructions: Optional[str] = None):
+                       members: int = 5, diversity: bool = False, instructions: Optional[str] = None,
+                       gold_fraction: float = 0.0):
     """A batch for the label page with its clip renders queued. Returns (batch, job). With
     `select`, its pairs are chosen here from the labels of the `from_labels` batches
-    (`trainer.labelling.active`) and the batch records how."""
+    (`trainer.labelling.active`) and the batch records how. With `gold_fraction`, that share of
+    its pairs are gold pairs (`trainer.labelling.gold`) at random places among the others."""
     from trainer.sim.render import ClipSpec, check_camera
 
     ClipSpec(camera=camera, size=size, fps=fps, fmt=fmt)  # validates
     store.check_instructions(instructions)
+    n_gold = store.gold_count(pairs, gold_fraction)
+    if n_gold and select is not None:
+        raise ValueError("--gold-fraction goes with --scheme, not with --select")
     with db.session() as s:
         check_camera(get_dataset(s, dataset_id).task, camera)
         if from_labels and select is None:
@@ -59,6 +65,14 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
             record = store.selection_record(s, dataset_id=dataset_id, scheme=select, from_batches=from_labels or [],
                                             members=members, diversity=diversity, seed=seed)
     chosen = None
+    gold_answers = None
+    if n_gold:
+        from trainer.labelling.gold import choose_gold, mix_in_gold
+
+        with db.session() as s:
+            n_segments = get_dataset(s, dataset_id).n_segments
+        ordinary = [(int(a), int(b)) for a, b in sample_pairs(scheme, n_segments, pairs - n_gold, seed)]
+        mixed, gold_answers = mix_in_gold(ordinary, choose_gold(dataset_id, n_gold, seed, exclude=ordinary), seed)
     if select is not None:
         from trainer.labelling.active import choose_pairs
 
@@ -68,7 +82,8 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
         return clipstore.create_labelling_batch(
             s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
             labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt,
-            pairs=None if chosen is None else [(int(a), int(b)) for a, b in chosen.pairs],
+            pairs=mixed if n_gold else None if chosen is None else [(int(a), int(b)) for a, b in chosen.pairs],
+            gold=gold_answers,
             selection=None if chosen is None else chosen.record, instructions=instructions)
 
 
@@ -115,6 +130,10 @@ def label_batch_cmd(
     members: Annotated[int, typer.Option(help="Ensemble members (bootstrap resamples of the labels).")] = 5,
     diversity: Annotated[bool, typer.Option(help="Pick the batch among the best-scored candidates by "
                                                  "k-center over segment features.")] = False,
+    gold_fraction: Annotated[float, typer.Option(
+        help="Share of the pairs that are gold pairs: an oracle teacher fixes their answer where it "
+             "scores the two clips far apart; annotators cannot tell them from the others, and their "
+             "answers measure each annotator (0 to 0.5).")] = 0.0,
     instructions: Annotated[Optional[str], typer.Option(
         help="The task statement shown to annotators above the clips and in the help (default: "
              "the task's own, e.g. door-open: open a door with a revolving joint by pulling its handle).")] = None,
@@ -122,7 +141,7 @@ def label_batch_cmd(
     """Create a batch for human labelling and queue its clip renders; prints the batch id last."""
     batch, job = create_human_batch(dataset, pairs, scheme, seed, labels_per_pair, camera, size,
                                     fps, fmt, select=select, from_labels=batch_ids(from_labels), members=members,
-                                    diversity=diversity, instructions=instructions)
+                                    diversity=diversity, instructions=instructions, gold_fraction=gold_fraction)
     if wait:
 
         with db.session() as s:  # this process does the job's work: take it off the queue
