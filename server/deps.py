@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hmac
 from collections.abc import Iterator
-from typing import Annotated, Optional
+from typing import Annotated, Optional, Union
 
 from fastapi import Cookie, Depends, Header, HTTPException, Query, Request, status
 from sqlmodel import Session
@@ -45,15 +45,23 @@ def is_admin(settings: Settings, given: Optional[str]) -> bool:
     return bool(given) and hmac.compare_digest(given or "", settings.admin_token or "")
 
 
-def known_caller(settings: Settings, given: Optional[str]) -> bool:
-    """Whether `given` is the admin token or an annotator's (which of the two a route wants, the
-    route's own dependency checks)."""
+ADMIN = "admin"
+
+
+def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, str, None]:
+    """`ADMIN` for the admin token, the annotator whose token `given` is, or None (which of the
+    two a route wants, the route's own dependency checks)."""
     if not given:
-        return False
+        return None
     if is_admin(settings, given):
-        return True
+        return ADMIN
     with db.session() as s:
-        return annotator_labeller(s, token=given) is not None
+        return annotator_labeller(s, token=given)
+
+
+# The request-scope key under which `server.guard.BodyGuard` leaves (token, annotator) once it
+# has looked the token up, so the route's dependency does not look it up again.
+CALLER_KEY = "paws_caller"
 
 
 def require_admin(
@@ -67,6 +75,7 @@ def require_admin(
 
 
 def require_annotator(
+    request: Request,
     s: SessionDep,
     authorization: Annotated[Optional[str], Header()] = None,
     x_paws_token: Annotated[Optional[str], Header()] = None,
@@ -75,7 +84,11 @@ def require_annotator(
                                                       "keep the session cookie.")] = None,
 ) -> Labeller:
     given = header_token(authorization, x_paws_token) or session or token
-    who = annotator_labeller(s, token=given) if given else None
+    checked = request.scope.get(CALLER_KEY)
+    if given and checked is not None and checked[0] == given:
+        who = checked[1] if isinstance(checked[1], Labeller) else None
+    else:
+        who = annotator_labeller(s, token=given) if given else None
     if who is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid annotator token is required",
                             headers={"WWW-Authenticate": "Bearer"})

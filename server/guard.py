@@ -10,7 +10,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.deps import SESSION_COOKIE, header_token, known_caller
+from server.deps import CALLER_KEY, SESSION_COOKIE, header_token, known_caller
 from server.settings import Settings
 
 
@@ -29,8 +29,10 @@ class BodyGuard:
             return await self.app(scope, receive, send)
         given = (header_token(request.headers.get("authorization"), request.headers.get("x-paws-token"))
                  or request.cookies.get(SESSION_COOKIE))
-        if not await run_in_threadpool(known_caller, self.settings, given):
+        caller = await run_in_threadpool(known_caller, self.settings, given)
+        if caller is None:
             return await _refuse(401, "a valid admin or annotator token is required", scope, receive, send)
+        scope[CALLER_KEY] = (given, caller)  # the route's dependency takes it from here
         limit = self.settings.max_body_bytes
         if length is not None and not chunked:
             if not length.isdigit() or int(length) > limit:

@@ -85,3 +85,31 @@ def test_tokens_stay_out_of_the_access_log_and_a_session_cookie_carries_them(ser
     logged = "\n".join(access_log.lines)
     assert "/api/clips/" in logged and "token=***" in logged
     assert token not in logged and ADMIN not in logged
+
+
+def test_a_label_post_looks_its_token_up_once(client, rendered, annotator):
+    """The body guard's token check serves the route too: one token query a POST, not two."""
+    from sqlalchemy import event
+
+    from storage import db
+
+    h = annotator("once")
+    b = rendered["batch_id"]
+    pair = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()["comparisons"][0]["id"]
+    lookups: list[str] = []
+
+    def count(_conn, _cursor, statement, *_args) -> None:
+        if "token_hash" in statement:
+            lookups.append(statement)
+
+    event.listen(db.engine(), "before_cursor_execute", count)
+    try:
+        r = client.post("/api/label", headers=h, json={"comparison_id": pair, "choice": "left",
+                                                       "request_id": uuid.uuid4().hex})
+    finally:
+        event.remove(db.engine(), "before_cursor_execute", count)
+    assert r.status_code == 200, r.text
+    assert len(lookups) == 1, lookups
+    # a bad token is still refused, and a good one still needed by the route's own check
+    r = client.post("/api/label", headers={"Authorization": "Bearer nope"}, json={"comparison_id": pair})
+    assert r.status_code == 401
