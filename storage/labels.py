@@ -433,6 +433,16 @@ def label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
     ]
 
 
+def selected_label_rows(s: Session, *, dataset_id: int, batch_id: Optional[int] = None,
+                        batch_ids: Optional[Sequence[int]] = None, labeller: Optional[str] = None,
+                        labeller_kind: Optional[str] = None) -> list[LabelRow]:
+    """The labels a run learns from: of one batch, of several (in the order given), or of the
+    whole dataset, optionally of one labeller or one kind of labeller."""
+    return [row for b in (list(dict.fromkeys(batch_ids)) if batch_ids else [batch_id])
+            for row in label_rows(s, dataset_id=dataset_id, batch_id=b, labeller=labeller,
+                                  labeller_kind=labeller_kind)]
+
+
 def preference_arrays(rows: Sequence[LabelRow]) -> dict[str, np.ndarray]:
     """seg_1, seg_2 (segment indices) and label (P[segment 2 preferred]) without skips."""
     kept = [r for r in rows if r.choice != "skip"]

@@ -43,6 +43,19 @@ def gold_accuracy(rows: Sequence[LabelRow]) -> dict[str, Optional[float]]:
     return {who: hits[who] / n[who] if n[who] else None for who in n}
 
 
+def labeller_filter(rows: Sequence[LabelRow], min_gold_accuracy: float) -> tuple[list[LabelRow], dict[str, Any]]:
+    """The rows of labellers whose gold accuracy (over these rows' gold pairs) is at least
+    `min_gold_accuracy`, and the record of the choice: kept and dropped labellers with their
+    accuracy. A labeller who answered no gold pair has no measured accuracy and is dropped."""
+    acc = gold_accuracy(rows)
+    kept = {who: a for who, a in acc.items() if a is not None and a >= min_gold_accuracy}
+    dropped = {who: a for who, a in acc.items() if who not in kept}
+    record = {"min_gold_accuracy": min_gold_accuracy, "kept": dict(sorted(kept.items())),
+              "dropped": dict(sorted(dropped.items())),
+              "labels_kept": sum(r.labeller in kept for r in rows), "labels_dropped": sum(r.labeller not in kept for r in rows)}
+    return [r for r in rows if r.labeller in kept], record
+
+
 def _kappa(a: list[str], b: list[str]) -> Optional[float]:
     from sklearn.metrics import cohen_kappa_score  # imported here: scikit-learn takes seconds to load
 

@@ -25,6 +25,7 @@ from storage import jobs, paths
 from storage import labels as labelstore
 from storage.datasets import get_dataset
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, Metric, Run, row_id, utcnow
+from storage.quality import labeller_filter
 from storage.runspec import RunSpec
 
 log = logging.getLogger(__name__)
@@ -48,7 +49,26 @@ def check_selection(s: Session, spec: RunSpec) -> Dataset:
     if data.labeller is not None and s.exec(
             select(Labeller).where(Labeller.name == data.labeller)).first() is None:
         raise labelstore.NotFound(f"no labeller named {data.labeller!r}")
+    if data.min_gold_accuracy is not None:
+        labeller_record(s, spec)  # refuses a threshold that no labeller reaches
     return ds
+
+
+def labeller_record(s: Session, spec: RunSpec) -> Optional[dict[str, Any]]:
+    """With a gold-accuracy threshold: the labellers the run keeps and drops, with their gold
+    accuracy (None without a threshold); ValueError when it keeps no label."""
+    data = spec.data
+    if data.min_gold_accuracy is None:
+        return None
+    rows = labelstore.selected_label_rows(s, dataset_id=data.dataset_id, batch_id=data.batch_id,
+                                          batch_ids=data.batch_ids, labeller=data.labeller,
+                                          labeller_kind=data.labeller_kind)
+    kept, record = labeller_filter(rows, data.min_gold_accuracy)
+    if not kept:
+        measured = ", ".join(f"{who} {'not measured' if a is None else f'{a:.2f}'}" for who, a in record["dropped"].items())
+        raise ValueError(f"no labeller reaches gold accuracy {data.min_gold_accuracy} on the selected labels"
+                         f" ({measured or 'no labels'})")
+    return record
 
 
 def run_name(task: str, algo: str, seed: int, when: datetime) -> str:
@@ -69,6 +89,12 @@ def create_run(s: Session, *, task: str, algo: str, seed: int, dataset_id: int,
     folder.mkdir(parents=True)
     (folder / "checkpoints").mkdir()
     write_json(folder / "config.json", config)
+    gated = (config.get("data") or {}).get("min_gold_accuracy") is not None
+    record = labeller_record(s, RunSpec.model_validate(config)) if gated else None
+    if record is not None:  # which labellers' labels the run learns from, and why
+        write_json(folder / "labellers.json", record)
+        log.info("run %s: labellers kept %s, dropped %s (gold accuracy >= %s)", name, sorted(record["kept"]),
+                 sorted(record["dropped"]), record["min_gold_accuracy"])
     write_json(folder / "provenance.json", {"git_revision": git_revision,
                                             "created_at": now.isoformat()})
     row = Run(name=name, task=task, algo=algo, seed=seed, dataset_id=dataset_id,

@@ -109,6 +109,9 @@ class RunData(BaseModel):
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     labeller_kind: Optional[str] = Field(None, description="Only labels of this kind (human).")
+    min_gold_accuracy: Optional[float] = Field(
+        None, ge=0, le=1, description="Only labels of labellers whose accuracy on the selected labels' gold "
+                                      "pairs is at least this; labellers without gold answers are dropped.")
 
 
     @model_validator(mode="after")
@@ -138,9 +141,10 @@ class RunSpec(BaseModel):
     def make(cls, *, dataset_id: int, algo: str, seed: int, preset: str = "cpu",
              batch_id: Optional[int] = None, labeller: Optional[str] = None, human: bool = False,
              options: Optional[dict[str, Any]] = None,
-             batch_ids: Optional[list[int]] = None) -> RunSpec:
+             batch_ids: Optional[list[int]] = None, min_gold_accuracy: Optional[float] = None) -> RunSpec:
         data = RunData(dataset_id=dataset_id, batch_id=batch_id, batch_ids=batch_ids,
-                       labeller=labeller, labeller_kind="human" if human else None)
+                       labeller=labeller, labeller_kind="human" if human else None,
+                       min_gold_accuracy=min_gold_accuracy)
         return cls(algo=algo, preset=preset, seed=seed, data=data, options=options or {})
 
     def to_json(self) -> dict[str, Any]:

@@ -206,3 +206,25 @@ def test_accessibility_label_page_and_dashboard(label_page):
     assert_accessible(dash)
     assert httpx.get(f"{label_page['base']}/favicon.ico").status_code == 200
     assert label_page["errors"] == []
+
+
+def test_dashboard_shows_labeller_quality(label_page):
+    from sqlalchemy import text
+
+    from storage import db
+    from storage import labels as store
+
+    with db.session() as s:
+        comps = store.comparisons(s, label_page["batch_id"])
+        s.execute(text("UPDATE comparison SET gold = 'right' WHERE batch_id = :b"), {"b": label_page["batch_id"]})
+        s.commit()
+        for name, choice in (("careful", "right"), ("careless", "left")):
+            who, _ = store.create_annotator(s, name)
+            store.write_labels(s, labeller_id=who.id, labels=[
+                store.LabelIn(comparison_id=c.id, choice=choice, response_ms=2000.0) for c in comps])
+    dash = label_page["open"]((1366, 900), "/dashboard?token=adm")
+    dash.wait_for_function("document.body.dataset.quality === '2'", timeout=30_000)
+    rows = dash.inner_text("#quality tbody")
+    assert "careful\thuman\t6\t100 % (61 %–100 %), 6/6" in rows and "careless\thuman\t6\t0 % (0 %–39 %), 0/6" in rows
+    assert dash.evaluate("document.getElementById('chart-quality').data[0].y") == [1, 0]
+    assert_accessible(dash)

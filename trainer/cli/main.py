@@ -366,6 +366,10 @@ def train_cmd(
                                                        min=1, max=MAX_INTEGER)] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
+    min_gold_accuracy: Annotated[Optional[float], typer.Option(
+        help="Drop the labels of labellers whose accuracy on the gold pairs of the selected labels is "
+             "below this (0 to 1; labellers without gold answers are dropped too); the run folder's "
+             "labellers.json records who was kept and dropped.", min=0.0, max=1.0)] = None,
     seed: Annotated[int, typer.Option(help="Seed.", min=0, max=2**31 - 1)] = 0,
     preset: Annotated[str, typer.Option(help="cpu (minutes here) or paper (Table 10 sizes).")] = "cpu",
     steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.", min=1, max=MAX_INTEGER)] = None,
@@ -382,7 +386,7 @@ def train_cmd(
         spec = RunSpec.make(dataset_id=dataset, algo=algo, seed=seed, preset=preset,
                             batch_id=None if several or not batch else batch[0],
                             batch_ids=list(dict.fromkeys(batch or [])) if several else None,
-                            labeller=labeller, human=human,
+                            labeller=labeller, human=human, min_gold_accuracy=min_gold_accuracy,
                             options=_train_options(steps, device, threads, option)).to_json()
     except ValidationError as e:
         raise CliError("; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())) from None

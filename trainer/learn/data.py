@@ -13,6 +13,7 @@ with none given, every label of the dataset.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import Optional
 
@@ -22,8 +23,11 @@ import torch
 from storage import db
 from storage.datasets import get_dataset, segment_arrays
 from storage.export_format import load_cpl
-from storage.labels import label_rows, preference_arrays
+from storage.labels import preference_arrays, selected_label_rows
+from storage.quality import labeller_filter
 from trainer import seeds
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -38,6 +42,8 @@ class DataConfig:
     """Only labels by this labeller (an annotator's or an oracle teacher's name)."""
     labeller_kind: Optional[str] = None
     """Only labels by this kind of labeller: `human` (all human labels) or `oracle`."""
+    min_gold_accuracy: Optional[float] = None
+    """Only labels of labellers whose accuracy on the selected labels' gold pairs is at least this."""
     max_pairs: Optional[int] = None
     """Use at most this many labelled pairs (the first in batch order)."""
     val_fraction: float = 0.1
@@ -79,9 +85,12 @@ def load(cfg: DataConfig, seed: int) -> OfflineData:
             ds = get_dataset(s, cfg.dataset_id)
             if cfg.batch_id is not None and cfg.batch_ids is not None:
                 raise ValueError("give data.batch_id or data.batch_ids, not both")
-            rows = [row for batch_id in (list(dict.fromkeys(cfg.batch_ids)) if cfg.batch_ids else [cfg.batch_id])
-                    for row in label_rows(s, dataset_id=cfg.dataset_id, batch_id=batch_id,
-                                          labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)]
+            rows = selected_label_rows(s, dataset_id=cfg.dataset_id, batch_id=cfg.batch_id, batch_ids=cfg.batch_ids,
+                                       labeller=cfg.labeller, labeller_kind=cfg.labeller_kind)
+        if cfg.min_gold_accuracy is not None:
+            rows, record = labeller_filter(rows, cfg.min_gold_accuracy)
+            log.info("labellers kept %s, dropped %s (gold accuracy >= %s)", sorted(record["kept"]),
+                     sorted(record["dropped"]), cfg.min_gold_accuracy)
         task, segs, prefs = ds.task, segment_arrays(ds, ("obs", "action")), preference_arrays(rows)
     if cfg.max_pairs is not None:
         prefs = {k: v[:cfg.max_pairs] for k, v in prefs.items()}

@@ -64,5 +64,6 @@ export function makeApi({ token, base = "" }) {
     cancelRun: (runId) => call("POST", `/api/runs/${runId}/cancel`),
     train: (body) => call("POST", "/api/train", body),
     labelCounts: () => call("GET", "/api/label-counts"),
+    batchStats: (batchId) => call("GET", `/api/batches/${batchId}/stats`),
   };
 }

@@ -112,6 +112,55 @@ function renderLabels(counts) {
   }
 }
 
+const QUALITY_EVERY = 10; // polls between refreshes of the labeller-quality view (its stats cost more)
+let polls = 0;
+
+function pct(x) { return x === null || x === undefined ? "–" : `${(100 * x).toFixed(0)} %`; }
+function secs(ms) { return ms === null || ms === undefined ? "–" : (ms / 1000).toFixed(1); }
+
+// One row per batch and labeller; the plot shows each labeller's gold accuracy with its interval.
+function renderQuality(stats) {
+  const body = document.querySelector("#quality tbody");
+  body.replaceChildren();
+  const gold = { x: [], y: [], lo: [], hi: [] };
+  for (const st of stats) {
+    for (const q of st.quality) {
+      const tr = document.createElement("tr");
+      cell(tr, st.batch_id, "num");
+      cell(tr, q.name);
+      cell(tr, q.kind);
+      cell(tr, q.labels, "num");
+      cell(tr, q.gold_accuracy === null ? "no gold answered"
+        : `${pct(q.gold_accuracy)} (${pct(q.gold_ci[0])}–${pct(q.gold_ci[1])}), ${q.gold_correct}/${q.gold_answered}`, "num");
+      cell(tr, q.kappa === null ? "–" : `${q.kappa.toFixed(2)} (${q.kappa_pairs})`, "num");
+      const t = q.response_ms;
+      cell(tr, `${secs(t.p10)} / ${secs(t.p50)} / ${secs(t.p90)}`, "num");
+      cell(tr, pct(q.skip_share), "num");
+      cell(tr, pct(q.equal_share), "num");
+      body.appendChild(tr);
+      if (q.gold_accuracy !== null) {
+        gold.x.push(`${q.name} (batch ${st.batch_id})`);
+        gold.y.push(q.gold_accuracy);
+        gold.lo.push(q.gold_accuracy - q.gold_ci[0]);
+        gold.hi.push(q.gold_ci[1] - q.gold_accuracy);
+      }
+    }
+  }
+  Plotly.react("chart-quality", [{
+    type: "scatter", mode: "markers", x: gold.x, y: gold.y, name: "gold accuracy",
+    error_y: { type: "data", symmetric: false, array: gold.hi, arrayminus: gold.lo },
+  }], {
+    title: { text: "gold accuracy per labeller (95 % Wilson interval)" },
+    margin: { t: 40, r: 10, l: 50, b: 90 }, yaxis: { range: [0, 1.05], tickformat: ".0%" },
+  }, { responsive: true, displaylogo: false });
+  document.body.dataset.quality = String(body.children.length);
+}
+
+async function refreshQuality(counts) {
+  const ids = [...new Set(counts.map((c) => c.batch_id))].sort((a, b) => b - a).slice(0, 10);
+  renderQuality(await Promise.all(ids.map((id) => api.batchStats(id))));
+}
+
 async function pull(runId) {
   const c = curves.get(runId) || { lastId: 0, metrics: {} };
   const fresh = await api.runMetrics(runId, c.lastId);
@@ -131,7 +180,9 @@ async function refresh() {
                                          || !curves.has(r.id)).map((r) => pull(r.id)));
     renderRuns();
     renderCharts();
-    renderLabels(await api.labelCounts());
+    const counts = await api.labelCounts();
+    renderLabels(counts);
+    if (polls++ % QUALITY_EVERY === 0) await refreshQuality(counts);
     document.getElementById("error").textContent = "";
     document.body.dataset.ready = "1";
   } catch (e) {

@@ -64,6 +64,33 @@ def test_gold_pairs_separate_a_random_annotator_from_an_oracle_one(dataset, tmp_
     by_name = {e["name"]: e["gold_accuracy"] for e in meta["labellers"]}
     assert by_name == {"oracle-like": 1.0, "random": bad["gold_accuracy"]}
     assert "| oracle-like | human | 50 | 0 | 100% |" in (out / "README.md").read_text()
+    _train_on_the_good_one_only(dataset, batch.id, bad["gold_accuracy"])
+
+
+def _train_on_the_good_one_only(dataset: int, batch_id: int, bad_accuracy: float) -> None:
+    """--min-gold-accuracy 0.8 keeps the oracle-like annotator's labels only, and the run says so."""
+    import os
+    import subprocess
+    import sys
+
+    from storage import runs as runstore
+    from storage.runspec import RunSpec
+    from trainer.learn.data import DataConfig, load
+    from trainer.service.train_job import create_local_run
+
+    assert load(DataConfig(dataset_id=dataset, batch_id=batch_id), seed=0).n_labels == 100
+    assert load(DataConfig(dataset_id=dataset, batch_id=batch_id, min_gold_accuracy=0.8), seed=0).n_labels == 50
+    run_id = create_local_run(RunSpec.make(dataset_id=dataset, algo="bc", seed=0, batch_id=batch_id,
+                                           min_gold_accuracy=0.8).to_json())
+    with db.session() as s:
+        folder = runstore.run_folder(runstore.get_run(s, run_id))
+    assert json.loads((folder / "labellers.json").read_text()) == {
+        "min_gold_accuracy": 0.8, "kept": {"oracle-like": 1.0}, "dropped": {"random": bad_accuracy},
+        "labels_kept": 50, "labels_dropped": 50}
+    p = subprocess.run([sys.executable, "-m", "trainer.cli", "train", "--dataset", str(dataset), "--batch",
+                        str(batch_id), "--labeller", "random", "--min-gold-accuracy", "0.8"],
+                       capture_output=True, text=True, env=dict(os.environ), timeout=300)
+    assert p.returncode == 2 and p.stderr.startswith("error: no labeller reaches gold accuracy 0.8"), p.stderr
 
 
 def test_gold_fraction_is_validated(dataset):
