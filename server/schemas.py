@@ -94,6 +94,8 @@ class BatchCreate(Strict):
     instructions: Optional[str] = Field(
         None, max_length=500, description="The task statement annotators see above the clips and in the help "
                                           "(1-500 characters); left out: the task's own.")
+    min_viewing: bool = Field(True, description="Accept an answer (not a skip) only once both clips have played "
+                                                "through once (the server checks the response time).")
 
     @model_validator(mode="after")
     def _labels_only_with_a_selection(self) -> BatchCreate:
@@ -136,6 +138,7 @@ class BatchPublic(Public):
     select_job_id: Optional[int] = None
     error: Optional[str] = None
     instructions: Optional[str] = Field(None, description="The batch's own task statement, if it has one.")
+    min_viewing: bool = True
     task_statement: str = Field("", description="What annotators are asked to judge: `instructions`, else the task's statement.")
 
 

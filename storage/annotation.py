@@ -33,7 +33,7 @@ from sqlmodel import Session, col, select
 from storage import db
 from storage import labels as store
 from storage.clips import ready_comparisons
-from storage.models import Batch, Comparison, Label, Labeller, Lease, RetractedRequest
+from storage.models import Batch, BatchView, Comparison, Dataset, Label, Labeller, Lease, RetractedRequest
 from storage.quality import labeller_quality
 
 
@@ -150,12 +150,44 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
                            "or it was never handed to you (ask for the next pair)")
         if answered is not None:
             return LabelResult(answered, False)
+        check_viewing(s, comparison_id=comparison_id, choice=choice, response_ms=response_ms)
         new = store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
             comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
             request_id=request_id)])
     label = s.exec(select(Label).where(Label.comparison_id == comparison_id,
                                        Label.labeller_id == labeller_id)).one()
     return LabelResult(label, new == 1)
+
+
+MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
+
+
+class TooSoon(ValueError):
+    """An answer came before both clips could have played once through."""
+
+
+def viewing_ms(s: Session, *, batch: Batch) -> Optional[float]:
+    """The least response time the batch accepts for an answer (ms): one play of a clip at the
+    fastest speed, both clips playing side by side, less two frames (the page counts a clip as
+    played once it is within a frame or two of its end); None when the batch does not ask for it."""
+    view = s.get(BatchView, batch.id)
+    ds = s.get(Dataset, batch.dataset_id)
+    if not batch.min_viewing or view is None or ds is None:
+        return None
+    return 1000.0 * max(0, ds.segment_len - 2) / view.fps / MAX_PLAYBACK_RATE
+
+
+def check_viewing(s: Session, *, comparison_id: int, choice: str, response_ms: Optional[float]) -> None:
+    """TooSoon for an answer (not a skip) given before both clips played once through."""
+    comparison = s.get(Comparison, comparison_id)
+    batch = s.get(Batch, comparison.batch_id) if comparison is not None else None
+    least = viewing_ms(s, batch=batch) if batch is not None and choice != "skip" else None
+    if least is None:
+        return
+    if response_ms is None or response_ms < least:
+        got = "no response time" if response_ms is None else f"a response time of {response_ms:.0f} ms"
+        raise TooSoon(f"answer with {got}: this batch accepts an answer once both clips have played through "
+                      f"once, at least {least:.0f} ms after the pair was shown (a skip is always accepted)")
 
 
 def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 300.0) -> Optional[Leased]:

@@ -209,11 +209,13 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                            pairs: Optional[Sequence[tuple[int, int]]] = None,
                            selection: Optional[dict] = None,
                            instructions: Optional[str] = None,
-                           gold: Optional[Sequence[Optional[str]]] = None) -> tuple[Batch, Job]:
+                           gold: Optional[Sequence[Optional[str]]] = None,
+                           min_viewing: bool = True) -> tuple[Batch, Job]:
     """A batch for human labelling: `n_pairs` comparisons drawn by `scheme` (or the given `pairs`,
     chosen as `selection` records), its clip look, its task statement (`instructions`, None for
     the task's own), pending clips and a queued render job. `gold` gives each of the `pairs` its
-    known answer (left | right) or None. Returns (batch, job)."""
+    known answer (left | right) or None; `min_viewing` accepts an answer only once both clips
+    have played through. Returns (batch, job)."""
     instructions = check_instructions(instructions)
     check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
     if pairs is None:
@@ -224,6 +226,7 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
                              name=name or f"human-{scheme}-{n_pairs}-s{seed}",
                              labels_per_pair=labels_per_pair, selection=selection, gold=gold)
     batch.instructions = instructions
+    batch.min_viewing = min_viewing
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
     return batch, queue_render(s, batch_id=batch_id, workers=workers)
@@ -232,7 +235,8 @@ def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme:
 def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selection: dict,
                            seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
                            camera: str = "default", size: int = 256, fps: float = 20.0,
-                           fmt: str = "mp4", instructions: Optional[str] = None) -> tuple[Batch, Job]:
+                           fmt: str = "mp4", instructions: Optional[str] = None,
+                           min_viewing: bool = True) -> tuple[Batch, Job]:
     """A `pending` batch for human labelling whose pairs a trainer worker chooses (a queued
     `select` job, payload {"batch_id"}), with its clip look and task statement; the worker fills
     in the pairs and queues their render. Returns (batch, select job)."""
@@ -245,6 +249,7 @@ def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selecti
                          name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair,
                          selection=selection, n_pairs=n_pairs)
     batch.instructions = instructions
+    batch.min_viewing = min_viewing
     batch_id = row_id(batch)
     set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
     s.commit()

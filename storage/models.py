@@ -76,6 +76,9 @@ class Batch(SQLModel, table=True):
     instructions: Optional[str] = None
     # Share of the batch's pairs that are gold pairs (an oracle fixed their answer; see Comparison.gold).
     gold_fraction: float = 0.0
+    # Minimum viewing: an answer (other than a skip) is accepted only after the time both clips
+    # take to play once through at the page's fastest speed.
+    min_viewing: bool = True
 
     @property
     def selection(self) -> Optional[dict[str, Any]]:

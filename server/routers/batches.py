@@ -33,7 +33,8 @@ def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate, response
     """Draw the comparisons, record the clip look and queue the render job; with `select`, a
     pending batch and a `select` job that chooses its pairs from the labels of `from_labels`."""
     look: dict[str, Any] = dict(name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
-                fps=body.fps, fmt=body.fmt, instructions=body.instructions)
+                fps=body.fps, fmt=body.fmt, instructions=body.instructions,
+                min_viewing=body.min_viewing)
     if body.select is None:
         batch, _job = clipstore.create_labelling_batch(
             s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed, **look)

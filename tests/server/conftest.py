@@ -27,7 +27,8 @@ def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempP
         from trainer.cli.studio import create_human_batch
         from trainer.labelling.clips import render_batch
 
-        batch, _job = create_human_batch(dataset_id, N_PAIRS, size=64, seed=3)
+        # Without minimum viewing, so that tests answer at once (its own tests turn it on).
+        batch, _job = create_human_batch(dataset_id, N_PAIRS, size=64, seed=3, min_viewing=False)
         result = render_batch(batch.id, workers=1)
         assert result["rendered"] == 2 * N_PAIRS, result
     finally:

@@ -113,10 +113,11 @@ def test_an_existing_store_gains_the_new_columns_and_keeps_its_rows(tmp_path: Pa
         old = store.get_batch(s, 1)
         assert (old.name, old.scheme, old.n_pairs, old.status, old.selection, old.select_job_id) == \
             ("old", "sparse", 3, "ready", None, None)
+        assert old.gold_fraction == 0.0 and old.min_viewing is True
         assert old.instructions is None and store.task_statement(s, old) == "open a door with a revolving joint by pulling its handle"
         new = store.create_batch(s, dataset_id=1, pairs=[], scheme="entropy", seed=0, name="new",
                                  selection={"scheme": "entropy"}, n_pairs=2)
         assert new.status == "pending"
     cols = {r[1]: r for r in sqlite3.connect(path).execute("PRAGMA table_info(batch)")}
-    assert {"status", "selection_json", "select_job_id", "error", "instructions"} <= set(cols)
+    assert {"status", "selection_json", "select_job_id", "error", "instructions", "gold_fraction", "min_viewing"} <= set(cols)
     assert cols["status"][3] == 1 and cols["status"][4] == "'ready'"  # NOT NULL DEFAULT 'ready'

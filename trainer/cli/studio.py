@@ -45,7 +45,7 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
                        fps: float = 20.0, fmt: str = "mp4", name: Optional[str] = None,
                        select: Optional[str] = None, from_labels: Optional[list[int]] = None,
                        members: int = 5, diversity: bool = False, instructions: Optional[str] = None,
-                       gold_fraction: float = 0.0):
+                       gold_fraction: float = 0.0, min_viewing: bool = True):
     """A batch for the label page with its clip renders queued. Returns (batch, job). With
     `select`, its pairs are chosen here from the labels of the `from_labels` batches
     (`trainer.labelling.active`) and the batch records how. With `gold_fraction`, that share of
@@ -83,7 +83,7 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
             s, dataset_id=dataset_id, n_pairs=pairs, scheme=scheme, seed=seed, name=name,
             labels_per_pair=labels_per_pair, camera=camera, size=size, fps=fps, fmt=fmt,
             pairs=mixed if n_gold else None if chosen is None else [(int(a), int(b)) for a, b in chosen.pairs],
-            gold=gold_answers,
+            gold=gold_answers, min_viewing=min_viewing,
             selection=None if chosen is None else chosen.record, instructions=instructions)
 
 
@@ -134,6 +134,9 @@ def label_batch_cmd(
         help="Share of the pairs that are gold pairs: an oracle teacher fixes their answer where it "
              "scores the two clips far apart; annotators cannot tell them from the others, and their "
              "answers measure each annotator (0 to 0.5).")] = 0.0,
+    min_viewing: Annotated[bool, typer.Option(
+        help="Accept an answer (not a skip) only once both clips have played through once: the page "
+             "keeps the answer buttons off until then and the server checks the response time.")] = True,
     instructions: Annotated[Optional[str], typer.Option(
         help="The task statement shown to annotators above the clips and in the help (default: "
              "the task's own, e.g. door-open: open a door with a revolving joint by pulling its handle).")] = None,
@@ -141,7 +144,8 @@ def label_batch_cmd(
     """Create a batch for human labelling and queue its clip renders; prints the batch id last."""
     batch, job = create_human_batch(dataset, pairs, scheme, seed, labels_per_pair, camera, size,
                                     fps, fmt, select=select, from_labels=batch_ids(from_labels), members=members,
-                                    diversity=diversity, instructions=instructions, gold_fraction=gold_fraction)
+                                    diversity=diversity, instructions=instructions, gold_fraction=gold_fraction,
+                                    min_viewing=min_viewing)
     if wait:
 
         with db.session() as s:  # this process does the job's work: take it off the queue

@@ -32,11 +32,19 @@ let outbox;
 let retryTimer = null;
 let retryDelay = 2000;
 let offline = false;
+let minViewing = true; // the batch's setting (BatchPublic.min_viewing)
+let viewed = false; // both clips of the pair on screen have played through once
 const SPEED_KEY = "paws.speed";
 
 const player = new PairPlayer({
   leftSlot: $("left-slot"), rightSlot: $("right-slot"),
-  onTick: (f) => { $("frame").textContent = current ? `frame ${f + 1} / ${player.frames}` : ""; },
+  onTick: (f) => {
+    $("frame").textContent = current ? `frame ${f + 1} / ${player.frames}` : "";
+    if (current && !viewed && shownAt && player.playedThrough()) {
+      viewed = true;
+      setReady(document.body.dataset.ready === "1");
+    }
+  },
 });
 
 function setMessage(text, kind = "info") {
@@ -46,9 +54,13 @@ function setMessage(text, kind = "info") {
   el.hidden = !text;
 }
 
+// Minimum viewing: left, right and equal wait until both clips have played through once.
 function setReady(ready) {
   document.body.dataset.ready = ready ? "1" : "0";
-  for (const b of document.querySelectorAll(".answer")) b.disabled = !ready;
+  const open = ready && viewed;
+  for (const b of document.querySelectorAll(".answer")) b.disabled = b.id === "btn-skip" ? !ready : !open;
+  $("viewing").hidden = !ready || viewed;
+  document.body.dataset.viewed = viewed ? "1" : "0";
 }
 
 // With no pair on screen the clips, playback and answer buttons are hidden, not left empty.
@@ -181,6 +193,8 @@ async function showNext() {
 async function present(comp) {
   withVideos(comp);
   current = comp;
+  viewed = !minViewing;
+  shownAt = null;
   setReady(false);
   setEmpty(false);
   showOffline();
@@ -205,6 +219,7 @@ async function present(comp) {
 function answer(choice) {
   const comp = current;
   if (!comp || document.body.dataset.ready !== "1") return; // nothing on screen yet: ignore
+  if (!viewed && choice !== "skip") return; // the buttons say why they are off
   setReady(false); // a second click cannot answer the same pair twice
   outbox.push({
     comparison_id: comp.id, choice, request_id: crypto.randomUUID().replaceAll("-", ""),
@@ -281,7 +296,9 @@ async function main() {
       if (!batches.length) { setMessage("There is no labelling batch yet.", "info"); return; }
       batchId = batches[0].id;
     }
-    showTask(batches.find((b) => b.id === batchId)?.task_statement);
+    const info = batches.find((b) => b.id === batchId);
+    showTask(info?.task_statement);
+    minViewing = info ? info.min_viewing !== false : true;
   } catch (e) {
     setMessage(e instanceof ApiError && e.status === 401
       ? "Your token was not accepted; ask for a new link." : `Cannot reach the server: ${e.message}`, "error");

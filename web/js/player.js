@@ -31,6 +31,7 @@ export class PairPlayer {
     this.frames = 64;
     this.rate = 1;
     this.playing = true;
+    this.seen = [0, 0];
     requestAnimationFrame(() => this.tick());
   }
 
@@ -44,6 +45,7 @@ export class PairPlayer {
     this.right = right;
     this.fps = fps;
     this.frames = frames;
+    this.seen = [0, 0]; // how far each clip has played (s), for minimum viewing
     await Promise.all([loaded(left), loaded(right)]);
     if (this.left !== left) return false; // replaced meanwhile
     this.setRate(this.rate);
@@ -62,8 +64,25 @@ export class PairPlayer {
 
   get duration() { return this.frames / this.fps; }
 
+  // Both clips have played once through (frame stepping and seeking while paused do not count).
+  playedThrough() {
+    const end = this.duration - 1.5 / this.fps;
+    return !!this.left && this.seen[0] >= end && this.seen[1] >= end;
+  }
+
+  track() {
+    [this.left, this.right].forEach((v, i) => {
+      if (!v || v.paused) return;
+      const last = v.dataset.last === undefined ? v.currentTime : Number(v.dataset.last);
+      // A jump back while playing is the loop starting over: the clip was played to its end.
+      this.seen[i] = v.currentTime + 0.2 < last ? this.duration : Math.max(this.seen[i], v.currentTime);
+      v.dataset.last = String(v.currentTime);
+    });
+  }
+
   tick() {
     const l = this.left, r = this.right;
+    this.track();
     if (l && r && this.playing && !l.paused) {
       // Keep the follower within a frame of the clock (they drift apart over many loops).
       if (Math.abs(r.currentTime - l.currentTime) > 1 / this.fps) r.currentTime = l.currentTime;
@@ -92,7 +111,7 @@ export class PairPlayer {
   toggle() { (this.playing ? this.pause() : this.play()); }
 
   restart() {
-    for (const v of [this.left, this.right]) if (v) v.currentTime = 0;
+    for (const v of [this.left, this.right]) if (v) { v.currentTime = 0; v.dataset.last = "0"; }
     if (this.playing) this.play();
   }
 
@@ -112,6 +131,6 @@ export class PairPlayer {
     this.pause();
     const f = (this.frame() + dir + this.frames) % this.frames;
     // Aim at the middle of the frame so that rounding never lands on its neighbour.
-    for (const v of [this.left, this.right]) if (v) v.currentTime = (f + 0.5) / this.fps;
+    for (const v of [this.left, this.right]) if (v) { v.currentTime = (f + 0.5) / this.fps; delete v.dataset.last; }
   }
 }
