@@ -22,7 +22,15 @@ def _post_head_only(base: str, path: str, length: int, headers: dict | None = No
              f"Content-Length: {length}"] + [f"{k}: {v}" for k, v in (headers or {}).items()]
     with socket.create_connection((url.hostname, url.port), timeout=10) as sock:
         sock.sendall(("\r\n".join(lines) + "\r\n\r\n").encode() + b"[" + b" " * 1023)
-        return sock.recv(65536)
+        answer = b""
+        while True:  # the head and the body may come in separate segments; the server then closes
+            try:
+                part = sock.recv(65536)
+            except (TimeoutError, ConnectionResetError):
+                return answer
+            if not part:
+                return answer
+            answer += part
 
 
 def test_unauthenticated_or_oversized_bodies_are_refused_unread(serve_app, annotator):
