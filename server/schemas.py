@@ -94,6 +94,9 @@ class BatchCreate(Strict):
     instructions: Optional[str] = Field(
         None, max_length=500, description="The task statement annotators see above the clips and in the help "
                                           "(1-500 characters); left out: the task's own.")
+    gold_fraction: float = Field(0.0, ge=0, le=0.5, description="Share of gold pairs (an oracle fixes their answer "
+                                 "where it scores the clips far apart): a trainer worker draws the pairs "
+                                 "(202, the batch `pending` until then). Not with `select`.")
     min_viewing: bool = Field(True, description="Accept an answer (not a skip) only once both clips have played "
                                                 "through once (the server checks the response time).")
 
@@ -139,6 +142,7 @@ class BatchPublic(Public):
     error: Optional[str] = None
     instructions: Optional[str] = Field(None, description="The batch's own task statement, if it has one.")
     min_viewing: bool = True
+    gold_fraction: float = 0.0
     task_statement: str = Field("", description="What annotators are asked to judge: `instructions`, else the task's statement.")
 
 

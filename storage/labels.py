@@ -324,9 +324,10 @@ def selection_labels(s: Session, *, dataset_id: int, label_ids: Sequence[int]) -
 
 
 def fill_batch(s: Session, *, batch_id: int, pairs: Sequence[tuple[int, int]],
-               selection: dict[str, Any]) -> Batch:
+               selection: Optional[dict[str, Any]], gold: Optional[Sequence[Optional[str]]] = None) -> Batch:
     """Give a pending batch the comparisons its selection chose (and the record, completed with
-    what the choice used); refused if one of them entered another batch meanwhile."""
+    what the choice used); refused if one of them entered another batch meanwhile. A batch
+    waiting for its gold pairs has no selection: its pairs are drawn, with their `gold` answers."""
     batch = get_batch(s, batch_id)
     if batch.status != "pending":
         raise ValueError(f"batch {batch_id} is {batch.status}, not pending")
@@ -337,11 +338,12 @@ def fill_batch(s: Session, *, batch_id: int, pairs: Sequence[tuple[int, int]],
         raise NotFound(f"no dataset with id {batch.dataset_id}")
     _check_pairs(ds, pairs)
     taken = used_pairs(s, dataset_id=batch.dataset_id) & {pair_key(int(a), int(b)) for a, b in pairs}
-    if taken:
+    if taken and selection is not None:
         raise PairsTaken(f"{len(taken)} chosen pair(s) entered another batch meanwhile, e.g. {min(taken)}")
-    _add_comparisons(s, batch, pairs)
+    _add_comparisons(s, batch, pairs, gold)
     batch.status, batch.error = "ready", None
-    batch.selection_json = json.dumps(selection, sort_keys=True)
+    if selection is not None:
+        batch.selection_json = json.dumps(selection, sort_keys=True)
     s.add(batch)
     s.flush()
     return batch

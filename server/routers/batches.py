@@ -35,6 +35,14 @@ def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate, response
     look: dict[str, Any] = dict(name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
                 fps=body.fps, fmt=body.fmt, instructions=body.instructions,
                 min_viewing=body.min_viewing)
+    if body.gold_fraction and body.select is not None:
+        raise ValueError("gold_fraction goes with scheme, not with select")
+    if body.gold_fraction:
+        batch, _job = clipstore.create_gold_batch(s, dataset_id=body.dataset_id, n_pairs=body.n_pairs,
+                                                  gold_fraction=body.gold_fraction, scheme=body.scheme,
+                                                  seed=body.seed, **look)
+        response.status_code = status.HTTP_202_ACCEPTED
+        return views.batch_public(s, batch)
     if body.select is None:
         batch, _job = clipstore.create_labelling_batch(
             s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed, **look)

@@ -27,7 +27,6 @@ from storage.datasets import get_dataset
 from storage.db import MAX_INTEGER
 from storage.labels import create_annotator, labeller_by_token, new_token
 from storage.models import Labeller
-from storage.pairs import sample_pairs
 
 log = logging.getLogger(__name__)
 annotator_app = typer.Typer(help="Human annotators (each has a token for the label page).",
@@ -67,12 +66,9 @@ def create_human_batch(dataset_id: int, pairs: int, scheme: str = "sparse", seed
     chosen = None
     gold_answers = None
     if n_gold:
-        from trainer.labelling.gold import choose_gold, mix_in_gold
+        from trainer.labelling.gold import gold_batch_pairs
 
-        with db.session() as s:
-            n_segments = get_dataset(s, dataset_id).n_segments
-        ordinary = [(int(a), int(b)) for a, b in sample_pairs(scheme, n_segments, pairs - n_gold, seed)]
-        mixed, gold_answers = mix_in_gold(ordinary, choose_gold(dataset_id, n_gold, seed, exclude=ordinary), seed)
+        mixed, gold_answers = gold_batch_pairs(dataset_id, pairs, scheme, seed, gold_fraction)
     if select is not None:
         from trainer.labelling.active import choose_pairs
 

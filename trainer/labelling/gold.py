@@ -14,7 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from storage import clips as clipstore
 from storage import db
+from storage import labels as store
 from storage.datasets import get_dataset, load_metadata, segment_arrays
 from storage.pairs import pair_key, sample_pairs
 from trainer import seeds
@@ -60,6 +62,38 @@ def choose_gold(dataset_id: int, n_gold: int, seed: int, exclude: Iterable[tuple
     if len(out.pairs) < n_gold:
         raise ValueError(f"the dataset has only {len(out.pairs)} clearly decided pairs for {n_gold} gold pairs")
     return out
+
+
+def gold_batch_pairs(dataset_id: int, n_pairs: int, scheme: str, seed: int,
+                     gold_fraction: float) -> tuple[list[tuple[int, int]], list]:
+    """A batch's `n_pairs`: the ordinary ones drawn by `scheme`, the gold ones chosen by the
+    teacher, in one random order, with each pair's gold answer or None."""
+    n_gold = store.gold_count(n_pairs, gold_fraction)
+    with db.session() as s:
+        n_segments = get_dataset(s, dataset_id).n_segments
+    ordinary = [(int(a), int(b)) for a, b in sample_pairs(scheme, n_segments, n_pairs - n_gold, seed)]
+    return mix_in_gold(ordinary, choose_gold(dataset_id, n_gold, seed, exclude=ordinary), seed)
+
+
+def fill_gold_pending(batch_id: int) -> dict:
+    """The `gold` job of a batch made by the API with a gold fraction: draw and store its pairs,
+    queue their clips' render; the batch is marked `failed` with the reason when that fails."""
+    with db.session() as s:
+        batch = store.get_batch(s, batch_id)
+    if batch.status != "pending":  # a re-run of a job whose batch is already filled
+        return {"batch_id": batch_id, "status": batch.status}
+    try:
+        pairs, answers = gold_batch_pairs(batch.dataset_id, batch.n_pairs, batch.scheme, batch.seed,
+                                          batch.gold_fraction)
+        with db.session() as s:
+            store.fill_batch(s, batch_id=batch_id, pairs=pairs, selection=None, gold=answers)
+            render_job = clipstore.queue_render(s, batch_id=batch_id).id
+    except Exception as e:
+        with db.session() as s:
+            store.fail_batch(s, batch_id=batch_id, error=f"{type(e).__name__}: {e}")
+        raise
+    return {"batch_id": batch_id, "status": "ready", "pairs": len(pairs),
+            "gold": sum(a is not None for a in answers), "render_job_id": render_job}
 
 
 def mix_in_gold(pairs: list[tuple[int, int]], gold: GoldPairs, seed: int) -> tuple[list[tuple[int, int]], list]:

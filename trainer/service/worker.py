@@ -33,6 +33,7 @@ from storage import runs as runstore
 from storage.jobs import Job
 from trainer.labelling.active import fill_pending
 from trainer.labelling.clips import render_batch
+from trainer.labelling.gold import fill_gold_pending
 from trainer.learn.metrics import Cancelled
 from trainer.service import train_job
 from trainer.service.heartbeat import beating
@@ -100,10 +101,16 @@ def select_handler(job: Job, ctx: JobContext) -> None:
                                                                          f"{done}/{total} ensemble members"))
 
 
+def gold_handler(job: Job, ctx: JobContext) -> None:
+    """payload: {"batch_id": int}: draw a pending batch's pairs with its gold pairs (`trainer.labelling.gold`)."""
+    ctx.result = fill_gold_pending(int(job.payload["batch_id"]))
+
+
 HANDLERS: dict[str, Handler] = {
     "render": render_handler,
     "train": train_handler,
     "select": select_handler,
+    "gold": gold_handler,
 }
 
 
