@@ -52,7 +52,7 @@ from storage.export_format import (  # noqa: F401  (load_export and LoadedExport
     write_card_and_schemas,
 )
 from storage.models import Dataset, row_id, utcnow
-from storage.quality import gold_accuracy
+from storage.quality import AGGREGATION_RULE, aggregate, gold_accuracy
 
 FORMATS = ("paws", "cpl")
 
@@ -141,6 +141,7 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
         save_npz(tmp / "segments.npz", segs)
         _write_label_table(tmp / "labels.csv", rows)
         summary = label_summary(read_label_table(tmp / "labels.csv"))
+        summary["aggregation"] = _write_aggregated(tmp / AGGREGATED_FILE, rows)
         measured = gold_accuracy(rows)
         for entry in summary["labellers"]:
             entry["gold_accuracy"] = measured.get(entry["name"])
@@ -163,6 +164,28 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
 
 def _fmt_time(t: Optional[datetime]) -> str:
     return t.isoformat() if t else ""
+
+
+AGGREGATED_FILE = "labels_aggregated.csv"
+AGGREGATED_COLUMNS = ("pair", "batch", "seg_1", "seg_2", "votes_left", "votes_right", "votes_equal", "votes_skip",
+                      "choice", "label")
+
+
+def _write_aggregated(path: Path, rows: list[store.LabelRow]) -> dict[str, Any]:
+    """Where pairs have several labels: one row per pair with its answers counted and the
+    aggregated choice (`storage.quality.AGGREGATION_RULE`); returns the metadata saying how."""
+    pairs = aggregate(rows)
+    several = sum(sum(p["votes"].values()) > 1 for p in pairs)
+    if several:
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(AGGREGATED_COLUMNS)
+            for i, p in enumerate(pairs):  # the pair numbers of labels.csv (first appearance)
+                v = p["votes"]
+                w.writerow([i, p["batch"], p["seg_1"], p["seg_2"], v["left"], v["right"], v["equal"], v["skip"],
+                            p["choice"], "" if p["label"] is None else p["label"]])
+    return {"rule": AGGREGATION_RULE, "pairs_with_several_labels": several,
+            "file": AGGREGATED_FILE if several else None}
 
 
 def _write_label_table(path: Path, rows: list[store.LabelRow]) -> None:

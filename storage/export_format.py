@@ -285,6 +285,7 @@ def dataset_card(meta: dict[str, Any]) -> str:
               ", ".join(f"{c} {dist[c]} ({_pct(dist[c], total)})" for c in CHOICES)
               + f" over {counts['pairs']} pairs. `label` = P(segment 2, the right clip, preferred): "
               "right 1.0, left 0.0, equal 0.5; a skip is not a label.",
+              *_aggregation_lines(meta),
               "", "## Files", "",
               "- `metadata.json` (`schema/metadata.schema.json`): everything above, and the env spec.",
               "- `segments.npz`: every segment, per step (K, T, ...) " + ", ".join(ROLLOUT_STEP_KEYS)
@@ -293,6 +294,14 @@ def dataset_card(meta: dict[str, Any]) -> str:
               "", "Read it with numpy alone: `from storage.export_format import load_export; "
               "ex = load_export(folder)`.", ""]
     return "\n".join(lines)
+
+
+def _aggregation_lines(meta: dict[str, Any]) -> list[str]:
+    agg = meta.get("aggregation") or {}
+    if not agg.get("file"):
+        return []
+    return ["", f"{agg['pairs_with_several_labels']} pairs have several labels; `{agg['file']}` gives one row "
+                f"per pair with its answers counted and one choice: {agg['rule']}."]
 
 
 def write_card_and_schemas(folder: Path, meta: dict[str, Any]) -> None:

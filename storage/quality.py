@@ -12,7 +12,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from storage.labels import LabelRow
+from storage.labels import LabelRow, choice_to_label
 
 Z95 = 1.959963984540054  # the normal quantile of a two-sided 95 % interval
 ANSWERS = ("left", "equal", "right")  # the choices that are a preference (a skip is not)
@@ -41,6 +41,29 @@ def gold_accuracy(rows: Sequence[LabelRow]) -> dict[str, Optional[float]]:
             n[r.labeller] += 1
             hits[r.labeller] += r.choice == r.gold
     return {who: hits[who] / n[who] if n[who] else None for who in n}
+
+
+AGGREGATION_RULE = ("majority of the left / right / equal answers of a pair; skips are not counted; "
+                    "a tie for the most answers (say one left, one right) is equal; a pair with skips "
+                    "only has no label")
+
+
+def aggregate(rows: Sequence[LabelRow]) -> list[dict[str, Any]]:
+    """One entry per comparison of `rows`, in their order: its answers counted by choice, the
+    aggregated `choice` by `AGGREGATION_RULE` (skip: no label) and its `label` (P[segment 2])."""
+    by_pair: dict[int, dict[str, Any]] = {}
+    for r in rows:
+        e = by_pair.setdefault(r.comparison_id, {"comparison_id": r.comparison_id, "batch": r.batch_name,
+                                                 "seg_1": r.seg_1, "seg_2": r.seg_2,
+                                                 "votes": {"left": 0, "right": 0, "equal": 0, "skip": 0}})
+        e["votes"][r.choice] += 1
+    for e in by_pair.values():
+        counted = {c: e["votes"][c] for c in ANSWERS}
+        most = max(counted.values())
+        top = [c for c, n in counted.items() if n == most]
+        e["choice"] = "skip" if most == 0 else top[0] if len(top) == 1 else "equal"
+        e["label"] = choice_to_label(e["choice"])
+    return list(by_pair.values())
 
 
 def labeller_filter(rows: Sequence[LabelRow], min_gold_accuracy: float) -> tuple[list[LabelRow], dict[str, Any]]:
