@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 from storage import db
 from storage import labels as store
@@ -14,7 +14,7 @@ from storage.quality import AGGREGATION_RULE, aggregate
 
 def _row(comparison_id: int, who: str, choice: str) -> store.LabelRow:
     return store.LabelRow(comparison_id, 1, "b", comparison_id, 2 * comparison_id, 2 * comparison_id + 1, who,
-                          "human", choice, None, datetime.now(timezone.utc), None)
+                          "human", choice, None, datetime.now(UTC), None)
 
 
 def test_majority_rule():
