@@ -99,7 +99,7 @@ class SACPolicy:
 
     def _dist(self, obs: np.ndarray):
         with torch.no_grad():
-            return self.actor(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+            return self.actor(torch.as_tensor(np.ascontiguousarray(obs, dtype=np.float32)))
 
     def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
         mean, log_std = self._dist(obs)
@@ -117,6 +117,19 @@ class SACPolicy:
         with torch.no_grad():
             lp = squashed_log_prob(mean.double(), log_std.double(), flat_a)
         return lp.numpy().reshape(obs.shape[:-1])
+
+    def expected_log_prob(self, obs: np.ndarray, samples: int = 16) -> np.ndarray:
+        """E_{a ~ pi(.|s)} log pi(a|s) (minus the policy's entropy at s) for a stack (..., D_obs) -> (...),
+        estimated with the same `samples` noise draws at every state, so that the estimate is a
+        function of the state alone (two equal states get equal values, whatever else is scored)."""
+        flat_o = np.asarray(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
+        mean, log_std = self._dist(flat_o)
+        noise = np.random.default_rng(0).standard_normal((samples, mean.shape[-1]))
+        mu, sd = mean.numpy().astype(np.float64), np.exp(log_std.numpy().astype(np.float64))
+        total = np.zeros(len(flat_o))
+        for eps in noise:
+            total += self.log_prob(flat_o, np.tanh(mu + sd * eps))
+        return (total / samples).reshape(obs.shape[:-1])
 
 
 def build_policy(spec: BehaviourSpec, task: str, rng: np.random.Generator) -> Policy:

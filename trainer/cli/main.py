@@ -187,7 +187,8 @@ def calibrate_cmd(
 def label_oracle_cmd(
     dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
     pairs: Annotated[Optional[int], typer.Option(help="Number of comparisons to create.")] = None,
-    teacher: Annotated[str, typer.Option(help="expert (summed expert log-likelihood) or return (summed reward).")] = "expert",
+    teacher: Annotated[str, typer.Option(help="expert (summed expert log-likelihood), advantage (the same centred at each state) "
+                                             "or return (summed reward).")] = "expert",
     seed: Annotated[int, typer.Option(help="Seed for pair sampling and noisy answers.", min=0, max=MAX_INTEGER)] = 0,
     scheme: Annotated[str, typer.Option(help="Pairing: sparse (each segment once) or uniform.")] = "sparse",
     batch: Annotated[Optional[int], typer.Option(help="Label an existing batch instead of drawing pairs.",

@@ -48,9 +48,9 @@ def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
 
 
 def teacher_for(metadata: dict, teacher: TeacherConfig) -> TeacherConfig:
-    """The expert teacher scores with the best level's SAC checkpoint where the data has one."""
+    """The expert teachers score with the best level's SAC checkpoint where the data has one."""
     best = metadata["levels"][-1]["behaviour"]
-    if teacher.name == "expert" and teacher.checkpoint is None and best["kind"] == "sac":
+    if teacher.name in ("expert", "advantage") and teacher.checkpoint is None and best["kind"] == "sac":
         return replace(teacher, checkpoint=best["checkpoint"])
     return teacher
 

@@ -4,6 +4,12 @@ Scores (higher is better):
 - `expert`: the expert's summed log-likelihood of the segment's actions, the paper's oracle. A
   scripted MetaWorld expert is treated as N(a*(s), sigma^2 I); a SAC checkpoint (locomotion, or
   any task given `checkpoint`) uses its own log-probability.
+- `advantage`: the expert's log-likelihood centred at each state, sum_t [log pi*(a_t|s_t) -
+  E_{a ~ pi*(.|s_t)} log pi*(a|s_t)]: an advantage whose mean under the expert is 0 in every state,
+  the regret model of preferences (a segment's summed advantage) that the paper follows. The plain
+  log-likelihood adds the expert's negative entropy at each state, so segments from states where
+  the expert is unsure (the reach at the start of an episode) score low whatever their actions.
+  For a scripted expert (fixed sigma) the two differ by a constant and label alike.
 - `return`: the summed true reward.
 
 Decisions (B-Pref, Lee et al. 2021): pairs whose scores agree to within `tie_rtol` of their size
@@ -23,13 +29,14 @@ import numpy as np
 from trainer.behaviour.policies import SACPolicy, ScriptedExpert
 from trainer.sim.envs import METAWORLD_TASKS
 
-TEACHERS = ("expert", "return")
+TEACHERS = ("expert", "advantage", "return")
 
 
 @dataclass(frozen=True)
 class TeacherConfig:
     name: str = "expert"
-    """Score: `expert` (summed expert log-likelihood) or `return` (summed true reward)."""
+    """Score: `expert` (summed expert log-likelihood), `advantage` (the same centred at each state)
+    or `return` (summed true reward)."""
     sigma: float = 0.3
     """Std of the Gaussian around a scripted expert's action."""
     beta: Optional[float] = None
@@ -60,7 +67,7 @@ class TeacherConfig:
     def labeller_name(self) -> str:
         """A stable name: the same teacher always writes as the same labeller."""
         parts = [f"oracle:{self.name}"]
-        if self.name == "expert":
+        if self.name in ("expert", "advantage"):
             parts.append(f"ckpt={self.checkpoint}" if self.checkpoint else f"sigma={self.sigma:g}")
         if self.beta is not None:
             parts.append(f"beta={self.beta:g}")
@@ -115,8 +122,16 @@ def segment_scores(cfg: TeacherConfig, task: str, segments: dict[str, np.ndarray
     if cfg.name == "return":
         return summed_reward(segments["reward"])
     if cfg.checkpoint:
-        return SACPolicy(cfg.checkpoint).log_prob(segments["obs"], segments["action"]).sum(axis=-1)
+        policy = SACPolicy(cfg.checkpoint)
+        per_step = policy.log_prob(segments["obs"], segments["action"])  # (K, T)
+        if cfg.name == "advantage":
+            per_step = per_step - policy.expected_log_prob(segments["obs"])
+        return per_step.sum(axis=-1)
     if task not in METAWORLD_TASKS:
-        raise ValueError(f"{task} has no scripted expert: give the expert teacher a SAC checkpoint")
+        raise ValueError(f"{task} has no scripted expert: give the {cfg.name} teacher a SAC checkpoint")
     expert = ScriptedExpert(task).actions(segments["obs_full"].astype(np.float64))
-    return gaussian_log_likelihood(segments["action"].astype(np.float64), expert, cfg.sigma)
+    ll = gaussian_log_likelihood(segments["action"].astype(np.float64), expert, cfg.sigma)
+    if cfg.name == "advantage":  # E log N(a; a*, sigma^2 I) under the expert, per step
+        d, t = segments["action"].shape[-1], segments["action"].shape[-2]
+        ll = ll - t * (-0.5 * d - d * np.log(cfg.sigma) - 0.5 * d * np.log(2 * np.pi))
+    return ll

@@ -1,8 +1,11 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from storage import db
 from storage.datasets import get_dataset, segment_arrays
+from trainer.behaviour.policies import SACPolicy
 from trainer.labelling.teachers import TeacherConfig, decide, gaussian_log_likelihood, segment_scores, summed_reward
 
 
@@ -89,3 +92,41 @@ def test_two_segments_of_the_expert_s_own_actions_tie(dataset):
     rng = np.random.default_rng(0)
     assert decide(best[:1], best[1:], TeacherConfig("expert"), rng) == ["equal"]
     assert decide(best[:1], best[1:], TeacherConfig("expert", tie_rtol=0.0), rng) == ["right"]
+
+
+def test_advantage_teacher_on_a_scripted_expert_labels_as_the_expert(dataset):
+    """With a fixed sigma the expert's expected log-likelihood is the same in every state: the
+    centred score is the plain one plus a constant, and every decision is the same."""
+    with db.session() as s:
+        row = get_dataset(s, dataset)
+    segs = segment_arrays(row, ("obs", "obs_full", "action", "reward"))
+    plain = segment_scores(TeacherConfig("expert"), row.task, segs)
+    centred = segment_scores(TeacherConfig("advantage"), row.task, segs)
+    d, t = segs["action"].shape[-1], segs["action"].shape[-2]
+    np.testing.assert_allclose(centred - plain, t * (0.5 * d + d * np.log(0.3) + 0.5 * d * np.log(2 * np.pi)))
+    assert TeacherConfig("advantage").labeller_name() == "oracle:advantage:sigma=0.3"
+
+
+SAC_EXPERT = str(Path(__file__).resolve().parents[3] / "trainer/behaviour/checkpoints/door-open-v3/actor_000067500.pt")
+
+
+def test_sac_advantage_is_centred_at_each_state_and_a_function_of_the_state():
+    policy = SACPolicy(SAC_EXPERT, rng=np.random.default_rng(1))
+    rng = np.random.default_rng(0)
+    obs = rng.normal(0, 0.3, (6, policy.actor.obs_dim)).astype(np.float32)
+    base = policy.expected_log_prob(obs)
+    # the estimate at a state does not depend on what else is scored with it
+    np.testing.assert_allclose(policy.expected_log_prob(obs[::-1])[::-1], base, rtol=1e-12)
+    np.testing.assert_allclose(policy.expected_log_prob(obs[:2]), base[:2], rtol=1e-12)
+    # the expert's own actions score about 0 on average at each state: E log pi - E log pi
+    draws = np.stack([policy.log_prob(obs, np.stack([policy.act(None, o) for o in obs])) for _ in range(400)])
+    centred = draws.mean(0) - base
+    spread = draws.std(0) / np.sqrt(400)
+    assert np.all(np.abs(centred) < 4 * spread + 0.35), (centred, spread)
+    # and states differ: the plain log-likelihood carries each state's own entropy
+    assert np.ptp(base) > 5
+    # two equal segments of SAC actions tie under the advantage teacher
+    segs = {"obs": np.repeat(obs[None, :4], 2, 0), "action": np.repeat(np.tanh(rng.normal(0, 0.5, (1, 4, 4))), 2, 0)}
+    cfg = TeacherConfig("advantage", checkpoint=SAC_EXPERT)
+    s1, s2 = segment_scores(cfg, "door-open-v3", segs)
+    assert decide(np.array([s1]), np.array([s2]), cfg, np.random.default_rng(0)) == ["equal"]
