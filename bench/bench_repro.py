@@ -66,6 +66,10 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
     for seed in args.seeds:
         for task in args.tasks:
             keys += [RunKey(task, algo, args.pairs, seed) for algo in args.algos]
+        for teacher in args.teachers:  # the same pairs answered by another oracle (BC reads no labels)
+            for task in args.tasks:
+                keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}")
+                         for algo in args.algos if algo != "bc"]
     for seed in args.seeds:
         for task in args.tasks:
             keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos]
@@ -120,6 +124,18 @@ class Plan:
         os.replace(tmp, self.path)
 
 
+def copy_batch(batch_id: int, teacher: str) -> int:
+    """A new batch with the same comparisons as `batch_id`, for another teacher to answer."""
+    from storage import db
+    from storage import labels as store
+
+    with db.session() as s:
+        src = store.get_batch(s, batch_id)
+        pairs = [(c.seg_1, c.seg_2) for c in store.comparisons(s, batch_id)]
+        return store.create_batch(s, dataset_id=src.dataset_id, pairs=pairs, scheme=src.scheme,
+                                  seed=src.seed, name=f"{src.name}-{teacher}").id
+
+
 def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[str, int]:
     """Datasets, oracle batches and run rows for every key (made once, found again on resume)."""
     from storage import db
@@ -146,15 +162,21 @@ def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[st
             plan.save()
     run_ids: dict[str, int] = {}
     labelled: set[str] = set()
-    for key in keys:
+    for key in sorted(keys, key=lambda k: k.variant.startswith("oracle=")):  # expert batches first
         ds_id = plan.data["datasets"][key.task]
-        batch_key = f"{key.task}/n{key.pairs}/s{key.seed}"
+        teacher = key.variant.removeprefix("oracle=") if key.variant.startswith("oracle=") else "expert"
+        batch_key = f"{key.task}/n{key.pairs}/s{key.seed}" + ("" if teacher == "expert" else f"/{teacher}")
         if batch_key not in labelled:
             # the expert teacher: the best level's log-probability on checkpoint data; the same
-            # batch is found again and nothing is labelled twice, so this is cheap on resume
-            lab = label_oracle(ds_id, key.pairs, TeacherConfig("expert"), seed=key.seed)
+            # batch is found again and nothing is labelled twice, so this is cheap on resume.
+            # Another teacher answers a copy of the expert batch's pairs, in a batch of its own.
+            batch_id = None
+            if teacher != "expert":
+                batch_id = plan.data["batches"].get(batch_key, {}).get("batch_id") or copy_batch(
+                    plan.data["batches"][f"{key.task}/n{key.pairs}/s{key.seed}"]["batch_id"], teacher)
+            lab = label_oracle(ds_id, key.pairs, TeacherConfig(teacher), seed=key.seed, batch_id=batch_id)
             labelled.add(batch_key)
-            plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties}
+            plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}
             plan.save()
         run_id = plan.data["runs"].get(key.id)
         if run_id is None or run_id not in have_runs:
@@ -227,15 +249,20 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         ref = "-" if paper is None or variant != "default" or pairs not in (50, 500) else str(paper[pairs == 500])
         out.append(f"| {task} | {algo} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} | {ref} |")
     # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
-    out += ["", f"Average over tasks at {args.pairs} preferences (default variant):", "",
-            "| algorithm | tasks | success | paper (same tasks) |", "| --- | ---: | ---: | ---: |"]
-    for algo in args.algos:
-        per_task = {t: mean_2se(v)[0] for (t, a, p, var), v in g.items()
-                    if a == algo and p == args.pairs and var == "default"}
-        if per_task:
-            paper = [PAPER[t][algo][1] for t in per_task if algo in PAPER.get(t, {})]
-            ref = f"{sum(paper) / len(paper):.0f}" if len(paper) == len(per_task) and args.pairs == 500 else "-"
-            out.append(f"| {algo} | {len(per_task)} | {100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
+    out += ["", f"Average over tasks at {args.pairs} preferences (the expert oracle's labels, and each other "
+            "oracle's; BC reads no labels):", "",
+            "| algorithm | oracle | tasks | success | paper (same tasks) |", "| --- | --- | ---: | ---: | ---: |"]
+    for variant in ["default", *(f"oracle={t}" for t in args.teachers)]:
+        for algo in args.algos:
+            per_task = {t: mean_2se(v)[0] for (t, a, p, var), v in g.items()
+                        if a == algo and p == args.pairs and var == variant}
+            if per_task:
+                paper = [PAPER[t][algo][1] for t in per_task if algo in PAPER.get(t, {})]
+                ref = ("-" if len(paper) != len(per_task) or args.pairs != 500 or variant != "default"
+                       else f"{sum(paper) / len(paper):.0f}")
+                oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
+                out.append(f"| {algo} | {oracle} | {len(per_task)} | "
+                           f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
     out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan)]
     failed = [r for r in rows if r["status"] != "succeeded"]
     if failed:
@@ -308,6 +335,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
     ap.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="at 500 preferences")
+    ap.add_argument("--teachers", nargs="*", default=["advantage"],
+                    help="oracles that also answer the main runs' pairs, beside the expert's log-probability")
     ap.add_argument("--few-label-algos", nargs="*", default=["paws", "bc"], help="also at 50 preferences")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--pairs", type=int, default=500, help="preferences of the main runs")
