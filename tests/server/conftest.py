@@ -156,3 +156,16 @@ def label_page(rendered, serve_app, access_log):
         yield {"base": base, "token": token, "labeller_id": labeller_id, "open": open_page,
                "errors": errors, "log": access_log, **rendered}
         browser.close()
+
+
+@pytest.fixture
+def assert_accessible():
+    """check(page): axe-core, run in the page, finds no serious or critical violation."""
+    from axe_playwright_python.sync_playwright import Axe
+
+    def check(page) -> None:
+        result = Axe().run(page)
+        found = [f"{v['id']}: {v['help']} {[n['target'] for n in v['nodes']]}" for v in result.response["violations"]
+                 if v["impact"] in ("serious", "critical")]
+        assert found == [], "\n".join(found)
+    return check

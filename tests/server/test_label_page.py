@@ -171,17 +171,7 @@ def test_finished_state_hides_the_player(label_page):
     assert "finished" in page.inner_text("#message")
 
 
-def assert_accessible(page) -> None:
-    """axe-core, run in the page, finds no serious or critical violation."""
-    from axe_playwright_python.sync_playwright import Axe
-
-    result = Axe().run(page)
-    found = [f"{v['id']}: {v['help']} {[n['target'] for n in v['nodes']]}" for v in result.response["violations"]
-             if v["impact"] in ("serious", "critical")]
-    assert found == [], "\n".join(found)
-
-
-def test_accessibility_label_page_and_dashboard(label_page):
+def test_accessibility_label_page_and_dashboard(label_page, assert_accessible):
     import httpx
 
     page = label_page["open"]()
@@ -208,7 +198,7 @@ def test_accessibility_label_page_and_dashboard(label_page):
     assert label_page["errors"] == []
 
 
-def test_dashboard_shows_labeller_quality(label_page):
+def test_dashboard_shows_labeller_quality(label_page, assert_accessible):
     from sqlalchemy import text
 
     from storage import db

@@ -42,7 +42,7 @@ def test_the_server_refuses_an_answer_before_the_clips_could_play(client, admin_
 @pytest.mark.browser
 @pytest.mark.slow
 @pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")
-def test_the_page_unlocks_answers_once_both_clips_played(label_page):
+def test_the_page_unlocks_answers_once_both_clips_played(label_page, assert_accessible):
     from storage.labels import label_rows
 
     _min_viewing(label_page["batch_id"])
@@ -50,6 +50,7 @@ def test_the_page_unlocks_answers_once_both_clips_played(label_page):
     page.wait_for_function("document.body.dataset.ready === '1'", timeout=30_000)
     assert page.is_disabled("#btn-left") and page.is_disabled("#btn-equal") and page.is_enabled("#btn-skip")
     assert "unlock once both clips have played" in page.inner_text("#viewing")
+    assert_accessible(page)
     page.keyboard.press("ArrowLeft")  # too early: nothing happens
     page.wait_for_timeout(300)
     assert page.evaluate("document.body.dataset.unsent") in (None, "0")

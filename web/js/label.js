@@ -32,6 +32,7 @@ let outbox;
 let retryTimer = null;
 let retryDelay = 2000;
 let offline = false;
+let sentCount = 0; // answers the server has acknowledged on this page
 let minViewing = true; // the batch's setting (BatchPublic.min_viewing)
 let viewed = false; // both clips of the pair on screen have played through once
 const SPEED_KEY = "paws.speed";
@@ -136,8 +137,10 @@ async function refill() {
   refilling = true;
   refillAgain = false;
   try {
+    const before = sentCount;
     const resp = await api.next(batchId, 3);
-    if (!outbox.size && !outbox.sending) showProgress(resp.progress);
+    // Progress counted before an answer arrived on the server is older than that answer's own.
+    if (!outbox.size && !outbox.sending && sentCount === before) showProgress(resp.progress);
     const known = new Set([current?.id, ...queue.map((c) => c.id)]);
     for (const c of resp.comparisons) {
       // A pair answered here, or whose answer still waits in the outbox (say, from before a
@@ -308,6 +311,7 @@ async function main() {
   outbox = new Outbox({
     api, storageKey: `paws.outbox.${batchId}.${token.slice(0, 8)}`,
     onSent: (resp) => {
+      sentCount += 1;
       setOffline(false);
       showProgress(resp.progress);
       if (!current && retryTimer) { clearTimeout(retryTimer); retryTimer = null; refill(); }
