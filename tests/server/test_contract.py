@@ -5,6 +5,7 @@ outside the schema."""
 
 from __future__ import annotations
 
+import sys
 import uuid
 
 import pytest
@@ -134,6 +135,10 @@ def test_fuzzing_the_api_finds_no_server_error_and_no_answer_outside_the_schema(
     from storage import db
     from storage.labels import create_annotator
 
+    if "torch" in sys.modules:  # training earlier in this process flushes denormals (trainer.learn.policy.setup),
+        import torch  # and hypothesis refuses to draw floats under that processor state
+
+        torch.set_flush_denormal(False)
     base = serve_app()
     with db.session() as s:
         _, token = create_annotator(s, "fuzz")
