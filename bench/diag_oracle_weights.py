@@ -1,0 +1,94 @@
+"""PAWS's weighting with the oracle's own scores in place of the learned advantage model.
+
+    PAWS_DATA_DIR=/work/paws-repro10k python bench/diag_oracle_weights.py --dataset 2 \
+        --checkpoint trainer/behaviour/checkpoints/drawer-open-v3/actor_000057500.pt --score centred
+
+Scores every segment of a dataset with the expert SAC checkpoint, per step:
+- `raw`: log pi*(a_t|s_t), the expert oracle's score;
+- `centred`: log pi*(a_t|s_t) - E_{a ~ pi*(.|s_t)} log pi*(a|s_t) (16 draws a state), the advantage
+  oracle's score.
+Then PAWS's weights (Eq. 5-9, the run's `target_neff`) from those scores, their share by segment
+start and by behaviour level beside the data's share, and (without `--no-train`) PAWS's policy
+step on them with the default policy, steps and evaluation. No labels and no advantage model are
+involved: what it measures is the weighting itself, given perfect knowledge of the oracle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
+
+
+def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score: str) -> np.ndarray:
+    """(K, T, D_obs), (K, T, D_act) -> (K, T)."""
+    from trainer.behaviour.policies import SACPolicy
+
+    policy = SACPolicy(checkpoint)
+    k, t, d = obs.shape
+    flat = obs.reshape(-1, d)
+    lp = policy.log_prob(flat, action.reshape(k * t, -1))
+    if score == "centred":
+        mean, log_std = policy._dist(flat)
+        mu, sd = mean.numpy().astype(np.float64), np.exp(log_std.numpy().astype(np.float64))
+        rng = np.random.default_rng(0)
+        expected = np.zeros(len(flat))
+        for _ in range(16):
+            expected += policy.log_prob(flat, np.tanh(mu + sd * rng.standard_normal(mu.shape))) / 16
+        lp = lp - expected
+    return lp.reshape(k, t)
+
+
+def shares(w: np.ndarray, groups: np.ndarray, edges: list[tuple[int, int]]) -> list[float]:
+    return [round(float(w[(groups >= lo) & (groups < hi)].sum() / w.sum()), 3) for lo, hi in edges]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", type=int, required=True)
+    ap.add_argument("--checkpoint", required=True, help="the expert SAC actor (the best level's)")
+    ap.add_argument("--score", choices=["raw", "centred"], default="raw")
+    ap.add_argument("--target-neff", type=float, default=0.1)
+    ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
+    args = ap.parse_args()
+
+    from storage import db
+    from storage.datasets import get_dataset, segment_arrays
+    from trainer.algos import paws
+    from trainer.learn import data as offline
+    from trainer.learn.config import build
+    from trainer.learn.metrics import Tracker
+    from trainer.learn.policy import PolicyFitter, setup
+
+    cfg = build(paws.Config, {"data": {"dataset_id": args.dataset}, "target_neff": args.target_neff,
+                              "runtime": {"threads": 1}})
+    device = setup(cfg.runtime, cfg.seed)
+    data = offline.load(cfg.data, cfg.seed)
+    with db.session() as s:
+        meta = segment_arrays(get_dataset(s, args.dataset), ())
+    weights, stats = paws.segment_weights(per_step_scores(data.obs, data.action, args.checkpoint, args.score), cfg)
+    w = weights[:, 0]
+    start_edges = list(zip(START_BINS[:-1], START_BINS[1:]))
+    levels = sorted(set(meta["level"].tolist()))
+    print(f"score {args.score}, n_eff {stats['train/n_eff']:.0f} of {len(w)} segments")
+    print("start bins        ", [f"{lo}-{min(hi, 10**4) - 1}" if hi < 10**9 else f"{lo}+" for lo, hi in start_edges])
+    print("weight by start   ", shares(w, meta["start"], start_edges))
+    print("data by start     ", shares(np.ones_like(w), meta["start"], start_edges))
+    print("weight by level   ", shares(w, meta["level"], [(lv, lv + 1) for lv in levels]))
+    if args.no_train:
+        return
+    fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, Tracker(), device, cfg.seed, cfg.steps)
+    fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
+    summary = fitter.finish(stats).summary
+    print(f"policy on {args.score} oracle weights: success max smoothed "
+          f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
