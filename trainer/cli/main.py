@@ -487,7 +487,7 @@ def main() -> None:
     # SIGTERM (docker stop, a service manager) stops as Ctrl-C does: jobs are released, not lost.
     signal.signal(signal.SIGTERM, _interrupt)
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)  # Ctrl-C comes back as 130 here, not as an exception
     except (CliError, ValueError, FileExistsError, CorruptDataError, DatasetNotFound, NotFound) as e:
         typer.echo(f"error: {e}", err=True)
         sys.exit(2)
@@ -500,6 +500,10 @@ def main() -> None:
         message = e.format_message() if hasattr(e, "format_message") else str(e)
         typer.echo(f"error: {message}", err=True)
         sys.exit(2)
+    if isinstance(code, int) and code:
+        if code == 130:
+            typer.echo("interrupted", err=True)
+        sys.exit(code)
 
 
 if __name__ == "__main__":

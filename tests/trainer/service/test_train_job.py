@@ -72,7 +72,9 @@ def _start_training(dataset: int, batch: int) -> tuple[subprocess.Popen, int, jo
     """A real `paws train` subprocess, once its run is running and its held job has heartbeaten."""
     proc = subprocess.Popen([sys.executable, "-m", "trainer.cli", "train", "--dataset", str(dataset),
                              "--batch", str(batch), *SLOW_TRAIN], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            # a test run in the background inherits SIGINT ignored; Ctrl-C must reach it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
