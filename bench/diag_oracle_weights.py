@@ -5,8 +5,9 @@
 
 Scores every segment of a dataset with the expert SAC checkpoint, per step:
 - `raw`: log pi*(a_t|s_t), the expert oracle's score;
-- `centred`: log pi*(a_t|s_t) - E_{a ~ pi*(.|s_t)} log pi*(a|s_t) (16 draws a state), the advantage
-  oracle's score.
+- `centred`: log pi*(a_t|s_t) - E_{a ~ pi*(.|s_t)} log pi*(a|s_t) (16 independent draws a state,
+  the estimate the README's numbers come from), the advantage oracle's score; the teacher itself
+  uses `SACPolicy.expected_log_prob`, the same 16 draws at every state, so that equal states tie.
 Then PAWS's weights (Eq. 5-9, the run's `target_neff`) from those scores, their share by segment
 start and by behaviour level beside the data's share, and (without `--no-train`) PAWS's policy
 step on them with the default policy, steps and evaluation. No labels and no advantage model are
