@@ -67,8 +67,11 @@ class RuntimeConfig:
     """`auto` (cuda when present), `cpu` or `cuda`."""
     threads: int = 2
     """torch CPU threads (use 1 when running runs in parallel)."""
-    bf16: bool = True
-    """bf16 autocast for network forwards on CPU (losses and log-probabilities stay fp32)."""
+    bf16: Optional[bool] = None
+    """bf16 autocast for network forwards on CPU (losses and log-probabilities stay fp32); None
+    (auto) turns it on where the CPU multiplies bf16 natively (AVX512-BF16 or AMX). Elsewhere it is
+    emulated and slower than fp32 (`bench/bench_train_throughput.py --threads 1` on an AVX-512 Xeon
+    without either: BC's policy step 2.4 times slower with it)."""
 
 
 def setup(rt: RuntimeConfig, seed: int) -> torch.device:
@@ -84,12 +87,46 @@ def setup(rt: RuntimeConfig, seed: int) -> torch.device:
     return torch.device(rt.device)
 
 
+def native_bf16() -> bool:
+    """Whether this CPU multiplies bf16 in hardware (else torch emulates it, slower than fp32)."""
+    return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
+
+
 def autocast(rt: RuntimeConfig, device: torch.device):
-    if device.type == "cpu" and rt.bf16:
+    if device.type == "cpu" and (native_bf16() if rt.bf16 is None else rt.bf16):
         return torch.autocast("cpu", dtype=torch.bfloat16)
     if device.type == "cuda":
         return torch.autocast("cuda", dtype=torch.bfloat16)
     return contextlib.nullcontext()
+
+
+class Dropout(nn.Module):
+    """Inverted dropout whose masks come from numpy's PCG64, seeded from torch's generator.
+
+    The same as `nn.Dropout` (each unit zeroed with probability p, p quantised to 1/65536, the rest
+    scaled by 1/(1-p)); torch's CPU Bernoulli draw took a third of a policy step (10 ms for a
+    1024 x 512 mask on one thread), PCG64's bytes take a fifth of that. The seed is drawn from
+    torch's global generator, so `torch.manual_seed` fixes the masks as it fixes everything else.
+    On a GPU it is torch's own.
+    """
+
+    def __init__(self, p: float):
+        super().__init__()
+        if not 0 <= p < 1:
+            raise ValueError(f"dropout must be in [0, 1), got {p}")
+        self.p = p
+        self.keep_below = round((1 - p) * 65536)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0:
+            return x
+        if x.device.type != "cpu":
+            return nn.functional.dropout(x, self.p, training=True)
+        seed = int(torch.randint(0, 2**62, (1,)).item())
+        u = np.frombuffer(np.random.Generator(np.random.PCG64(seed)).bytes(2 * x.numel()), dtype=np.uint16)
+        scale = np.float32(1 / (1 - self.p))
+        mask = np.where(u < self.keep_below, scale, np.float32(0)).reshape(x.shape)
+        return x * torch.from_numpy(mask).to(device=x.device, dtype=x.dtype)
 
 
 def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> nn.Sequential:
@@ -98,7 +135,7 @@ def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> nn
     for _ in range(depth):
         layers += [nn.Linear(d, hidden), nn.ReLU()]
         if dropout > 0:
-            layers.append(nn.Dropout(dropout))
+            layers.append(Dropout(dropout))
         d = hidden
     layers.append(nn.Linear(d, out))
     return nn.Sequential(*layers)

@@ -178,3 +178,42 @@ def test_learned_std_log_prob_is_the_full_gaussian_density():
 def test_fixed_std_must_be_positive():
     with pytest.raises(ValueError, match="fixed_std"):
         GaussianPolicy(D_OBS, D_ACT, PolicyConfig(hidden=4, fixed_std=0.0))
+
+
+def test_dropout_zeroes_a_share_p_scales_the_rest_and_follows_torchs_seed():
+    drop = policy_mod.Dropout(0.25)
+    x = torch.ones(256, 512)
+    torch.manual_seed(7)
+    y = drop(x)
+    zero = (y == 0).float().mean().item()
+    assert abs(zero - 0.25) < 0.01  # 131072 units: the share's SE is 0.0012
+    assert torch.allclose(y[y != 0], torch.full_like(y[y != 0], 1 / 0.75))
+    torch.manual_seed(7)
+    assert torch.equal(drop(x), y)  # the same torch seed, the same mask
+    assert not torch.equal(drop(x), y)  # the next draw differs
+    drop.eval()
+    assert torch.equal(drop(x), x)
+
+
+def test_dropout_passes_gradients_through_the_kept_units_only():
+    drop = policy_mod.Dropout(0.5)
+    x = torch.ones(64, 64, requires_grad=True)
+    torch.manual_seed(0)
+    y = drop(x)
+    y.sum().backward()
+    assert torch.equal(x.grad, y.detach())  # d y / d x is the mask: 0 or 1 / (1 - p)
+
+
+def test_dropout_rejects_a_probability_outside_0_to_1():
+    with pytest.raises(ValueError, match="dropout"):
+        policy_mod.Dropout(1.0)
+
+
+def test_bf16_auto_follows_the_cpus_native_support(monkeypatch: pytest.MonkeyPatch):
+    cpu = torch.device("cpu")
+    for native in (False, True):
+        monkeypatch.setattr(policy_mod, "native_bf16", lambda native=native: native)
+        on = policy_mod.autocast(RuntimeConfig(bf16=None), cpu)
+        assert isinstance(on, torch.autocast) is native
+    assert isinstance(policy_mod.autocast(RuntimeConfig(bf16=True), cpu), torch.autocast)
+    assert not isinstance(policy_mod.autocast(RuntimeConfig(bf16=False), cpu), torch.autocast)
