@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Awaitable, Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any, Optional
 
@@ -18,7 +19,7 @@ from server import accesslog, schemas
 from server.guard import BodyGuard
 from server.routers import annotators, batches, clips, label, pages, runs, session
 from server.settings import Settings
-from storage import paths
+from storage import db, paths
 from storage.annotation import Conflict
 from storage.arrays import CorruptDataError
 from storage.clips import ClipNotFound
@@ -70,7 +71,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     if not settings.admin_token:
         settings.admin_token = new_token()
         log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
-    paths.configure(settings.data_dir)
+    paths.configure(settings.data_dir, settings.database_url)
 
     app = FastAPI(title="PAWS Studio", version="0.1.0",
                   description="Pairwise preferences over robot behaviour: labelling API and pages.")
@@ -99,9 +100,29 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     return app
 
 
-def serve(settings: Optional[Settings] = None) -> None:
-    """Run the app with uvicorn on the configured host and port (loopback by default)."""
+def serve(settings: Optional[Settings] = None, workers: int = 1) -> None:
+    """Run the app with uvicorn on the configured host and port (loopback by default), in
+    `workers` processes sharing one listening socket.
+
+    Every process is a whole server on the same store: leases, labels and retries stay right
+    across them because the store keeps them so (PostgreSQL's row locks and unique constraints,
+    SQLite's single writer). The store is opened (and migrated) once here, before they start."""
     import uvicorn
+    from uvicorn.supervisors import Multiprocess
 
     settings = settings or Settings()
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    paths.configure(settings.data_dir, settings.database_url)
+    db.engine()
+    db.dispose()
+    if workers == 1:
+        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+        return
+    if not settings.admin_token:  # one token for every process, not one each
+        settings.admin_token = new_token()
+        log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
+    # The app is made in each process from these settings (pickled to it), not from the environment.
+    config = uvicorn.Config(partial(create_app, settings), factory=True, host=settings.host, port=settings.port,
+                            workers=workers, log_level="info")
+    Multiprocess(config, sockets=[config.bind_socket()]).run()

@@ -5,8 +5,12 @@
   `labels_per_pair` human answers (labels or unexpired leases of others) exist for it, so with one
   label per pair two annotators never see the same pair at once. Expired leases simply stop
   counting: the pair is back in the queue.
-- The lease is written by one INSERT ... SELECT: SQLite runs a write statement under its single
-  write lock, so two concurrent requests cannot both see a pair as free and both take it.
+- On SQLite the lease is written by one INSERT ... SELECT: SQLite runs a write statement under
+  its single write lock, so two concurrent requests cannot both see a pair as free and both take
+  it. On PostgreSQL a taker first locks a free-looking pair's comparison row (`FOR NO KEY UPDATE
+  SKIP LOCKED`: pairs other takers are locking are passed over, not waited for), then writes the
+  lease with the same checks in a statement of its own, whose snapshot sees every lease committed
+  before the lock was granted; a pair taken meanwhile fails them and the next one is tried.
 - A label answers a lease: only the annotator holding an unexpired lease on a pair may answer it
   (a retry of an answer already stored returns it), so a pair leased to another annotator, one
   never handed out or one of an oracle batch is a conflict.
@@ -26,8 +30,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Optional
 
-from sqlalchemy import delete, text
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy import Row, delete, text
 from sqlmodel import Session, col, select
 
 from storage import db
@@ -41,11 +44,10 @@ class Conflict(ValueError):
     """The request contradicts what the store holds (e.g. a request id reused for another pair)."""
 
 
-# Human answers that count against labels_per_pair: non-skip human labels, plus other annotators'
+# The pairs this annotator may take next: both clips rendered, not answered or held by them, and
+# fewer human answers than labels_per_pair, counting non-skip human labels plus other annotators'
 # unexpired leases on pairs they have not answered yet.
-_TAKE = text("""
-INSERT INTO lease (comparison_id, labeller_id, batch_id, leased_at, expires_at)
-SELECT c.id, :lab, c.batch_id, :now, :exp
+_FREE = """
 FROM comparison c
 JOIN batch b ON b.id = c.batch_id
 JOIN batchview v ON v.batch_id = b.id
@@ -64,10 +66,28 @@ WHERE c.batch_id = :batch
        AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = x.comparison_id
                        AND l.labeller_id = x.labeller_id))
     < b.labels_per_pair
-ORDER BY c.position
-LIMIT 1
-RETURNING comparison_id, expires_at
-""")
+"""
+_INSERT = "INSERT INTO lease (comparison_id, labeller_id, batch_id, leased_at, expires_at)\nSELECT c.id, :lab, c.batch_id, :now, :exp"
+# SQLite: the first free pair, leased in one statement under SQLite's write lock.
+_TAKE = text(f"{_INSERT} {_FREE} ORDER BY c.position LIMIT 1 RETURNING comparison_id, expires_at")
+# PostgreSQL: lock the first free-looking pair nobody else is locking, then lease it if it is
+# still free in a snapshot taken after the lock was granted.
+_PICK = text(f"SELECT c.id {_FREE} ORDER BY c.position LIMIT 1 FOR NO KEY UPDATE OF c SKIP LOCKED")
+_TAKE_PICKED = text(f"{_INSERT} {_FREE} AND c.id = :cid RETURNING comparison_id, expires_at")
+
+
+def _take(s: Session, params: dict[str, float]) -> Optional[Row]:
+    """Lease the next free pair: (comparison id, expiry), or None when there is none."""
+    if not db.locks_rows(s):
+        return s.execute(_TAKE, params).first()
+    for _ in range(1000):  # a retry follows a lease another taker committed meanwhile
+        cid = s.execute(_PICK, params).scalar()
+        if cid is None:
+            return None
+        row = s.execute(_TAKE_PICKED, {**params, "cid": cid}).first()
+        if row is not None:
+            return row
+    return None
 
 
 @dataclass
@@ -93,7 +113,10 @@ GROUP BY x.comparison_id ORDER BY min(c.position)
 """)
 
 # Expired leases count for nothing; dropping them keeps the lease table the size of the live ones.
+# On PostgreSQL rows another purge is deleting are left to it (no waits, no deadlocks between two).
 _PURGE = text("DELETE FROM lease WHERE expires_at <= :now")
+_PURGE_SKIPPING = text("DELETE FROM lease WHERE id IN "
+                       "(SELECT id FROM lease WHERE expires_at <= :now FOR UPDATE SKIP LOCKED)")
 
 
 def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
@@ -105,10 +128,9 @@ def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
     got = [(int(cid), float(exp)) for cid, exp in held]
     if len(got) < n:
         with db.write_transaction(s):
-            s.execute(_PURGE, {"now": now})
+            s.execute(_PURGE_SKIPPING if db.locks_rows(s) else _PURGE, {"now": now})
             while len(got) < n:
-                row = s.execute(_TAKE, {"lab": labeller_id, "batch": batch_id, "now": now,
-                                        "exp": now + lease_s}).first()
+                row = _take(s, {"lab": labeller_id, "batch": batch_id, "now": now, "exp": now + lease_s})
                 if row is None:
                     break
                 got.append((int(row[0]), float(row[1])))
@@ -203,9 +225,8 @@ def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 3
         s.execute(delete(Label).where(col(Label.id) == last.id))
         s.expunge(last)
         if last.request_id is not None:
-            s.execute(sqlite_insert(RetractedRequest).values(
-                request_id=last.request_id, labeller_id=labeller_id, comparison_id=cid,
-                retracted_at=now).on_conflict_do_nothing())
+            db.insert_new(s, RetractedRequest, [dict(request_id=last.request_id, labeller_id=labeller_id,
+                                                     comparison_id=cid, retracted_at=now)])
         s.add(Lease(comparison_id=cid, labeller_id=labeller_id, batch_id=batch_id, leased_at=now,
                     expires_at=now + lease_s))
     return _leased(s, cid, now + lease_s)
@@ -226,10 +247,12 @@ class Progress:
 # One pass over the batch's labels: per pair, its human non-skip answers (n) and whether this
 # annotator answered it (m). Pairs without labels are neither done nor answered.
 _PROGRESS = text("""
-SELECT coalesce(sum(n >= :k), 0), coalesce(sum(m), 0), coalesce(sum(n >= :k AND NOT m), 0) FROM (
-    SELECT sum(w.kind = 'human' AND l.choice != 'skip') AS n, max(l.labeller_id IS :w) AS m
+SELECT coalesce(sum(CASE WHEN n >= :k THEN 1 ELSE 0 END), 0), coalesce(sum(m), 0),
+       coalesce(sum(CASE WHEN n >= :k AND m = 0 THEN 1 ELSE 0 END), 0) FROM (
+    SELECT sum(CASE WHEN w.kind = 'human' AND l.choice != 'skip' THEN 1 ELSE 0 END) AS n,
+           max(CASE WHEN l.labeller_id = :w THEN 1 ELSE 0 END) AS m
     FROM comparison c JOIN label l ON l.comparison_id = c.id JOIN labeller w ON w.id = l.labeller_id
-    WHERE c.batch_id = :b GROUP BY c.id)
+    WHERE c.batch_id = :b GROUP BY c.id) AS per_pair
 """)
 
 

@@ -14,10 +14,9 @@ from pathlib import Path
 from typing import Optional
 
 from sqlalchemy import bindparam, func, text, update
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, select
 
-from storage import jobs, paths
+from storage import db, jobs, paths
 from storage.datasets import check_arrays, get_dataset
 from storage.labels import check_instructions, create_batch, draw_batch, gold_count
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
@@ -65,9 +64,7 @@ def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
     rows = [{"dataset_id": batch.dataset_id, "segment": seg, "camera": view.camera,
              "size": view.size, "fps": view.fps, "fmt": view.fmt, "status": "pending",
              "created_at": utcnow()} for seg in segs]
-    new = 0
-    for i in range(0, len(rows), 500):
-        new += s.exec(sqlite_insert(Clip).values(rows[i:i + 500]).on_conflict_do_nothing()).rowcount
+    new = db.insert_new(s, Clip, rows)
     s.flush()
     return new
 
@@ -140,7 +137,8 @@ WITH r AS (SELECT k.segment FROM batch b JOIN batchview v ON v.batch_id = b.id
            JOIN clip k ON k.dataset_id = b.dataset_id AND k.camera = v.camera AND k.size = v.size
                AND k.fps = v.fps AND k.fmt = v.fmt AND k.status = 'rendered'
            WHERE b.id = :b)
-SELECT count(*) FROM comparison c WHERE c.batch_id = :b AND c.seg_1 IN r AND c.seg_2 IN r
+SELECT count(*) FROM comparison c
+WHERE c.batch_id = :b AND c.seg_1 IN (SELECT segment FROM r) AND c.seg_2 IN (SELECT segment FROM r)
 """)
 
 

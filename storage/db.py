@@ -1,39 +1,92 @@
-"""The SQLite engine: one file in the data folder, WAL mode, foreign keys on."""
+"""The label store's engine, and every statement whose form depends on the backend.
+
+Two backends, one schema:
+
+- SQLite (the default): one file in the data folder (`paths.db_path()`), WAL mode, foreign keys
+  on; embedded, nothing to run. SQLite has a single writer, and the writers of one process queue
+  on a lock of their own (`write_transaction`).
+- PostgreSQL (`PAWS_DATABASE_URL=postgresql+psycopg://user:password@host:port/name`): one store
+  shared by several server processes (`paws serve --workers N`), trainer workers and hosts.
+  Correctness comes from the database alone: row locks taken with `FOR ... SKIP LOCKED` (leases,
+  job claims), unique constraints with `ON CONFLICT DO NOTHING` (labels, clips, retracted ids).
+
+The schema is kept by Alembic (`storage/migrations`): opening an engine brings the store to the
+newest revision, under a lock the database holds (so several processes opening one store at once
+migrate it once). A SQLite file made before the migrations existed is adopted in place, rows kept.
+"""
 
 from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, Optional, Union, cast
 
-from sqlalchemy import Column, event
-from sqlalchemy.engine import Engine
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import CursorResult, event, func, inspect, literal_column, select, text
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
+from sqlalchemy.engine import URL, Connection, Engine, make_url
 from sqlalchemy.engine.interfaces import DBAPIConnection
-from sqlalchemy.exc import OperationalError
 from sqlalchemy.pool import ConnectionPoolEntry
-from sqlalchemy.schema import CreateColumn
-from sqlalchemy.sql.schema import ScalarElementColumnDefault
-from sqlmodel import Session, create_engine
+from sqlmodel import Session, SQLModel, create_engine
 
 from storage import models, paths
 
 log = logging.getLogger(__name__)
 
-# The largest value an SQLite INTEGER holds: every id and seed a caller gives is at most this.
+# The largest value a store's integers hold (SQLite's INTEGER, PostgreSQL's BIGINT): every id and
+# seed a caller gives is at most this.
 MAX_INTEGER = 2**63 - 1
 
+MIGRATIONS = Path(__file__).resolve().parent / "migrations"
+BACKENDS = ("sqlite", "postgresql")
+_MIGRATION_LOCK_KEY = 0x5A75_0001  # pg_advisory_xact_lock's key: "one process migrates at a time"
+_MAX_ENGINES = 8  # engines kept open per process (a test session opens one per data folder)
 
-@lru_cache(maxsize=8)
-def _engine_for(path: str) -> Engine:
+_engines: dict[str, Engine] = {}
+_engines_lock = threading.Lock()
+
+
+def database_url(target: Union[Path, str, None] = None) -> str:
+    """The store's URL: `target` as a URL, or a SQLite file path, or (None) the configured store
+    (`paths.database_url()`). `postgresql://` means psycopg 3, the driver this project ships."""
+    if target is None:
+        return _normalised(paths.database_url())
+    if "://" in str(target):
+        return _normalised(str(target))
+    return f"sqlite:///{Path(target).resolve()}"
+
+
+@lru_cache(maxsize=64)
+def _normalised(text: str) -> str:
+    url = make_url(text)
+    if url.drivername == "postgresql":
+        url = url.set(drivername="postgresql+psycopg")
+    if url.get_backend_name() not in BACKENDS:
+        raise ValueError(f"unsupported label store {url.render_as_string(hide_password=True)!r}: "
+                         "PAWS_DATABASE_URL is sqlite:///FILE or postgresql+psycopg://USER:PASSWORD@HOST:PORT/NAME")
+    if url.get_backend_name() == "sqlite" and url.database and url.database != ":memory:":
+        url = url.set(database=str(Path(url.database).resolve()))
+    return url.render_as_string(hide_password=False)
+
+
+def _create(url: URL) -> Engine:
+    if url.get_backend_name() == "postgresql":
+        # A pool per process: with the server's threadpool of 40 and several processes per store,
+        # 8 + 16 connections each stays under PostgreSQL's default of 100 for 2 servers and a worker.
+        # Timestamps are stored as UTC wall time, as on SQLite, whatever the server's time zone.
+        return create_engine(url, pool_size=8, max_overflow=16, connect_args={"options": "-c timezone=UTC"})
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
     # queue for a connection while SQLite (WAL: readers never block) could serve them.
-    engine = create_engine(
-        f"sqlite:///{path}", connect_args={"check_same_thread": False, "timeout": 30},
-        pool_size=16, max_overflow=48,
-    )
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
+                           pool_size=16, max_overflow=48)
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
@@ -44,60 +97,100 @@ def _engine_for(path: str) -> Engine:
         cur.execute("PRAGMA busy_timeout=30000")
         cur.close()
 
-    models.metadata.create_all(engine)
-    _add_new_columns(engine)
-    # create_all makes the indexes of new tables only: add indexes introduced since a store was made.
-    for table in models.metadata.sorted_tables:
-        for index in table.indexes:
-            index.create(engine, checkfirst=True)
-    log.debug("opened store %s", path)
     return engine
 
 
-def _sql_literal(value: object) -> str:
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, (int, float)):
-        return repr(value)
-    if isinstance(value, str):
-        return "'" + value.replace("'", "''") + "'"
-    raise TypeError(f"no SQL literal for {value!r}")
+def engine(target: Union[Path, str, None] = None) -> Engine:
+    """The engine for the store at `target` (a URL or a SQLite file; default: the configured
+    store, see `paths.database_url`), migrated to the newest schema when first opened."""
+    url = database_url(target)
+    found = _engines.get(url)
+    if found is not None:
+        return found
+    with _engines_lock:
+        found = _engines.get(url)
+        if found is None:
+            found = _create(make_url(url))
+            try:
+                migrate(found)
+            except BaseException:
+                found.dispose()
+                raise
+            while len(_engines) >= _MAX_ENGINES:  # the oldest: disposing only closes idle connections
+                _engines.pop(next(iter(_engines))).dispose()
+            _engines[url] = found
+            log.debug("opened store %s", found.url.render_as_string(hide_password=True))
+    return found
 
 
-def _column_ddl(engine: Engine, column: Column) -> str:
-    """`name TYPE [NOT NULL] [DEFAULT x]` for ALTER TABLE ... ADD COLUMN: existing rows get the
-    column's scalar default (SQLite needs one for a NOT NULL column)."""
-    ddl = str(CreateColumn(column).compile(dialect=engine.dialect))
-    default = column.default
-    if isinstance(default, ScalarElementColumnDefault):
-        return f"{ddl} DEFAULT {_sql_literal(default.arg)}"
-    if not column.nullable:
-        raise RuntimeError(f"column {column.table.name}.{column.name} is NOT NULL without a scalar "
-                           "default: a store made before it cannot be upgraded in place")
-    return ddl
+def dispose(target: Union[Path, str, None] = None) -> None:
+    """Close this process's connections to the store at `target` (e.g. before dropping it)."""
+    with _engines_lock:
+        found = _engines.pop(database_url(target), None)
+    if found is not None:
+        found.dispose()
 
 
-def _add_new_columns(engine: Engine) -> None:
-    """create_all makes new tables only: add the columns introduced since a store was made, so an
-    existing SQLite file keeps every row and gains the new fields (with their defaults)."""
-    with engine.begin() as conn:
-        for table in models.metadata.sorted_tables:
-            have = {row[1] for row in conn.exec_driver_sql(f'PRAGMA table_info("{table.name}")')}
-            for column in table.columns:
-                if column.name in have:
-                    continue
-                try:
-                    conn.exec_driver_sql(f'ALTER TABLE "{table.name}" ADD COLUMN {_column_ddl(engine, column)}')
-                except OperationalError as e:  # another process added it first
-                    if "duplicate column" not in str(e):
-                        raise
-                log.info("store %s: added column %s.%s", engine.url.database, table.name, column.name)
+# --- migrations --------------------------------------------------------------------------------
+
+@lru_cache(maxsize=1)
+def _scripts() -> ScriptDirectory:
+    return ScriptDirectory(str(MIGRATIONS))
 
 
-def engine(path: Path | None = None) -> Engine:
-    """The engine for the store at `path` (default: the current data folder's)."""
-    return _engine_for(str(Path(path or paths.db_path()).resolve()))
+def head() -> str:
+    """The newest schema revision."""
+    found = _scripts().get_current_head()
+    if found is None:
+        raise RuntimeError(f"no migrations under {MIGRATIONS}")
+    return found
 
+
+def revision(conn: Connection) -> Optional[str]:
+    """The store's schema revision (None: no Alembic version table)."""
+    return MigrationContext.configure(conn).get_current_revision()
+
+
+def alembic_config(conn: Optional[Connection] = None) -> Config:
+    """Alembic's configuration for our migrations, on `conn` (else on `paths.database_url()`)."""
+    cfg = Config()
+    cfg.set_main_option("script_location", str(MIGRATIONS))
+    cfg.attributes["connection"] = conn
+    return cfg
+
+
+@contextmanager
+def _migration_lock(conn: Connection) -> Iterator[None]:
+    """A transaction that no other process migrating this store runs beside: SQLite's write lock
+    taken at once (BEGIN IMMEDIATE), PostgreSQL's advisory lock held to the commit."""
+    if conn.dialect.name == "sqlite":
+        conn.exec_driver_sql("BEGIN IMMEDIATE")
+    else:
+        conn.exec_driver_sql(f"SELECT pg_advisory_xact_lock({_MIGRATION_LOCK_KEY})")
+    yield
+
+
+def migrate(eng: Engine, to: Optional[str] = None) -> None:
+    """Bring the store to revision `to` (default: the newest). A store already there costs one
+    query. A store with tables but no version table was made before the migrations: the first
+    revision adopts it (adds what it lacks, keeps every row) and records itself."""
+    to = to or head()
+    with eng.connect() as conn:
+        if revision(conn) == to:
+            return
+        conn.rollback()
+        with _migration_lock(conn):
+            now = revision(conn)  # another process may have migrated it meanwhile
+            if now != to:
+                if now is None and inspect(conn).has_table("comparison"):
+                    log.info("store %s was made before migrations: adopting it",
+                             eng.url.render_as_string(hide_password=True))
+                command.upgrade(alembic_config(conn), to)
+                log.info("store %s: schema %s -> %s", eng.url.render_as_string(hide_password=True), now, to)
+        conn.commit()
+
+
+# --- sessions and writes -----------------------------------------------------------------------
 
 @contextmanager
 def _committed(s: Session) -> Iterator[Session]:
@@ -110,10 +203,21 @@ def _committed(s: Session) -> Iterator[Session]:
 
 
 @contextmanager
-def session(path: Path | None = None) -> Iterator[Session]:
+def session(target: Union[Path, str, None] = None) -> Iterator[Session]:
     """A session that commits on success and rolls back on error."""
-    with Session(engine(path), expire_on_commit=False) as s, _committed(s):
+    with Session(engine(target), expire_on_commit=False) as s, _committed(s):
         yield s
+
+
+def backend(s: Session) -> str:
+    """`sqlite` or `postgresql`: the backend of the store `s` is bound to."""
+    return s.get_bind().dialect.name
+
+
+def locks_rows(s: Session) -> bool:
+    """Whether concurrent writers of this store are kept apart by row locks (PostgreSQL) rather
+    than by a single write lock on the whole store (SQLite)."""
+    return backend(s) == "postgresql"
 
 
 _WRITE_LOCK = threading.Lock()
@@ -121,14 +225,60 @@ _WRITE_LOCK = threading.Lock()
 
 @contextmanager
 def write_transaction(s: Session) -> Iterator[Session]:
-    """A short write transaction, one at a time in this process; commits on success.
+    """A short write transaction that reads the latest state; commits on success.
 
     SQLite has a single write lock. A connection that finds it taken waits in SQLite's busy
     handler, which polls in sleeps growing to 100 ms and lets late arrivals overtake, so with many
     concurrent annotators a writer could sleep long after the lock was free. Writers of one
     process queue on this lock instead and run as soon as it is free; the busy timeout still
-    covers writers in other processes (the trainer service).
+    covers writers in other processes (the trainer service, other server processes).
+
+    PostgreSQL runs writers side by side (READ COMMITTED: each statement sees every commit made
+    before it started); the statements inside take the row locks they need, so nothing queues here.
     """
     s.commit()  # end any open transaction: the write must read the latest state
+    if locks_rows(s):
+        with _committed(s):
+            yield s
+        return
     with _WRITE_LOCK, _committed(s):
         yield s
+
+
+def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]) -> int:
+    """INSERT the `rows` of `model`'s table, skipping any that a unique constraint says exist
+    already (`ON CONFLICT DO NOTHING`, in the store's own dialect); returns how many were new."""
+    new = 0
+    for i in range(0, len(rows), 500):
+        chunk = list(rows[i:i + 500])
+        if backend(s) == "postgresql":  # psycopg gives no rowcount for a multi-row INSERT: count what it returns
+            stmt: Any = pg_insert(model).values(chunk).on_conflict_do_nothing().returning(literal_column("1"))
+            new += len(s.execute(stmt).all())
+        else:
+            new += cast(CursorResult, s.execute(sqlite_insert(model).values(chunk).on_conflict_do_nothing())).rowcount
+    return new
+
+
+def copy_store(source: Union[Path, str], target: Union[Path, str], chunk: int = 5000) -> dict[str, int]:
+    """Copy every row of the store at `source` into the store at `target`, which must have no
+    rows yet (e.g. a new PostgreSQL database, from a SQLite file: the move to a shared store).
+    Ids are kept; PostgreSQL's id sequences then continue after the largest. Returns the rows
+    copied per table."""
+    src, dst = engine(source), engine(target)
+    counts: dict[str, int] = {}
+    with src.connect() as a, dst.begin() as b:
+        for table in models.metadata.sorted_tables:
+            if b.execute(select(func.count()).select_from(table)).scalar_one():
+                raise ValueError(f"table {table.name} of {dst.url.render_as_string(hide_password=True)} has rows already")
+            counts[table.name] = 0
+            result = a.execute(table.select().order_by(*table.primary_key.columns))
+            while rows := result.mappings().fetchmany(chunk):
+                b.execute(table.insert(), [dict(r) for r in rows])
+                counts[table.name] += len(rows)
+        if b.dialect.name == "postgresql":
+            for table in models.metadata.sorted_tables:
+                if "id" in table.c and table.c.id.autoincrement is not False and table.c.id.primary_key \
+                        and not table.c.id.foreign_keys:
+                    b.execute(text(f"SELECT setval(pg_get_serial_sequence('{table.name}', 'id'), "
+                                   f"coalesce(max(id), 0) + 1, false) FROM {table.name}"))
+    return counts

@@ -7,8 +7,10 @@ stopped heartbeating, or whose process on this host is gone, back in the queue (
 is a job it `hold`s: running from the start, one attempt, so its death fails the job with the
 reason instead of handing the work to a worker.
 
-`claim` is one UPDATE ... WHERE id = (SELECT ...) AND status = 'queued' RETURNING: SQLite runs a
-write statement under its single write lock, so two workers can never claim the same job.
+`claim` is one UPDATE ... WHERE id = (SELECT ... FOR UPDATE SKIP LOCKED) AND status = 'queued'
+RETURNING: SQLite runs a write statement under its single write lock (and has no FOR UPDATE);
+PostgreSQL locks the job row, passing over rows other claimers hold, and re-checks the status of
+a row updated meanwhile. Either way two workers can never claim the same job.
 """
 
 from __future__ import annotations
@@ -106,7 +108,7 @@ def claim(s: Session, *, kinds: Sequence[str], worker_id: str) -> Optional[Job]:
     """Atomically take the oldest queued job of one of `kinds`, or None."""
     now = _now()
     oldest = (select(Job.id).where(Job.status == "queued", col(Job.kind).in_(list(kinds)))
-              .order_by(col(Job.id)).limit(1).scalar_subquery())
+              .order_by(col(Job.id)).limit(1).with_for_update(skip_locked=True).scalar_subquery())
     stmt = (update(Job).where(col(Job.id) == oldest, col(Job.status) == "queued")
             .values(status="running", worker_id=worker_id, claimed_at=now, heartbeat_at=now,
                     attempts=Job.attempts + 1)

@@ -17,9 +17,9 @@ from datetime import datetime
 from typing import Any, Optional
 
 import numpy as np
-from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlmodel import Session, col, func, select
 
+from storage import db
 from storage.datasets import TASK_STATEMENTS
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
 from storage.pairs import SCHEMES, SELECTIONS, pair_key, sample_pairs
@@ -385,11 +385,7 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
         rows.append(row)
     if not rows:
         return 0
-    new = 0
-    for i in range(0, len(rows), 500):
-        stmt = sqlite_insert(Label).values(rows[i:i + 500]).on_conflict_do_nothing()
-        new += s.exec(stmt).rowcount
-    return new
+    return db.insert_new(s, Label, rows)
 
 
 @dataclass

@@ -7,7 +7,7 @@ import json
 from datetime import UTC, datetime
 from typing import Any, Optional, Protocol
 
-from sqlalchemy import Index, UniqueConstraint
+from sqlalchemy import BigInteger, Index, Integer, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 
@@ -235,3 +235,16 @@ class Metric(SQLModel, table=True):
 
 # Every table above, for the engine to create (storage.db).
 metadata = SQLModel.metadata
+
+
+# Every integer is 64-bit on every backend, as SQLite's INTEGER always is (ids, seeds and counts
+# go up to storage.db.MAX_INTEGER): BIGINT on PostgreSQL, whose INTEGER has 32 bits. SQLite keeps
+# INTEGER, so that an integer primary key stays its rowid (and a store made before is unchanged).
+def _wide_integers() -> None:
+    for table in metadata.tables.values():
+        for column in table.columns:
+            if type(column.type) is Integer:
+                column.type = BigInteger().with_variant(Integer(), "sqlite")
+
+
+_wide_integers()

@@ -1,6 +1,6 @@
 """The data folder layout. Everything lives under PAWS_DATA_DIR (default ./paws-data):
 
-    paws.sqlite                      the label store
+    paws.sqlite                      the label store (unless PAWS_DATABASE_URL names another)
     datasets/<id>/metadata.json      a self-describing dataset (format version, env spec, counts)
     datasets/<id>/rollouts.npz       per-step arrays (E, H, ...) and per-episode fields
     datasets/<id>/segments.npz       segment references (episode, start) into the rollouts
@@ -18,13 +18,15 @@ from typing import Optional
 DEFAULT_DATA_DIR = Path("./paws-data")
 
 _configured: Optional[Path] = None
+_configured_url: Optional[str] = None
 
 
-def configure(data_dir: Optional[Path]) -> None:
-    """Use `data_dir` for this process (the server does, from its Settings); None goes back to
-    PAWS_DATA_DIR or the default."""
-    global _configured
+def configure(data_dir: Optional[Path], database_url: Optional[str] = None) -> None:
+    """Use `data_dir` (and the label store at `database_url`) for this process (the server does,
+    from its Settings); None goes back to PAWS_DATA_DIR (PAWS_DATABASE_URL) or the default."""
+    global _configured, _configured_url
     _configured = None if data_dir is None else Path(data_dir).resolve()
+    _configured_url = database_url or None
 
 
 def data_dir() -> Path:
@@ -36,6 +38,12 @@ def data_dir() -> Path:
 
 def db_path() -> Path:
     return data_dir() / "paws.sqlite"
+
+
+def database_url() -> str:
+    """The label store: the configured URL, else PAWS_DATABASE_URL, else the SQLite file in the
+    data folder. `postgresql+psycopg://user:password@host:port/name` names a PostgreSQL database."""
+    return _configured_url or os.environ.get("PAWS_DATABASE_URL") or f"sqlite:///{db_path()}"
 
 
 def datasets_dir() -> Path:

@@ -40,13 +40,18 @@ def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempP
 
 
 @pytest.fixture
-def rendered(_rendered, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
-    """A fresh copy of the rendered data folder for one test: {dir, dataset_id, batch_id}."""
+def rendered(_rendered, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, backend: str,
+             request: pytest.FixtureRequest) -> dict:
+    """A fresh copy of the rendered data folder (and store) for one test: {dir, dataset_id,
+    batch_id, database_url (None: the SQLite file in the folder)}."""
+    from tests.conftest import use_store
+
     src, dataset_id, batch_id = _rendered
     dst = tmp_path / "paws-data"
     shutil.copytree(src, dst)
     monkeypatch.setenv("PAWS_DATA_DIR", str(dst))
-    return {"dir": dst, "dataset_id": dataset_id, "batch_id": batch_id}
+    url = use_store(request, monkeypatch, backend, rows_of=src / "paws.sqlite")
+    return {"dir": dst, "dataset_id": dataset_id, "batch_id": batch_id, "database_url": url}
 
 
 @pytest.fixture

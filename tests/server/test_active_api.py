@@ -51,6 +51,7 @@ def test_a_selection_batch_is_filled_by_a_worker(client, labelled, admin_h):
     assert len(pairs) == 4 and not pairs & before
 
 
+@pytest.mark.backends
 def test_a_uniform_selection_needs_no_labels(client, labelled, admin_h):
     r = _post(client, admin_h, dataset_id=labelled["dataset_id"], n_pairs=3, select="uniform", size=64)
     assert r.status_code == 202, r.text

@@ -27,6 +27,7 @@ def test_admin_and_annotator_auth(client, rendered, admin_h, annotator):
     assert client.post("/api/annotators", json={"name": "ann"}, headers=admin_h).status_code == 409
 
 
+@pytest.mark.backends
 def test_validation_and_unknown_ids(client, rendered, admin_h, annotator):
     h = annotator("v")
     assert client.get("/api/label/next?batch=999", headers=h).status_code == 404
@@ -89,6 +90,7 @@ def test_annotator_names_are_trimmed(client, admin_h):
     assert client.post("/api/annotators", json={"name": "Zoë O'Neil "}, headers=admin_h).status_code == 409
 
 
+@pytest.mark.backends
 def test_create_batch_queues_render(client, rendered, admin_h, annotator):
     r = client.post("/api/batches", headers=admin_h, json={"dataset_id": rendered["dataset_id"],
                                                            "n_pairs": 3, "scheme": "uniform"})
@@ -103,6 +105,7 @@ def test_create_batch_queues_render(client, rendered, admin_h, annotator):
     assert nxt["state"] == "rendering" and nxt["comparisons"] == []
 
 
+@pytest.mark.backends
 def test_label_flow_idempotent_and_undo(client, rendered, admin_h, annotator):
     b = rendered["batch_id"]
     h = annotator("flow")
@@ -132,6 +135,7 @@ def test_label_flow_idempotent_and_undo(client, rendered, admin_h, annotator):
     assert nxt["comparisons"][0]["id"] == first["id"]
 
 
+@pytest.mark.backends
 def test_undone_request_id_stays_consumed(client, rendered, admin_h, annotator):
     """A stale client retrying the request id of an undone label gets a conflict, not the label
     back; the pair can still be answered anew, and every reader sees only the live label."""
@@ -158,6 +162,7 @@ def test_undone_request_id_stays_consumed(client, rendered, admin_h, annotator):
     assert counts["right"] == 1 and counts["left"] == 0
 
 
+@pytest.mark.backends
 def test_a_label_answers_a_lease_the_caller_holds(client, rendered, admin_h, annotator):
     """Another annotator's pair, a pair never handed out and an oracle batch's pair are refused
     with 409 and store nothing; the holder's answer and its retry go through."""
@@ -216,6 +221,7 @@ def test_clip_range_and_content_type(client, rendered, admin_h, annotator):
     assert client.get(url, headers=h).status_code == 404
 
 
+@pytest.mark.backends
 def test_export_after_labels(client, rendered, admin_h, annotator):
     b = rendered["batch_id"]
     h = annotator("exp")
@@ -257,6 +263,7 @@ def test_a_failed_export_leaves_no_temp_folder(client, rendered, admin_h, monkey
     assert list(temp.iterdir()) == []
 
 
+@pytest.mark.backends
 def test_many_annotators_at_once_no_double_lease_no_lost_label(client, rendered, admin_h, annotator):
     """12 annotators race for 6 pairs with one label each: every pair goes to exactly one of them,
     every answer is stored exactly once even when each POST is sent twice."""
@@ -291,6 +298,7 @@ def test_many_annotators_at_once_no_double_lease_no_lost_label(client, rendered,
     assert sorted(r.comparison_id for r in rows) == sorted(labelled)
 
 
+@pytest.mark.backends
 def test_labels_per_pair_and_expired_leases(rendered):
     """With two labels per pair two annotators get the same pair; an expired lease frees a pair;
     agreement is computed between annotators and with an oracle."""

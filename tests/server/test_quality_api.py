@@ -4,12 +4,14 @@ pairs are gold."""
 
 from __future__ import annotations
 
+import pytest
 from sqlalchemy import text
 
 from storage import db
 from storage import labels as store
 
 
+@pytest.mark.backends
 def test_stats_carry_labeller_quality_and_gold_stays_hidden(client, admin_h, annotator, rendered):
     batch_id = rendered["batch_id"]
     with db.session() as s:

@@ -62,6 +62,7 @@ def test_post_train_runs_to_succeeded_with_metrics(api):
     assert counts[0]["batch_id"] == batch and counts[0]["labels"] + counts[0]["skips"] == 20
 
 
+@pytest.mark.backends
 def test_cancel_a_queued_run_and_validation(api):
     c, dataset, batch = api
     r = c.post("/api/train", headers=H, json={"dataset_id": dataset, "algo": "bc"})

@@ -7,9 +7,13 @@ import csv
 import json
 from datetime import UTC, datetime
 
+import pytest
+
 from storage import db
 from storage import labels as store
 from storage.quality import AGGREGATION_RULE, aggregate
+
+pytestmark = pytest.mark.backends  # each test runs on SQLite and on PostgreSQL
 
 
 def _row(comparison_id: int, who: str, choice: str) -> store.LabelRow:
@@ -27,7 +31,7 @@ def test_majority_rule():
     assert [e["comparison_id"] for e in aggregate(rows)] == list(cases)
 
 
-def test_export_aggregates_pairs_with_several_labels(dataset, tmp_path, monkeypatch):
+def test_export_aggregates_pairs_with_several_labels(dataset, tmp_path, monkeypatch, move_to):
     import jsonschema
 
     from storage.export import export, import_export
@@ -53,7 +57,7 @@ def test_export_aggregates_pairs_with_several_labels(dataset, tmp_path, monkeypa
                                ("2", "0", "0", "0", "3", "skip", "")]
     assert "3 pairs have several labels; `labels_aggregated.csv`" in (out / "README.md").read_text()
     # a store that imports the export writes the same aggregation again
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "other-data"))
+    move_to(tmp_path / "other-data")
     with db.session() as s:
         ds = import_export(s, out)
         again = export(s, dataset_id=ds.id, out=tmp_path / "again", fmt="paws")

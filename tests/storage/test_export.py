@@ -18,6 +18,8 @@ from storage.export_format import load_cpl
 from trainer.labelling.oracle import label_oracle
 from trainer.labelling.teachers import TeacherConfig
 
+pytestmark = pytest.mark.backends  # each test runs on SQLite and on PostgreSQL
+
 
 def _labels_csv(path):
     with open(path / "labels.csv", newline="") as f:
@@ -25,7 +27,7 @@ def _labels_csv(path):
     return [{k: r[k] for k in LABEL_COLUMNS if k != "pair"} | {"pair": int(r["pair"])} for r in rows]
 
 
-def test_paws_export_import_export_identical(dataset, tmp_path, monkeypatch):
+def test_paws_export_import_export_identical(dataset, tmp_path, monkeypatch, move_to):
     label_oracle(dataset, 12, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 12, TeacherConfig("return", equal_threshold=50.0), seed=0)
     with db.session() as s:
@@ -33,7 +35,7 @@ def test_paws_export_import_export_identical(dataset, tmp_path, monkeypatch):
     a = load_npz(first / "segments.npz")
     assert a["obs"].shape == (60, 64, 35) and a["qpos"].shape[:2] == (60, 64)
 
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "other-data"))
+    move_to(tmp_path / "other-data")
     with db.session() as s:
         imported = import_export(s, first)
         assert imported.n_segments == 60 and imported.source == "imported"
@@ -118,14 +120,14 @@ def test_export_refuses_existing_path_and_bad_format(dataset, tmp_path):
     assert (taken / "keep.txt").read_text() == "mine"
 
 
-def test_import_rejects_corrupt_export(dataset, tmp_path, monkeypatch):
+def test_import_rejects_corrupt_export(dataset, tmp_path, monkeypatch, move_to):
     label_oracle(dataset, 4, TeacherConfig("expert"), seed=0)
     with db.session() as s:
         out = export(s, dataset_id=dataset, out=tmp_path / "e", fmt="paws")
     bad = tmp_path / "bad"
     shutil.copytree(out, bad)
     (bad / "segments.npz").write_bytes(b"not a zip file")
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "d2"))
+    move_to(tmp_path / "d2")
     with db.session() as s:
         with pytest.raises(CorruptDataError, match="cannot read array file"):
             import_export(s, bad)
@@ -177,7 +179,7 @@ def _edit_labels(folder, line, column, value):
     (6, "answered_at", "yesterday", "line 6: answered_at 'yesterday' is not an ISO 8601 time"),
     (7, "labeller_kind", "robot", "line 7: unknown labeller_kind 'robot'"),
 ])
-def test_import_of_a_bad_label_table_registers_nothing(dataset, tmp_path, monkeypatch, line, column, value, message):
+def test_import_of_a_bad_label_table_registers_nothing(dataset, tmp_path, monkeypatch, line, column, value, message, move_to):
     bad = _exported_copy(dataset, tmp_path)
     if column == "label":  # a label that contradicts its row's choice
         with open(bad / "labels.csv", newline="") as f:
@@ -185,19 +187,19 @@ def test_import_of_a_bad_label_table_registers_nothing(dataset, tmp_path, monkey
         value = "0.0" if choice == "right" else "1.0"
         message = f"line {line}: label '{value}' does not match choice '{choice}'"
     _edit_labels(bad, line, column, value)
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "d2"))
+    move_to(tmp_path / "d2")
     with db.session() as s:
         with pytest.raises(CorruptDataError, match=re.escape(message)):
             import_export(s, bad)
         _store_is_empty(s)
 
 
-def test_import_of_inconsistent_arrays_registers_nothing(dataset, tmp_path, monkeypatch):
+def test_import_of_inconsistent_arrays_registers_nothing(dataset, tmp_path, monkeypatch, move_to):
     bad = _exported_copy(dataset, tmp_path)
     segs = load_npz(bad / "segments.npz")
     segs["reward"] = segs["reward"][:, :-1]  # (K, T - 1) beside (K, T, ...)
     save_npz(bad / "segments.npz", segs)
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "d2"))
+    move_to(tmp_path / "d2")
     with db.session() as s:
         with pytest.raises(CorruptDataError, match=re.escape("'reward' has shape (60, 63), expected (60, 64, ...)")):
             import_export(s, bad)
@@ -366,14 +368,14 @@ def test_export_card_and_schemas(dataset, tmp_path):
     assert f"| {lvl['episodes']} | {100 * lvl['success_rate']:.0f} % | {lvl['mean_return']:.0f} |" in card
 
 
-def test_import_of_a_version_1_export_upgrades_it(tmp_path, monkeypatch):
+def test_import_of_a_version_1_export_upgrades_it(tmp_path, monkeypatch, move_to):
     v1 = FIXTURES / "export-v1"
     assert json.loads((v1 / "metadata.json").read_text())["format_version"] == 1
     ex = load_export(v1)
     assert ex.metadata["format_version"] == 2 and ex.metadata["upgraded_from"] == 1
     assert ex.metadata["label_distribution"] == {"left": 4, "right": 1, "equal": 1, "skip": 0}
     assert ex.segments["obs"].shape == (6, 8, 35) and len(ex.pairs["label"]) == 6
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "d"))
+    move_to(tmp_path / "d")
     with db.session() as s:
         ds = import_export(s, v1)
         assert ds.n_segments == 6
@@ -384,8 +386,8 @@ def test_import_of_a_version_1_export_upgrades_it(tmp_path, monkeypatch):
         np.testing.assert_array_equal(load_npz(again / "segments.npz")[k], v, err_msg=k)
 
 
-def test_import_names_a_version_it_cannot_read(tmp_path, monkeypatch):
-    monkeypatch.setenv("PAWS_DATA_DIR", str(tmp_path / "d"))
+def test_import_names_a_version_it_cannot_read(tmp_path, monkeypatch, move_to):
+    move_to(tmp_path / "d")
     for version, message in ((3, "export format version 3 is newer than this PAWS Studio reads (up to 2)"),
                              (0, "unknown export format version 0; this PAWS Studio reads versions 1, 2")):
         folder = tmp_path / f"v{version}"

@@ -14,6 +14,8 @@ from storage import labels as store
 from storage.models import Dataset
 from storage.pairs import fresh_pairs, pair_key
 
+pytestmark = pytest.mark.backends  # each test runs on SQLite and on PostgreSQL
+
 
 def test_fresh_pairs_skip_the_excluded_and_repeat_nothing():
     exclude = {pair_key(a, b) for a, b in [(0, 1), (2, 3), (5, 4)]}

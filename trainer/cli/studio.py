@@ -177,6 +177,9 @@ def annotator_list() -> None:
 def serve_cmd(
     host: Annotated[Optional[str], typer.Option(help="Bind address (default 127.0.0.1, PAWS_HOST).")] = None,
     port: Annotated[Optional[int], typer.Option(help="Port (default 8000, PAWS_PORT).")] = None,
+    workers: Annotated[int, typer.Option(help="Server processes sharing the port and the store (PAWS_DATABASE_URL: "
+                                              "PostgreSQL for several; SQLite's single writer serves them too, "
+                                              "one write at a time).", min=1, max=64)] = 1,
 ) -> None:
     """Run the labelling server (the API, clip files and pages)."""
     from server.app import serve
@@ -190,8 +193,9 @@ def serve_cmd(
     if not settings.admin_token:
         settings.admin_token = new_token()
         typer.echo(f"admin token (set PAWS_ADMIN_TOKEN to choose one): {settings.admin_token}")
-    typer.echo(f"serving on http://{settings.host}:{settings.port}/label")
-    serve(settings)
+    typer.echo(f"serving on http://{settings.host}:{settings.port}/label"
+               + (f" with {workers} processes" if workers > 1 else ""))
+    serve(settings, workers=workers)
 
 
 def worker_cmd(
