@@ -16,6 +16,10 @@ they exist, and `results.json` gets a row after every finished run. Started agai
 arguments, the script skips finished runs, continues unfinished ones from their last checkpoint
 (the store's run resumes) and starts the rest. `results.md` and the plots are rewritten after
 every run, so a cut-off reproduction still has its table.
+
+Where the runs go: a pool of `--workers` local processes by default; with `--ray`, one Ray task a
+run on a local Ray (`--workers` CPUs) or the cluster at `--address` (`trainer.service.sweep`, which
+`paws sweep` uses too; nodes must mount the data folder at the same path).
 """
 
 from __future__ import annotations
@@ -23,17 +27,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing as mp
 import os
-import signal
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+# The sweep's shared pieces: run keys, the plan, making datasets, batches and runs, and running them
+# (process pool or Ray). `execute_run` and `die_with_parent` stay importable from here for the
+# workers of a reproduction started before they moved (they look them up by this module's name).
+from trainer.service.sweep import (
+    Plan,
+    RunKey,
+    Settings,
+    die_with_parent,  # noqa: F401
+    execute_run,  # noqa: F401
+    key_row,
+    prepare,
+    run_in_processes,
+    run_on_ray,
+)
 
 MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
 NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
@@ -43,20 +57,6 @@ PAPER = {
     "drawer-open-v3": {"bc": (54, 60), "piql": (58, 71), "cpl": (53, 79), "paws": (40, 75)},
     "sweep-into-v3": {"bc": (30, 58), "piql": (35, 66), "cpl": (26, 66), "paws": (36, 74)},
 }
-
-
-@dataclass(frozen=True)
-class RunKey:
-    task: str
-    algo: str
-    pairs: int
-    seed: int
-    variant: str = "default"  # default | stop=train | neff=0.3 ...
-    options: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
-
-    @property
-    def id(self) -> str:
-        return f"{self.task}/{self.algo}/n{self.pairs}/s{self.seed}/{self.variant}"
 
 
 def matrix(args: argparse.Namespace) -> list[RunKey]:
@@ -82,113 +82,6 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
                     keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, f"neff={neff:g}",
                                        {"target_neff": neff}))
     return keys
-
-
-# --- running ------------------------------------------------------------------------------------
-
-def die_with_parent() -> None:
-    """A worker stops when the reproduction process is killed (Linux's parent-death signal) instead
-    of training on unseen; its run resumes from its checkpoint on the next start."""
-    try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
-def execute_run(run_id: int) -> dict[str, Any]:
-    """In a worker process: train (or resume) one run to its end; its summary row."""
-    from trainer.service.pipeline import run_summary
-    from trainer.service.train_job import execute
-
-    t0 = time.monotonic()
-    execute(run_id)
-    row = run_summary(run_id)
-    row["wall_s"] = time.monotonic() - t0
-    return row
-
-
-class Plan:
-    """plan.json: what exists in the store for this reproduction (datasets, batches, run ids)."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.data: dict[str, dict] = json.loads(path.read_text()) if path.is_file() else {}
-        for k in ("datasets", "batches", "runs"):
-            self.data.setdefault(k, {})
-
-    def save(self) -> None:
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.data, indent=1, sort_keys=True))
-        os.replace(tmp, self.path)
-
-
-def copy_batch(batch_id: int, teacher: str) -> int:
-    """A new batch with the same comparisons as `batch_id`, for another teacher to answer."""
-    from storage import db
-    from storage import labels as store
-
-    with db.session() as s:
-        src = store.get_batch(s, batch_id)
-        pairs = [(c.seg_1, c.seg_2) for c in store.comparisons(s, batch_id)]
-        return store.create_batch(s, dataset_id=src.dataset_id, pairs=pairs, scheme=src.scheme,
-                                  seed=src.seed, name=f"{src.name}-{teacher}").id
-
-
-def prepare(keys: list[RunKey], args: argparse.Namespace, plan: Plan) -> dict[str, int]:
-    """Datasets, oracle batches and run rows for every key (made once, found again on resume)."""
-    from storage import db
-    from storage import runs as runstore
-    from storage.datasets import list_datasets
-    from storage.runspec import RunSpec
-    from trainer.behaviour.datasets import create_dataset
-    from trainer.labelling.oracle import label_oracle
-    from trainer.labelling.teachers import TeacherConfig
-    from trainer.service.train_job import create_local_run
-
-    # one torch thread a run: runs go side by side, a second thread beside busy cores only waits, and
-    # results are reproducible bit for bit on one thread
-    threads = 1
-    with db.session() as s:  # a store that lost what the plan names (a new data folder): make it again
-        have_ds = {d.id: d.task for d in list_datasets(s)}
-        have_runs = {r.id for r in runstore.list_runs(s, limit=10**9)}
-    for task in sorted({k.task for k in keys}):
-        if have_ds.get(plan.data["datasets"].get(task)) != task:
-            ds = create_dataset(task, args.episodes_per_level, args.segments, seed=0,
-                                behaviour=args.behaviour)
-            plan.data["datasets"][task] = ds.id
-            plan.data["runs"] = {k: v for k, v in plan.data["runs"].items() if not k.startswith(f"{task}/")}
-            plan.save()
-    run_ids: dict[str, int] = {}
-    labelled: set[str] = set()
-    for key in sorted(keys, key=lambda k: k.variant.startswith("oracle=")):  # expert batches first
-        ds_id = plan.data["datasets"][key.task]
-        teacher = key.variant.removeprefix("oracle=") if key.variant.startswith("oracle=") else "expert"
-        batch_key = f"{key.task}/n{key.pairs}/s{key.seed}" + ("" if teacher == "expert" else f"/{teacher}")
-        if batch_key not in labelled:
-            # the expert teacher: the best level's log-probability on checkpoint data; the same
-            # batch is found again and nothing is labelled twice, so this is cheap on resume.
-            # Another teacher answers a copy of the expert batch's pairs, in a batch of its own.
-            batch_id = None
-            if teacher != "expert":
-                batch_id = plan.data["batches"].get(batch_key, {}).get("batch_id") or copy_batch(
-                    plan.data["batches"][f"{key.task}/n{key.pairs}/s{key.seed}"]["batch_id"], teacher)
-            lab = label_oracle(ds_id, key.pairs, TeacherConfig(teacher), seed=key.seed, batch_id=batch_id)
-            labelled.add(batch_key)
-            plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}
-            plan.save()
-        run_id = plan.data["runs"].get(key.id)
-        if run_id is None or run_id not in have_runs:
-            opts = json.loads(args.option) | key.options
-            opts.setdefault("runtime", {})["threads"] = threads
-            spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=args.preset,
-                                batch_id=plan.data["batches"][batch_key]["batch_id"], options=opts)
-            run_id = create_local_run(spec.to_json())
-            plan.data["runs"][key.id] = run_id
-            plan.save()
-        run_ids[key.id] = run_id
-    return run_ids
 
 
 # --- results ------------------------------------------------------------------------------------
@@ -350,11 +243,21 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=10000)
     ap.add_argument("--preset", default="cpu", choices=PRESET_NAMES)
     ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                    help="runs side by side (with --ray and no --address: the local Ray's CPUs)")
+    ap.add_argument("--ray", action="store_true", help="run every run as a Ray task (pip install -e .[cluster])")
+    ap.add_argument("--address", help="with --ray: a running Ray cluster (default: a local Ray started here)")
     ap.add_argument("--out", type=Path, default=Path("bench/repro"))
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots from results.json")
     args = ap.parse_args()
     from trainer.algos import ALGOS
+    from trainer.service.sweep import ray_available
+    from trainer.service.train_job import take_over
+
+    if args.address and not args.ray:
+        ap.error("--address needs --ray")
+    if args.ray and not ray_available():
+        ap.error("--ray needs Ray: pip install -e .[cluster]")
 
     for algo in [*args.algos, *args.few_label_algos]:
         if algo not in ALGOS:
@@ -367,32 +270,38 @@ def main() -> None:
         print(write(rows, args, plan))
         return
 
-    settings = {"behaviour": args.behaviour, "episodes_per_level": args.episodes_per_level,
-                "segments": args.segments, "preset": args.preset, "option": json.loads(args.option)}
-    if plan.data.setdefault("settings", settings) != settings:
-        ap.error(f"{args.out} holds a reproduction made with {plan.data['settings']}, not {settings}; "
-                 "give another --out or the same settings")
-    plan.save()
+    settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
+                        segments=args.segments, preset=args.preset, options=json.loads(args.option))
+    try:
+        plan.check_settings(settings.record())
+    except ValueError as e:
+        ap.error(f"{e} (another --out)")
     keys = matrix(args)
     done = {r["key"] for r in rows}
     todo = [k for k in keys if k.id not in done]
+    where = (f"Ray at {args.address}" if args.address else "a local Ray") if args.ray else f"{args.workers} workers"
     print(f"{len(keys)} runs: {len(done & {k.id for k in keys})} finished before, {len(todo)} to go "
-          f"on {args.workers} workers", flush=True)
-    run_ids = prepare(todo, args, plan)
+          f"on {where}", flush=True)
+    run_ids = prepare(todo, settings, plan)
+    for k in todo:  # runs an earlier start left running are held (and heartbeaten) by this one
+        take_over(run_ids[k.id])
+    key_of = {run_ids[k.id]: k for k in todo}
     t0 = time.monotonic()
-    # spawn, not fork: the parent has run torch (the SAC oracle) and a forked child can hang in its
-    # thread pool before its first step
-    with ProcessPoolExecutor(max_workers=args.workers, mp_context=mp.get_context("spawn"),
-                             initializer=die_with_parent) as pool:
-        futures = {pool.submit(execute_run, run_ids[k.id]): k for k in todo}
-        for f in as_completed(futures):
-            key = futures[f]
-            row = {**f.result(), **{k: v for k, v in asdict(key).items() if k != "options"}, "key": key.id}
-            rows.append(row)
-            sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
-            print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
-                  f"in {row['wall_s']:.0f}s", flush=True)
-            write(rows, args, plan)
+
+    def finished(run_id: int, result: dict) -> None:
+        key = key_of[run_id]
+        row = key_row(key, result)
+        rows.append(row)
+        sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+        print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
+              f"in {row['wall_s']:.0f}s", flush=True)
+        write(rows, args, plan)
+
+    ids = [run_ids[k.id] for k in todo]
+    if args.ray:
+        run_on_ray(ids, finished, address=args.address, num_cpus=None if args.address else args.workers)
+    else:
+        run_in_processes(ids, args.workers, finished)
     print(write(rows, args, plan))
     print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md}} and plots")
 

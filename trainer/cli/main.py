@@ -26,7 +26,7 @@ from storage import labels as store
 from storage.arrays import CorruptDataError
 from storage.datasets import DatasetNotFound, describe, get_dataset, list_datasets, load_metadata
 from storage.db import MAX_INTEGER
-from storage.export import export, import_export
+from storage.export import FORMATS, export, import_export
 from storage.labels import NotFound
 from storage.runspec import RunSpec
 from trainer.cli import studio
@@ -225,24 +225,35 @@ def label_oracle_cmd(
 def export_cmd(
     dataset: Annotated[int, typer.Option(help="Dataset id.")],
     out: Annotated[Path, typer.Option(help="Path to create (must not exist).")],
-    format: Annotated[str, typer.Option(help="paws (folder) or cpl (.npz).")] = "paws",
+    format: Annotated[str, typer.Option(help="paws (folder), cpl (.npz) or minari (a Minari datasets folder: "
+                                             "the rollouts as episodes, the labels as side files).")] = "paws",
     batch: Annotated[Optional[int], typer.Option(help="Only this batch's labels.")] = None,
 ) -> None:
     """Export a labelled dataset for other tools."""
 
+    command = shlex.join(["paws", *sys.argv[1:]])
     with db.session() as s:
-        path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch,
-                      command=shlex.join(["paws", *sys.argv[1:]]))
+        if format == "minari":
+            # Minari imports gymnasium: only this command loads it (never the server)
+            from storage.export_minari import export_minari
+
+            path = export_minari(s, dataset_id=dataset, out=out, batch_id=batch, command=command)
+        else:
+            if format not in FORMATS:
+                raise CliError(f"unknown export format {format!r}; expected one of {', '.join((*FORMATS, 'minari'))}")
+            path = export(s, dataset_id=dataset, out=out, fmt=format, batch_id=batch, command=command)
     typer.echo(str(path))
 
 
 @app.command("import")
-def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder.")]) -> None:
-    """Import a `paws` export (this format version or an older one) into this data folder as a new
-    dataset; the whole export is checked first, and nothing is registered if any of it is wrong."""
+def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder or a `minari` export.")]) -> None:
+    """Import a `paws` export (this format version or an older one) or a `minari` export into this
+    data folder as a new dataset; the whole export is checked first, and nothing is registered if
+    any of it is wrong."""
+    from storage.export_minari import find_minari_dataset, import_minari
 
     with db.session() as s:
-        row = import_export(s, path)
+        row = import_minari(s, path) if find_minari_dataset(path) is not None else import_export(s, path)
         typer.echo(f"imported {path} as dataset {row.name}")
         typer.echo(str(row.id))
 
@@ -473,6 +484,88 @@ def active_pipeline_cmd(
     if row["status"] != "succeeded":
         raise CliError(f"run {row['id']} {row['status']}: {row['error'] or ''}")
     typer.echo(str(row["id"]))
+
+
+def _names(values: Optional[list[str]]) -> list[str]:
+    """Repeated or comma-separated option values: `--tasks a,b --tasks c` is a, b, c."""
+    return [v for item in values or [] for v in item.split(",") if v]
+
+
+@app.command("sweep")
+def sweep_cmd(
+    tasks: Annotated[list[str], typer.Option(help="Tasks (repeat or comma-separate).")],
+    algos: Annotated[list[str], typer.Option(help="Algorithms (repeat or comma-separate).")] = ["paws"],  # noqa: B006
+    seeds: Annotated[list[str], typer.Option(help="Seeds (repeat or comma-separate).")] = ["0"],  # noqa: B006
+    pairs: Annotated[list[str], typer.Option(help="Oracle preferences per run (repeat or comma-separate).")] = ["500"],  # noqa: B006
+    name: Annotated[str, typer.Option(help="The sweep's name: its plan is sweeps/<name>/plan.json in the data "
+                                           "folder; the same name resumes it.")] = "sweep",
+    episodes_per_level: Annotated[int, typer.Option(help="Rollouts per behaviour level of each task's dataset.",
+                                                    min=1)] = 25,
+    segments: Annotated[int, typer.Option(help="Segments of each task's dataset.", min=1)] = 1000,
+    behaviour: Annotated[str, typer.Option(help="Behaviour levels: checkpoints, scripted or auto.")] = "auto",
+    horizon: Annotated[Optional[int], typer.Option(help="Episode length of the datasets.", min=1)] = None,
+    segment_len: Annotated[Optional[int], typer.Option(help="Segment length T of the datasets.", min=1)] = None,
+    preset: Annotated[str, typer.Option(help="cpu or paper.")] = "cpu",
+    steps: Annotated[Optional[int], typer.Option(help="Policy gradient steps.", min=1, max=MAX_INTEGER)] = None,
+    threads: Annotated[int, typer.Option(help="torch threads a run (the CPUs its Ray task reserves).",
+                                         min=1, max=1024)] = 1,
+    option: Annotated[Optional[list[str]], typer.Option(help="Config override KEY=VALUE for every run (repeat).")] = None,
+    algo_option: Annotated[Optional[list[str]], typer.Option(
+        help="Config override ALGO:KEY=VALUE for one algorithm's runs (repeat).")] = None,
+    backend: Annotated[str, typer.Option(help="ray, processes or auto (ray when installed).")] = "auto",
+    address: Annotated[Optional[str], typer.Option(help="A running Ray cluster (ray://host:10001 or auto); "
+                                                        "default: a local Ray started for the sweep.")] = None,
+    cpus: Annotated[Optional[int], typer.Option(help="CPUs of the local Ray (default all).", min=1)] = None,
+    workers: Annotated[Optional[int], typer.Option(help="Processes without Ray (default all cores).", min=1)] = None,
+    max_retries: Annotated[int, typer.Option(help="Ray retries of a run whose worker or node died.",
+                                             min=0, max=100)] = 3,
+    data: Annotated[str, typer.Option(help="How a run's data reaches a node: shared (every node mounts the data "
+                                           "folder at this path) or ship (datasets and run folders travel "
+                                           "through Ray's object store).")] = "shared",
+    node_data_dir: Annotated[Optional[str], typer.Option(help="With --data ship: the data folder on the nodes "
+                                                              "(default their PAWS_DATA_DIR).")] = None,
+) -> None:
+    """Train every task x algorithm x seed x preferences run: datasets and oracle labels made (or
+    found again), runs as Ray tasks (or local processes); started again, it skips what succeeded
+    and resumes the rest. Prints a line per finished run, then the results table."""
+    from trainer.service import sweep
+    from trainer.service.pipeline import results_table
+    from trainer.sim.envs import check_task
+
+    task_names = _names(tasks)
+    for t in task_names:
+        check_task(t)
+    try:
+        seed_list = [int(v) for v in _names(seeds)]
+        pair_list = [int(v) for v in _names(pairs)]
+    except ValueError as e:
+        raise CliError(f"--seeds and --pairs take integers: {e}") from None
+    if any(v < 0 for v in seed_list) or any(v < 1 for v in pair_list):
+        raise CliError("--seeds must be >= 0 and --pairs >= 1")
+    per_algo: dict[str, list[str]] = {}
+    for item in algo_option or []:
+        algo, sep, rest = item.partition(":")
+        if not sep or not rest:
+            raise CliError(f"--algo-option takes ALGO:KEY=VALUE, got {item!r}")
+        per_algo.setdefault(algo, []).append(rest)
+    settings = sweep.Settings(
+        episodes_per_level=episodes_per_level, segments=segments, behaviour=behaviour, horizon=horizon,
+        segment_len=segment_len, preset=preset, options=_train_options(steps, None, None, option),
+        algo_options={a: _train_options(None, None, None, o) for a, o in per_algo.items()}, threads=threads)
+    keys = sweep.grid(task_names, _names(algos), seed_list, pair_list)
+    if max(pair_list) * 2 > segments:
+        raise CliError(f"{max(pair_list)} sparse pairs need at least {2 * max(pair_list)} segments, got {segments}")
+    try:
+        out = sweep.sweep(keys, settings, sweep.Plan(sweep.plan_path(name)), backend=backend, address=address,
+                          num_cpus=cpus, workers=workers, max_retries=max_retries, data=data,
+                          node_data_dir=node_data_dir, echo=lambda line: typer.echo(line, err=True))
+    except ValidationError as e:
+        raise CliError("; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())) from None
+    typer.echo(results_table(out["rows"]))
+    failed = [r for r in out["rows"] if r["status"] != "succeeded"]
+    if failed:
+        raise CliError(f"{len(failed)} of {len(out['rows'])} runs did not succeed: "
+                       + ", ".join(f"{r['key']} (run {r['id']} {r['status']})" for r in failed))
 
 
 def _interrupt(_signum: int, _frame: object) -> None:

@@ -66,6 +66,28 @@ def create_local_run(spec: dict[str, Any]) -> int:
         return row.id
 
 
+def take_over(run_id: int) -> bool:
+    """Hold a fresh job for a run of `create_local_run` that has not ended and whose job this
+    process does not hold, so that `run_local` resumes it (from its checkpoint) under a live owner:
+    what a sweep started again does with the runs it had left running. The old job, if still
+    running, is failed. Returns whether the run was taken over."""
+    mine = jobstore.new_worker_id("x").rsplit(":", 1)[0] + ":"  # host:pid:
+    with db.session() as s:
+        row = runstore.get_run(s, run_id)
+        old = None if row.job_id is None else jobstore.get(s, job_id=row.job_id)
+        if row.status in runstore.FINAL or (old is not None and old.status == "running"
+                                            and (old.worker_id or "").startswith(mine)):
+            return False
+        job = jobstore.hold(s, kind="train", payload={"run_id": run_id},
+                            worker_id=jobstore.new_worker_id("train"))
+        row.job_id = job.id
+        s.add(row)
+        s.commit()
+        if old is not None and old.status == "running":
+            jobstore.fail(s, job_id=row_id(old), worker_id=old.worker_id, error="taken over by a resumed sweep")
+    return True
+
+
 def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = None,
               echo: bool = False) -> str:
     """Train a run of `create_local_run` in this process, heartbeating its held job, and end the

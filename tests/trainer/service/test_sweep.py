@@ -1,0 +1,98 @@
+"""A sweep on a local Ray: tiny runs of 2 tasks x 2 algorithms finish as ordinary runs in the store,
+a second start submits nothing, and shipped data reaches a node whose data folder lacks it.
+
+Ray starts slowly here (about 17 s on the 2-core machine), so every test uses one Ray session."""
+
+from __future__ import annotations
+
+import filecmp
+import json
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+from storage import db, paths
+from storage import jobs as jobstore
+from storage import runs as runstore
+from storage.datasets import get_dataset
+from trainer.service import sweep
+
+ray = pytest.importorskip("ray")
+
+TINY = sweep.Settings(
+    episodes_per_level=2, segments=20, behaviour="scripted", horizon=40, segment_len=16,
+    options={"steps": 4, "policy": {"hidden": 16, "batch_segments": 2},
+             "eval": {"every": 4, "episodes": 1, "horizon": 5}},
+    algo_options={"paws": {"mlp_hidden": 16, "adv_max_steps": 5, "adv_min_steps": 5, "adv_check_every": 5}},
+)
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray with 2 CPUs for the module (the sweep leaves a Ray it did not start running)."""
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def test_a_sweep_on_ray_runs_every_run_and_a_second_start_submits_nothing(local_ray, data_dir):
+    keys = sweep.grid(["door-open-v3", "drawer-open-v3"], ["bc", "paws"], [0], [5])
+    lines: list[str] = []
+    out = sweep.sweep(keys, TINY, sweep.Plan(sweep.plan_path("tiny")), backend="ray", echo=lines.append)
+    assert out["backend"] == "ray"
+    assert sorted(out["submitted"]) == sorted(k.id for k in keys)
+    assert [r["status"] for r in out["rows"]] == ["succeeded"] * 4, out["rows"]
+    with db.session() as s:  # ordinary runs of the store, each with its held job ended
+        runs = {r.id: r for r in runstore.list_runs(s)}
+        assert len(runs) == 4
+        for r in runs.values():
+            assert r.step == r.total_steps == 4
+            assert jobstore.get(s, job_id=r.job_id).status == "succeeded"
+            assert json.loads(r.config_json)["options"]["runtime"]["threads"] == 1
+        assert runstore.metrics(s, next(iter(runs)))  # metric points, as the dashboard reads them
+    assert {(r["task"], r["algo"]) for r in out["rows"]} == {(k.task, k.algo) for k in keys}
+    assert any("4 to run on ray" in line for line in lines)
+
+    again = sweep.sweep(keys, TINY, sweep.Plan(sweep.plan_path("tiny")), backend="ray", echo=lines.append)
+    assert again["submitted"] == []
+    assert [r["id"] for r in again["rows"]] == [r["id"] for r in out["rows"]]
+    assert "4 runs: 4 succeeded before, 0 to run on ray" in lines[-1]
+    with db.session() as s:
+        assert len(runstore.list_runs(s)) == 4  # nothing made twice
+
+    # shipped data: a "node" whose data folder has the driver's store but no dataset and no run folder
+    node = data_dir.parent / "node-data"
+    node.mkdir()
+    (node / "paws.sqlite").symlink_to(paths.db_path())
+    one = sweep.grid(["door-open-v3"], ["bc"], [1], [5])
+    shipped = sweep.sweep(one, TINY, sweep.Plan(sweep.plan_path("tiny")), backend="ray", data="ship",
+                          node_data_dir=str(node), echo=lines.append)
+    (row,) = shipped["rows"]
+    assert row["status"] == "succeeded", row
+    with db.session() as s:
+        ds_path = get_dataset(s, row["dataset_id"]).path
+    for f in sweep.DATASET_FILES:  # the node got the dataset through the object store, byte for byte
+        assert filecmp.cmp(node / ds_path / f, data_dir / ds_path / f, shallow=False)
+    print("\n".join(lines))
+    for where in (node, data_dir):  # the run folder came back to the driver's data folder
+        assert (where / row["folder"] / "summary.json").is_file()
+        assert (where / row["folder"] / "metrics.jsonl").is_file()
+
+
+def test_without_ray_the_sweep_says_how_to_install_it(monkeypatch, data_dir):
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError, as when not installed
+    assert not sweep.ray_available()
+    with pytest.raises(ValueError, match=r"pip install -e \.\[cluster\]"):
+        sweep.sweep([], TINY, sweep.Plan(sweep.plan_path("none")), backend="ray")
+    lines: list[str] = []
+    out = sweep.sweep([], TINY, sweep.Plan(sweep.plan_path("none")), backend="auto", echo=lines.append)
+    assert out["backend"] == "processes"
+    assert "pip install -e .[cluster]" in lines[0] and "local processes" in lines[0]
+    assert os.environ["PAWS_DATA_DIR"] == str(data_dir)
+
+
+def test_a_sweep_name_is_a_folder_name(data_dir: Path):
+    with pytest.raises(ValueError, match="plain folder name"):
+        sweep.plan_path("../elsewhere")
