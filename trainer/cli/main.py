@@ -524,6 +524,8 @@ def sweep_cmd(
                                            "through Ray's object store).")] = "shared",
     node_data_dir: Annotated[Optional[str], typer.Option(help="With --data ship: the data folder on the nodes "
                                                               "(default their PAWS_DATA_DIR).")] = None,
+    node_database_url: Annotated[Optional[str], typer.Option(
+        help="The label store's URL as the nodes reach it (default this process's store).")] = None,
 ) -> None:
     """Train every task x algorithm x seed x preferences run: datasets and oracle labels made (or
     found again), runs as Ray tasks (or local processes); started again, it skips what succeeded
@@ -558,7 +560,8 @@ def sweep_cmd(
     try:
         out = sweep.sweep(keys, settings, sweep.Plan(sweep.plan_path(name)), backend=backend, address=address,
                           num_cpus=cpus, workers=workers, max_retries=max_retries, data=data,
-                          node_data_dir=node_data_dir, echo=lambda line: typer.echo(line, err=True))
+                          node_data_dir=node_data_dir, node_database_url=node_database_url,
+                          echo=lambda line: typer.echo(line, err=True))
     except ValidationError as e:
         raise CliError("; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())) from None
     typer.echo(results_table(out["rows"]))

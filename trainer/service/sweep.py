@@ -20,9 +20,11 @@ How a run's data reaches a node (`data=`):
 - `"ship"`: each dataset folder (metadata.json, rollouts.npz, segments.npz) is put into the Ray
   object store once and written into the node's own data folder (`node_data_dir`) by the first run
   that needs it there; the run folder (config, checkpoints, metrics.jsonl, summary) travels to the
-  node with the run and back to the driver's data folder when it ends. The store itself (labels,
-  run status, metrics: what the dashboard shows live) must still be the driver's: the node's data
-  folder names it (a `paws.sqlite` that is the driver's file, e.g. a link to a mounted store).
+  node with the run and back to the driver's data folder when it ends.
+Either way every task writes to the driver's label store (`paths.database_url()`: labels, run
+status and metrics, what the dashboard shows live): with PostgreSQL (`PAWS_DATABASE_URL`) the
+nodes reach it over the network and need no shared filesystem at all; a SQLite store is a file,
+which a node opens at the driver's path (one machine, or a mount of that file's folder).
 """
 
 from __future__ import annotations
@@ -314,14 +316,15 @@ def dataset_blob(dataset_id: int) -> tuple[str, bytes]:
     return ds.path, buf.getvalue()
 
 
-def run_task(run_id: int, data_dir: str, shipped: Optional[dict[str, Any]] = None,
+def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[str, Any]] = None,
              dataset: Optional[bytes] = None) -> dict[str, Any]:
     """The body of a run's Ray task, on whichever node it lands: use the data folder (the driver's,
-    mounted, or the node's own with the shipped dataset and run folder placed in it), train or
-    resume the run, and return its summary row (with the run folder when it was shipped)."""
+    mounted, or the node's own with the shipped dataset and run folder placed in it) and the
+    driver's store, train or resume the run, and return its summary row (with the run folder
+    when it was shipped)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     here = Path(data_dir)
-    paths.configure(here)
+    paths.configure(here, store_url)
     if shipped is not None:
         placed = place_dataset(dataset or b"", shipped["dataset_path"], here)
         folder = here / shipped["run_folder"]
@@ -357,16 +360,19 @@ def ray_available() -> bool:
 
 def run_on_ray(run_ids: list[int], on_done: Callable[[int, dict[str, Any]], None], *,
                address: Optional[str] = None, num_cpus: Optional[int] = None, max_retries: int = 3,
-               data: str = "shared", node_data_dir: Optional[str] = None) -> None:
+               data: str = "shared", node_data_dir: Optional[str] = None,
+               node_database_url: Optional[str] = None) -> None:
     """Every run as a Ray task (`num_cpus` = its threads) on a Ray started here (`address=None`,
     with `num_cpus` CPUs, default all) or the cluster at `address`; Ray retries a task whose worker
     or node died up to `max_retries` times and the run resumes from its checkpoint. Ray is shut
-    down (a Ray started here stops) when every run has ended."""
+    down (a Ray started here stops) when every run has ended. The tasks use the driver's store
+    (`paths.database_url()`), or `node_database_url` where the nodes reach it by another address."""
     import ray
 
     if data not in DATA_MODES:
         raise ValueError(f"unknown data mode {data!r}; known: {', '.join(DATA_MODES)}")
     driver_dir = paths.data_dir()
+    store_url = node_database_url or paths.database_url()
     started = not ray.is_initialized()
     if started:
         ray.init(address=address, num_cpus=num_cpus if address is None else None,
@@ -391,7 +397,7 @@ def run_on_ray(run_ids: list[int], on_done: Callable[[int, dict[str, Any]], None
             where = str(driver_dir) if data == "shared" else (node_data_dir or os.environ.get(
                 "PAWS_DATA_DIR") or str(paths.DEFAULT_DATA_DIR.resolve()))
             ref = task.options(num_cpus=threads_of(run_id), max_retries=max_retries,
-                               retry_exceptions=False).remote(run_id, where, shipped, dataset)
+                               retry_exceptions=False).remote(run_id, where, store_url, shipped, dataset)
             refs[ref] = run_id
         pending = list(refs)
         with holding(run_ids):
@@ -435,7 +441,7 @@ def key_row(key: RunKey, row: dict[str, Any]) -> dict[str, Any]:
 def sweep(keys: list[RunKey], settings: Settings, plan: Plan, *, backend: str = "auto",
           address: Optional[str] = None, num_cpus: Optional[int] = None, workers: Optional[int] = None,
           max_retries: int = 3, data: str = "shared", node_data_dir: Optional[str] = None,
-          echo: Callable[[str], None] = print) -> dict[str, Any]:
+          node_database_url: Optional[str] = None, echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Prepare every key, then run those whose run has not succeeded (`backend`: ray, processes
     or auto = ray when installed). Returns {"backend", "submitted": key ids, "rows": every key's
     summary row, in key order}."""
@@ -473,7 +479,7 @@ def sweep(keys: list[RunKey], settings: Settings, plan: Plan, *, backend: str = 
         ids = [run_ids[k.id] for k in todo]
         if backend == "ray":
             run_on_ray(ids, done, address=address, num_cpus=num_cpus, max_retries=max_retries,
-                       data=data, node_data_dir=node_data_dir)
+                       data=data, node_data_dir=node_data_dir, node_database_url=node_database_url)
         else:
             run_in_processes(ids, workers or os.cpu_count() or 1, done)
     rows = [key_row(k, run_summary(run_ids[k.id])) for k in keys]

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from storage import db, paths
+from storage import db
 from storage import jobs as jobstore
 from storage import runs as runstore
 from storage.datasets import get_dataset
@@ -62,10 +62,9 @@ def test_a_sweep_on_ray_runs_every_run_and_a_second_start_submits_nothing(local_
     with db.session() as s:
         assert len(runstore.list_runs(s)) == 4  # nothing made twice
 
-    # shipped data: a "node" whose data folder has the driver's store but no dataset and no run folder
+    # shipped data: a "node" whose own data folder has no dataset and no run folder (the store is
+    # the driver's, named by its URL)
     node = data_dir.parent / "node-data"
-    node.mkdir()
-    (node / "paws.sqlite").symlink_to(paths.db_path())
     one = sweep.grid(["door-open-v3"], ["bc"], [1], [5])
     shipped = sweep.sweep(one, TINY, sweep.Plan(sweep.plan_path("tiny")), backend="ray", data="ship",
                           node_data_dir=str(node), echo=lines.append)
@@ -76,6 +75,7 @@ def test_a_sweep_on_ray_runs_every_run_and_a_second_start_submits_nothing(local_
     for f in sweep.DATASET_FILES:  # the node got the dataset through the object store, byte for byte
         assert filecmp.cmp(node / ds_path / f, data_dir / ds_path / f, shallow=False)
     print("\n".join(lines))
+    assert not (node / "paws.sqlite").exists()  # the node's folder holds data, not a store of its own
     for where in (node, data_dir):  # the run folder came back to the driver's data folder
         assert (where / row["folder"] / "summary.json").is_file()
         assert (where / row["folder"] / "metrics.jsonl").is_file()
