@@ -123,6 +123,8 @@ def serve(settings: Optional[Settings] = None, workers: int = 1) -> None:
         settings.admin_token = new_token()
         log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
     # The app is made in each process from these settings (pickled to it), not from the environment.
+    # A process that does not answer the supervisor's ping in time is killed and replaced; one
+    # still importing the app on a busy machine needs longer than uvicorn's default 5 s.
     config = uvicorn.Config(partial(create_app, settings), factory=True, host=settings.host, port=settings.port,
-                            workers=workers, log_level="info")
+                            workers=workers, log_level="info", timeout_worker_healthcheck=60)
     Multiprocess(config, sockets=[config.bind_socket()]).run()
