@@ -4,7 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libegl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libosmesa6 chromium)
+# postgresql: the tests run the store's tests on PostgreSQL too, on a throwaway cluster of their
+# own (its binaries are all they use: no system cluster is started).
+APT_PACKAGES=(libegl1 libopengl0 libegl-mesa0 libgl1-mesa-dri libosmesa6 chromium postgresql)
 
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
