@@ -24,6 +24,7 @@ import json
 import os
 import shutil
 import uuid
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -137,7 +138,10 @@ def export_minari(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[
     tmp = out.parent / f".{out.name}.part-{uuid.uuid4().hex[:6]}"
     tmp.mkdir(parents=True)
     try:
-        with _datasets_root(tmp):
+        with _datasets_root(tmp), warnings.catch_warnings():
+            # Minari warns of every optional field left out (author, permalink, env spec: PAWS
+            # datasets have no registered gymnasium env); one line per export is the CLI's output
+            warnings.simplefilter("ignore", UserWarning)
             mds = minari.create_dataset_from_buffers(
                 mid, buffers, observation_space=obs_space, action_space=act_space, algorithm_name="paws-studio",
                 description=f"PAWS Studio dataset {ds.name}: {n_ep} rollouts of {ds.task}, {ds.n_segments} "
