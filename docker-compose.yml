@@ -5,6 +5,7 @@
 services:
   postgres:
     image: postgres:15
+    command: ["postgres", "-c", "max_connections=200"]  # each server process pools up to 50
     environment:
       POSTGRES_USER: paws
       POSTGRES_DB: paws

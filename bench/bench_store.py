@@ -55,11 +55,26 @@ def setup(data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
     return batch.id, tokens
 
 
+async def send(client, rec: dict, method: str, url: str, **kw):
+    """The request, sent again (as a client would) when the connection drops under it: a kept-alive
+    connection the server closes as a request goes out. Counted in rec["resent"]."""
+    import httpx
+
+    for attempt in range(3):
+        try:
+            return await client.request(method, url, **kw)
+        except httpx.TransportError:
+            rec["resent"] += 1
+            if attempt == 2:
+                raise
+    raise AssertionError("unreachable")
+
+
 async def annotator(client, batch: int, token: str, until: float, rec: dict) -> None:
     h = {"Authorization": f"Bearer {token}"}
     while time.perf_counter() < until:
         t0 = time.perf_counter()
-        r = await client.get(f"/api/label/next?batch={batch}&n=1", headers=h)
+        r = await send(client, rec, "GET", f"/api/label/next?batch={batch}&n=1", headers=h)
         rec["lat"]["next"].append(time.perf_counter() - t0)
         assert r.status_code == 200, r.text
         comps = r.json()["comparisons"]
@@ -70,13 +85,13 @@ async def annotator(client, batch: int, token: str, until: float, rec: dict) -> 
         body = {"comparison_id": cid, "choice": random.choice(["left", "right", "equal"]),
                 "request_id": uuid.uuid4().hex}
         t0 = time.perf_counter()
-        r = await client.post("/api/label", json=body, headers=h)
+        r = await send(client, rec, "POST", "/api/label", json=body, headers=h)
         rec["lat"]["label"].append(time.perf_counter() - t0)
         assert r.status_code in (200, 201), r.text
         rec["answered"].append(cid)
         if random.random() < 0.1:  # the same request again: the stored label comes back, nothing is added
             t0 = time.perf_counter()
-            again = await client.post("/api/label", json=body, headers=h)
+            again = await send(client, rec, "POST", "/api/label", json=body, headers=h)
             rec["lat"]["label retry"].append(time.perf_counter() - t0)
             assert again.status_code == 200 and again.json()["id"] == r.json()["id"], again.text
 
@@ -84,7 +99,7 @@ async def annotator(client, batch: int, token: str, until: float, rec: dict) -> 
 async def load(base: str, batch: int, tokens: list[str], seconds: float) -> dict:
     import httpx
 
-    rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": []}
+    rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "resent": 0}
     limits = httpx.Limits(max_connections=len(tokens))
     async with httpx.AsyncClient(base_url=base, limits=limits, timeout=60) as client:
         until = time.perf_counter() + seconds
@@ -149,11 +164,15 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
         with socket.socket() as sock:
             sock.bind(("127.0.0.1", 0))
             port = sock.getsockname()[1]
-        server = serve(env, port, workers, work / f"server-{config.replace(':', '-')}.log")
+        log = work / f"server-{config.replace(':', '-')}.log"
+        server = serve(env, port, workers, log)
         try:
             t0 = time.perf_counter()
             rec = asyncio.run(load(f"http://127.0.0.1:{port}", batch, tokens, args.seconds))
             dt = time.perf_counter() - t0
+        except BaseException:
+            print(f"{config} failed; the server's log ends:\n{log.read_text()[-3000:]}", flush=True)
+            raise
         finally:
             server.terminate()
             server.wait(timeout=30)
@@ -163,8 +182,11 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
             if len(ms):
                 print(f"  {route:>11}: {len(ms):6d} requests {len(ms) / dt:7.1f}/s  p50 {np.percentile(ms, 50):6.1f} ms  "
                       f"p99 {np.percentile(ms, 99):6.1f} ms")
-        print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.0f} labels/s (closed loop)")
+        print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.0f} labels/s (closed loop); "
+              f"requests resent after a dropped connection: {rec['resent']}")
         print("  " + check(rec, url, batch), flush=True)
+        text = log.read_text()
+        print(f"  server log: {text.count('Traceback')} tracebacks, {text.count(' died')} processes replaced")
     finally:
         if cluster is not None:
             cluster.stop()

@@ -79,10 +79,12 @@ def _normalised(text: str) -> str:
 
 def _create(url: URL) -> Engine:
     if url.get_backend_name() == "postgresql":
-        # A pool per process: with the server's threadpool of 40 and several processes per store,
-        # 8 + 16 connections each stays under PostgreSQL's default of 100 for 2 servers and a worker.
+        # The server runs sync routes on a threadpool of 40, and a request waits for a connection
+        # when the pool has none (30 s, then it fails): up to 50 per process, 10 kept open. Several
+        # server processes on one store want PostgreSQL's max_connections above 50 each (plus
+        # the workers'); its default is 100 (docker-compose.yml sets 200).
         # Timestamps are stored as UTC wall time, as on SQLite, whatever the server's time zone.
-        return create_engine(url, pool_size=8, max_overflow=16, connect_args={"options": "-c timezone=UTC"})
+        return create_engine(url, pool_size=10, max_overflow=40, connect_args={"options": "-c timezone=UTC"})
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
     # queue for a connection while SQLite (WAL: readers never block) could serve them.
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},

@@ -69,3 +69,8 @@ def test_the_compose_file_agrees_with_the_settings():
     assert f"http://127.0.0.1:{port}/api/health" in " ".join(server["healthcheck"]["test"])
     assert any(p.rsplit(":", 1)[1] == str(port) and p.startswith("127.0.0.1:") for p in server["ports"])
     assert shlex.join(services["trainer"]["command"]) == "paws worker"
+    # PostgreSQL takes the connections every server process may pool, and the worker's
+    pooled = db._create(make_url(db.database_url("postgresql+psycopg://x@h/d"))).pool
+    per_process = pooled.size() + pooled._max_overflow  # type: ignore[attr-defined]
+    max_connections = int(_option(pg["command"], "-c").removeprefix("max_connections="))
+    assert max_connections >= per_process * (int(_option(command, "--workers")) + 1)
