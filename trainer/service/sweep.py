@@ -181,7 +181,8 @@ def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
             ds = create_dataset(task, settings.episodes_per_level, settings.segments, seed=0,
                                 behaviour=settings.behaviour, **shape)
             plan.data["datasets"][task] = ds.id
-            plan.data["runs"] = {k: v for k, v in plan.data["runs"].items() if not k.startswith(f"{task}/")}
+            for part in ("runs", "batches"):  # what the plan knew of the old dataset is gone with it
+                plan.data[part] = {k: v for k, v in plan.data[part].items() if not k.startswith(f"{task}/")}
             plan.save()
     run_ids: dict[str, int] = {}
     labelled: set[str] = set()

@@ -16,7 +16,7 @@ import pytest
 from storage import db
 from storage import jobs as jobstore
 from storage import runs as runstore
-from storage.datasets import get_dataset
+from storage.datasets import get_dataset, list_datasets
 from trainer.service import sweep
 
 ray = pytest.importorskip("ray")
@@ -96,3 +96,22 @@ def test_without_ray_the_sweep_says_how_to_install_it(monkeypatch, data_dir):
 def test_a_sweep_name_is_a_folder_name(data_dir: Path):
     with pytest.raises(ValueError, match="plain folder name"):
         sweep.plan_path("../elsewhere")
+
+
+def test_a_plan_from_a_lost_data_folder_gets_new_datasets_batches_and_runs(data_dir: Path):
+    """A plan.json carried to a fresh data folder (the reproduction spans machines) names a dataset,
+    batches and runs this store never had: they are made again, none of the stale ids is used."""
+    keys = [sweep.RunKey("door-open-v3", "bc", 5, 0),
+            sweep.RunKey("door-open-v3", "paws", 5, 0, "oracle=advantage")]
+    plan = sweep.Plan(sweep.plan_path("lost"))
+    plan.data["datasets"] = {"door-open-v3": 7}
+    plan.data["batches"] = {"door-open-v3/n5/s0": {"batch_id": 21}, "door-open-v3/n5/s0/advantage": {"batch_id": 22}}
+    plan.data["runs"] = {k.id: 40 + i for i, k in enumerate(keys)}
+    run_ids = sweep.prepare(keys, TINY, plan)
+    with db.session() as s:
+        (ds,) = list_datasets(s)
+        runs = {r.id: r for r in runstore.list_runs(s)}
+    assert plan.data["datasets"] == {"door-open-v3": ds.id}
+    assert {b["batch_id"] for b in plan.data["batches"].values()}.isdisjoint({21, 22})
+    assert sorted(run_ids.values()) == sorted(runs) and not set(runs) & {40, 41}
+    assert all(r.dataset_id == ds.id for r in runs.values())
