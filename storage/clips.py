@@ -65,6 +65,7 @@ def ensure_batch_clips(s: Session, *, batch_id: int) -> int:
              "size": view.size, "fps": view.fps, "fmt": view.fmt, "status": "pending",
              "created_at": utcnow()} for seg in segs]
     new = db.insert_new(s, Clip, rows)
+    db.analyze(s, "comparison", "clip")  # the next-pair query plans over them
     s.flush()
     return new
 

@@ -261,6 +261,15 @@ def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]
     return new
 
 
+def analyze(s: Session, *tables: str) -> None:
+    """Refresh PostgreSQL's planner statistics of `tables` after a bulk insert (SQLite: nothing).
+    Until autovacuum gets to a table its statistics are stale or missing, and the lease query's
+    plan over a thousand fresh pairs took 1.8 s instead of 2 ms."""
+    if backend(s) == "postgresql":
+        for table in tables:
+            s.execute(text(f"ANALYZE {models.metadata.tables[table].name}"))
+
+
 def copy_store(source: Union[Path, str], target: Union[Path, str], chunk: int = 5000) -> dict[str, int]:
     """Copy every row of the store at `source` into the store at `target`, which must have no
     rows yet (e.g. a new PostgreSQL database, from a SQLite file: the move to a shared store).
@@ -283,4 +292,6 @@ def copy_store(source: Union[Path, str], target: Union[Path, str], chunk: int = 
                         and not table.c.id.foreign_keys:
                     b.execute(text(f"SELECT setval(pg_get_serial_sequence('{table.name}', 'id'), "
                                    f"coalesce(max(id), 0) + 1, false) FROM {table.name}"))
+            for table in models.metadata.sorted_tables:
+                b.execute(text(f"ANALYZE {table.name}"))
     return counts
