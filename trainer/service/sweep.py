@@ -195,8 +195,11 @@ def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
             # resume. Another teacher answers a copy of the expert batch's pairs, in a batch of its own.
             batch_id = None
             if key.teacher != "expert":
-                batch_id = plan.data["batches"].get(batch_key, {}).get("batch_id") or copy_batch(
-                    plan.data["batches"][expert_key]["batch_id"], key.teacher)
+                batch_id = plan.data["batches"].get(batch_key, {}).get("batch_id")
+                with db.session() as s:  # a copy this store holds, of this dataset (else copy again)
+                    if batch_id not in {b.id for b in store.list_batches(s, ds_id)}:
+                        batch_id = None
+                batch_id = batch_id or copy_batch(plan.data["batches"][expert_key]["batch_id"], key.teacher)
             lab = label_oracle(ds_id, key.pairs, TeacherConfig(key.teacher), seed=key.seed, batch_id=batch_id)
             labelled.add(batch_key)
             plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}

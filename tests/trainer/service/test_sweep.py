@@ -15,6 +15,7 @@ import pytest
 
 from storage import db
 from storage import jobs as jobstore
+from storage import labels as store
 from storage import runs as runstore
 from storage.datasets import get_dataset, list_datasets
 from trainer.service import sweep
@@ -115,3 +116,10 @@ def test_a_plan_from_a_lost_data_folder_gets_new_datasets_batches_and_runs(data_
     assert {b["batch_id"] for b in plan.data["batches"].values()}.isdisjoint({21, 22})
     assert sorted(run_ids.values()) == sorted(runs) and not set(runs) & {40, 41}
     assert all(r.dataset_id == ds.id for r in runs.values())
+    # the dataset is there now, the advantage copy's id is stale again (the state a cut-off start left)
+    plan.data["batches"]["door-open-v3/n5/s0/advantage"] = {"batch_id": 22}
+    plan.data["runs"].pop(keys[1].id)
+    sweep.prepare(keys, TINY, plan)
+    with db.session() as s:
+        copy = store.get_batch(s, plan.data["batches"]["door-open-v3/n5/s0/advantage"]["batch_id"])
+    assert copy.dataset_id == ds.id
