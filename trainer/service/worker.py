@@ -27,8 +27,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from sqlmodel import Session
+
 from storage import db
 from storage import jobs as jobstore
+from storage import labels as labelstore
 from storage import runs as runstore
 from storage.jobs import Job
 from trainer.labelling.active import fill_pending
@@ -141,6 +144,22 @@ def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
     return "succeeded"
 
 
+BATCH_JOBS = ("select", "gold")
+"""Job kinds that fill a pending batch (payload `batch_id`)."""
+
+
+def recover(s: Session, stale_s: float) -> list[Job]:
+    """`jobstore.recover_stale`, and a pending batch whose filling job will not run again (its
+    worker died on the last attempt, or it was cancelled) is failed with the job's reason, so it
+    does not stay `pending` with nobody filling it."""
+    touched = jobstore.recover_stale(s, older_than_s=stale_s)
+    for job in touched:
+        if job.kind in BATCH_JOBS and job.status in ("failed", "cancelled"):
+            labelstore.fail_batch(s, batch_id=int(job.payload["batch_id"]),
+                                  error=job.error or f"its {job.kind} job was {job.status}")
+    return touched
+
+
 def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = None,
                poll_s: float = 1.0, stale_s: float = 60.0, once: bool = False,
                stop: Optional[threading.Event] = None) -> int:
@@ -160,7 +179,7 @@ def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = Non
     try:
         while not stop.is_set():
             with db.session() as s:
-                jobstore.recover_stale(s, older_than_s=stale_s)
+                recover(s, stale_s)
                 job = jobstore.claim(s, kinds=kinds, worker_id=worker_id)
             if job is None:
                 if once:
@@ -180,7 +199,7 @@ def _recover_while(stale_s: float, done: threading.Event) -> None:
     while not done.wait(max(0.5, stale_s / 4)):
         try:
             with db.session() as s:
-                jobstore.recover_stale(s, older_than_s=stale_s)
+                recover(s, stale_s)
         except Exception:
             log.exception("recovering stale jobs failed")
 

@@ -149,3 +149,23 @@ def test_render_processes_die_with_their_worker():
     else:
         os.kill(child, signal.SIGKILL)
         raise AssertionError("the render process outlived its killed parent")
+
+
+@pytest.mark.parametrize("kind", ["select", "gold"])
+def test_a_batch_whose_filling_job_dies_on_its_last_attempt_is_failed_not_left_pending(dataset, kind):
+    from storage import labels as store
+    from trainer.service import worker
+
+    with db.session() as s:
+        batch = store.create_batch(s, dataset_id=dataset, pairs=[], scheme="disagreement", seed=0,
+                                   name="next round", selection={"scheme": "disagreement"}, n_pairs=10)
+        assert batch.status == "pending"
+        job_id = jobstore.enqueue(s, kind=kind, payload={"batch_id": batch.id}, max_attempts=1).id
+        assert jobstore.claim(s, kinds=[kind], worker_id="dead-worker").id == job_id
+    time.sleep(0.05)
+    with db.session() as s:  # its worker stopped heartbeating, and that was the job's only attempt
+        (job,) = worker.recover(s, stale_s=0.01)
+    with db.session() as s:
+        assert jobstore.get(s, job_id=job_id).status == "failed"
+        failed = store.get_batch(s, batch.id)
+        assert failed.status == "failed" and "dead-worker stopped heartbeating" in failed.error
