@@ -247,6 +247,22 @@ def write_transaction(s: Session) -> Iterator[Session]:
         yield s
 
 
+def lock_row(s: Session, model: type[SQLModel], key: int) -> None:
+    """Make the rest of this transaction run alone among the transactions that lock the same row
+    of `model` (by id), so that what it reads next is the latest state and nothing that it checks
+    can change before its commit.
+
+    PostgreSQL: the row is locked `FOR NO KEY UPDATE` until the commit (a second locker waits;
+    inserts whose foreign keys point at the row do not). SQLite: its single write lock on the
+    whole store, taken now by a write that changes nothing, so the reads that follow see every
+    commit (a connection that waits for it first invokes the busy handler, then reads afresh)."""
+    table = cast(Any, model).__table__
+    if locks_rows(s):
+        s.execute(select(table.c.id).where(table.c.id == key).with_for_update(key_share=True))
+    else:
+        s.execute(table.update().where(table.c.id == key).values(id=table.c.id))
+
+
 def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]) -> int:
     """INSERT the `rows` of `model`'s table, skipping any that a unique constraint says exist
     already (`ON CONFLICT DO NOTHING`, in the store's own dialect); returns how many were new."""

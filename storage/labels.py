@@ -59,13 +59,26 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labeller:
+class NameTaken(ValueError):
+    """A labeller of this name exists already."""
+
+
+def _labeller_named(s: Session, name: str, **new: Any) -> tuple[Labeller, bool]:
+    """The labeller called `name`, made with the values `new` (its kind, ...) if there is none:
+    (row, whether it is new). Callers racing on one name get the one row: the INSERT skips a name
+    the unique index holds (`ON CONFLICT DO NOTHING`, which on PostgreSQL waits for a racing insert
+    of it to commit or roll back) and the row is read afterwards."""
     row = s.exec(select(Labeller).where(Labeller.name == name)).first()
-    if row is None:
-        row = Labeller(name=name, kind="oracle", teacher_json=json.dumps(teacher, sort_keys=True))
-        s.add(row)
-        s.flush()
-    elif row.kind != "oracle":
+    if row is not None:
+        return row, False
+    made = db.insert_new(s, Labeller, [{"name": name, "kind": "human", "token_hash": None, "teacher_json": None,
+                                        "created_at": utcnow(), **new}])
+    return s.exec(select(Labeller).where(Labeller.name == name)).one(), made == 1
+
+
+def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labeller:
+    row, _ = _labeller_named(s, name, kind="oracle", teacher_json=json.dumps(teacher, sort_keys=True))
+    if row.kind != "oracle":
         raise ValueError(f"labeller {name!r} exists and is not an oracle")
     return row
 
@@ -136,12 +149,10 @@ def task_statement(s: Session, batch: Batch) -> str:
 def create_annotator(s: Session, name: str) -> tuple[Labeller, str]:
     """A human annotator and its token (returned once; only its hash is stored)."""
     name = check_annotator_name(name)
-    if s.exec(select(Labeller).where(Labeller.name == name)).first() is not None:
-        raise ValueError(f"a labeller named {name!r} already exists")
     token = new_token()
-    row = Labeller(name=name, kind="human", token_hash=hash_token(token))
-    s.add(row)
-    s.flush()
+    row, made = _labeller_named(s, name, kind="human", token_hash=hash_token(token))
+    if not made:
+        raise NameTaken(f"a labeller named {name!r} already exists")
     return row, token
 
 
@@ -150,13 +161,9 @@ def labeller_by_token(s: Session, token: str) -> Optional[Labeller]:
 
 
 def get_or_create_labeller(s: Session, name: str, kind: str) -> Labeller:
-    """Used by import: a labeller by name, created without a token if new."""
-    row = s.exec(select(Labeller).where(Labeller.name == name)).first()
-    if row is None:
-        row = Labeller(name=name, kind=kind)
-        s.add(row)
-        s.flush()
-    return row
+    """Used by import: a labeller by name, created without a token if new (callers racing on
+    one name get the same row)."""
+    return _labeller_named(s, name, kind=kind)[0]
 
 
 # --- batches and comparisons -------------------------------------------------------------------
@@ -326,9 +333,14 @@ def selection_labels(s: Session, *, dataset_id: int, label_ids: Sequence[int]) -
 def fill_batch(s: Session, *, batch_id: int, pairs: Sequence[tuple[int, int]],
                selection: Optional[dict[str, Any]], gold: Optional[Sequence[Optional[str]]] = None) -> Batch:
     """Give a pending batch the comparisons its selection chose (and the record, completed with
-    what the choice used); refused if one of them entered another batch meanwhile. A batch
+    what the choice used); refused (PairsTaken) if one of them entered another batch meanwhile,
+    also where that batch's fill runs at the same time, in another process or host. A batch
     waiting for its gold pairs has no selection: its pairs are drawn, with their `gold` answers."""
     batch = get_batch(s, batch_id)
+    # Fills of one dataset's batches run one at a time (by a lock on the dataset's row held to the
+    # commit), so the pairs another fill stores are seen by the check below, or wait for it.
+    db.lock_row(s, Dataset, batch.dataset_id)
+    s.refresh(batch)
     if batch.status != "pending":
         raise ValueError(f"batch {batch_id} is {batch.status}, not pending")
     if len(pairs) != batch.n_pairs:

@@ -18,7 +18,10 @@ router = APIRouter(prefix="/api/annotators", tags=["annotators"])
 def create(s: SessionDep, _: AdminDep, body: schemas.AnnotatorCreate) -> schemas.AnnotatorCreated:
     if s.exec(select(Labeller).where(Labeller.name == body.name)).first() is not None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"a labeller named {body.name!r} already exists")
-    row, token = store.create_annotator(s, body.name)
+    try:  # another request may create the same name meanwhile
+        row, token = store.create_annotator(s, body.name)
+    except store.NameTaken as e:
+        raise HTTPException(status.HTTP_409_CONFLICT, str(e)) from None
     s.commit()
     return schemas.AnnotatorCreated(id=row.id, name=row.name, created_at=row.created_at, token=token)
 

@@ -1,7 +1,8 @@
 """The store on both backends: migrations (a fresh store is the models' schema; a store made
 before migrations is adopted with its rows; several processes opening one store migrate it once),
 64-bit integers, and concurrent writers: job claims and leases with labels, no pair leased past
-its labels_per_pair, no label lost or duplicated."""
+its labels_per_pair, no label lost or duplicated, selections filling batches at once never storing
+one pair twice, labellers made by one name at once being one row."""
 
 from __future__ import annotations
 
@@ -217,3 +218,73 @@ def test_copy_store_moves_every_row(data_dir, tmp_path: Path):
         assert new.id == who.id + 1
     with pytest.raises(ValueError, match="has rows already"):
         db.copy_store(src, db.database_url())
+
+
+def _while_held(hold, race, delay: float = 0.5):
+    """`hold(s)` runs in a session left open (its writes uncommitted) while `race(s)` runs in
+    another session on another thread; `hold`'s session commits `delay` s later. Returns what
+    `race` returned or raised, and whether it was still running when `hold` committed."""
+    outcome: dict = {}
+
+    def other() -> None:
+        with Session(db.engine(), expire_on_commit=False) as s:
+            try:
+                outcome["value"] = race(s)
+                s.commit()
+            except Exception as e:  # noqa: BLE001 (any error is the outcome under test)
+                s.rollback()
+                outcome["error"] = e
+
+    with Session(db.engine(), expire_on_commit=False) as held:
+        hold(held)
+        worker = threading.Thread(target=other)
+        worker.start()
+        time.sleep(delay)
+        waited = worker.is_alive()
+        held.commit()
+    worker.join(60)
+    assert not worker.is_alive()
+    return outcome, waited
+
+
+def test_two_selections_filling_batches_at_once_never_store_one_pair_twice(data_dir):
+    """Two selection jobs fill pending batches of one dataset with a common pair at once: the
+    second waits for the first and is refused (PairsTaken), and the pair is in one batch."""
+    with db.session() as s:
+        ds = _dataset(s, 10)
+        rec = store.selection_record(s, dataset_id=ds, scheme="uniform", from_batches=[])
+        first, second = (store.create_batch(s, dataset_id=ds, pairs=[], scheme="uniform", seed=i, name=f"p{i}",
+                                            selection=rec, n_pairs=2).id for i in range(2))
+    outcome, waited = _while_held(
+        lambda s: store.fill_batch(s, batch_id=first, pairs=[(0, 1), (2, 3)], selection=rec),
+        lambda s: store.fill_batch(s, batch_id=second, pairs=[(1, 0), (4, 5)], selection=rec))
+    assert waited and isinstance(outcome.get("error"), store.PairsTaken), outcome
+    with db.session() as s:
+        assert [store.get_batch(s, b).status for b in (first, second)] == ["ready", "pending"]
+        assert store.comparisons(s, second) == []
+        rows = s.exec(select(Comparison.seg_1, Comparison.seg_2).join(models.Batch)
+                      .where(models.Batch.dataset_id == ds)).all()
+    assert sorted(rows) == [(0, 1), (2, 3)]
+
+
+@pytest.mark.parametrize("make", ["import", "oracle", "annotator"])
+def test_labellers_made_by_name_at_once_are_one_row(data_dir, make):
+    """Two callers making the labeller of one name at once: both get the one row (import,
+    oracle), or the second is told the name is taken (annotator); never a unique-index error."""
+    def made(s: Session):
+        if make == "import":
+            return store.get_or_create_labeller(s, "same", "human").id
+        if make == "oracle":
+            return store.get_or_create_oracle(s, "same", {"name": "x"}).id
+        return store.create_annotator(s, "same")[0].id
+
+    first: list[int] = []
+    outcome, waited = _while_held(lambda s: first.append(made(s)), made)
+    assert waited
+    if make == "annotator":
+        err = outcome.get("error")  # a ValueError the API answers with 409, not an IntegrityError
+        assert isinstance(err, ValueError) and "already exists" in str(err), outcome
+    else:
+        assert outcome == {"value": first[0]}
+    with db.session() as s:
+        assert [w.id for w in s.exec(select(models.Labeller))] == first
