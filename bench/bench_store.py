@@ -1,15 +1,28 @@
-"""The label store under load, per backend: simulated annotators in a closed loop (each asks for
-its next pair, answers it, and retries one answer in ten with the same request id, as a client
-whose response got lost would) against a real `paws serve` on loopback: SQLite with one process,
-PostgreSQL (a throwaway cluster, fsync on) with `--workers 2`, or any `backend:processes` list.
+"""The label store under load, per backend, against a real `paws serve` on loopback: SQLite with
+one process, PostgreSQL (a throwaway cluster, fsync on) with `--workers 2`, or any
+`backend:processes` list.
 
-Prints the closed-loop rate and p50 / p99 latency per route, then checks what the store holds:
-no pair handed to two annotators, one label per answered pair, every retry answered with the
-label it repeats. The batch's clips are marked rendered without rendering (next-pair and label
-never read the files), so the numbers are the API's and the store's own.
+- Closed loop (the default): simulated annotators each ask for their next pair, answer it at
+  once, and retry one answer in ten with the same request id, as a client whose response got
+  lost would. Prints the rate it reaches.
+- Open loop (`--open-loop N`, default 500 annotators): each annotator answers on its own
+  schedule, a pair every `--think` s on average (exponential think times), whatever the server's
+  latency, so the offered rate is N / think answers a second; answers that start more than a
+  second behind their schedule are counted (the server not keeping up).
+- `--kill-one` (with a backend of 2 or more processes): halfway through, one server worker
+  process (a child of the `paws serve` this bench started) is killed with SIGKILL; uvicorn's
+  supervisor starts another, and clients resend a request whose connection failed, with the same
+  request id.
+
+Prints p50 / p99 latency per route and labels/s, then checks what the store holds against what
+the clients were told: no pair handed to two annotators, every answer acknowledged with 200/201
+stored (its request id on its pair), no pair with two labels, no label that no client was told
+of; every retry answered with the label it repeats. The batch's clips are marked rendered
+without rendering (next-pair and label never read the files), so the numbers are the API's and
+the store's own.
 
     .venv/bin/python bench/bench_store.py [--configs sqlite:1,postgresql:2] [--annotators 50]
-        [--pairs 1000] [--seconds 20]
+        [--pairs 1000] [--seconds 20] [--open-loop [N]] [--think 10] [--kill-one]
 """
 
 from __future__ import annotations
@@ -19,6 +32,7 @@ import asyncio
 import os
 import random
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -56,55 +70,144 @@ def setup(data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
 
 
 async def send(client, rec: dict, method: str, url: str, **kw):
-    """The request, sent again (as a client would) when the connection drops under it: a kept-alive
-    connection the server closes as a request goes out. Counted in rec["resent"]."""
+    """The request, sent again (as a client would, the same request id in the same body) when
+    its connection fails under it (a kept-alive connection the server closes as a request goes
+    out, a server process killed mid-request: counted in rec["resent"]) or the server answers
+    with an error (counted in rec["errors"])."""
     import httpx
 
-    for attempt in range(3):
+    attempts = rec.get("attempts", 3)
+    for attempt in range(attempts):
         try:
-            return await client.request(method, url, **kw)
+            r = await client.request(method, url, **kw)
+            if r.status_code < 500 or attempt == attempts - 1:
+                return r
+            # a server error (an overloaded server's pool timeout): counted, and sent again
+            rec["errors"].append((url.split("?")[0], r.status_code, r.text[:200]))
         except httpx.TransportError:
             rec["resent"] += 1
-            if attempt == 2:
+            if attempt == attempts - 1:
                 raise
+            await asyncio.sleep(min(1.0, 0.05 * 2 ** attempt))
     raise AssertionError("unreachable")
 
 
-async def annotator(client, batch: int, token: str, until: float, rec: dict) -> None:
+async def answer_one(client, batch: int, token: str, rec: dict) -> bool:
+    """Ask for the next pair and answer it (timed per route); False when the batch has none left."""
     h = {"Authorization": f"Bearer {token}"}
+    t0 = time.perf_counter()
+    r = await send(client, rec, "GET", f"/api/label/next?batch={batch}&n=1", headers=h)
+    rec["lat"]["next"].append(time.perf_counter() - t0)
+    assert r.status_code == 200, r.text
+    comps = r.json()["comparisons"]
+    if not comps:
+        return False
+    cid = comps[0]["id"]
+    rec["handed"].setdefault(cid, set()).add(token)
+    body = {"comparison_id": cid, "choice": random.choice(["left", "right", "equal"]),
+            "request_id": uuid.uuid4().hex}
+    t0 = time.perf_counter()
+    r = await send(client, rec, "POST", "/api/label", json=body, headers=h)
+    rec["lat"]["label"].append(time.perf_counter() - t0)
+    assert r.status_code in (200, 201), r.text
+    rec["answered"].append(cid)
+    rec["acked"][body["request_id"]] = cid
+    if random.random() < 0.1:  # the same request again: the stored label comes back, nothing is added
+        t0 = time.perf_counter()
+        again = await send(client, rec, "POST", "/api/label", json=body, headers=h)
+        rec["lat"]["label retry"].append(time.perf_counter() - t0)
+        assert again.status_code == 200 and again.json()["id"] == r.json()["id"], again.text
+    return True
+
+
+async def annotator(client, batch: int, token: str, until: float, rec: dict) -> None:
+    """Closed loop: the next answer as soon as the last one is acknowledged."""
     while time.perf_counter() < until:
-        t0 = time.perf_counter()
-        r = await send(client, rec, "GET", f"/api/label/next?batch={batch}&n=1", headers=h)
-        rec["lat"]["next"].append(time.perf_counter() - t0)
-        assert r.status_code == 200, r.text
-        comps = r.json()["comparisons"]
-        if not comps:
+        if not await answer_one(client, batch, token, rec):
             return
-        cid = comps[0]["id"]
-        rec["handed"].setdefault(cid, set()).add(token)
-        body = {"comparison_id": cid, "choice": random.choice(["left", "right", "equal"]),
-                "request_id": uuid.uuid4().hex}
-        t0 = time.perf_counter()
-        r = await send(client, rec, "POST", "/api/label", json=body, headers=h)
-        rec["lat"]["label"].append(time.perf_counter() - t0)
-        assert r.status_code in (200, 201), r.text
-        rec["answered"].append(cid)
-        if random.random() < 0.1:  # the same request again: the stored label comes back, nothing is added
-            t0 = time.perf_counter()
-            again = await send(client, rec, "POST", "/api/label", json=body, headers=h)
-            rec["lat"]["label retry"].append(time.perf_counter() - t0)
-            assert again.status_code == 200 and again.json()["id"] == r.json()["id"], again.text
 
 
-async def load(base: str, batch: int, tokens: list[str], seconds: float) -> dict:
+async def open_annotator(client, batch: int, token: str, until: float, rec: dict, think: float) -> None:
+    """Open loop: answers at scheduled times, think times exponential with mean `think` s."""
+    due = time.perf_counter() + random.expovariate(1 / think)
+    while due < until and time.perf_counter() < until:  # a server behind schedule is not caught up on afterwards
+        wait = due - time.perf_counter()
+        if wait > 0:
+            await asyncio.sleep(wait)
+        elif wait < -1.0:
+            rec["late"] += 1
+        if not await answer_one(client, batch, token, rec):
+            return
+        due += random.expovariate(1 / think)
+
+
+async def load(base: str, batch: int, tokens: list[str], args: argparse.Namespace,
+               kill=None) -> dict:
     import httpx
 
-    rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "resent": 0}
+    rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "acked": {},
+                 "resent": 0, "late": 0, "errors": [], "attempts": 10, "killed": None}
     limits = httpx.Limits(max_connections=len(tokens))
     async with httpx.AsyncClient(base_url=base, limits=limits, timeout=60) as client:
-        until = time.perf_counter() + seconds
-        await asyncio.gather(*(annotator(client, batch, t, until, rec) for t in tokens))
+        until = time.perf_counter() + args.seconds
+        if args.open_loop:
+            clients = [open_annotator(client, batch, t, until, rec, args.think) for t in tokens]
+        else:
+            clients = [annotator(client, batch, t, until, rec) for t in tokens]
+        if kill is not None:
+            clients.append(kill(rec))
+        await asyncio.gather(*clients)
     return rec
+
+
+def children(pid: int) -> list[int]:
+    """The processes whose parent is `pid` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat[stat.rindex(")") + 2:].split()[1]) == pid:
+                found.append(int(entry.name))
+    return sorted(found)
+
+
+def server_workers(pid: int) -> list[int]:
+    """The uvicorn worker processes of the `paws serve` whose process is `pid` (its children,
+    multiprocessing's resource tracker apart)."""
+    out = []
+    for child in children(pid):
+        try:
+            cmd = Path(f"/proc/{child}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"resource_tracker" not in cmd:
+            out.append(child)
+    return out
+
+
+def killer(server: subprocess.Popen, after: float):
+    """A client of the load that kills one server worker process `after` s in, then waits until
+    the supervisor has started its replacement."""
+    async def kill(rec: dict) -> None:
+        await asyncio.sleep(after)
+        before = server_workers(server.pid)
+        if len(before) < 2:
+            raise RuntimeError(f"--kill-one wants a server of 2 or more worker processes, found {before}")
+        victim = before[0]
+        os.kill(victim, signal.SIGKILL)
+        t0 = time.perf_counter()
+        while True:
+            now = server_workers(server.pid)
+            if victim not in now and len(now) == len(before):
+                break
+            if time.perf_counter() - t0 > 60:
+                raise RuntimeError(f"the killed worker {victim} was not replaced: {now}")
+            await asyncio.sleep(0.1)
+        rec["killed"] = (victim, [p for p in now if p not in before], time.perf_counter() - t0)
+    return kill
 
 
 def serve(env: dict, port: int, workers: int, log: Path) -> subprocess.Popen:
@@ -126,21 +229,28 @@ def serve(env: dict, port: int, workers: int, log: Path) -> subprocess.Popen:
     raise RuntimeError("the server did not start")
 
 
-def check(rec: dict, url: str, batch: int) -> str:
-    """What the store holds after the run, against what the clients saw."""
+def check(rec: dict, url: str, batch: int) -> tuple[str, bool]:
+    """What the store holds after the run, against what the clients were told."""
     from sqlalchemy import create_engine, text
 
     twice = sum(len(who) > 1 for who in rec["handed"].values())
-    with create_engine(url).connect() as c:
-        labels = c.execute(text("SELECT count(*), count(DISTINCT comparison_id), count(DISTINCT request_id) FROM label "
-                                "JOIN comparison ON comparison.id = label.comparison_id WHERE batch_id = :b"),
-                           {"b": batch}).one()
-    ok = twice == 0 and labels[0] == labels[1] == labels[2] == len(rec["answered"]) == len(set(rec["answered"]))
-    return (f"pairs handed to two annotators: {twice}; labels stored {labels[0]} for {labels[1]} pairs "
-            f"({len(rec['answered'])} answers posted) -> {'OK' if ok else 'WRONG'}")
+    eng = create_engine(url)
+    with eng.connect() as c:
+        stored = c.execute(text("SELECT request_id, comparison_id FROM label JOIN comparison "
+                                "ON comparison.id = label.comparison_id WHERE batch_id = :b"), {"b": batch}).all()
+    eng.dispose()
+    held = {rid: cid for rid, cid in stored}
+    lost = sum(held.get(rid) != cid for rid, cid in rec["acked"].items())
+    duplicated = len(stored) - len({cid for _, cid in stored})
+    unacked = sum(rid not in rec["acked"] for rid in held)
+    ok = twice == lost == duplicated == unacked == 0 and len(rec["answered"]) == len(set(rec["answered"]))
+    return (f"pairs handed to two annotators: {twice}; answers acknowledged {len(rec['acked'])}, "
+            f"labels stored {len(stored)}: lost {lost}, duplicated {duplicated}, never acknowledged {unacked} "
+            f"-> {'OK' if ok else 'WRONG'}"), ok
 
 
-def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argparse.Namespace, work: Path) -> None:
+def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argparse.Namespace, work: Path,
+        failures: list[str]) -> None:
     backend, _, n = config.partition(":")
     workers = int(n or 1)
     data = work / f"data-{config.replace(':', '-')}"
@@ -166,9 +276,14 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
             port = sock.getsockname()[1]
         log = work / f"server-{config.replace(':', '-')}.log"
         server = serve(env, port, workers, log)
+        kill = None
+        if args.kill_one:
+            if workers < 2:
+                raise SystemExit(f"--kill-one needs a backend of 2 or more processes, got {config}")
+            kill = killer(server, args.seconds / 2)
         try:
             t0 = time.perf_counter()
-            rec = asyncio.run(load(f"http://127.0.0.1:{port}", batch, tokens, args.seconds))
+            rec = asyncio.run(load(f"http://127.0.0.1:{port}", batch, tokens, args, kill))
             dt = time.perf_counter() - t0
         except BaseException:
             print(f"{config} failed; the server's log ends:\n{log.read_text()[-3000:]}", flush=True)
@@ -176,17 +291,33 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
         finally:
             server.terminate()
             server.wait(timeout=30)
-        print(f"{backend}, {workers} process{'es' if workers > 1 else ''}, {args.annotators} annotators:")
+        mode = (f"open loop, {len(tokens)} annotators answering every {args.think:g} s on average"
+                if args.open_loop else f"closed loop, {len(tokens)} annotators")
+        print(f"{backend}, {workers} process{'es' if workers > 1 else ''}, {mode}, {args.seconds:g} s:")
         for route, lat in rec["lat"].items():
             ms = np.array(lat) * 1000
             if len(ms):
                 print(f"  {route:>11}: {len(ms):6d} requests {len(ms) / dt:7.1f}/s  p50 {np.percentile(ms, 50):6.1f} ms  "
                       f"p99 {np.percentile(ms, 99):6.1f} ms")
-        print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.0f} labels/s (closed loop); "
-              f"requests resent after a dropped connection: {rec['resent']}")
-        print("  " + check(rec, url, batch), flush=True)
+        print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.1f} labels/s; "
+              f"requests resent after a failed connection: {rec['resent']}"
+              + (f"; answers started over 1 s late: {rec['late']}" if args.open_loop else ""))
+        if rec["killed"] is not None:
+            victim, new, took = rec["killed"]
+            print(f"  killed server worker {victim} with SIGKILL at {args.seconds / 2:g} s; "
+                  f"replaced by {new} within {took:.1f} s")
+        if rec["errors"]:
+            kinds: dict = {}
+            for route, code, _ in rec["errors"]:
+                kinds[f"{route} {code}"] = kinds.get(f"{route} {code}", 0) + 1
+            print(f"  server errors (each request sent again): "
+                  f"{', '.join(f'{k}: {v}' for k, v in sorted(kinds.items()))}; the first: {rec['errors'][0][2]!r}")
+        line, ok = check(rec, url, batch)
+        print("  " + line, flush=True)
         text = log.read_text()
         print(f"  server log: {text.count('Traceback')} tracebacks, {text.count(' died')} processes replaced")
+        if not ok:
+            failures.append(config)
     finally:
         if cluster is not None:
             cluster.stop()
@@ -195,18 +326,27 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--configs", default="sqlite:1,postgresql:2", help="backend:processes, comma-separated")
-    ap.add_argument("--annotators", type=int, default=50)
+    ap.add_argument("--annotators", type=int, default=50, help="closed loop: how many annotators")
     ap.add_argument("--pairs", type=int, default=1000)
     ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--open-loop", type=int, nargs="?", const=500, default=None, metavar="N",
+                    help="open loop with N annotators (default 500), each answering every --think s on average")
+    ap.add_argument("--think", type=float, default=10.0, help="open loop: mean think time (s), exponential")
+    ap.add_argument("--kill-one", action="store_true",
+                    help="kill -9 one server worker process halfway (backends of 2 or more processes)")
     args = ap.parse_args()
+    n = args.open_loop if args.open_loop else args.annotators
     work = Path(tempfile.mkdtemp(prefix="paws-bench-store-"))
+    failures: list[str] = []
     try:
         pristine = work / "pristine"
-        batch, tokens = setup(pristine, args.pairs, args.annotators)
+        batch, tokens = setup(pristine, args.pairs, n)
         for config in args.configs.split(","):
-            one(config.strip(), pristine, batch, tokens, args, work)
+            one(config.strip(), pristine, batch, tokens, args, work, failures)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    if failures:
+        raise SystemExit(f"the store's checks failed for {', '.join(failures)}")
 
 
 if __name__ == "__main__":
