@@ -23,7 +23,7 @@ from trainer.service import sweep
 ray = pytest.importorskip("ray")
 
 TINY = sweep.Settings(
-    episodes_per_level=2, segments=20, behaviour="scripted", horizon=40, segment_len=16,
+    episodes_per_level=2, segments=20, behaviour="checkpoints", horizon=40, segment_len=16,
     options={"steps": 4, "policy": {"hidden": 16, "batch_segments": 2},
              "eval": {"every": 4, "episodes": 1, "horizon": 5}},
     algo_options={"paws": {"mlp_hidden": 16, "adv_max_steps": 5, "adv_min_steps": 5, "adv_check_every": 5}},
