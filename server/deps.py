@@ -89,6 +89,10 @@ def require_annotator(
         who = checked[1] if isinstance(checked[1], Labeller) else None
     else:
         who = annotator_labeller(s, token=given) if given else None
+        # End the lookup's transaction: the session's connection goes back to the pool while the
+        # route waits for a thread of the threadpool. Held there, hundreds of waiting requests
+        # used up the pool (QueuePool timeout, a 500, with 500 annotators on one process).
+        s.commit()
     if who is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid annotator token is required",
                             headers={"WWW-Authenticate": "Bearer"})
