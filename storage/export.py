@@ -57,13 +57,9 @@ from storage.quality import AGGREGATION_RULE, aggregate, gold_accuracy
 FORMATS = ("paws", "cpl")
 
 
-def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Optional[int] = None,
-           command: Optional[str] = None) -> Path:
-    """Write the dataset's labelled comparisons (all, or one batch's) to `out`, a new path.
-
-    `command` is recorded in a `paws` export's metadata and card as the command that made it."""
-    if fmt not in FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
+def export_target(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[int]) -> tuple[Path, Dataset]:
+    """An export's checks before anything is written: `out` is a new path, the dataset exists and
+    the batch (if any) is one of its own. Returns the path and the dataset."""
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"export path {out} already exists; choose a new path")
@@ -72,6 +68,17 @@ def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Option
         batch = store.get_batch(s, batch_id)
         if batch.dataset_id != dataset_id:
             raise ValueError(f"batch {batch_id} belongs to dataset {batch.dataset_id}, not {dataset_id}")
+    return out, ds
+
+
+def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Optional[int] = None,
+           command: Optional[str] = None) -> Path:
+    """Write the dataset's labelled comparisons (all, or one batch's) to `out`, a new path.
+
+    `command` is recorded in a `paws` export's metadata and card as the command that made it."""
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    out, ds = export_target(s, dataset_id=dataset_id, out=out, batch_id=batch_id)
     rows = store.label_rows(s, dataset_id=dataset_id, batch_id=batch_id)
     if fmt == "cpl":
         _export_cpl(ds, rows, out)

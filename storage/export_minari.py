@@ -45,7 +45,6 @@ from storage.arrays import (
 from storage.datasets import (
     FORMAT_VERSION,
     LABEL_CONVENTION,
-    get_dataset,
     load_metadata,
     load_rollouts,
     load_segments,
@@ -53,7 +52,7 @@ from storage.datasets import (
     register_staged,
     write_metadata,
 )
-from storage.export import _import_labels, _write_label_table
+from storage.export import _import_labels, _write_label_table, export_target
 from storage.export_format import check_label_table, read_label_table
 from storage.models import Dataset, utcnow
 
@@ -95,14 +94,7 @@ def export_minari(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[
     import minari
     from minari.data_collector import EpisodeBuffer
 
-    out = Path(out)
-    if out.exists():
-        raise FileExistsError(f"export path {out} already exists; choose a new path")
-    ds = get_dataset(s, dataset_id)
-    if batch_id is not None:
-        batch = store.get_batch(s, batch_id)
-        if batch.dataset_id != dataset_id:
-            raise ValueError(f"batch {batch_id} belongs to dataset {batch.dataset_id}, not {dataset_id}")
+    out, ds = export_target(s, dataset_id=dataset_id, out=out, batch_id=batch_id)
     meta = load_metadata(ds)
     roll = load_rollouts(ds)
     segs = load_segments(ds, roll)
