@@ -5,8 +5,8 @@
 What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size):
 - main: every task x {paws, paws-state, bc, cpl, piql} x 5 seeds at 500 preferences;
 - few labels: {paws, bc} at 50 preferences;
-- early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`) beside the
-  default held-out rule;
+- early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`, up to 5000
+  advantage-model steps) beside the default held-out rule, after each seed's main runs;
 - n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`.
 One dataset per task (`--behaviour checkpoints`: the shipped SAC checkpoints, the paper's kind of
 data), oracle labels from the best level's log-probability, one sparse batch per seed and size.
@@ -51,6 +51,9 @@ from trainer.service.sweep import (
 
 MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
 NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
+# Eq. 3 on the training preferences with a cap it does not hit: on drawer-open's seed-0 pairs the
+# 3x256 MLP reaches alpha = 0.995 at step 1200 (the default cap, 500, stops it at 0.93).
+STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
 # The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
 PAPER = {
     "door-open-v3": {"bc": (48, 52), "piql": (52, 83), "cpl": (36, 71), "paws": (65, 98)},
@@ -66,6 +69,9 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
     for seed in args.seeds:
         for task in args.tasks:
             keys += [RunKey(task, algo, args.pairs, seed) for algo in args.algos]
+        if "paws" in args.algos and args.stop_on_train:  # Eq. 3 as written: to alpha on D_pref
+            keys += [RunKey(task, "paws", args.pairs, seed, "stop=train", STOP_ON_TRAIN)
+                     for task in args.tasks]
         for teacher in args.teachers:  # the same pairs answered by another oracle (BC reads no labels)
             for task in args.tasks:
                 keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}")
@@ -73,8 +79,6 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
     for seed in args.seeds:
         for task in args.tasks:
             keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos]
-            if "paws" in args.algos and args.stop_on_train:
-                keys.append(RunKey(task, "paws", args.pairs, seed, "stop=train", {"stop_on": "train"}))
     if args.ablation_task:
         for seed in args.seeds:
             for neff in args.neff:

@@ -205,16 +205,33 @@ def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
             plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}
             plan.save()
         run_id = plan.data["runs"].get(key.id)
+        spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=settings.preset,
+                            batch_id=plan.data["batches"][batch_key]["batch_id"],
+                            options=settings.run_options(key))
         stale = run_id is None or run_id not in have_runs
+        if not stale and have_runs[run_id] == "queued":
+            stale = replace_if_changed(run_id, spec.to_json())
         if stale or (retry_failed and have_runs[run_id] in ("failed", "cancelled")):
-            spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=settings.preset,
-                                batch_id=plan.data["batches"][batch_key]["batch_id"],
-                                options=settings.run_options(key))
             run_id = create_local_run(spec.to_json())
             plan.data["runs"][key.id] = run_id
             plan.save()
         run_ids[key.id] = run_id
     return run_ids
+
+
+def replace_if_changed(run_id: int, spec: dict[str, Any]) -> bool:
+    """A run that never started, made from another spec than the sweep's now (its options were
+    changed since): cancel it and its held job so a fresh run takes its key. Returns whether it
+    was cancelled."""
+    with db.session() as s:
+        row = runstore.get_run(s, run_id)
+        if json.loads(row.config_json) == json.loads(json.dumps(spec)):
+            return False
+        if row.job_id is not None:
+            jobstore.fail(s, job_id=row.job_id, error="the sweep's spec for this run changed")
+        runstore.finish_run(s, run_id, "cancelled", error="the sweep's spec for this run changed before it started")
+    log.info("run %s: its spec changed before it started; a fresh run replaces it", run_id)
+    return True
 
 
 def statuses(run_ids: Iterable[int]) -> dict[int, str]:

@@ -123,3 +123,26 @@ def test_a_plan_from_a_lost_data_folder_gets_new_datasets_batches_and_runs(data_
     with db.session() as s:
         copy = store.get_batch(s, plan.data["batches"]["door-open-v3/n5/s0/advantage"]["batch_id"])
     assert copy.dataset_id == ds.id
+
+
+def test_a_queued_run_whose_options_changed_is_replaced_and_a_started_one_is_kept(data_dir: Path):
+    """Options of a sweep's key changed between two starts: a run that never started is cancelled
+    (with its held job) and made again from the new spec; one that started keeps its spec."""
+    plan = sweep.Plan(sweep.plan_path("changed"))
+    old = [sweep.RunKey("door-open-v3", "paws", 5, 0, "stop=train", {"stop_on": "train"}),
+           sweep.RunKey("door-open-v3", "bc", 5, 0, "long", {"steps": 6})]
+    first = sweep.prepare(old, TINY, plan)
+    with db.session() as s:
+        runstore.mark_running(s, first[old[1].id])
+    new = [sweep.RunKey("door-open-v3", "paws", 5, 0, "stop=train", {"stop_on": "train", "adv_max_steps": 7}),
+           sweep.RunKey("door-open-v3", "bc", 5, 0, "long", {"steps": 8})]
+    second = sweep.prepare(new, TINY, plan)
+    assert second[new[1].id] == first[old[1].id]  # started: kept as it is
+    assert second[new[0].id] != first[old[0].id]
+    with db.session() as s:
+        gone = runstore.get_run(s, first[old[0].id])
+        assert gone.status == "cancelled" and "changed" in gone.error
+        assert jobstore.get(s, job_id=gone.job_id).status == "failed"
+        fresh = json.loads(runstore.get_run(s, second[new[0].id]).config_json)
+        assert fresh["options"]["adv_max_steps"] == 7 and fresh["options"]["stop_on"] == "train"
+    assert sweep.prepare(new, TINY, plan) == second  # the same spec again: nothing replaced
