@@ -28,7 +28,12 @@ def get_session() -> Iterator[Session]:
         yield s
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+# The session ends with the route function, before the response is serialised and sent. Held until
+# the response was sent (FastAPI's default for `yield` dependencies), each finished request kept its
+# connection while its response waited for a threadpool thread to serialise it, and those threads
+# were taken by new routes waiting for a connection: with 500 annotators on one process the server
+# stopped answering (every thread waiting for the pool, every connection held by a finished route).
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
