@@ -6,11 +6,14 @@ come in the session cookie the label page sets (`POST /api/session`), which is w
 
 from __future__ import annotations
 
+import functools
 import hmac
-from collections.abc import Iterator
-from typing import Annotated, Optional, Union
+import inspect
+import typing
+from collections.abc import Callable, Iterator
+from typing import Annotated, Any, Optional, Union
 
-from fastapi import Cookie, Depends, Header, HTTPException, Query, Request, status
+from fastapi import APIRouter, Cookie, Depends, Header, HTTPException, Query, Request, status
 from sqlmodel import Session
 
 from server.settings import Settings
@@ -28,12 +31,7 @@ def get_session() -> Iterator[Session]:
         yield s
 
 
-# The session ends with the route function, before the response is serialised and sent. Held until
-# the response was sent (FastAPI's default for `yield` dependencies), each finished request kept its
-# connection while its response waited for a threadpool thread to serialise it, and those threads
-# were taken by new routes waiting for a connection: with 500 annotators on one process the server
-# stopped answering (every thread waiting for the pool, every connection held by a finished route).
-SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+SessionDep = Annotated[Session, Depends(get_session)]
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 
 
@@ -106,3 +104,45 @@ def require_annotator(
 
 AdminDep = Annotated[None, Depends(require_admin)]
 AnnotatorDep = Annotated[Labeller, Depends(require_annotator)]
+
+
+def ends_its_session(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+    """A sync route that commits (or, on an error, rolls back) its store session as it returns, in
+    its own thread, so the connection goes back to the pool with the route.
+
+    FastAPI ends a `yield` dependency only after the response is sent, and serialises a sync
+    route's response on the same threadpool the routes run on. Under more concurrent requests
+    than threads, finished routes then held their connections while their responses waited for a
+    thread, and the threads were taken by new routes waiting for a connection: 500 open-loop
+    annotators stopped one server process (every thread waiting for the pool, every connection
+    held by a finished route). The dependency's own end then has nothing left to commit."""
+    hints = typing.get_type_hints(endpoint, include_extras=True)
+    names = [n for n, t in hints.items() if t == SessionDep and n != "return"]
+    if not names or inspect.iscoroutinefunction(endpoint):
+        return endpoint
+    name = names[0]
+
+    @functools.wraps(endpoint)
+    def route(*args: Any, **kwargs: Any) -> Any:
+        s: Session = kwargs[name]
+        try:
+            out = endpoint(*args, **kwargs)
+        except BaseException:
+            s.rollback()
+            raise
+        s.commit()
+        return out
+
+    sig = inspect.signature(endpoint)  # resolved here: FastAPI reads the wrapper's module otherwise
+    route.__signature__ = sig.replace(  # type: ignore[attr-defined]
+        parameters=[p.replace(annotation=hints.get(p.name, p.annotation)) for p in sig.parameters.values()],
+        return_annotation=hints.get("return", sig.return_annotation))
+    return route
+
+
+class StoreRouter(APIRouter):
+    """The routers of this server: every sync route that takes a `SessionDep` ends its session
+    as it returns (`ends_its_session`)."""
+
+    def add_api_route(self, path: str, endpoint: Callable[..., Any], **kwargs: Any) -> None:
+        super().add_api_route(path, ends_its_session(endpoint), **kwargs)

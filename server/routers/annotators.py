@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import HTTPException, status
 from sqlmodel import col, select
 
 from server import schemas
-from server.deps import AdminDep, SessionDep
+from server.deps import AdminDep, SessionDep, StoreRouter
 from storage import labels as store
 from storage.models import Labeller
 
-router = APIRouter(prefix="/api/annotators", tags=["annotators"])
+router = StoreRouter(prefix="/api/annotators", tags=["annotators"])
 
 
 @router.post("", response_model=schemas.AnnotatorCreated, status_code=status.HTTP_201_CREATED,

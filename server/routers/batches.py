@@ -7,18 +7,18 @@ import tempfile
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, BackgroundTasks, Query, Response, status
+from fastapi import BackgroundTasks, Query, Response, status
 from fastapi.responses import FileResponse
 
 from server import schemas, views
-from server.deps import AdminDep, SessionDep
+from server.deps import AdminDep, SessionDep, StoreRouter
 from storage import annotation, jobs
 from storage import clips as clipstore
 from storage import labels as store
 from storage.datasets import list_datasets
 from storage.export import export
 
-router = APIRouter(prefix="/api", tags=["batches"])
+router = StoreRouter(prefix="/api", tags=["batches"])
 
 
 @router.get("/datasets", response_model=list[schemas.DatasetPublic])

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
 from server import schemas
-from server.deps import AnnotatorDep, SessionDep
+from server.deps import AnnotatorDep, SessionDep, StoreRouter
 from storage import clips as clipstore
 
-router = APIRouter(prefix="/api/clips", tags=["clips"])
+router = StoreRouter(prefix="/api/clips", tags=["clips"])
 
 
 @router.get("/{clip_id}", response_class=FileResponse,

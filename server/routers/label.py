@@ -4,16 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import Query
 
 from server import schemas, views
-from server.deps import AnnotatorDep, SessionDep, SettingsDep
+from server.deps import AnnotatorDep, SessionDep, SettingsDep, StoreRouter
 from storage import annotation
 from storage import clips as clipstore
 from storage import labels as store
 from storage.models import row_id
 
-router = APIRouter(prefix="/api/label", tags=["label"])
+router = StoreRouter(prefix="/api/label", tags=["label"])
 
 
 @router.get("/batches", response_model=list[schemas.BatchPublic])

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 from fastapi.responses import FileResponse, RedirectResponse
 
-router = APIRouter(include_in_schema=False)
+from server.deps import StoreRouter
+
+router = StoreRouter(include_in_schema=False)
 
 
 @router.get("/")

@@ -9,21 +9,21 @@ import importlib.util
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
-from fastapi import APIRouter, HTTPException, Query, Request, status
+from fastapi import HTTPException, Query, Request, status
 from fastapi.responses import FileResponse
 from pydantic import BaseModel, Field, ValidationInfo, WithJsonSchema, field_validator
 from sqlmodel import Session
 
 from server import schemas
-from server.deps import AdminDep, SessionDep
+from server.deps import AdminDep, SessionDep, StoreRouter
 from storage import jobs
 from storage import runs as runstore
 from storage.db import MAX_INTEGER
 from storage.models import row_id
 from storage.runspec import ALGO_NAMES, AlgoName, PresetName, RunSpec, check_options
 
-router = APIRouter(prefix="/api", tags=["runs"])
-pages = APIRouter(include_in_schema=False)
+router = StoreRouter(prefix="/api", tags=["runs"])
+pages = StoreRouter(include_in_schema=False)
 
 
 class LabelSelection(schemas.Strict):

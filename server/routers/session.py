@@ -3,11 +3,11 @@ neither its clip URLs nor its later page loads carry the token where access logs
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response, status
+from fastapi import Request, Response, status
 
-from server.deps import SESSION_COOKIE, AnnotatorDep, header_token
+from server.deps import SESSION_COOKIE, AnnotatorDep, StoreRouter, header_token
 
-router = APIRouter(prefix="/api/session", tags=["session"])
+router = StoreRouter(prefix="/api/session", tags=["session"])
 
 
 @router.post("", status_code=status.HTTP_204_NO_CONTENT, response_class=Response)

@@ -8,6 +8,7 @@ import uuid
 from urllib.parse import urlsplit
 
 import httpx
+import pytest
 
 from tests.server.conftest import ADMIN
 
@@ -121,3 +122,42 @@ def test_a_label_post_looks_its_token_up_once(client, rendered, annotator):
     # a bad token is still refused, and a good one still needed by the route's own check
     r = client.post("/api/label", headers={"Authorization": "Bearer nope"}, json={"comparison_id": pair})
     assert r.status_code == 401
+
+
+def test_a_finished_route_gives_its_connection_back_before_its_response_waits_for_a_thread(
+        client, rendered, annotator, monkeypatch):
+    """Sync routes and the serialising of their responses share the threadpool. With more
+    concurrent requests than threads, a route that kept its connection until its response was
+    sent (FastAPI ends the session dependency then) left the next routes waiting for the pool (a
+    500 after the pool's timeout; 500 open-loop annotators on one process stopped the server).
+    Two threads, three connections (the server: 40 threads, 64 connections)."""
+    import asyncio
+
+    import anyio.to_thread
+    from sqlalchemy import create_engine
+
+    from server.app import create_app
+    from server.settings import Settings
+    from storage import db
+
+    if rendered["database_url"] is not None:
+        pytest.skip("the pool under test is SQLite's; PostgreSQL's routes are the same code")
+    url = db.database_url()
+    tight = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
+                          pool_size=3, max_overflow=0, pool_timeout=3)
+    monkeypatch.setitem(db._engines, url, tight)
+    heads = [annotator(f"pool{i}") for i in range(6)]
+    app = create_app(Settings(admin_token=ADMIN, data_dir=rendered["dir"], lease_s=60))
+    batch = rendered["batch_id"]
+
+    async def load() -> list[int]:
+        anyio.to_thread.current_default_thread_limiter().total_tokens = 2
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://test", timeout=30) as c:
+            rs = await asyncio.gather(*[c.get(f"/api/label/next?batch={batch}&n=1", headers=h)
+                                        for _ in range(3) for h in heads])
+        return [r.status_code for r in rs]
+
+    codes = asyncio.run(load())
+    tight.dispose()
+    assert codes == [200] * 18, codes
