@@ -40,15 +40,28 @@ def run_episodes(task: str, horizon: int, spec: dict[str, Any], level: int,
         # One observation at a time: a second thread only adds synchronisation, and beside other
         # busy processes it made each action 35 ms instead of 0.4 ms (measured on 2 cores).
         torch.set_num_threads(1)
-    env = make_env(task, seed=int(seeds[0]), horizon=horizon)
+    env = process_env(task, horizon)
     policy_rng = np.random.default_rng(int(seeds[0]) + 1)
     policy = build_policy(BehaviourSpec.from_dict(spec), task, policy_rng)
     eps = [_one_episode(env, policy, int(s), horizon, policy_rng) for s in seeds]
-    env.close()
     out = {k: np.stack([e[k] for e in eps]) for k in eps[0]}
     out["episode_seed"] = np.asarray(seeds, dtype=np.int64)
     out["level"] = np.full(len(seeds), level, dtype=np.int64)
     return out
+
+
+_ENVS: dict[tuple[str, int], Any] = {}
+
+
+def process_env(task: str, horizon: int) -> Any:
+    """This process's environment for `task`, made once and reused by every chunk of episodes it
+    runs (making a MetaWorld env took 1.6 s, more than rolling out a chunk of 4 episodes). Every
+    episode starts with `reset(seed=...)`, which re-seeds the env and the layout, and the policy's
+    generator is re-seeded per episode too, so an episode does not depend on what ran before it."""
+    env = _ENVS.get((task, horizon))
+    if env is None:
+        env = _ENVS[(task, horizon)] = make_env(task, seed=0, horizon=horizon)
+    return env
 
 
 def _one_episode(env: Any, policy: Any, seed: int, horizon: int,

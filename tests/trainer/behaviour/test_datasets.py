@@ -44,3 +44,19 @@ def test_the_expert_oracle_on_checkpoint_data_is_the_best_level():
     assert teacher_for(sac, TeacherConfig("expert", checkpoint="mine.pt")).checkpoint == "mine.pt"
     assert teacher_for(sac, TeacherConfig("return")).checkpoint is None
     assert teacher_for(scripted, TeacherConfig("expert")).checkpoint is None
+
+
+@pytest.mark.parametrize("behaviour", ["checkpoints", "scripted"])
+def test_episodes_do_not_depend_on_the_chunks_or_the_process_that_ran_them(behaviour):
+    """A process reuses one environment for every chunk of episodes it runs: the same seed gives
+    bit-identical rollouts whatever the chunk size, and when the env was used before."""
+    import numpy as np
+
+    from trainer.behaviour import rollouts
+
+    levels, _ = resolve_levels("door-open-v3", 30, None, behaviour)
+    runs = [rollouts.collect("door-open-v3", 30, levels[:2], 3, seed=5, workers=1, chunk=c) for c in (1, 3, 2)]
+    for other in runs[1:]:
+        assert sorted(other) == sorted(runs[0])
+        for k in runs[0]:
+            assert np.array_equal(runs[0][k], other[k]), k
