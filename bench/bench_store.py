@@ -14,6 +14,10 @@ one process, PostgreSQL (a throwaway cluster, fsync on) with `--workers 2`, or a
   supervisor starts another, and clients resend a request whose connection failed, with the same
   request id.
 
+- The bare reference (closed loop, unless `--no-bare`): the same number of clients posting to
+  one FastAPI route that inserts one row into a SQLite file in WAL mode (`bench/bare_route.py`)
+  on the same uvicorn. The last line is each configuration's requests/s over the bare route's.
+
 Prints p50 / p99 latency per route and labels/s, then checks what the store holds against what
 the clients were told: no pair handed to two annotators, every answer acknowledged with 200/201
 stored (its request id on its pair), no pair with two labels, no label that no client was told
@@ -229,6 +233,57 @@ def serve(env: dict, port: int, workers: int, log: Path) -> subprocess.Popen:
     raise RuntimeError("the server did not start")
 
 
+async def bare_client(client, until: float, lat: list) -> None:
+    while time.perf_counter() < until:
+        t0 = time.perf_counter()
+        r = await client.post("/bare", json={"request_id": uuid.uuid4().hex, "choice": "left"})
+        lat.append(time.perf_counter() - t0)
+        assert r.status_code == 200, r.text
+
+
+def bare_reference(clients: int, seconds: float, work: Path) -> float:
+    """Requests/s of the bare route (`bench/bare_route.py`) under `clients` closed-loop clients."""
+    import httpx
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    log = work / "server-bare.log"
+    env = dict(os.environ, BARE_DB=str(work / "bare.sqlite"))
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "bare_route:app", "--app-dir", str(ROOT / "bench"),
+                             "--port", str(port), "--log-level", "info"],
+                            env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
+    try:
+        for _ in range(300):
+            if proc.poll() is not None:
+                raise RuntimeError(f"the bare server exited: {log.read_text()[-2000:]}")
+            try:
+                httpx.post(f"http://127.0.0.1:{port}/bare", json={"request_id": "up", "choice": "left"})
+                break
+            except httpx.HTTPError:
+                time.sleep(0.2)
+
+        async def run() -> list:
+            lat: list = []
+            async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{port}",
+                                         limits=httpx.Limits(max_connections=clients), timeout=60) as client:
+                until = time.perf_counter() + seconds
+                await asyncio.gather(*[bare_client(client, until, lat) for _ in range(clients)])
+            return lat
+
+        t0 = time.perf_counter()
+        lat = asyncio.run(run())
+        dt = time.perf_counter() - t0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    ms = np.array(lat) * 1000
+    print(f"bare route (one SQLite insert, WAL), 1 process, closed loop, {clients} clients, {seconds:g} s:\n"
+          f"  {'bare':>11}: {len(ms):6d} requests {len(ms) / dt:7.1f}/s  p50 {np.percentile(ms, 50):6.1f} ms  "
+          f"p99 {np.percentile(ms, 99):6.1f} ms", flush=True)
+    return len(ms) / dt
+
+
 def check(rec: dict, url: str, batch: int) -> tuple[str, bool]:
     """What the store holds after the run, against what the clients were told."""
     from sqlalchemy import create_engine, text
@@ -250,7 +305,8 @@ def check(rec: dict, url: str, batch: int) -> tuple[str, bool]:
 
 
 def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argparse.Namespace, work: Path,
-        failures: list[str]) -> None:
+        failures: list[str]) -> float:
+    """Runs the load on one configuration; returns its requests/s (all routes)."""
     backend, _, n = config.partition(":")
     workers = int(n or 1)
     data = work / f"data-{config.replace(':', '-')}"
@@ -318,6 +374,7 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
         print(f"  server log: {text.count('Traceback')} tracebacks, {text.count(' died')} processes replaced")
         if not ok:
             failures.append(config)
+        return sum(len(lat) for lat in rec["lat"].values()) / dt
     finally:
         if cluster is not None:
             cluster.stop()
@@ -334,6 +391,7 @@ def main() -> None:
     ap.add_argument("--think", type=float, default=10.0, help="open loop: mean think time (s), exponential")
     ap.add_argument("--kill-one", action="store_true",
                     help="kill -9 one server worker process halfway (backends of 2 or more processes)")
+    ap.add_argument("--no-bare", action="store_true", help="skip the bare reference route")
     args = ap.parse_args()
     n = args.open_loop if args.open_loop else args.annotators
     work = Path(tempfile.mkdtemp(prefix="paws-bench-store-"))
@@ -341,8 +399,13 @@ def main() -> None:
     try:
         pristine = work / "pristine"
         batch, tokens = setup(pristine, args.pairs, n)
-        for config in args.configs.split(","):
-            one(config.strip(), pristine, batch, tokens, args, work, failures)
+        rates = {config.strip(): one(config.strip(), pristine, batch, tokens, args, work, failures)
+                 for config in args.configs.split(",")}
+        if not args.no_bare:
+            bare = bare_reference(args.annotators, args.seconds, work)
+            mode = "open loop" if args.open_loop else "closed loop"
+            print(f"requests/s over the bare route's ({mode}): "
+                  + ", ".join(f"{c} {r / bare:.2f}" for c, r in rates.items()), flush=True)
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if failures:

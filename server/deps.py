@@ -27,7 +27,7 @@ def get_settings(request: Request) -> Settings:
 
 
 def get_session() -> Iterator[Session]:
-    with db.session() as s:
+    with db.session(keep_rows=True) as s:  # a request's session: its rows are looked up once
         yield s
 
 

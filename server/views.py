@@ -13,20 +13,19 @@ from storage import labels as labelstore
 from storage.models import Batch, row_id
 
 
-def clip_public(clip: clipstore.Clip) -> schemas.ClipPublic:
-    return schemas.ClipPublic(id=clip.id, url=f"/api/clips/{clip.id}", frames=clip.frames or 0,
-                              fps=clip.fps, size=clip.size,
-                              content_type=clipstore.CONTENT_TYPES[clip.fmt])
+def clip_public(clip: clipstore.ClipRef) -> schemas.ClipPublic:
+    return schemas.ClipPublic(id=clip.id, url=f"/api/clips/{clip.id}", frames=clip.frames, fps=clip.fps,
+                              size=clip.size, content_type=clipstore.CONTENT_TYPES[clip.fmt])
 
 
 def comparisons_public(s: Session, leased: list[annotation.Leased]) -> list[schemas.ComparisonPublic]:
-    pairs = clipstore.comparison_clips(s, comparison_ids=[row_id(x.comparison) for x in leased])
+    pairs = clipstore.comparison_clips(s, comparison_ids=[x.comparison_id for x in leased])
     out = []
     for x in leased:
-        left, right = pairs[row_id(x.comparison)]
+        pair = pairs[x.comparison_id]
         out.append(schemas.ComparisonPublic(
-            id=x.comparison.id, batch_id=x.comparison.batch_id, position=x.comparison.position,
-            left=clip_public(left), right=clip_public(right), lease_expires_at=x.expires_at))
+            id=pair.comparison_id, batch_id=pair.batch_id, position=pair.position,
+            left=clip_public(pair.left), right=clip_public(pair.right), lease_expires_at=x.expires_at))
     return out
 
 

@@ -28,15 +28,15 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Optional
+from typing import Optional, cast
 
-from sqlalchemy import Row, delete, text
+from sqlalchemy import CursorResult, Row, delete, text
 from sqlmodel import Session, col, select
 
 from storage import db
 from storage import labels as store
 from storage.clips import ready_comparisons
-from storage.models import Batch, BatchView, Comparison, Dataset, Label, Labeller, Lease, RetractedRequest
+from storage.models import Batch, Comparison, Label, Labeller, Lease, RetractedRequest
 from storage.quality import labeller_quality
 
 
@@ -92,15 +92,8 @@ def _take(s: Session, params: dict[str, float]) -> Optional[Row]:
 
 @dataclass
 class Leased:
-    comparison: Comparison
+    comparison_id: int
     expires_at: float
-
-
-def _leased(s: Session, comparison_id: int, expires_at: float) -> Leased:
-    comparison = s.get(Comparison, comparison_id)
-    if comparison is None:  # a lease points at an existing comparison (foreign key)
-        raise store.NotFound(f"no comparison with id {comparison_id}")
-    return Leased(comparison, expires_at)
 
 
 # The pairs this annotator holds and has not answered yet (several leases on one pair: the latest).
@@ -134,13 +127,33 @@ def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
                 if row is None:
                     break
                 got.append((int(row[0]), float(row[1])))
-    return [_leased(s, cid, exp) for cid, exp in got]
+    return [Leased(cid, exp) for cid, exp in got]
 
 
 @dataclass
 class LabelResult:
     label: Label
     created: bool
+    batch_id: int  # the comparison's batch
+
+
+# What an answer to a comparison is checked against, in one statement: its batch, whether the
+# batch asks for a minimum viewing time, and the clip rate and segment length that time comes from.
+_ANSWERING = text("""
+SELECT c.batch_id, b.min_viewing, v.fps, d.segment_len FROM comparison c
+JOIN batch b ON b.id = c.batch_id JOIN dataset d ON d.id = b.dataset_id
+LEFT JOIN batchview v ON v.batch_id = c.batch_id
+WHERE c.id = :cid
+""")
+
+
+# The lease an answer answers (deleted with it), a request id whose label was undone, and the
+# labels a request could repeat: the one its request id made and this annotator's answer to the
+# pair (the same row for a retry).
+_RELEASE = text("DELETE FROM lease WHERE comparison_id = :c AND labeller_id = :l AND expires_at > :now")
+_RETRACTED = text("SELECT 1 FROM retractedrequest WHERE request_id = :r")
+_ANSWERS = text("SELECT id, request_id, comparison_id, labeller_id FROM label "
+                "WHERE request_id = :r OR (comparison_id = :c AND labeller_id = :l)")
 
 
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
@@ -149,36 +162,34 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
     """Record an answer to a pair this annotator holds an unexpired lease on, once: a retried
     request id, or a second answer to the same pair, returns the stored label instead of adding
     one; a request id whose label was undone, or a pair not held, is a conflict."""
-    if s.get(Comparison, comparison_id) is None:
+    answering = s.execute(_ANSWERING, {"cid": comparison_id}).first()
+    if answering is None:
         raise store.NotFound(f"no comparison with id {comparison_id}")
+    batch_id, min_viewing, fps, segment_len = answering
     now = time.time() if now is None else now
     with db.write_transaction(s):
         # The delete comes first: it opens the write transaction, so the checks below read the
         # latest state and nothing can change it before the commit. A failed check rolls it back.
-        held = s.exec(delete(Lease).where(col(Lease.comparison_id) == comparison_id,
-                                          col(Lease.labeller_id) == labeller_id,
-                                          col(Lease.expires_at) > now)).rowcount
-        if s.get(RetractedRequest, request_id) is not None:
+        held = cast(CursorResult, s.execute(_RELEASE, {"c": comparison_id, "l": labeller_id, "now": now})).rowcount
+        if s.execute(_RETRACTED, {"r": request_id}).first() is not None:
             raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
-        prior = s.exec(select(Label).where(Label.request_id == request_id)).first()
-        if prior is not None:
-            if prior.comparison_id != comparison_id or prior.labeller_id != labeller_id:
-                raise Conflict(f"request id {request_id!r} was already used for another label")
-            return LabelResult(prior, False)
-        answered = s.exec(select(Label).where(Label.comparison_id == comparison_id,
-                                              Label.labeller_id == labeller_id)).first()
-        if not held and answered is None:
+        stored = s.execute(_ANSWERS, {"r": request_id, "c": comparison_id, "l": labeller_id}).all()
+        prior = next((x for x in stored if x.request_id == request_id), None)
+        answered = next((x for x in stored if x.comparison_id == comparison_id and x.labeller_id == labeller_id), None)
+        if prior is not None and (prior.comparison_id != comparison_id or prior.labeller_id != labeller_id):
+            raise Conflict(f"request id {request_id!r} was already used for another label")
+        if prior is None and not held and answered is None:
             raise Conflict(f"comparison {comparison_id} is not leased to you: its lease expired "
                            "or it was never handed to you (ask for the next pair)")
-        if answered is not None:
-            return LabelResult(answered, False)
-        check_viewing(s, comparison_id=comparison_id, choice=choice, response_ms=response_ms)
-        new = store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
-            comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
-            request_id=request_id)])
+        if answered is None:
+            least = viewing_ms(min_viewing=min_viewing, fps=fps, segment_len=segment_len)
+            check_viewing(least, choice=choice, response_ms=response_ms)
+            store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
+                comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
+                request_id=request_id)])
     label = s.exec(select(Label).where(Label.comparison_id == comparison_id,
                                        Label.labeller_id == labeller_id)).one()
-    return LabelResult(label, new == 1)
+    return LabelResult(label, answered is None, batch_id)
 
 
 MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
@@ -188,23 +199,20 @@ class TooSoon(ValueError):
     """An answer came before both clips could have played once through."""
 
 
-def viewing_ms(s: Session, *, batch: Batch) -> Optional[float]:
-    """The least response time the batch accepts for an answer (ms): one play of a clip at the
+def viewing_ms(*, min_viewing: bool, fps: Optional[float], segment_len: int) -> Optional[float]:
+    """The least response time a batch accepts for an answer (ms): one play of a clip at the
     fastest speed, both clips playing side by side, less two frames (the page counts a clip as
-    played once it is within a frame or two of its end); None when the batch does not ask for it."""
-    view = s.get(BatchView, batch.id)
-    ds = s.get(Dataset, batch.dataset_id)
-    if not batch.min_viewing or view is None or ds is None:
+    played once it is within a frame or two of its end); None when the batch does not ask for it
+    (or has no clips, `fps` None)."""
+    if not min_viewing or fps is None:
         return None
-    return 1000.0 * max(0, ds.segment_len - 2) / view.fps / MAX_PLAYBACK_RATE
+    return 1000.0 * max(0, segment_len - 2) / fps / MAX_PLAYBACK_RATE
 
 
-def check_viewing(s: Session, *, comparison_id: int, choice: str, response_ms: Optional[float]) -> None:
-    """TooSoon for an answer (not a skip) given before both clips played once through."""
-    comparison = s.get(Comparison, comparison_id)
-    batch = s.get(Batch, comparison.batch_id) if comparison is not None else None
-    least = viewing_ms(s, batch=batch) if batch is not None and choice != "skip" else None
-    if least is None:
+def check_viewing(least: Optional[float], *, choice: str, response_ms: Optional[float]) -> None:
+    """TooSoon for an answer (not a skip) given before both clips played once through, `least`
+    ms after the pair was shown (`viewing_ms`)."""
+    if least is None or choice == "skip":
         return
     if response_ms is None or response_ms < least:
         got = "no response time" if response_ms is None else f"a response time of {response_ms:.0f} ms"
@@ -229,7 +237,7 @@ def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 3
                                                      comparison_id=cid, retracted_at=now)])
         s.add(Lease(comparison_id=cid, labeller_id=labeller_id, batch_id=batch_id, leased_at=now,
                     expires_at=now + lease_s))
-    return _leased(s, cid, now + lease_s)
+    return Leased(cid, now + lease_s)
 
 
 # --- progress and statistics -------------------------------------------------------------------
@@ -262,7 +270,7 @@ def progress(s: Session, *, batch_id: int, labeller_id: Optional[int] = None) ->
     k = batch.labels_per_pair
     done, mine, done_not_mine = s.execute(_PROGRESS, {"b": batch_id, "w": labeller_id,
                                                       "k": k}).one()
-    return Progress(batch.n_pairs, k, ready_comparisons(s, batch_id=batch_id), int(done),
+    return Progress(batch.n_pairs, k, ready_comparisons(s, batch_id=batch_id, batch=batch), int(done),
                     int(mine), batch.n_pairs - int(mine) - int(done_not_mine))
 
 

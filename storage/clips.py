@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
 from pathlib import Path
 from typing import Optional
 
@@ -105,8 +107,31 @@ def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
     return counts
 
 
+@dataclass(frozen=True)
+class ClipRef:
+    """What a client needs to fetch and play a clip."""
+
+    id: int
+    frames: int
+    fps: float
+    size: int
+    fmt: str
+
+
+@dataclass(frozen=True)
+class PairClips:
+    """A comparison with its two clips in its batch's view, whatever their state."""
+
+    comparison_id: int
+    batch_id: int
+    position: int
+    left: ClipRef
+    right: ClipRef
+
+
 _COMPARISON_CLIPS = text("""
-SELECT c.id, k1.id, k2.id
+SELECT c.id, c.batch_id, c.position, k1.id, k1.frames, k1.fps, k1.size, k1.fmt,
+       k2.id, k2.frames, k2.fps, k2.size, k2.fmt
 FROM comparison c
 JOIN batch b ON b.id = c.batch_id
 JOIN batchview v ON v.batch_id = c.batch_id
@@ -118,17 +143,19 @@ WHERE c.id IN :ids
 """).bindparams(bindparam("ids", expanding=True))
 
 
-def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, tuple[Clip, Clip]]:
-    """For each comparison, its (left, right) clips in its batch's view, whatever their state."""
-    # Plain SQL for the ids, then the rows by primary key: building the ORM join over two aliases
-    # of Clip cost more than the query itself on every next-pair request.
+def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, PairClips]:
+    """For each comparison (that has both clip rows), its batch, position and two clips, by one
+    plain SQL statement (no ORM rows: loading them cost more than the query on every next-pair
+    request)."""
     ids = [int(i) for i in comparison_ids]
     if not ids:
         return {}
-    pairs = s.execute(_COMPARISON_CLIPS, {"ids": ids}).all()
-    clips = {c.id: c for c in s.exec(select(Clip).where(
-        col(Clip.id).in_([k for _, a, b in pairs for k in (a, b)])))}
-    return {cid: (clips[a], clips[b]) for cid, a, b in pairs}
+    out = {}
+    for cid, batch_id, position, *k in s.execute(_COMPARISON_CLIPS, {"ids": ids}):
+        left = ClipRef(int(k[0]), int(k[1] or 0), float(k[2]), int(k[3]), str(k[4]))
+        right = ClipRef(int(k[5]), int(k[6] or 0), float(k[7]), int(k[8]), str(k[9]))
+        out[int(cid)] = PairClips(int(cid), int(batch_id), int(position), left, right)
+    return out
 
 
 # The batch's rendered segments are collected once (from ix_clip_look_status alone), then each
@@ -143,9 +170,26 @@ WHERE c.batch_id = :b AND c.seg_1 IN (SELECT segment FROM r) AND c.seg_2 IN (SEL
 """)
 
 
-def ready_comparisons(s: Session, *, batch_id: int) -> int:
-    """How many comparisons of a batch have both clips rendered."""
-    return int(s.execute(_READY, {"b": batch_id}).scalar_one())
+# A batch all of whose pairs are ready stays so: clips are never deleted, a rendered clip stays
+# rendered (`mark_failed` leaves it), and a batch's view and pairs are fixed once it is filled. So
+# a batch counted complete is remembered (per store, batch id and creation time) and not counted
+# again: the count scans the batch's pairs, 3-6 ms at 1000 of them, a third of the server's time
+# for a next pair and its answer.
+_COMPLETE: set[tuple[str, int, datetime]] = set()
+
+
+def ready_comparisons(s: Session, *, batch_id: int, batch: Optional[Batch] = None) -> int:
+    """How many comparisons of a batch have both clips rendered (`batch`: its row, if at hand)."""
+    batch = batch if batch is not None else s.get(Batch, batch_id)
+    if batch is None:
+        return 0
+    key = (str(s.get_bind().engine.url), batch_id, batch.created_at)
+    if key in _COMPLETE:
+        return batch.n_pairs
+    ready = int(s.execute(_READY, {"b": batch_id}).scalar_one())
+    if batch.status == "ready" and ready == batch.n_pairs:
+        _COMPLETE.add(key)
+    return ready
 
 
 def get_clip(s: Session, *, clip_id: int) -> Clip:
@@ -163,7 +207,9 @@ def mark_rendered(s: Session, *, clip_id: int, path: str, frames: int, nbytes: i
 
 def mark_failed(s: Session, *, clip_id: int, error: str) -> None:
     log.warning("clip %s failed: %s", clip_id, error)
-    s.execute(update(Clip).where(col(Clip.id) == clip_id).values(status="failed", error=error[:4000]))
+    # A clip rendered meanwhile (by another worker) stays rendered.
+    s.execute(update(Clip).where(col(Clip.id) == clip_id, col(Clip.status) != "rendered")
+              .values(status="failed", error=error[:4000]))
 
 
 def reset_failed(s: Session, *, batch_id: int) -> int:

@@ -204,10 +204,26 @@ def _committed(s: Session) -> Iterator[Session]:
         raise
 
 
+class KeepingSession(Session):
+    """A session that holds on to every row it loads until it closes.
+
+    A session's identity map refers to its rows weakly, so a row looked up, checked and dropped
+    is looked up again by the next `get` of the same key: a next-pair request read its batch three
+    times. For short sessions (one request) keeping the rows costs nothing and saves the repeats;
+    a long-lived session (a worker's loop) should not keep them."""
+
+
+@event.listens_for(KeepingSession, "loaded_as_persistent")
+def _keep(s: Session, instance: Any) -> None:
+    s.info.setdefault("kept", []).append(instance)
+
+
 @contextmanager
-def session(target: Union[Path, str, None] = None) -> Iterator[Session]:
-    """A session that commits on success and rolls back on error."""
-    with Session(engine(target), expire_on_commit=False) as s, _committed(s):
+def session(target: Union[Path, str, None] = None, *, keep_rows: bool = False) -> Iterator[Session]:
+    """A session that commits on success and rolls back on error; `keep_rows` holds on to the
+    rows it loads (`KeepingSession`: for short sessions that look rows up repeatedly)."""
+    kind = KeepingSession if keep_rows else Session
+    with kind(engine(target), expire_on_commit=False) as s, _committed(s):
         yield s
 
 

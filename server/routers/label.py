@@ -45,13 +45,9 @@ def post_label(s: SessionDep, who: AnnotatorDep, body: schemas.LabelCreate) -> s
     r = annotation.post_label(s, labeller_id=row_id(who), comparison_id=body.comparison_id,
                               choice=body.choice, request_id=body.request_id,
                               shown_at=body.shown_at, response_ms=body.response_ms)
-    comparison = s.get(store.Comparison, body.comparison_id)
-    if comparison is None:  # post_label found it
-        raise store.NotFound(f"no comparison with id {body.comparison_id}")
-    batch_id = comparison.batch_id
     return schemas.LabelPublic(id=r.label.id, comparison_id=r.label.comparison_id,
                                choice=r.label.choice, answered_at=r.label.answered_at,
-                               created=r.created, progress=views.progress_public(s, batch_id, who.id))
+                               created=r.created, progress=views.progress_public(s, r.batch_id, who.id))
 
 
 @router.post("/undo", response_model=schemas.UndoPublic, responses=schemas.errors(404, 409))

@@ -318,16 +318,16 @@ def test_labels_per_pair_and_expired_leases(rendered):
         s.commit()
         x1 = annotation.next_comparisons(s, batch_id=b, labeller_id=a1.id, n=1, lease_s=10, now=1000)
         x2 = annotation.next_comparisons(s, batch_id=b, labeller_id=a2.id, n=1, lease_s=10, now=1000)
-        assert x1[0].comparison.id == x2[0].comparison.id
-        first = x1[0].comparison.id
+        assert x1[0].comparison_id == x2[0].comparison_id
+        first = x1[0].comparison_id
         # a third annotator does not get the pair while both leases run ...
         x3 = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=1, lease_s=10, now=1005)
-        assert x3[0].comparison.id != first
+        assert x3[0].comparison_id != first
         annotation.post_label(s, labeller_id=a2.id, comparison_id=first, choice="left",
                               request_id=rid(), now=1006)
         # ... but does once a1's lease has expired
         x3b = annotation.next_comparisons(s, batch_id=b, labeller_id=a3.id, n=2, lease_s=10, now=1020)
-        assert first in [x.comparison.id for x in x3b]
+        assert first in [x.comparison_id for x in x3b]
         # a1's lease is gone: its late answer is refused and stores nothing
         with pytest.raises(annotation.Conflict, match="not leased to you"):
             annotation.post_label(s, labeller_id=a1.id, comparison_id=first, choice="right",

@@ -178,7 +178,7 @@ def test_many_threads_leasing_and_labelling_at_once(data_dir):
                 if not got:
                     return
                 for leased in got:
-                    cid = models.row_id(leased.comparison)
+                    cid = leased.comparison_id
                     with lock:
                         holders.setdefault(cid, set()).add(lab)
                         assert len(holders[cid]) <= per_pair, f"pair {cid} handed to {sorted(holders[cid])}"
