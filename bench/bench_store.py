@@ -178,6 +178,20 @@ def children(pid: int) -> list[int]:
     return sorted(found)
 
 
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) of process `pid` and of its live descendants."""
+    total, todo = 0.0, [pid]
+    while todo:
+        p = todo.pop()
+        todo += children(p)
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
+
+
 def server_workers(pid: int) -> list[int]:
     """The uvicorn worker processes of the `paws serve` whose process is `pid` (its children,
     multiprocessing's resource tracker apart)."""
@@ -271,16 +285,17 @@ def bare_reference(clients: int, seconds: float, work: Path) -> float:
                 await asyncio.gather(*[bare_client(client, until, lat) for _ in range(clients)])
             return lat
 
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), cpu_seconds(proc.pid)
         lat = asyncio.run(run())
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, cpu_seconds(proc.pid) - cpu0
     finally:
         proc.terminate()
         proc.wait(timeout=30)
     ms = np.array(lat) * 1000
     print(f"bare route (one SQLite insert, WAL), 1 process, closed loop, {clients} clients, {seconds:g} s:\n"
           f"  {'bare':>11}: {len(ms):6d} requests {len(ms) / dt:7.1f}/s  p50 {np.percentile(ms, 50):6.1f} ms  "
-          f"p99 {np.percentile(ms, 99):6.1f} ms", flush=True)
+          f"p99 {np.percentile(ms, 99):6.1f} ms\n"
+          f"  server CPU: {cpu / dt:.0%} of a core, {1000 * cpu / len(ms):.1f} ms a request", flush=True)
     return len(ms) / dt
 
 
@@ -338,9 +353,9 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
                 raise SystemExit(f"--kill-one needs a backend of 2 or more processes, got {config}")
             kill = killer(server, args.seconds / 2)
         try:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), cpu_seconds(server.pid)
             rec = asyncio.run(load(f"http://127.0.0.1:{port}", batch, tokens, args, kill))
-            dt = time.perf_counter() - t0
+            dt, cpu = time.perf_counter() - t0, cpu_seconds(server.pid) - cpu0
         except BaseException:
             print(f"{config} failed; the server's log ends:\n{log.read_text()[-3000:]}", flush=True)
             raise
@@ -358,6 +373,10 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
         print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.1f} labels/s; "
               f"requests resent after a failed connection: {rec['resent']}"
               + (f"; answers started over 1 s late: {rec['late']}" if args.open_loop else ""))
+        requests = sum(len(lat) for lat in rec["lat"].values())
+        print(f"  server CPU{' (the server processes, not PostgreSQL)' if backend == 'postgresql' else ''}: "
+              f"{cpu / dt:.0%} of a core, {1000 * cpu / max(requests, 1):.1f} ms a request"
+              + (" (a killed process's share is missing)" if args.kill_one else ""))
         if rec["killed"] is not None:
             victim, new, took = rec["killed"]
             print(f"  killed server worker {victim} with SIGKILL at {args.seconds / 2:g} s; "

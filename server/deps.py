@@ -15,6 +15,7 @@ from typing import Annotated, Any, Optional, Union
 
 from fastapi import APIRouter, Cookie, Depends, Header, HTTPException, Query, Request, status
 from sqlmodel import Session
+from starlette.concurrency import run_in_threadpool
 
 from server.settings import Settings
 from storage import db
@@ -22,7 +23,7 @@ from storage.annotation import annotator_labeller
 from storage.models import Labeller
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:  # async: no thread for a lookup
     return request.app.state.settings
 
 
@@ -51,15 +52,43 @@ def is_admin(settings: Settings, given: Optional[str]) -> bool:
 ADMIN = "admin"
 
 
-def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, str, None]:
+# Annotators by token, per store, as found in it. A labeller is never deleted and its token
+# never changes, so a token once found stays valid: each process looks a token up once, not on
+# every request (a lookup and the thread it needs were a tenth of a next-pair request). Tokens
+# that were not found are not remembered (an annotator created meanwhile is known at once).
+# Were tokens ever revocable, this would have to go.
+_ANNOTATORS: dict[tuple[str, str], Labeller] = {}
+_ANNOTATORS_MAX = 100_000
+
+
+def known_annotator(given: str) -> Optional[Labeller]:
+    """The annotator whose token `given` is, if this process has found it before."""
+    return _ANNOTATORS.get((str(db.engine().url), given))
+
+
+def find_annotator(given: str) -> Optional[Labeller]:
+    """The annotator whose token `given` is, looked up in the store (blocking)."""
+    key = (str(db.engine().url), given)
+    if key in _ANNOTATORS:
+        return _ANNOTATORS[key]
+    with db.session() as s:
+        who = annotator_labeller(s, token=given)
+    if who is not None:
+        if len(_ANNOTATORS) >= _ANNOTATORS_MAX:
+            _ANNOTATORS.clear()
+        _ANNOTATORS[key] = who
+    return who
+
+
+async def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, str, None]:
     """`ADMIN` for the admin token, the annotator whose token `given` is, or None (which of the
-    two a route wants, the route's own dependency checks)."""
+    two a route wants, the route's own dependency checks). A store lookup, if one is needed,
+    runs in the threadpool."""
     if not given:
         return None
     if is_admin(settings, given):
         return ADMIN
-    with db.session() as s:
-        return annotator_labeller(s, token=given)
+    return known_annotator(given) or await run_in_threadpool(find_annotator, given)
 
 
 # The request-scope key under which `server.guard.BodyGuard` leaves (token, annotator) once it
@@ -67,7 +96,7 @@ def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, st
 CALLER_KEY = "paws_caller"
 
 
-def require_admin(
+async def require_admin(
     settings: SettingsDep,
     authorization: Annotated[Optional[str], Header()] = None,
     x_paws_token: Annotated[Optional[str], Header()] = None,
@@ -77,9 +106,8 @@ def require_admin(
                             headers={"WWW-Authenticate": "Bearer"})
 
 
-def require_annotator(
+async def require_annotator(
     request: Request,
-    s: SessionDep,
     authorization: Annotated[Optional[str], Header()] = None,
     x_paws_token: Annotated[Optional[str], Header()] = None,
     session: Annotated[Optional[str], Cookie(alias=SESSION_COOKIE, description="The label page's session.")] = None,
@@ -91,11 +119,8 @@ def require_annotator(
     if given and checked is not None and checked[0] == given:
         who = checked[1] if isinstance(checked[1], Labeller) else None
     else:
-        who = annotator_labeller(s, token=given) if given else None
-        # End the lookup's transaction: the session's connection goes back to the pool while the
-        # route waits for a thread of the threadpool. Held there, hundreds of waiting requests
-        # used up the pool (QueuePool timeout, a 500, with 500 annotators on one process).
-        s.commit()
+        found = await known_caller(request.app.state.settings, given)
+        who = found if isinstance(found, Labeller) else None
     if who is None:
         raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid annotator token is required",
                             headers={"WWW-Authenticate": "Bearer"})
@@ -104,6 +129,23 @@ def require_annotator(
 
 AdminDep = Annotated[None, Depends(require_admin)]
 AnnotatorDep = Annotated[Labeller, Depends(require_annotator)]
+
+
+T = typing.TypeVar("T")
+
+
+async def in_store(work: Callable[[Session], T]) -> T:
+    """`work(session)` in the threadpool, with a store session that commits (or rolls back on an
+    error) and closes before the thread is given back.
+
+    The annotators' routes are async and do all their store work in this one call: a sync route
+    took six trips between the event loop and the threadpool (its session's start and end, each
+    sync dependency, the route, the check of its response), each costing as much as a query."""
+    def run() -> T:
+        with db.session(keep_rows=True) as s:
+            return work(s)
+
+    return await run_in_threadpool(run)
 
 
 def ends_its_session(endpoint: Callable[..., Any]) -> Callable[..., Any]:

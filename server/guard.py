@@ -5,7 +5,6 @@ body wants a token, so an unauthenticated client can make the server read nothin
 
 from __future__ import annotations
 
-from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -29,7 +28,7 @@ class BodyGuard:
             return await self.app(scope, receive, send)
         given = (header_token(request.headers.get("authorization"), request.headers.get("x-paws-token"))
                  or request.cookies.get(SESSION_COOKIE))
-        caller = await run_in_threadpool(known_caller, self.settings, given)
+        caller = await known_caller(self.settings, given)
         if caller is None:
             return await _refuse(401, "a valid admin or annotator token is required", scope, receive, send)
         scope[CALLER_KEY] = (given, caller)  # the route's dependency takes it from here
