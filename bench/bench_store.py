@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import json as _json
 import os
 import random
 import shutil
@@ -44,6 +45,7 @@ import tempfile
 import time
 import uuid
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -73,13 +75,86 @@ def setup(data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
     return batch.id, tokens
 
 
+class TransportError(Exception):
+    """The connection failed under a request (refused, reset, closed mid-response)."""
+
+
+class Response:
+    def __init__(self, status_code: int, body: bytes):
+        self.status_code, self.content = status_code, body
+
+    @property
+    def text(self) -> str:
+        return self.content.decode("utf-8", "replace")
+
+    def json(self):
+        return _json.loads(self.content)
+
+
+class Client:
+    """A minimal HTTP/1.1 client on asyncio streams: kept-alive connections, JSON bodies. The
+    clients of this benchmark run in one process on the server's machine, so what a request costs
+    them is taken from the server: httpx took about 10 ms of CPU a request here (the bare route's
+    server was 25 % busy with 50 httpx clients on a spare core), this takes a small part of that."""
+
+    def __init__(self, base: str, timeout: float = 60.0):
+        host, _, port = base.removeprefix("http://").partition(":")
+        self.host, self.port, self.timeout = host, int(port), timeout
+        self.idle: list[tuple[asyncio.StreamReader, asyncio.StreamWriter, float]] = []  # last used
+
+    async def __aenter__(self) -> Client:
+        return self
+
+    async def __aexit__(self, *_exc) -> None:
+        for _, writer, _ in self.idle:
+            writer.close()
+        self.idle.clear()
+
+    async def request(self, method: str, url: str, json: Optional[dict] = None,
+                      headers: Optional[dict] = None) -> Response:
+        body = b"" if json is None else _json.dumps(json).encode()
+        head = [f"{method} {url} HTTP/1.1", f"Host: {self.host}:{self.port}", f"Content-Length: {len(body)}"]
+        if json is not None:
+            head.append("Content-Type: application/json")
+        head += [f"{k}: {v}" for k, v in (headers or {}).items()]
+        raw = ("\r\n".join(head) + "\r\n\r\n").encode() + body
+        # uvicorn closes a connection idle for 5 s: one idle for 4 s is not sent on again
+        while self.idle and time.monotonic() - self.idle[-1][2] > 4.0:
+            self.idle.pop()[1].close()
+        try:
+            reader, writer = (self.idle.pop()[:2] if self.idle
+                              else await asyncio.open_connection(self.host, self.port))
+        except OSError as e:
+            raise TransportError(str(e)) from e
+        try:
+            writer.write(raw)
+            status, length, close = await asyncio.wait_for(self._head(reader), self.timeout)
+            content = await asyncio.wait_for(reader.readexactly(length), self.timeout)
+        except (OSError, asyncio.IncompleteReadError, ValueError) as e:
+            writer.close()
+            raise TransportError(repr(e)) from e
+        if close:
+            writer.close()
+        else:
+            self.idle.append((reader, writer, time.monotonic()))
+        return Response(status, content)
+
+    async def post(self, url: str, json: Optional[dict] = None, headers: Optional[dict] = None) -> Response:
+        return await self.request("POST", url, json=json, headers=headers)
+
+    @staticmethod
+    async def _head(reader: asyncio.StreamReader) -> tuple[int, int, bool]:
+        lines = (await reader.readuntil(b"\r\n\r\n")).decode("latin-1").split("\r\n")
+        status = int(lines[0].split()[1])
+        fields = {k.strip().lower(): v.strip() for k, _, v in (x.partition(":") for x in lines[1:] if x)}
+        return status, int(fields.get("content-length", 0)), fields.get("connection", "").lower() == "close"
+
+
 async def send(client, rec: dict, method: str, url: str, **kw):
     """The request, sent again (as a client would, the same request id in the same body) when
     its connection fails under it (a kept-alive connection the server closes as a request goes
     out, a server process killed mid-request: counted in rec["resent"]) or the server answers
     with an error (counted in rec["errors"])."""
-    import httpx
-
     attempts = rec.get("attempts", 3)
     for attempt in range(attempts):
         try:
@@ -88,7 +163,7 @@ async def send(client, rec: dict, method: str, url: str, **kw):
                 return r
             # a server error (an overloaded server's pool timeout): counted, and sent again
             rec["errors"].append((url.split("?")[0], r.status_code, r.text[:200]))
-        except httpx.TransportError:
+        except TransportError:
             rec["resent"] += 1
             if attempt == attempts - 1:
                 raise
@@ -147,12 +222,9 @@ async def open_annotator(client, batch: int, token: str, until: float, rec: dict
 
 async def load(base: str, batch: int, tokens: list[str], args: argparse.Namespace,
                kill=None) -> dict:
-    import httpx
-
     rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "acked": {},
                  "resent": 0, "late": 0, "errors": [], "attempts": 10, "killed": None}
-    limits = httpx.Limits(max_connections=len(tokens))
-    async with httpx.AsyncClient(base_url=base, limits=limits, timeout=60) as client:
+    async with Client(base) as client:
         until = time.perf_counter() + args.seconds
         if args.open_loop:
             clients = [open_annotator(client, batch, t, until, rec, args.think) for t in tokens]
@@ -279,8 +351,7 @@ def bare_reference(clients: int, seconds: float, work: Path) -> float:
 
         async def run() -> list:
             lat: list = []
-            async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{port}",
-                                         limits=httpx.Limits(max_connections=clients), timeout=60) as client:
+            async with Client(f"http://127.0.0.1:{port}") as client:
                 until = time.perf_counter() + seconds
                 await asyncio.gather(*[bare_client(client, until, lat) for _ in range(clients)])
             return lat
