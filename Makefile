@@ -24,7 +24,7 @@ lint: setup
 	$(BIN)/mypy
 
 bench: setup
-	$(BIN)/python bench/bench_generation.py
+	$(BIN)/python bench/run_all.py
 
 calibrate: setup
 	$(BIN)/paws calibrate --write

@@ -17,6 +17,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from results import report
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -24,6 +26,7 @@ def main() -> None:
     ap.add_argument("--episodes-per-level", type=int, default=50)
     ap.add_argument("--segments", type=int, default=2000)
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--raw-steps", type=int, default=5000, help="steps of the raw reference")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         os.environ["PAWS_DATA_DIR"] = d
@@ -37,11 +40,38 @@ def main() -> None:
         folder = dataset_folder(row)
         size = sum(f.stat().st_size for f in folder.iterdir())
     steps = row.n_episodes * row.horizon
+    workers = args.workers or os.cpu_count() or 1
     print(f"task {args.task}: {row.n_episodes} episodes x {row.horizon} steps on "
-          f"{args.workers or os.cpu_count()} processes in {dt:.1f} s")
+          f"{workers} processes in {dt:.1f} s")
     print(f"env steps/s      {steps / dt:,.0f}")
     print(f"rollouts/s       {row.n_episodes / dt:.2f}")
     print(f"MB/1000 episodes {size / 1e6 / row.n_episodes * 1000:.1f}  (dataset folder {size / 1e6:.1f} MB)")
+    raw = raw_steps_per_s(args.task, row.horizon, args.raw_steps)
+    print(f"raw env steps/s  {raw:,.0f}  (one process, random actions, resets included)")
+    report(f"generation env steps/s on {workers} processes, against the raw env x {workers}",
+           steps / dt, raw * workers, "env steps/s", "the env wrapper stepping random actions, x processes",
+           goal=0.8, command=f"bench_generation.py --episodes-per-level {args.episodes_per_level} "
+                             f"--segments {args.segments}")
+
+
+def raw_steps_per_s(task: str, horizon: int, n: int) -> float:
+    """The env wrapper alone in one process: `n` steps of uniform random actions, resets included
+    (the environment is made before the clock starts)."""
+    import numpy as np
+
+    from trainer.sim.envs import make_env
+
+    env = make_env(task, seed=0, horizon=horizon)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (n, env.action_dim)).astype(np.float32)
+    env.reset(seed=0)
+    t0 = time.perf_counter()
+    for a in actions:
+        if env.step(a)[2]:  # done: at the horizon
+            env.reset(seed=int(rng.integers(2**31)))
+    dt = time.perf_counter() - t0
+    env.close()
+    return n / dt
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import report
 
 
 def main() -> None:
@@ -56,6 +57,9 @@ def main() -> None:
         per_clip = np.median([x.seconds for x in ok])
         print(f"per clip in a warm process: median {per_clip:.2f} s "
               f"({ds.segment_len / per_clip:.1f} frames/s per process)")
+        report(f"clip frames/s on {args.workers} processes, against the raw renderer x {args.workers}",
+               frames / dt, raw * args.workers, "frames/s", "restore + render, no encode, x processes",
+               goal=0.9, command=f"bench_render.py --clips {args.clips}")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -52,6 +52,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # this tree's code (and tests.pgcluster, for PostgreSQL)
 
+from results import report  # noqa: E402
+
 ADMIN = "bench"
 
 
@@ -493,9 +495,12 @@ def main() -> None:
                  for config in args.configs.split(",")}
         if not args.no_bare:
             bare = bare_reference(args.annotators, args.seconds, work)
-            mode = "open loop" if args.open_loop else "closed loop"
-            print(f"requests/s over the bare route's ({mode}): "
-                  + ", ".join(f"{c} {r / bare:.2f}" for c, r in rates.items()), flush=True)
+            mode = "open loop" if args.open_loop else f"closed loop, {args.annotators} clients"
+            for config, rate in rates.items():
+                report(f"labelling API requests/s, {config}, {mode}, against a bare route", rate, bare,
+                       "requests/s", "FastAPI + one SQLite insert, 1 process", goal=0.5,
+                       command=f"bench_store.py --configs {config} --annotators {args.annotators} "
+                               f"--pairs {args.pairs} --seconds {args.seconds:g}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
     if failures:

@@ -14,6 +14,10 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Optional
+
+from results import report
+from torch import nn
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -51,7 +55,18 @@ def main() -> None:
               "eval": {"every": args.steps, "episodes": 1, "horizon": 1}}
     print(f"torch {torch.__version__}, {args.threads} threads, device {args.device}, "
           f"preset {args.preset}")
-    print(f"{'algorithm':<18} {'part':<16} {'steps/s':>9} {'samples/s':>11}")
+    peak = matmul_peak(args.threads)
+    print(f"matmul peak, float32, {args.threads} threads: {peak / 1e9:.1f} GFLOP/s (1024x512 @ 512x512)")
+    print(f"{'algorithm':<18} {'part':<16} {'steps/s':>9} {'samples/s':>11} {'GFLOP/s':>8} {'of peak':>8}")
+
+    def line(name: str, part: str, steps_s: float, samples_s: float, model: Optional[nn.Module]) -> None:
+        flops = samples_s * train_flops_per_sample(model) if model is not None else float("nan")
+        print(f"{name:<18} {part:<16} {steps_s:9.1f} {samples_s:11.0f} {flops / 1e9:8.1f} {flops / peak:8.0%}",
+              flush=True)
+        if model is not None and name == "paws" and part == "policy":
+            report(f"PAWS policy update FLOP/s, {args.threads} threads, against the matmul peak",
+                   flops, peak, "FLOP/s", f"float32 matmul, {args.threads} threads",
+                   command=f"bench_train_throughput.py --steps {args.steps} --threads {args.threads}")
     for name in args.algos:
         mod, fixed = algo_module(name)
         opts = merge(merge(mod.PRESETS[args.preset], fixed), common)
@@ -66,18 +81,19 @@ def main() -> None:
                                                    "adv_min_steps": args.model_steps,
                                                    "adv_check_every": args.model_steps}))
             t0 = time.perf_counter()
-            paws.train_advantage(mcfg, data, Tracker(), device)
+            model, _ = paws.train_advantage(mcfg, data, Tracker(), device)
             sps = args.model_steps / (time.perf_counter() - t0)
-            print(f"{name:<18} {'advantage model':<16} {sps:9.1f} {sps * mcfg.adv_batch * 2 * t:11.0f}")
+            line(name, "advantage model", sps, sps * mcfg.adv_batch * 2 * t,
+                 model if mcfg.advantage_model == "mlp" else None)
         if mod is piql:
             mcfg = build(piql.Config, merge(opts, {"reward_steps": args.model_steps,
                                                    "reward_check_every": args.model_steps}))
             t0 = time.perf_counter()
             piql.train_reward(mcfg, data, Tracker(), device)
             sps = args.model_steps / (time.perf_counter() - t0)
-            print(f"{name:<18} {'reward model':<16} {sps:9.1f} {sps * mcfg.reward_batch * 2 * t:11.0f}")
+            line(name, "reward model", sps, sps * mcfg.reward_batch * 2 * t, None)
         tracker = Tracker()
-        mod.train(build(mod.Config, merge(opts, {"adv_max_steps": args.model_steps,
+        result = mod.train(build(mod.Config, merge(opts, {"adv_max_steps": args.model_steps,
                                                   "adv_min_steps": args.model_steps}
                                           if mod is paws else
                                           {"reward_steps": args.model_steps,
@@ -85,7 +101,28 @@ def main() -> None:
                   tracker)
         steps_s = tracker.curve("perf/steps_per_s")[-1]
         samples_s = tracker.curve("perf/samples_per_s")[-1]
-        print(f"{name:<18} {'policy':<16} {steps_s:9.1f} {samples_s:11.0f}", flush=True)
+        line(name, "policy", steps_s, samples_s, result.policy)
+
+
+def matmul_peak(threads: int, seconds: float = 1.0) -> float:
+    """FLOP/s of a float32 matmul of the policy's hidden-layer shape on `threads` threads."""
+    import torch
+
+    torch.set_num_threads(threads)
+    a, b = torch.randn(1024, 512), torch.randn(512, 512)
+    for _ in range(3):
+        a @ b
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        a @ b
+        n += 1
+    return n * 2 * 1024 * 512 * 512 / (time.perf_counter() - t0)
+
+
+def train_flops_per_sample(model: nn.Module) -> float:
+    """A training step's FLOPs per sample for a stack of linear layers: 2 per weight forward and
+    4 backward (the gradients of the weight and of the input), 6 x the multiply-adds."""
+    return 6.0 * sum(m.in_features * m.out_features for m in model.modules() if isinstance(m, nn.Linear))
 
 
 if __name__ == "__main__":
