@@ -27,6 +27,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -258,6 +259,7 @@ class ClipResult:
     bytes: int = 0
     seconds: float = 0.0
     error: Optional[str] = None
+    pid: int = 0  # the process that rendered it
 
 
 _renderer: Optional[SegmentRenderer] = None
@@ -283,8 +285,8 @@ def render_one(task: str, spec: ClipSpec, job: ClipTask) -> ClipResult:
     except Exception as e:
         log.exception("clip %s failed", job.clip_id)
         return ClipResult(job.clip_id, False, seconds=time.perf_counter() - t0,
-                          error=f"{type(e).__name__}: {e}")
-    return ClipResult(job.clip_id, True, len(frames), size, time.perf_counter() - t0)
+                          error=f"{type(e).__name__}: {e}", pid=os.getpid())
+    return ClipResult(job.clip_id, True, len(frames), size, time.perf_counter() - t0, pid=os.getpid())
 
 
 _PR_SET_PDEATHSIG = 1
@@ -304,10 +306,41 @@ def _init_child(backend: str, parent: int) -> None:
     configure_gl(backend)
 
 
+_POOL: Optional[tuple[tuple[str, int], ProcessPoolExecutor]] = None
+
+
+def _pool(backend: str, workers: int) -> ProcessPoolExecutor:
+    """This process's render processes, started once and kept for the next batch. Each keeps its
+    renderer and GL context (`_renderer_for`), so a new batch's first clips start at once: the
+    processes' start was 5.6 s of the 8.5 s from a new batch to its first pair (measured with a
+    worker running, `bench/bench_render.py --first-pair`)."""
+    global _POOL
+    if _POOL is not None and _POOL[0] == (backend, workers):
+        return _POOL[1]
+    close_pool()
+    # spawn, not fork: an EGL/OSMesa context must not be inherited half-made from the parent.
+    pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_child,
+                               initargs=(backend, os.getpid()))
+    _POOL = ((backend, workers), pool)
+    return pool
+
+
+def close_pool() -> None:
+    """Stop the kept render processes (they also die with this process)."""
+    global _POOL
+    if _POOL is not None:
+        _POOL[1].shutdown(wait=True, cancel_futures=True)
+        _POOL = None
+
+
+atexit.register(close_pool)
+
+
 def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: Optional[int] = None,
                  on_result: Optional[Callable[[ClipResult], None]] = None,
                  should_stop: Optional[Callable[[], bool]] = None) -> list[ClipResult]:
-    """Render clips on `workers` processes (default: all cores), each with its own renderer.
+    """Render clips on `workers` processes (default: all cores), each with its own renderer; the
+    processes are kept for the next call (`_pool`).
 
     `on_result` sees each result as it comes (progress, store updates); `should_stop` is polled
     between clips and stops handing out new ones.
@@ -329,12 +362,10 @@ def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: O
             _done(render_one(task, spec, job))
         return results
 
-    backend = configure_gl()
-    # spawn, not fork: an EGL/OSMesa context must not be inherited half-made from the parent.
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_child,
-                             initargs=(backend, os.getpid())) as pool:
-        pending = iter(jobs)
-        running = {}
+    pool = _pool(configure_gl(), workers)
+    pending = iter(jobs)
+    running = {}
+    try:
         # Keep only about two clips per process in flight, so that a stop request is honoured
         # quickly and clips finish roughly in the order given (first pairs first).
         for job in pending:
@@ -354,4 +385,10 @@ def render_clips(task: str, spec: ClipSpec, jobs: Iterable[ClipTask], workers: O
             nxt = next(pending, None)
             if nxt is not None:
                 running[pool.submit(render_one, task, spec, nxt)] = nxt
+    except BaseException as e:
+        for f in running:
+            f.cancel()
+        if isinstance(e, BrokenProcessPool):  # a render process died: start afresh next time
+            close_pool()
+        raise
     return results

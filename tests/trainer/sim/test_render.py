@@ -112,6 +112,35 @@ def test_a_failed_clip_is_recorded_and_others_render(dataset, tmp_path):
     assert not by_id[9].ok and by_id[9].error and not (tmp_path / "9.mp4").exists()
 
 
+def test_render_processes_are_kept_for_the_next_batch(dataset, tmp_path):
+    """Two calls on 2 processes: the second batch's clips are rendered by the first one's
+    processes (warm renderers, no start-up), and closing the pool lets a third start afresh."""
+    from storage import db
+    from storage.datasets import get_dataset, segment_arrays
+    from trainer.sim import render
+    from trainer.sim.render import STATE_KEYS, ClipSpec, ClipTask, render_clips
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset)
+    segs = segment_arrays(ds, STATE_KEYS, indices=np.arange(4))
+
+    def batch(name: str) -> list[ClipTask]:
+        return [ClipTask(i, tmp_path / name / f"{i}.mp4", segs["layout"][i],
+                         {k: segs[k][i][:4] for k in STATE_KEYS}) for i in range(4)]
+
+    render.close_pool()
+    try:
+        first = render_clips(ds.task, ClipSpec(size=32), batch("a"), workers=2)
+        second = render_clips(ds.task, ClipSpec(size=32), batch("b"), workers=2)
+        assert all(r.ok for r in first + second)
+        assert {r.pid for r in second} <= {r.pid for r in first}
+        render.close_pool()
+        third = render_clips(ds.task, ClipSpec(size=32), batch("c"), workers=2)
+        assert all(r.ok for r in third) and not {r.pid for r in third} & {r.pid for r in first}
+    finally:
+        render.close_pool()
+
+
 
 def test_locomotion_clip_follows_the_body():
     """A walker that moves on stays in view: the default camera for locomotion tracks its body."""
