@@ -4,6 +4,8 @@
 
 What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size):
 - main: every task x {paws, paws-state, bc, cpl, piql} x 5 seeds at 500 preferences;
+- another oracle: the first seed's pairs answered by the `advantage` oracle too, for every
+  algorithm that reads labels (`--teachers`, `--teacher-seeds`);
 - few labels: {paws, bc} at 50 preferences;
 - early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`, up to 5000
   advantage-model steps) beside the default held-out rule, after each seed's main runs;
@@ -72,8 +74,8 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
         if "paws" in args.algos and args.stop_on_train:  # Eq. 3 as written: to alpha on D_pref
             keys += [RunKey(task, "paws", args.pairs, seed, "stop=train", STOP_ON_TRAIN)
                      for task in args.tasks]
-        for teacher in args.teachers:  # the same pairs answered by another oracle (BC reads no labels)
-            for task in args.tasks:
+        for teacher in args.teachers if seed in args.teacher_seeds else ():  # the same pairs answered
+            for task in args.tasks:  # by another oracle, a diagnosis (BC reads no labels)
                 keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}")
                          for algo in args.algos if algo != "bc"]
     for seed in args.seeds:
@@ -234,6 +236,8 @@ def main() -> None:
     ap.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="at 500 preferences")
     ap.add_argument("--teachers", nargs="*", default=["advantage"],
                     help="oracles that also answer the main runs' pairs, beside the expert's log-probability")
+    ap.add_argument("--teacher-seeds", nargs="*", type=int, default=[0],
+                    help="the seeds whose pairs the --teachers also answer (a diagnosis: one seed by default)")
     ap.add_argument("--few-label-algos", nargs="*", default=["paws", "bc"], help="also at 50 preferences")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--pairs", type=int, default=500, help="preferences of the main runs")

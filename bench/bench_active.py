@@ -1,0 +1,263 @@
+"""Active query selection against uniform sampling: the advantage model's preference accuracy on a
+fixed held-out set after 50, 100 and 200 oracle preferences (issue: ask humans the pairs that teach
+the most).
+
+    PAWS_DATA_DIR=/work/paws-repro10k python bench/bench_active.py --datasets 1 2 \
+        --work /work/active-eval --out bench/active
+
+For each scheme the script works in its own copy of the source store (`--work/<scheme>/`, the
+datasets linked, not copied), so one scheme's batches never change another's candidates. In each
+copy, for every dataset and seed:
+1. round 1 is the paper's sparse batch of the first size (`paws label oracle`'s batch for that size
+   and seed; the same pairs for every scheme);
+2. every later round adds the difference to the next size, chosen by `trainer.labelling.active`
+   from all labels so far (`uniform`: fresh pairs at random; `disagreement` / `entropy`: the
+   5-member ensemble), and the expert oracle answers it;
+3. after each size, the advantage model a PAWS run would fit (the `cpu` preset's 3 x 256 MLP, the
+   run's early stopping on its held-out tenth) is trained on every label so far and scored on the
+   held-out set: `--heldout` pairs drawn uniformly with a fixed seed, answered by the same oracle,
+   exact ties left out. Reported: the share of held-out pairs it orders as the oracle does, and
+   the Spearman correlation of its segment scores with the oracle's over all of D.
+
+Every finished (dataset, seed, scheme) writes its rows to `--out/results.json`; a second start
+skips them, and finds the rounds it had already stored by their batch names. `results.md` (mean
+± 2 SE over seeds) and `accuracy_vs_preferences.png` are rewritten after each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+SCHEMES = ("uniform", "disagreement", "entropy")
+HELDOUT_SEED = 20261217
+
+
+def mean_2se(xs: list[float]) -> tuple[float, float, int]:
+    m = float(np.mean(xs))
+    se = float(2 * np.std(xs, ddof=1) / math.sqrt(len(xs))) if len(xs) > 1 else float("nan")
+    return m, se, len(xs)
+
+
+def prepare_store(source: Path, work: Path) -> None:
+    """`work` as a copy of the store at `source` with its datasets linked (once)."""
+    from storage import db
+
+    if (work / "paws.sqlite").exists():
+        return
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "datasets").symlink_to((source / "datasets").resolve())
+    db.copy_store(source / "paws.sqlite", work / "paws.sqlite")
+
+
+def oracle_scores(dataset_id: int) -> tuple[np.ndarray, Any]:
+    """The expert oracle's score of every segment of the dataset, and the teacher."""
+    from storage import db
+    from storage.datasets import get_dataset, load_metadata, segment_arrays
+    from trainer.labelling.oracle import SCORE_KEYS, teacher_for
+    from trainer.labelling.teachers import TeacherConfig, segment_scores
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset_id)
+    teacher = teacher_for(load_metadata(ds), TeacherConfig("expert"))
+    return segment_scores(teacher, ds.task, segment_arrays(ds, SCORE_KEYS)), teacher
+
+
+def heldout_pairs(scores: np.ndarray, n: int, rtol: float) -> np.ndarray:
+    """`n` uniform pairs of distinct segments with a fixed seed, exact ties left out: (n', 2)."""
+    from trainer.labelling.teachers import exact_ties
+
+    rng = np.random.default_rng(HELDOUT_SEED)
+    pairs = rng.integers(0, len(scores), size=(n, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    return pairs[~exact_ties(scores[pairs[:, 0]], scores[pairs[:, 1]], rtol)]
+
+
+def batch_named(dataset_id: int, name: str) -> int | None:
+    from sqlmodel import col, select
+
+    from storage import db
+    from storage.models import Batch
+
+    with db.session() as s:
+        row = s.exec(select(Batch).where(Batch.dataset_id == dataset_id, Batch.name == name)
+                     .order_by(col(Batch.id))).first()
+        return None if row is None else row.id
+
+
+def next_round(dataset_id: int, n: int, scheme: str, batches: list[int], seed: int, name: str,
+               teacher: Any) -> int:
+    """A batch of `n` pairs chosen by `scheme` from the labels of `batches`, answered by the oracle."""
+    from storage import db
+    from storage import labels as store
+    from trainer.labelling.active import select_batch
+    from trainer.labelling.oracle import label_batch
+
+    batch_id = batch_named(dataset_id, name)
+    if batch_id is None:
+        choice = select_batch(dataset_id, n, scheme, batches, seed=seed)
+        with db.session() as s:
+            batch_id = int(store.create_batch(s, dataset_id=dataset_id, pairs=[(int(a), int(b)) for a, b in choice.pairs],
+                                              scheme=scheme, seed=seed, selection=choice.record, name=name).id)
+    label_batch(batch_id, teacher, seed)  # answers only what it has not answered yet
+    return batch_id
+
+
+def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np.ndarray,
+                      heldout: np.ndarray, labeller: str) -> dict[str, Any]:
+    """Fit the advantage model a PAWS run would on these batches' labels; its agreement with the
+    oracle on the held-out pairs and its rank correlation with the oracle over D."""
+    import torch
+    from scipy.stats import spearmanr
+
+    from storage.runspec import RunSpec
+    from trainer.algos import paws
+    from trainer.learn import maths
+    from trainer.learn.data import load
+    from trainer.learn.metrics import Tracker
+    from trainer.learn.policy import setup
+    from trainer.service.train_job import resolve
+
+    _, cfg = resolve(RunSpec.make(dataset_id=dataset_id, algo="paws", seed=seed, batch_ids=batches,
+                                  labeller=labeller, options={"runtime": {"threads": 1}}).to_json())
+    data = load(cfg.data, cfg.seed)
+    device = setup(cfg.runtime, cfg.seed)
+    net, info = paws.train_advantage(cfg, data, Tracker(), device)
+    a = maths.segment_scores(torch.as_tensor(paws.score_all(net, data, cfg, device)), cfg.gamma).numpy()
+    train = {tuple(sorted(p)) for p in zip(data.train["seg_1"].tolist(), data.train["seg_2"].tolist())}
+    keep = np.array([tuple(sorted(p)) not in train for p in heldout.tolist()])
+    h = heldout[keep]
+    agree = np.sign(a[h[:, 1]] - a[h[:, 0]]) == np.sign(oracle[h[:, 1]] - oracle[h[:, 0]])
+    return {"labels": int(data.n_labels), "heldout_pairs": int(len(h)), "accuracy": float(agree.mean()),
+            "spearman": float(spearmanr(a, oracle).statistic), "adv_steps": info.get("train/adv_steps")}
+
+
+def one(dataset_id: int, seed: int, scheme: str, sizes: list[int], heldout_n: int) -> list[dict[str, Any]]:
+    """Rounds up to each size for one dataset, seed and scheme in the current store; a row a size."""
+    from storage import db
+    from storage.datasets import get_dataset
+    from trainer.labelling.oracle import label_oracle
+
+    with db.session() as s:
+        task = get_dataset(s, dataset_id).task
+    oracle, teacher = oracle_scores(dataset_id)
+    heldout = heldout_pairs(oracle, heldout_n, teacher.tie_rtol)
+    batches = [label_oracle(dataset_id, sizes[0], teacher, seed=seed).batch_id]
+    rows = []
+    for r, size in enumerate(sizes, start=1):
+        t0 = time.monotonic()
+        if r > 1:
+            n = size - sizes[r - 2]
+            batches.append(next_round(dataset_id, n, scheme, batches, seed * 1000 + r,
+                                      f"{scheme}-r{r}-{n}-s{seed}", teacher))
+        t1 = time.monotonic()
+        q = advantage_quality(dataset_id, batches, seed, oracle, heldout, teacher.labeller_name())
+        rows.append({"task": task, "dataset_id": dataset_id, "seed": seed, "scheme": scheme, "preferences": size,
+                     "batches": list(batches), "select_s": round(t1 - t0, 1),
+                     "fit_s": round(time.monotonic() - t1, 1), **q})
+        print(f"{task} s{seed} {scheme} {size}: accuracy {q['accuracy']:.3f} spearman {q['spearman']:.3f} "
+              f"({q['labels']} labels; select {t1 - t0:.0f} s, fit {time.monotonic() - t1:.0f} s)", flush=True)
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]], command: str) -> str:
+    out = [f"Command: `{command}`", "",
+           "The advantage model's agreement with the expert oracle on the held-out pairs (%) and its "
+           "Spearman correlation with the oracle's segment scores over D; mean ± 2 SE over seeds:", "",
+           "| task | preferences | scheme | held-out accuracy | Spearman | seeds |",
+           "| --- | ---: | --- | ---: | ---: | ---: |"]
+    keys = sorted({(r["task"], r["preferences"], r["scheme"]) for r in rows})
+    for task, size, scheme in keys:
+        sel = [r for r in rows if (r["task"], r["preferences"], r["scheme"]) == (task, size, scheme)]
+        acc, acc_se, n = mean_2se([100 * r["accuracy"] for r in sel])
+        rho, rho_se, _ = mean_2se([r["spearman"] for r in sel])
+        out.append(f"| {task} | {size} | {scheme} | {acc:.1f} ± {acc_se:.1f} | {rho:.3f} ± {rho_se:.3f} | {n} |")
+    return "\n".join(out) + "\n"
+
+
+def plot(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted({r["task"] for r in rows})
+    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for scheme in SCHEMES:
+            sizes = sorted({r["preferences"] for r in rows if r["task"] == task and r["scheme"] == scheme})
+            if not sizes:
+                continue
+            stats = [mean_2se([100 * r["accuracy"] for r in rows
+                               if (r["task"], r["scheme"], r["preferences"]) == (task, scheme, n)]) for n in sizes]
+            ax.errorbar(sizes, [m for m, _, _ in stats], yerr=[0 if math.isnan(se) else se for _, se, _ in stats],
+                        marker="o", capsize=3, label=scheme)
+        ax.set_xscale("log")
+        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.set_title(task)
+        ax.set_xlabel("preferences")
+    axes[0][0].set_ylabel("held-out accuracy % (± 2 SE)")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write(rows: list[dict[str, Any]], out: Path, command: str) -> None:
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(rows, indent=1))
+    os.replace(tmp, out / "results.json")
+    (out / "results.md").write_text(markdown(rows, command))
+    plot(rows, out / "accuracy_vs_preferences.png")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--datasets", nargs="+", type=int, required=True, help="dataset ids in the source store")
+    ap.add_argument("--schemes", nargs="+", default=["uniform", "disagreement"], choices=SCHEMES)
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    ap.add_argument("--sizes", nargs="+", type=int, default=[50, 100, 200], help="preferences, increasing")
+    ap.add_argument("--heldout", type=int, default=2000, help="held-out pairs drawn (before ties are left out)")
+    ap.add_argument("--work", type=Path, required=True, help="folder for one store copy a scheme")
+    ap.add_argument("--out", type=Path, default=Path("bench/active"))
+    ap.add_argument("--report-only", action="store_true", help="rewrite the table and plot from results.json")
+    args = ap.parse_args()
+    if any(b <= a for a, b in zip(args.sizes, args.sizes[1:])) or args.sizes[0] < 1:
+        ap.error(f"--sizes must be positive and increasing, got {args.sizes}")
+    from storage import paths
+
+    source = paths.data_dir()
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = args.out / "results.json"
+    rows: list[dict[str, Any]] = json.loads(results.read_text()) if results.is_file() else []
+    command = " ".join(sys.argv)
+    if args.report_only:
+        write(rows, args.out, command)
+        print(markdown(rows, command))
+        return
+    done = {(r["dataset_id"], r["seed"], r["scheme"]) for r in rows}
+    for scheme in args.schemes:
+        prepare_store(source, (args.work / scheme).resolve())
+    for seed in args.seeds:  # seed by seed, so that a cut-off run has whole seeds of every scheme
+        for ds in args.datasets:
+            for scheme in args.schemes:
+                if (ds, seed, scheme) not in done:
+                    paths.configure((args.work / scheme).resolve())
+                    rows += one(ds, seed, scheme, args.sizes, args.heldout)
+                    write(rows, args.out, command)
+    paths.configure(None)
+    print(markdown(rows, command))
+
+
+if __name__ == "__main__":
+    main()
