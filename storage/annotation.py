@@ -59,8 +59,7 @@ WHERE c.batch_id = :batch
   AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = c.id AND l.labeller_id = :lab)
   AND NOT EXISTS (SELECT 1 FROM lease x WHERE x.comparison_id = c.id AND x.labeller_id = :lab
                   AND x.expires_at > :now)
-  AND (SELECT count(*) FROM label l JOIN labeller w ON w.id = l.labeller_id
-       WHERE l.comparison_id = c.id AND w.kind = 'human' AND l.choice != 'skip')
+  AND c.human_answers
     + (SELECT count(*) FROM lease x WHERE x.comparison_id = c.id AND x.expires_at > :now
        AND x.labeller_id != :lab
        AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = x.comparison_id
@@ -231,6 +230,8 @@ def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 3
             return None
         now, cid = time.time(), last.comparison_id
         s.execute(delete(Label).where(col(Label.id) == last.id))
+        store.count_human_answers(s, labeller_id=labeller_id, delta=-1,
+                                  comparison_ids=[] if last.choice == "skip" else [cid])
         s.expunge(last)
         if last.request_id is not None:
             db.insert_new(s, RetractedRequest, [dict(request_id=last.request_id, labeller_id=labeller_id,
@@ -252,26 +253,22 @@ class Progress:
     open_for_me: int  # pairs not answered by this annotator that still want a human label
 
 
-# One pass over the batch's labels: per pair, its human non-skip answers (n) and whether this
-# annotator answered it (m). Pairs without labels are neither done nor answered.
+# The batch's done pairs (kept as labels are written) and this annotator's answers in it, with
+# how many of those pairs are done: nothing here counts over the whole batch.
 _PROGRESS = text("""
-SELECT coalesce(sum(CASE WHEN n >= :k THEN 1 ELSE 0 END), 0), coalesce(sum(m), 0),
-       coalesce(sum(CASE WHEN n >= :k AND m = 0 THEN 1 ELSE 0 END), 0) FROM (
-    SELECT sum(CASE WHEN w.kind = 'human' AND l.choice != 'skip' THEN 1 ELSE 0 END) AS n,
-           max(CASE WHEN l.labeller_id = :w THEN 1 ELSE 0 END) AS m
-    FROM comparison c JOIN label l ON l.comparison_id = c.id JOIN labeller w ON w.id = l.labeller_id
-    WHERE c.batch_id = :b GROUP BY c.id) AS per_pair
+SELECT (SELECT done_pairs FROM batch WHERE id = :b), count(*),
+       coalesce(sum(CASE WHEN c.human_answers >= :k THEN 1 ELSE 0 END), 0)
+FROM label l JOIN comparison c ON c.id = l.comparison_id
+WHERE l.labeller_id = :w AND c.batch_id = :b
 """)
 
 
 def progress(s: Session, *, batch_id: int, labeller_id: Optional[int] = None) -> Progress:
-
     batch = store.get_batch(s, batch_id)
     k = batch.labels_per_pair
-    done, mine, done_not_mine = s.execute(_PROGRESS, {"b": batch_id, "w": labeller_id,
-                                                      "k": k}).one()
+    done, mine, mine_done = s.execute(_PROGRESS, {"b": batch_id, "w": labeller_id, "k": k}).one()
     return Progress(batch.n_pairs, k, ready_comparisons(s, batch_id=batch_id, batch=batch), int(done),
-                    int(mine), batch.n_pairs - int(mine) - int(done_not_mine))
+                    int(mine), batch.n_pairs - int(mine) - (int(done) - int(mine_done)))
 
 
 @dataclass

@@ -29,7 +29,7 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import CursorResult, event, func, inspect, literal_column, select, text
+from sqlalchemy import event, func, inspect, select, text
 from sqlalchemy.dialects.postgresql import insert as pg_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.engine import URL, Connection, Engine, make_url
@@ -279,18 +279,24 @@ def lock_row(s: Session, model: type[SQLModel], key: int) -> None:
         s.execute(table.update().where(table.c.id == key).values(id=table.c.id))
 
 
-def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]) -> int:
+def inserted(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]], column: str) -> list[Any]:
     """INSERT the `rows` of `model`'s table, skipping any that a unique constraint says exist
-    already (`ON CONFLICT DO NOTHING`, in the store's own dialect); returns how many were new."""
-    new = 0
-    for i in range(0, len(rows), 500):
-        chunk = list(rows[i:i + 500])
-        if backend(s) == "postgresql":  # psycopg gives no rowcount for a multi-row INSERT: count what it returns
-            stmt: Any = pg_insert(model).values(chunk).on_conflict_do_nothing().returning(literal_column("1"))
-            new += len(s.execute(stmt).all())
-        else:
-            new += cast(CursorResult, s.execute(sqlite_insert(model).values(chunk).on_conflict_do_nothing())).rowcount
-    return new
+    already (`ON CONFLICT DO NOTHING`, in the store's own dialect); returns `column` of each new
+    row (of two rows with one key in `rows`, the first is the one inserted)."""
+    if not rows:
+        return []
+    insert = pg_insert if backend(s) == "postgresql" else sqlite_insert
+    table = cast(Any, model).__table__
+    # One statement compiled once (and cached): the driver gets the rows in batches of
+    # multi-row VALUES, each with its RETURNING.
+    stmt = insert(table).on_conflict_do_nothing().returning(table.c[column])
+    return list(s.connection().execute(stmt, list(rows)).scalars().all())
+
+
+def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]) -> int:
+    """`inserted`, counted: how many of `rows` were new."""
+    key = next(iter(cast(Any, model).__table__.primary_key.columns)).name
+    return len(inserted(s, model, rows, key))
 
 
 def analyze(s: Session, *tables: str) -> None:

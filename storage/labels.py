@@ -17,6 +17,7 @@ from datetime import datetime
 from typing import Any, Optional
 
 import numpy as np
+from sqlalchemy import bindparam, text
 from sqlmodel import Session, col, func, select
 
 from storage import db
@@ -397,7 +398,38 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
         rows.append(row)
     if not rows:
         return 0
-    return db.insert_new(s, Label, rows)
+    new = db.inserted(s, Label, rows, "comparison_id")
+    choice: dict[int, str] = {}
+    for row in rows:  # of two rows for one pair, the first is the one inserted
+        choice.setdefault(row["comparison_id"], row["choice"])
+    count_human_answers(s, labeller_id=labeller_id, delta=1,
+                        comparison_ids=[c for c in new if choice[c] != "skip"])
+    return len(new)
+
+
+# A labeller's answers change the kept counts (`Comparison.human_answers`, `Batch.done_pairs`)
+# when the labeller is human and the answer is not a skip. A pair is done when its count reaches
+# its batch's labels_per_pair: after adding one, the pairs now at k; after removing one, at k - 1.
+_HUMAN = text("SELECT kind = 'human' FROM labeller WHERE id = :l")
+_ANSWERS = text("UPDATE comparison SET human_answers = human_answers + :d WHERE id IN :ids").bindparams(
+    bindparam("ids", expanding=True))
+_DONE = text("""
+UPDATE batch SET done_pairs = done_pairs + :d * (
+    SELECT count(*) FROM comparison c WHERE c.batch_id = batch.id AND c.id IN :ids
+    AND c.human_answers = batch.labels_per_pair - :below)
+WHERE id IN (SELECT batch_id FROM comparison WHERE id IN :ids)
+""").bindparams(bindparam("ids", expanding=True))
+
+
+def count_human_answers(s: Session, *, labeller_id: int, comparison_ids: Sequence[int], delta: int) -> None:
+    """Keep the counts as one answer (not a skip) by this labeller to each of these pairs is
+    added (`delta` 1) or removed (-1), in the caller's transaction."""
+    if not comparison_ids or not s.execute(_HUMAN, {"l": labeller_id}).scalar():
+        return
+    for i in range(0, len(comparison_ids), 500):
+        ids = [int(c) for c in comparison_ids[i:i + 500]]
+        s.execute(_ANSWERS, {"d": delta, "ids": ids})
+        s.execute(_DONE, {"d": delta, "ids": ids, "below": 0 if delta > 0 else 1})
 
 
 @dataclass

@@ -79,6 +79,9 @@ class Batch(SQLModel, table=True):
     # Minimum viewing: an answer (other than a skip) is accepted only after the time both clips
     # take to play once through at the page's fastest speed.
     min_viewing: bool = True
+    # Pairs with labels_per_pair human answers (skips not counted), kept by storage.labels as
+    # labels are written and undone, so the label page's progress never counts the whole batch.
+    done_pairs: int = Field(default=0, sa_column_kwargs={"server_default": "0"})
 
     @property
     def selection(self) -> Optional[dict[str, Any]]:
@@ -98,6 +101,9 @@ class Comparison(SQLModel, table=True):
     # A gold pair's known answer (left | right), fixed by an oracle teacher where its scores of the
     # two segments are far apart; None for an ordinary pair. Never sent to annotators.
     gold: Optional[str] = None
+    # Its human labels other than skips, kept by storage.labels (what the lease query compares
+    # with the batch's labels_per_pair).
+    human_answers: int = Field(default=0, sa_column_kwargs={"server_default": "0"})
 
 
 class Label(SQLModel, table=True):

@@ -63,14 +63,15 @@ def _emptied(url: str) -> sa.Engine:
 
 def _old_store(url: str) -> None:
     """A store as the code before migrations made it (create_all, no version table), from a time
-    before batches had a task statement or minimum viewing, with rows in it (ids 1, as the first
+    before batches had a task statement, minimum viewing or kept answer counts, with rows in it (ids 1, as the first
     rows of a table get)."""
     old = sa.MetaData()
     for table in models.metadata.sorted_tables:
         table.to_metadata(old)
     batch = old.tables["batch"]
-    for name in ("instructions", "min_viewing"):
+    for name in ("instructions", "min_viewing", "done_pairs"):
         batch._columns.remove(batch.c[name])
+    old.tables["comparison"]._columns.remove(old.tables["comparison"].c["human_answers"])
     eng = _emptied(url)
     old.create_all(eng)
     with eng.begin() as c:
@@ -101,6 +102,7 @@ def test_a_store_made_before_migrations_is_adopted_with_its_rows(data_dir):
     with db.engine().connect() as conn:
         assert db.revision(conn) == db.head()
         assert {"instructions", "min_viewing"} <= {c["name"] for c in sa.inspect(conn).get_columns("batch")}
+    assert _kept_counts(1) == ({1: 1}, 1)  # the old label is counted
 
 
 def test_processes_opening_one_new_store_at_once_migrate_it_once(data_dir):
@@ -199,6 +201,62 @@ def test_many_threads_leasing_and_labelling_at_once(data_dir):
                            .where(Comparison.batch_id == b)))
     assert sorted(rows) == sorted(answered)
     assert all(len(h) == per_pair for h in holders.values()) and len(holders) == n_pairs
+    assert _kept_counts(b) == _recounted(b) == ({c: per_pair for c, _ in rows}, n_pairs)
+
+
+def _kept_counts(batch_id: int) -> tuple[dict[int, int], int]:
+    with db.session() as s:
+        per_pair = {c.id: c.human_answers for c in store.comparisons(s, batch_id)}
+        return per_pair, store.get_batch(s, batch_id).done_pairs
+
+
+def _recounted(batch_id: int) -> tuple[dict[int, int], int]:
+    """The counts from the labels themselves: human answers other than skips, per pair."""
+    with db.session() as s:
+        batch = store.get_batch(s, batch_id)
+        per_pair = {c.id: 0 for c in store.comparisons(s, batch_id)}
+        for r in store.label_rows(s, dataset_id=batch.dataset_id, batch_id=batch_id):
+            per_pair[r.comparison_id] += r.labeller_kind == "human" and r.choice != "skip"
+        return per_pair, sum(n >= batch.labels_per_pair for n in per_pair.values())
+
+
+def test_kept_answer_counts_follow_answers_skips_retries_undos_and_oracles(data_dir):
+    """The counts the lease query and the progress read stay equal to a recount of the labels
+    through every way a label comes and goes; oracle answers and skips count for nothing."""
+    b = _labelling_batch(4, 2)
+    with db.session() as s:
+        ann = [models.row_id(store.create_annotator(s, f"a{i}")[0]) for i in range(3)]
+        oracle = models.row_id(store.get_or_create_oracle(s, "oracle:expert", {}))
+        cids = [c.id for c in store.comparisons(s, b)]
+        store.write_labels(s, labeller_id=oracle, labels=[store.LabelIn(comparison_id=c, choice="left") for c in cids])
+    assert _kept_counts(b) == _recounted(b) == ({c: 0 for c in cids}, 0)
+
+    def answer(lab: int, choice: str) -> int:
+        with db.session() as s:
+            cid = annotation.next_comparisons(s, batch_id=b, labeller_id=lab)[0].comparison_id
+            rid = uuid.uuid4().hex
+            for _ in range(2):  # a retry adds nothing
+                annotation.post_label(s, labeller_id=lab, comparison_id=cid, choice=choice, request_id=rid)
+            return cid
+
+    first = answer(ann[0], "left")
+    assert answer(ann[1], "right") == first  # the pair wants a second human answer
+    assert _kept_counts(b) == _recounted(b) and _kept_counts(b)[1] == 1
+    skipped = answer(ann[0], "skip")
+    assert _kept_counts(b) == _recounted(b) and _kept_counts(b)[0][skipped] == 0
+    with db.session() as s:  # undoing the skip, then the answer that made the first pair done
+        annotation.undo_last(s, batch_id=b, labeller_id=ann[0])
+        annotation.undo_last(s, batch_id=b, labeller_id=ann[1])
+    assert _kept_counts(b) == _recounted(b) and _kept_counts(b)[1] == 0
+    with db.session() as s:  # a human's imported answers, one of them already stored
+        store.write_labels(s, labeller_id=ann[2], labels=[store.LabelIn(comparison_id=c, choice="equal") for c in cids])
+        store.write_labels(s, labeller_id=ann[2], labels=[store.LabelIn(comparison_id=cids[0], choice="left")])
+    assert _kept_counts(b) == _recounted(b) and _kept_counts(b)[1] == 1
+    with db.session() as s:
+        p = annotation.progress(s, batch_id=b, labeller_id=ann[1])
+        assert (p.done_pairs, p.mine, p.open_for_me) == (1, 0, 4 - 1)
+        p = annotation.progress(s, batch_id=b, labeller_id=ann[2])
+        assert (p.done_pairs, p.mine, p.open_for_me) == (1, 4, 0)
 
 
 def test_copy_store_moves_every_row(data_dir, tmp_path: Path):
