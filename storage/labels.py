@@ -389,6 +389,7 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
     Returns how many rows were new. Re-running an oracle, or a retried POST, adds nothing.
     """
     rows = []
+    choice: dict[int, str] = {}
     for lab in labels:
         choice_to_label(lab.choice)  # validates
         row = {"comparison_id": lab.comparison_id, "labeller_id": labeller_id,
@@ -396,12 +397,10 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
                "answered_at": lab.answered_at or utcnow(),
                "response_ms": lab.response_ms, "request_id": lab.request_id}
         rows.append(row)
+        choice.setdefault(lab.comparison_id, lab.choice)  # of two rows for one pair, the first is inserted
     if not rows:
         return 0
     new = db.inserted(s, Label, rows, "comparison_id")
-    choice: dict[int, str] = {}
-    for row in rows:  # of two rows for one pair, the first is the one inserted
-        choice.setdefault(row["comparison_id"], row["choice"])
     count_human_answers(s, labeller_id=labeller_id, delta=1,
                         comparison_ids=[c for c in new if choice[c] != "skip"])
     return len(new)
