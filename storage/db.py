@@ -85,6 +85,8 @@ def _create(url: URL) -> Engine:
         # the workers'); its default is 100 (docker-compose.yml sets 200).
         # Timestamps are stored as UTC wall time, as on SQLite, whatever the server's time zone.
         return create_engine(url, pool_size=10, max_overflow=40, connect_args={"options": "-c timezone=UTC"})
+    if url.database and url.database != ":memory:":
+        Path(url.database).parent.mkdir(parents=True, exist_ok=True)
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
     # queue for a connection while SQLite (WAL: readers never block) could serve them.
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},

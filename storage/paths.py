@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 from pathlib import Path
 from typing import Optional
 
@@ -29,15 +30,34 @@ def configure(data_dir: Optional[Path], database_url: Optional[str] = None) -> N
     _configured_url = database_url or None
 
 
+@lru_cache(maxsize=16)
+def _resolved(text: str, cwd: str) -> Path:
+    return (Path(cwd) / text).resolve()
+
+
+def _root() -> Path:
+    """The data folder's path, without touching the disk (every store session asks for it)."""
+    return _configured or _resolved(os.environ.get("PAWS_DATA_DIR") or str(DEFAULT_DATA_DIR), os.getcwd())
+
+
 def data_dir() -> Path:
     """The configured data folder, else PAWS_DATA_DIR, else ./paws-data; made if missing."""
-    path = _configured or Path(os.environ.get("PAWS_DATA_DIR") or DEFAULT_DATA_DIR).resolve()
+    path = _root()
     path.mkdir(parents=True, exist_ok=True)
     return path
 
 
+_made: set[Path] = set()
+
+
 def db_path() -> Path:
-    return data_dir() / "paws.sqlite"
+    """The SQLite store's file; its folder is made the first time a process asks for it here
+    (and again whenever the store is opened)."""
+    root = _root()
+    if root not in _made:
+        root.mkdir(parents=True, exist_ok=True)
+        _made.add(root)
+    return root / "paws.sqlite"
 
 
 def database_url() -> str:
