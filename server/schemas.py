@@ -135,6 +135,7 @@ class BatchPublic(Public):
     fmt: Optional[str] = None
     clips: ClipCounts = ClipCounts()
     ready_pairs: int = 0
+    done_pairs: int = Field(0, description="Pairs with labels_per_pair human answers (skips not counted).")
     render_job_id: Optional[int] = None
     status: str = "ready"
     selection: Optional[dict] = None

@@ -127,9 +127,11 @@ def test_label_flow_idempotent_and_undo(client, rendered, admin_h, annotator):
     assert client.post("/api/label", headers=h, json=other).status_code == 409
     stats = client.get(f"/api/batches/{b}/stats", headers=admin_h).json()
     assert stats["counts"]["left"] == 1 and stats["annotators"][0]["median_response_ms"] == 1234.5
+    assert client.get(f"/api/batches/{b}", headers=admin_h).json()["done_pairs"] == stats["done_pairs"] == 1
     # undo brings the pair back to this annotator
     u = client.post("/api/label/undo", headers=h, json={"batch_id": b}).json()
     assert u["undone"]["id"] == first["id"] and u["progress"]["mine"] == 0
+    assert client.get(f"/api/batches/{b}", headers=admin_h).json()["done_pairs"] == 0
     assert client.post("/api/label/undo", headers=h, json={"batch_id": b}).json()["undone"] is None
     nxt = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()
     assert nxt["comparisons"][0]["id"] == first["id"]
