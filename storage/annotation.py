@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Optional, cast
 
-from sqlalchemy import CursorResult, Row, delete, text
+from sqlalchemy import CursorResult, Row, bindparam, delete, text
 from sqlmodel import Session, col, select
 
 from storage import db
@@ -130,8 +130,18 @@ def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
 
 
 @dataclass
+class Answer:
+    """A stored label as the label page gets it back."""
+
+    id: int
+    comparison_id: int
+    choice: str
+    answered_at: datetime
+
+
+@dataclass
 class LabelResult:
-    label: Label
+    label: Answer
     created: bool
     batch_id: int  # the comparison's batch
 
@@ -153,6 +163,8 @@ _RELEASE = text("DELETE FROM lease WHERE comparison_id = :c AND labeller_id = :l
 _RETRACTED = text("SELECT 1 FROM retractedrequest WHERE request_id = :r")
 _ANSWERS = text("SELECT id, request_id, comparison_id, labeller_id FROM label "
                 "WHERE request_id = :r OR (comparison_id = :c AND labeller_id = :l)")
+_ANSWER = select(Label.id, Label.choice, Label.answered_at).where(
+    Label.comparison_id == bindparam("c"), Label.labeller_id == bindparam("l"))
 
 
 def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
@@ -186,9 +198,8 @@ def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
             store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
                 comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
                 request_id=request_id)])
-    label = s.exec(select(Label).where(Label.comparison_id == comparison_id,
-                                       Label.labeller_id == labeller_id)).one()
-    return LabelResult(label, answered is None, batch_id)
+    stored = s.execute(_ANSWER, {"c": comparison_id, "l": labeller_id}).one()  # columns, not an ORM row
+    return LabelResult(Answer(stored.id, comparison_id, stored.choice, stored.answered_at), answered is None, batch_id)
 
 
 MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
