@@ -170,6 +170,10 @@ def one(dataset_id: int, seed: int, scheme: str, sizes: list[int], heldout_n: in
     return rows
 
 
+def _pm(m: float, se: float, digits: int) -> str:
+    return f"{m:.{digits}f}" + ("" if math.isnan(se) else f" ± {se:.{digits}f}")
+
+
 def markdown(rows: list[dict[str, Any]], command: str) -> str:
     out = [f"Command: `{command}`", "",
            "The advantage model's agreement with the expert oracle on the held-out pairs (%) and its "
@@ -181,7 +185,7 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         sel = [r for r in rows if (r["task"], r["preferences"], r["scheme"]) == (task, size, scheme)]
         acc, acc_se, n = mean_2se([100 * r["accuracy"] for r in sel])
         rho, rho_se, _ = mean_2se([r["spearman"] for r in sel])
-        out.append(f"| {task} | {size} | {scheme} | {acc:.1f} ± {acc_se:.1f} | {rho:.3f} ± {rho_se:.3f} | {n} |")
+        out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} |")
     return "\n".join(out) + "\n"
 
 
@@ -203,7 +207,9 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
             ax.errorbar(sizes, [m for m, _, _ in stats], yerr=[0 if math.isnan(se) else se for _, se, _ in stats],
                         marker="o", capsize=3, label=scheme)
         ax.set_xscale("log")
-        ax.set_xticks(sizes, [str(n) for n in sizes])
+        ax.minorticks_off()
+        ticks = sorted({r["preferences"] for r in rows if r["task"] == task})
+        ax.set_xticks(ticks, [str(n) for n in ticks])
         ax.set_title(task)
         ax.set_xlabel("preferences")
     axes[0][0].set_ylabel("held-out accuracy % (± 2 SE)")
