@@ -292,6 +292,7 @@ def inserted(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]], 
     # One statement compiled once (and cached): the driver gets the rows in batches of
     # multi-row VALUES, each with its RETURNING.
     stmt = insert(table).on_conflict_do_nothing().returning(table.c[column])
+    s.flush()  # rows the session holds go first (the connection's execute does not flush them)
     return list(s.connection().execute(stmt, list(rows)).scalars().all())
 
 
