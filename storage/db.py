@@ -18,7 +18,9 @@ migrate it once). A SQLite file made before the migrations existed is adopted in
 from __future__ import annotations
 
 import logging
+import sqlite3
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from functools import lru_cache
@@ -95,13 +97,28 @@ def _create(url: URL) -> Engine:
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
         cur = dbapi_conn.cursor()
-        cur.execute("PRAGMA journal_mode=WAL")
+        _wal(cur)
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA synchronous=NORMAL")
         cur.execute("PRAGMA busy_timeout=30000")
         cur.close()
 
     return engine
+
+
+def _wal(cur: Any, tries: int = 300) -> None:
+    """Put a new SQLite file in WAL mode. Switching needs the file to itself, and SQLite answers
+    `database is locked` at once, without waiting, while another connection is switching it or
+    holds a write transaction on it (several processes opening one new store, one migrating it),
+    so this waits and tries again (up to about 30 s, as the busy timeout does)."""
+    for attempt in range(tries):
+        try:
+            cur.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or attempt == tries - 1:
+                raise
+            time.sleep(0.1)
 
 
 def engine(target: Union[Path, str, None] = None) -> Engine:

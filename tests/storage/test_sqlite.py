@@ -1,0 +1,37 @@
+"""SQLite specifics of the store."""
+
+from __future__ import annotations
+
+import sqlite3
+import threading
+from pathlib import Path
+
+import pytest
+from sqlalchemy import text
+
+from storage import db
+
+
+def test_a_store_opened_while_another_connection_writes_waits_for_wal_mode(tmp_path: Path):
+    """Switching a new file to WAL fails at once, busy timeout or not, while another connection
+    holds a write transaction (what processes opening one new store at once run into): the store
+    waits for it instead of failing."""
+    path = tmp_path / "paws.sqlite"
+    other = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    other.execute("CREATE TABLE x (y)")
+    other.execute("BEGIN IMMEDIATE")
+    other.execute("INSERT INTO x VALUES (1)")
+    plain = sqlite3.connect(path, timeout=30, isolation_level=None)
+    with pytest.raises(sqlite3.OperationalError, match="locked"):
+        plain.execute("PRAGMA journal_mode=WAL")
+    plain.close()
+    release = threading.Timer(0.5, lambda: other.execute("COMMIT"))
+    release.start()
+    try:
+        with db.engine(path).connect() as conn:
+            assert conn.execute(text("PRAGMA journal_mode")).scalar() == "wal"
+            assert conn.execute(text("SELECT count(*) FROM x")).scalar() == 1
+    finally:
+        release.join()
+        other.close()
+        db.dispose(path)
