@@ -39,14 +39,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from results import mean_2se
+
 SCHEMES = ("uniform", "disagreement", "entropy")
 HELDOUT_SEED = 20261217
-
-
-def mean_2se(xs: list[float]) -> tuple[float, float, int]:
-    m = float(np.mean(xs))
-    se = float(2 * np.std(xs, ddof=1) / math.sqrt(len(xs))) if len(xs) > 1 else float("nan")
-    return m, se, len(xs)
 
 
 def prepare_store(source: Path, work: Path) -> None:

@@ -36,6 +36,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from results import mean_2se
+
 # The sweep's shared pieces: run keys, the plan, making datasets, batches and runs, and running them
 # (process pool or Ray). `execute_run` and `die_with_parent` stay importable from here for the
 # workers of a reproduction started before they moved (they look them up by this module's name).
@@ -91,17 +93,6 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
 
 
 # --- results ------------------------------------------------------------------------------------
-
-def mean_2se(xs: list[float]) -> tuple[float, float, int]:
-    xs = [x for x in xs if x is not None and not math.isnan(x)]
-    if not xs:
-        return float("nan"), float("nan"), 0
-    m = sum(xs) / len(xs)
-    if len(xs) < 2:
-        return m, float("nan"), 1
-    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
-    return m, 2 * sd / math.sqrt(len(xs)), len(xs)
-
 
 def groups(rows: list[dict], metric: str = "eval/success_rate/max_smoothed") -> dict[tuple, list[float]]:
     out: dict[tuple, list[float]] = {}

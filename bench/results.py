@@ -8,6 +8,7 @@ Every benchmark ends with `report(...)` for each of its goals. It prints the lin
 from __future__ import annotations
 
 import json
+import math
 import os
 from typing import Optional
 
@@ -26,3 +27,15 @@ def report(measure: str, figure: float, reference: float, unit: str, reference_n
                                 "reference_name": reference_name, "ratio": ratio, "goal": goal,
                                 "command": command}) + "\n")
     return ratio
+
+
+def mean_2se(xs: list[float]) -> tuple[float, float, int]:
+    """Mean, 2 standard errors (NaN for one value) and count, missing and NaN values left out."""
+    xs = [x for x in xs if x is not None and not math.isnan(x)]
+    if not xs:
+        return float("nan"), float("nan"), 0
+    m = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return m, float("nan"), 1
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
+    return m, 2 * sd / math.sqrt(len(xs)), len(xs)
