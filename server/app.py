@@ -81,9 +81,10 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     # Every API route wants a token (401) and may get a body (413 over the limit, before it is
     # read; 400 when it is not JSON) or invalid input (422); a route declares its own 404 and 409.
     api_errors = schemas.errors(400, 401, 413, 422)
+    # Routes are matched in order: the label page's, on every answer, first.
+    app.include_router(label.router, responses=api_errors)
     app.include_router(batches.router, responses=api_errors)
     app.include_router(annotators.router, responses=api_errors)
-    app.include_router(label.router, responses=api_errors)
     app.include_router(clips.router, responses=api_errors)
     app.include_router(pages.router)
     app.include_router(runs.router, responses=api_errors)

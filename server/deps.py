@@ -13,7 +13,9 @@ import typing
 from collections.abc import Callable, Iterator
 from typing import Annotated, Any, Optional, Union
 
-from fastapi import APIRouter, Cookie, Depends, Header, HTTPException, Query, Request, status
+from fastapi import APIRouter, Depends, HTTPException, Request, status
+from fastapi.openapi.models import HTTPBearer as HTTPBearerModel
+from fastapi.security.base import SecurityBase
 from sqlmodel import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -63,12 +65,12 @@ _ANNOTATORS_MAX = 100_000
 
 def known_annotator(given: str) -> Optional[Labeller]:
     """The annotator whose token `given` is, if this process has found it before."""
-    return _ANNOTATORS.get((str(db.engine().url), given))
+    return _ANNOTATORS.get((db.database_url(), given))
 
 
 def find_annotator(given: str) -> Optional[Labeller]:
     """The annotator whose token `given` is, looked up in the store (blocking)."""
-    key = (str(db.engine().url), given)
+    key = (db.database_url(), given)
     if key in _ANNOTATORS:
         return _ANNOTATORS[key]
     with db.session() as s:
@@ -96,37 +98,56 @@ async def known_caller(settings: Settings, given: Optional[str]) -> Union[Labell
 CALLER_KEY = "paws_caller"
 
 
-async def require_admin(
-    settings: SettingsDep,
-    authorization: Annotated[Optional[str], Header()] = None,
-    x_paws_token: Annotated[Optional[str], Header()] = None,
-) -> None:
-    if not is_admin(settings, header_token(authorization, x_paws_token)):
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "admin token required",
-                            headers={"WWW-Authenticate": "Bearer"})
+def request_token(request: Request) -> Optional[str]:
+    """The token a request carries: in `Authorization: Bearer`, in `X-Paws-Token`, in the label
+    page's session cookie, or (for clients that cannot keep the cookie) in `?token=`."""
+    h = request.headers
+    return (header_token(h.get("authorization"), h.get("x-paws-token"))
+            or request.cookies.get(SESSION_COOKIE) or request.query_params.get("token"))
 
 
-async def require_annotator(
-    request: Request,
-    authorization: Annotated[Optional[str], Header()] = None,
-    x_paws_token: Annotated[Optional[str], Header()] = None,
-    session: Annotated[Optional[str], Cookie(alias=SESSION_COOKIE, description="The label page's session.")] = None,
-    token: Annotated[Optional[str], Query(description="Annotator token, for clients that cannot "
-                                                      "keep the session cookie.")] = None,
-) -> Labeller:
-    given = header_token(authorization, x_paws_token) or session or token
-    checked = request.scope.get(CALLER_KEY)
-    if given and checked is not None and checked[0] == given:
-        who = checked[1] if isinstance(checked[1], Labeller) else None
-    else:
-        found = await known_caller(request.app.state.settings, given)
-        who = found if isinstance(found, Labeller) else None
-    if who is None:
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a valid annotator token is required",
-                            headers={"WWW-Authenticate": "Bearer"})
-    return who
+class TokenAuth(SecurityBase):
+    """A kind of caller as a security scheme of the OpenAPI schema (an HTTP bearer token), and
+    the dependency that checks it, reading the request itself. Four declared header, cookie and
+    query parameters, parsed and validated by FastAPI on every request, made authentication the
+    costliest part of a label request."""
+
+    def __init__(self, name: str, description: str):
+        self.model = HTTPBearerModel(description=description)
+        self.scheme_name = name
 
 
+def _unauthorized(detail: str) -> HTTPException:
+    return HTTPException(status.HTTP_401_UNAUTHORIZED, detail, headers={"WWW-Authenticate": "Bearer"})
+
+
+class AdminAuth(TokenAuth):
+    async def __call__(self, request: Request) -> None:
+        h = request.headers
+        if not is_admin(request.app.state.settings, header_token(h.get("authorization"), h.get("x-paws-token"))):
+            raise _unauthorized("admin token required")
+
+
+class AnnotatorAuth(TokenAuth):
+    async def __call__(self, request: Request) -> Labeller:
+        given = request_token(request)
+        checked = request.scope.get(CALLER_KEY)
+        if given and checked is not None and checked[0] == given:
+            who = checked[1] if isinstance(checked[1], Labeller) else None
+        else:
+            found = await known_caller(request.app.state.settings, given)
+            who = found if isinstance(found, Labeller) else None
+        if who is None:
+            raise _unauthorized("a valid annotator token is required")
+        return who
+
+
+require_admin = AdminAuth("admin", "The admin token (PAWS_ADMIN_TOKEN) in `Authorization: Bearer TOKEN` "
+                                   "or `X-Paws-Token: TOKEN`.")
+require_annotator = AnnotatorAuth(
+    "annotator", "An annotator's token in `Authorization: Bearer TOKEN` or `X-Paws-Token: TOKEN`, or the "
+                 "label page's session cookie (`POST /api/session`), or `?token=TOKEN` for clients that "
+                 "cannot keep the cookie.")
 AdminDep = Annotated[None, Depends(require_admin)]
 AnnotatorDep = Annotated[Labeller, Depends(require_annotator)]
 
@@ -144,6 +165,18 @@ async def in_store(work: Callable[[Session], T]) -> T:
     def run() -> T:
         with db.session(keep_rows=True) as s:
             return work(s)
+
+    return await run_in_threadpool(run)
+
+
+async def in_plain(work: Callable[[db.Plain], T]) -> T:
+    """`work(p)` in the threadpool, on a plain store connection (`db.plain`) that commits (or
+    rolls back on an error) and goes back to the pool before the thread is given back: for the
+    routes a label page calls on every answer, whose store work is all plain SQL (an ORM session
+    cost more than all their statements)."""
+    def run() -> T:
+        with db.plain() as p:
+            return work(p)
 
     return await run_in_threadpool(run)
 

@@ -7,7 +7,7 @@ from typing import Optional
 from sqlmodel import Session
 
 from server import schemas
-from storage import annotation
+from storage import annotation, db
 from storage import clips as clipstore
 from storage import labels as labelstore
 from storage.models import Batch, row_id
@@ -18,7 +18,7 @@ def clip_public(clip: clipstore.ClipRef) -> schemas.ClipPublic:
                               size=clip.size, content_type=clipstore.CONTENT_TYPES[clip.fmt])
 
 
-def comparisons_public(s: Session, leased: list[annotation.Leased]) -> list[schemas.ComparisonPublic]:
+def comparisons_public(s: db.Store, leased: list[annotation.Leased]) -> list[schemas.ComparisonPublic]:
     pairs = clipstore.comparison_clips(s, comparison_ids=[x.comparison_id for x in leased])
     out = []
     for x in leased:
@@ -29,7 +29,7 @@ def comparisons_public(s: Session, leased: list[annotation.Leased]) -> list[sche
     return out
 
 
-def progress_public(s: Session, batch_id: int, labeller_id: Optional[int]) -> schemas.ProgressPublic:
+def progress_public(s: db.Store, batch_id: int, labeller_id: Optional[int]) -> schemas.ProgressPublic:
     return schemas.ProgressPublic.model_validate(
         annotation.progress(s, batch_id=batch_id, labeller_id=labeller_id))
 

@@ -19,8 +19,10 @@
 - Undo deletes the label and keeps its request id as a `RetractedRequest`: the id stays consumed,
   so a stale client retrying it gets a conflict instead of bringing the label back. Label rows
   are therefore only ever live ones, and every reader of labels needs no filter.
-- These run on every annotator request, so they are plain SQL over covering indexes and each
-  write is one short transaction (`db.write_transaction`).
+- These run on every annotator request, so they are plain SQL over covering indexes, sent
+  straight to the driver (`db.Plain`: the label routes run them on a pool connection, other
+  callers in an ORM session's transaction), and each write is one short transaction
+  (`db.write_transaction`).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from typing import Optional, cast
 
-from sqlalchemy import CursorResult, Row, bindparam, delete, text
+from sqlalchemy import delete
 from sqlmodel import Session, col, select
 
 from storage import db
@@ -71,22 +73,22 @@ WHERE c.batch_id = :batch
 """
 _INSERT = "INSERT INTO lease (comparison_id, labeller_id, batch_id, leased_at, expires_at)\nSELECT c.id, :lab, c.batch_id, :now, :exp"
 # SQLite: the first free pair, leased in one statement under SQLite's write lock.
-_TAKE = text(f"{_INSERT} {_FREE} ORDER BY c.position LIMIT 1 RETURNING comparison_id, expires_at")
+_TAKE = (f"{_INSERT} {_FREE} ORDER BY c.position LIMIT 1 RETURNING comparison_id, expires_at")
 # PostgreSQL: lock the first free-looking pair nobody else is locking, then lease it if it is
 # still free in a snapshot taken after the lock was granted.
-_PICK = text(f"SELECT c.id {_FREE} ORDER BY c.position LIMIT 1 FOR NO KEY UPDATE OF c SKIP LOCKED")
-_TAKE_PICKED = text(f"{_INSERT} {_FREE} AND c.id = :cid RETURNING comparison_id, expires_at")
+_PICK = (f"SELECT c.id {_FREE} ORDER BY c.position LIMIT 1 FOR NO KEY UPDATE OF c SKIP LOCKED")
+_TAKE_PICKED = (f"{_INSERT} {_FREE} AND c.id = :cid RETURNING comparison_id, expires_at")
 
 
-def _take(s: Session, params: dict[str, float]) -> Optional[Row]:
+def _take(p: db.Plain, params: dict[str, float]) -> Optional[tuple]:
     """Lease the next free pair: (comparison id, expiry), or None when there is none."""
-    if not db.locks_rows(s):
-        return s.execute(_TAKE, params).first()
+    if not p.locks_rows:
+        return p.first(_TAKE, params)
     for _ in range(1000):  # a retry follows a lease another taker committed meanwhile
-        cid = s.execute(_PICK, params).scalar()
+        cid = p.scalar(_PICK, params)
         if cid is None:
             return None
-        row = s.execute(_TAKE_PICKED, {**params, "cid": cid}).first()
+        row = p.first(_TAKE_PICKED, {**params, "cid": cid})
         if row is not None:
             return row
     return None
@@ -99,33 +101,34 @@ class Leased:
 
 
 # The pairs this annotator holds and has not answered yet (several leases on one pair: the latest).
-_HELD = text("""
+_HELD = """
 SELECT x.comparison_id, max(x.expires_at) FROM lease x JOIN comparison c ON c.id = x.comparison_id
 WHERE x.labeller_id = :lab AND x.batch_id = :batch AND x.expires_at > :now
   AND NOT EXISTS (SELECT 1 FROM label l WHERE l.comparison_id = x.comparison_id
                   AND l.labeller_id = :lab)
 GROUP BY x.comparison_id ORDER BY min(c.position)
-""")
+"""
 
 # Expired leases count for nothing; dropping them keeps the lease table the size of the live ones.
 # On PostgreSQL rows another purge is deleting are left to it (no waits, no deadlocks between two).
-_PURGE = text("DELETE FROM lease WHERE expires_at <= :now")
-_PURGE_SKIPPING = text("DELETE FROM lease WHERE id IN "
-                       "(SELECT id FROM lease WHERE expires_at <= :now FOR UPDATE SKIP LOCKED)")
+_PURGE = "DELETE FROM lease WHERE expires_at <= :now"
+_PURGE_SKIPPING = ("DELETE FROM lease WHERE id IN "
+                   "(SELECT id FROM lease WHERE expires_at <= :now FOR UPDATE SKIP LOCKED)")
 
 
-def next_comparisons(s: Session, *, batch_id: int, labeller_id: int, n: int = 1,
+def next_comparisons(s: db.Store, *, batch_id: int, labeller_id: int, n: int = 1,
                      lease_s: float = 300.0, now: Optional[float] = None) -> list[Leased]:
     """Up to `n` comparisons for this annotator: the ones it already holds, then new leases."""
-    store.get_batch(s, batch_id)
+    p = db.plain_of(s)
+    store.batch_state(p, batch_id)
     now = time.time() if now is None else now
-    held = s.execute(_HELD, {"lab": labeller_id, "batch": batch_id, "now": now}).all()[:n]
+    held = p.rows(_HELD, {"lab": labeller_id, "batch": batch_id, "now": now})[:n]
     got = [(int(cid), float(exp)) for cid, exp in held]
     if len(got) < n:
-        with db.write_transaction(s):
-            s.execute(_PURGE_SKIPPING if db.locks_rows(s) else _PURGE, {"now": now})
+        with db.write_transaction(p):
+            p.run(_PURGE_SKIPPING if p.locks_rows else _PURGE, {"now": now})
             while len(got) < n:
-                row = _take(s, {"lab": labeller_id, "batch": batch_id, "now": now, "exp": now + lease_s})
+                row = _take(p, {"lab": labeller_id, "batch": batch_id, "now": now, "exp": now + lease_s})
                 if row is None:
                     break
                 got.append((int(row[0]), float(row[1])))
@@ -151,58 +154,59 @@ class LabelResult:
 
 # What an answer to a comparison is checked against, in one statement: its batch, whether the
 # batch asks for a minimum viewing time, and the clip rate and segment length that time comes from.
-_ANSWERING = text("""
+_ANSWERING = """
 SELECT c.batch_id, b.min_viewing, v.fps, d.segment_len FROM comparison c
 JOIN batch b ON b.id = c.batch_id JOIN dataset d ON d.id = b.dataset_id
 LEFT JOIN batchview v ON v.batch_id = c.batch_id
 WHERE c.id = :cid
-""")
+"""
 
 
 # The lease an answer answers (deleted with it), a request id whose label was undone, and the
 # labels a request could repeat: the one its request id made and this annotator's answer to the
 # pair (the same row for a retry).
-_RELEASE = text("DELETE FROM lease WHERE comparison_id = :c AND labeller_id = :l AND expires_at > :now")
-_RETRACTED = text("SELECT 1 FROM retractedrequest WHERE request_id = :r")
-_ANSWERS = text("SELECT id, request_id, comparison_id, labeller_id FROM label "
-                "WHERE request_id = :r OR (comparison_id = :c AND labeller_id = :l)")
-_ANSWER = select(Label.id, Label.choice, Label.answered_at).where(
-    Label.comparison_id == bindparam("c"), Label.labeller_id == bindparam("l"))
+_RELEASE = "DELETE FROM lease WHERE comparison_id = :c AND labeller_id = :l AND expires_at > :now"
+_RETRACTED = "SELECT 1 FROM retractedrequest WHERE request_id = :r"
+_ANSWERS = ("SELECT request_id, comparison_id, labeller_id FROM label "
+            "WHERE request_id = :r OR (comparison_id = :c AND labeller_id = :l)")
+_ANSWER = "SELECT id, choice, answered_at FROM label WHERE comparison_id = :c AND labeller_id = :l"
 
 
-def post_label(s: Session, *, labeller_id: int, comparison_id: int, choice: str,
+def post_label(s: db.Store, *, labeller_id: int, comparison_id: int, choice: str,
                request_id: str, shown_at: Optional[datetime] = None, response_ms: Optional[float] = None,
                now: Optional[float] = None) -> LabelResult:
     """Record an answer to a pair this annotator holds an unexpired lease on, once: a retried
     request id, or a second answer to the same pair, returns the stored label instead of adding
     one; a request id whose label was undone, or a pair not held, is a conflict."""
-    answering = s.execute(_ANSWERING, {"cid": comparison_id}).first()
+    p = db.plain_of(s)
+    answering = p.first(_ANSWERING, {"cid": comparison_id})
     if answering is None:
         raise store.NotFound(f"no comparison with id {comparison_id}")
     batch_id, min_viewing, fps, segment_len = answering
     now = time.time() if now is None else now
-    with db.write_transaction(s):
+    with db.write_transaction(p):
         # The delete comes first: it opens the write transaction, so the checks below read the
         # latest state and nothing can change it before the commit. A failed check rolls it back.
-        held = cast(CursorResult, s.execute(_RELEASE, {"c": comparison_id, "l": labeller_id, "now": now})).rowcount
-        if s.execute(_RETRACTED, {"r": request_id}).first() is not None:
+        held = p.run(_RELEASE, {"c": comparison_id, "l": labeller_id, "now": now})
+        if p.first(_RETRACTED, {"r": request_id}) is not None:
             raise Conflict(f"request id {request_id!r} belongs to a label that was undone")
-        stored = s.execute(_ANSWERS, {"r": request_id, "c": comparison_id, "l": labeller_id}).all()
-        prior = next((x for x in stored if x.request_id == request_id), None)
-        answered = next((x for x in stored if x.comparison_id == comparison_id and x.labeller_id == labeller_id), None)
-        if prior is not None and (prior.comparison_id != comparison_id or prior.labeller_id != labeller_id):
+        stored = p.rows(_ANSWERS, {"r": request_id, "c": comparison_id, "l": labeller_id})
+        prior = next((x for x in stored if x[0] == request_id), None)
+        answered = next((x for x in stored if x[1] == comparison_id and x[2] == labeller_id), None)
+        if prior is not None and (prior[1] != comparison_id or prior[2] != labeller_id):
             raise Conflict(f"request id {request_id!r} was already used for another label")
         if prior is None and not held and answered is None:
             raise Conflict(f"comparison {comparison_id} is not leased to you: its lease expired "
                            "or it was never handed to you (ask for the next pair)")
         if answered is None:
-            least = viewing_ms(min_viewing=min_viewing, fps=fps, segment_len=segment_len)
+            least = viewing_ms(min_viewing=bool(min_viewing), fps=fps, segment_len=segment_len)
             check_viewing(least, choice=choice, response_ms=response_ms)
-            store.write_labels(s, labeller_id=labeller_id, labels=[store.LabelIn(
+            store.write_labels(p, labeller_id=labeller_id, labels=[store.LabelIn(
                 comparison_id=comparison_id, choice=choice, shown_at=shown_at, response_ms=response_ms,
                 request_id=request_id)])
-    stored = s.execute(_ANSWER, {"c": comparison_id, "l": labeller_id}).one()  # columns, not an ORM row
-    return LabelResult(Answer(stored.id, comparison_id, stored.choice, stored.answered_at), answered is None, batch_id)
+    label_id, stored_choice, answered_at = cast(tuple, p.first(_ANSWER, {"c": comparison_id, "l": labeller_id}))
+    return LabelResult(Answer(int(label_id), comparison_id, str(stored_choice), cast(datetime, p.timestamp(answered_at))),
+                       answered is None, int(batch_id))
 
 
 MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
@@ -268,21 +272,21 @@ class Progress:
 
 
 # The batch's done pairs (kept as labels are written) and this annotator's answers in it, with
-# how many of those pairs are done: nothing here counts over the whole batch.
-_PROGRESS = text("""
-SELECT (SELECT done_pairs FROM batch WHERE id = :b), count(*),
-       coalesce(sum(CASE WHEN c.human_answers >= :k THEN 1 ELSE 0 END), 0)
+# how many of those pairs are done, in one snapshot: nothing here counts over the whole batch.
+_PROGRESS = """
+SELECT (SELECT done_pairs FROM batch WHERE id = :b), count(*), coalesce(sum(CASE WHEN c.human_answers >= :k THEN 1 ELSE 0 END), 0)
 FROM label l JOIN comparison c ON c.id = l.comparison_id
 WHERE l.labeller_id = :w AND c.batch_id = :b
-""")
+"""
 
 
-def progress(s: Session, *, batch_id: int, labeller_id: Optional[int] = None) -> Progress:
-    batch = store.get_batch(s, batch_id)
+def progress(s: db.Store, *, batch_id: int, labeller_id: Optional[int] = None) -> Progress:
+    p = db.plain_of(s)
+    batch = store.batch_state(p, batch_id)
     k = batch.labels_per_pair
-    done, mine, mine_done = s.execute(_PROGRESS, {"b": batch_id, "w": labeller_id, "k": k}).one()
-    return Progress(batch.n_pairs, k, ready_comparisons(s, batch_id=batch_id, batch=batch), int(done),
-                    int(mine), batch.n_pairs - int(mine) - (int(done) - int(mine_done)))
+    done, mine, mine_done = (int(x) for x in cast(tuple, p.first(_PROGRESS, {"b": batch_id, "w": labeller_id, "k": k})))
+    return Progress(batch.n_pairs, k, ready_comparisons(p, batch_id=batch_id, batch=batch), done,
+                    mine, batch.n_pairs - mine - (done - mine_done))
 
 
 @dataclass

@@ -11,16 +11,15 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime
 from pathlib import Path
 from typing import Optional
 
-from sqlalchemy import bindparam, func, text, update
+from sqlalchemy import update
 from sqlmodel import Session, col, select
 
 from storage import db, jobs, paths
 from storage.datasets import check_arrays, get_dataset
-from storage.labels import check_instructions, create_batch, draw_batch, gold_count
+from storage.labels import BatchState, NotFound, batch_state, check_instructions, create_batch, draw_batch, gold_count
 from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
 
 log = logging.getLogger(__name__)
@@ -91,19 +90,21 @@ def batch_clips(s: Session, *, batch_id: int, status: Optional[str] = None) -> l
     return sorted(s.exec(q), key=lambda c: order[c.segment])
 
 
-def clip_counts(s: Session, *, batch_id: int) -> dict[str, int]:
+# A batch's clips by status: the clips of its view showing a segment one of its pairs shows.
+_CLIP_COUNTS = """
+SELECT k.status, count(*) FROM clip k JOIN batch b ON b.id = :b JOIN batchview v ON v.batch_id = :b
+WHERE k.dataset_id = b.dataset_id AND k.camera = v.camera AND k.size = v.size AND k.fps = v.fps
+  AND k.fmt = v.fmt
+  AND k.segment IN (SELECT seg_1 FROM comparison WHERE batch_id = :b
+                    UNION SELECT seg_2 FROM comparison WHERE batch_id = :b)
+GROUP BY k.status
+"""
+
+
+def clip_counts(s: db.Store, *, batch_id: int) -> dict[str, int]:
     """How many of a batch's clips are pending, rendered, failed (one aggregate query)."""
     counts = {k: 0 for k in CLIP_STATUSES}
-    segs = (select(Comparison.seg_1).where(Comparison.batch_id == batch_id)
-            .union(select(Comparison.seg_2).where(Comparison.batch_id == batch_id)))
-    q = (select(Clip.status, func.count()).select_from(Clip)
-         .join(Batch, col(Batch.id) == batch_id)
-         .join(BatchView, col(BatchView.batch_id) == batch_id)
-         .where(Clip.dataset_id == Batch.dataset_id, Clip.camera == BatchView.camera,
-                Clip.size == BatchView.size, Clip.fps == BatchView.fps, Clip.fmt == BatchView.fmt,
-                col(Clip.segment).in_(segs))
-         .group_by(Clip.status))
-    counts.update({k: int(n) for k, n in s.exec(q)})
+    counts.update({str(k): int(n) for k, n in db.plain_of(s).rows(_CLIP_COUNTS, {"b": batch_id})})
     return counts
 
 
@@ -129,7 +130,7 @@ class PairClips:
     right: ClipRef
 
 
-_COMPARISON_CLIPS = text("""
+_COMPARISON_CLIPS = """
 SELECT c.id, c.batch_id, c.position, k1.id, k1.frames, k1.fps, k1.size, k1.fmt,
        k2.id, k2.frames, k2.fps, k2.size, k2.fmt
 FROM comparison c
@@ -139,11 +140,11 @@ JOIN clip k1 ON k1.dataset_id = b.dataset_id AND k1.segment = c.seg_1 AND k1.cam
     AND k1.size = v.size AND k1.fps = v.fps AND k1.fmt = v.fmt
 JOIN clip k2 ON k2.dataset_id = b.dataset_id AND k2.segment = c.seg_2 AND k2.camera = v.camera
     AND k2.size = v.size AND k2.fps = v.fps AND k2.fmt = v.fmt
-WHERE c.id IN :ids
-""").bindparams(bindparam("ids", expanding=True))
+WHERE c.id IN (:ids)
+"""
 
 
-def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, PairClips]:
+def comparison_clips(s: db.Store, *, comparison_ids: Sequence[int]) -> dict[int, PairClips]:
     """For each comparison (that has both clip rows), its batch, position and two clips, by one
     plain SQL statement (no ORM rows: loading them cost more than the query on every next-pair
     request)."""
@@ -151,7 +152,7 @@ def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, 
     if not ids:
         return {}
     out = {}
-    for cid, batch_id, position, *k in s.execute(_COMPARISON_CLIPS, {"ids": ids}):
+    for cid, batch_id, position, *k in db.plain_of(s).rows(_COMPARISON_CLIPS, {"ids": ids}):
         left = ClipRef(int(k[0]), int(k[1] or 0), float(k[2]), int(k[3]), str(k[4]))
         right = ClipRef(int(k[5]), int(k[6] or 0), float(k[7]), int(k[8]), str(k[9]))
         out[int(cid)] = PairClips(int(cid), int(batch_id), int(position), left, right)
@@ -160,14 +161,14 @@ def comparison_clips(s: Session, *, comparison_ids: Sequence[int]) -> dict[int, 
 
 # The batch's rendered segments are collected once (from ix_clip_look_status alone), then each
 # comparison is checked against that set: no per-comparison lookups into the clip table.
-_READY = text("""
+_READY = """
 WITH r AS (SELECT k.segment FROM batch b JOIN batchview v ON v.batch_id = b.id
            JOIN clip k ON k.dataset_id = b.dataset_id AND k.camera = v.camera AND k.size = v.size
                AND k.fps = v.fps AND k.fmt = v.fmt AND k.status = 'rendered'
            WHERE b.id = :b)
 SELECT count(*) FROM comparison c
 WHERE c.batch_id = :b AND c.seg_1 IN (SELECT segment FROM r) AND c.seg_2 IN (SELECT segment FROM r)
-""")
+"""
 
 
 # A batch all of whose pairs are ready stays so: clips are never deleted, a rendered clip stays
@@ -175,18 +176,20 @@ WHERE c.batch_id = :b AND c.seg_1 IN (SELECT segment FROM r) AND c.seg_2 IN (SEL
 # a batch counted complete is remembered (per store, batch id and creation time) and not counted
 # again: the count scans the batch's pairs, 3-6 ms at 1000 of them, a third of the server's time
 # for a next pair and its answer.
-_COMPLETE: set[tuple[str, int, datetime]] = set()
+_COMPLETE: set[tuple[str, int, object]] = set()
 
 
-def ready_comparisons(s: Session, *, batch_id: int, batch: Optional[Batch] = None) -> int:
-    """How many comparisons of a batch have both clips rendered (`batch`: its row, if at hand)."""
-    batch = batch if batch is not None else s.get(Batch, batch_id)
-    if batch is None:
+def ready_comparisons(s: db.Store, *, batch_id: int, batch: Optional[BatchState] = None) -> int:
+    """How many comparisons of a batch have both clips rendered (`batch`: its state, if at hand)."""
+    p = db.plain_of(s)
+    try:
+        batch = batch if batch is not None else batch_state(p, batch_id)
+    except NotFound:
         return 0
-    key = (str(s.get_bind().engine.url), batch_id, batch.created_at)
+    key = (p.store, batch_id, batch.created_at)
     if key in _COMPLETE:
         return batch.n_pairs
-    ready = int(s.execute(_READY, {"b": batch_id}).scalar_one())
+    ready = int(p.scalar(_READY, {"b": batch_id}))
     if batch.status == "ready" and ready == batch.n_pairs:
         _COMPLETE.add(key)
     return ready

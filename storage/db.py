@@ -18,11 +18,14 @@ migrate it once). A SQLite file made before the migrations existed is adopted in
 from __future__ import annotations
 
 import logging
+import re
 import sqlite3
 import threading
 import time
-from collections.abc import Iterator, Sequence
+import typing
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from datetime import UTC, datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Optional, Union, cast
@@ -90,9 +93,10 @@ def _create(url: URL) -> Engine:
     if url.database and url.database != ":memory:":
         Path(url.database).parent.mkdir(parents=True, exist_ok=True)
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
-    # queue for a connection while SQLite (WAL: readers never block) could serve them.
+    # queue for a connection while SQLite (WAL: readers never block) could serve them, or, with
+    # overflow, opens and closes a connection (and sets its pragmas) per request under load.
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
-                           pool_size=16, max_overflow=48)
+                           pool_size=40, max_overflow=24)
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
@@ -213,8 +217,11 @@ def migrate(eng: Engine, to: Optional[str] = None) -> None:
 
 # --- sessions and writes -----------------------------------------------------------------------
 
+S = typing.TypeVar("S", Session, "Plain")  # what commits: an ORM session or a plain connection
+
+
 @contextmanager
-def _committed(s: Session) -> Iterator[Session]:
+def _committed(s: S) -> Iterator[S]:
     try:
         yield s
         s.commit()
@@ -246,12 +253,12 @@ def session(target: Union[Path, str, None] = None, *, keep_rows: bool = False) -
         yield s
 
 
-def backend(s: Session) -> str:
+def backend(s: Union[Session, Plain]) -> str:
     """`sqlite` or `postgresql`: the backend of the store `s` is bound to."""
-    return s.get_bind().dialect.name
+    return s.dialect if isinstance(s, Plain) else s.get_bind().dialect.name
 
 
-def locks_rows(s: Session) -> bool:
+def locks_rows(s: Union[Session, Plain]) -> bool:
     """Whether concurrent writers of this store are kept apart by row locks (PostgreSQL) rather
     than by a single write lock on the whole store (SQLite)."""
     return backend(s) == "postgresql"
@@ -261,7 +268,7 @@ _WRITE_LOCK = threading.Lock()
 
 
 @contextmanager
-def write_transaction(s: Session) -> Iterator[Session]:
+def write_transaction(s: S) -> Iterator[S]:
     """A short write transaction that reads the latest state; commits on success.
 
     SQLite has a single write lock. A connection that finds it taken waits in SQLite's busy
@@ -317,6 +324,147 @@ def insert_new(s: Session, model: type[SQLModel], rows: Sequence[dict[str, Any]]
     """`inserted`, counted: how many of `rows` were new."""
     key = next(iter(cast(Any, model).__table__.primary_key.columns)).name
     return len(inserted(s, model, rows, key))
+
+
+# --- plain statements ----------------------------------------------------------------------------
+
+# A `:name` parameter (not the second colon of a PostgreSQL cast `::`, nor a time in a literal).
+_PARAM = re.compile(r"(?<![:\w]):(\w+)")
+
+
+@lru_cache(maxsize=1024)
+def driver_sql(sql: str, dialect: str, lists: tuple[tuple[str, int], ...] = ()) -> str:
+    """`sql`, written with `:name` parameters, in the driver's own style: sqlite3 reads `:name`
+    as written, psycopg wants `%(name)s` (and a literal `%` doubled). A list parameter (`lists`:
+    its name and length) becomes one parameter per item, `IN (:ids)` -> `IN (:ids_0, :ids_1)`."""
+    n = dict(lists)
+
+    def one(m: re.Match) -> str:
+        name = m.group(1)
+        names = [f"{name}_{i}" for i in range(n[name])] if name in n else [name]
+        return ", ".join(f":{x}" if dialect == "sqlite" else f"%({x})s" for x in names)
+
+    return _PARAM.sub(one, sql if dialect == "sqlite" else sql.replace("%", "%%"))
+
+
+def sqlite_timestamp(value: datetime) -> str:
+    """A timestamp as the store keeps it in SQLite (what SQLAlchemy's DateTime writes there): UTC
+    wall time with microseconds, so that its text sorts as its time does."""
+    if value.tzinfo is not None:
+        value = value.astimezone(UTC)
+    return value.strftime("%Y-%m-%d %H:%M:%S.%f")
+
+
+class Plain:
+    """SQL text straight to the store's driver, with nothing between: for the statements every
+    annotator request runs. One statement costs about 12 us on the driver's cursor against 105 us
+    through SQLAlchemy's Connection, and a session with one ORM lookup about 1.1 ms, where all
+    the SQL of a next-pair request and its answer takes under 1 ms in SQLite itself.
+
+    Either a pool connection of its own (`plain()`, which commits it) or the connection of an ORM
+    session (`plain_of(session)`: its statements run in the session's transaction, and its commit
+    is the session's). Statements are written with `:name` parameters (`driver_sql`); a list
+    value expands; a datetime is written as the store keeps timestamps. Rows come back as the
+    driver gives them: on SQLite a timestamp is text (`timestamp()` reads it)."""
+
+    def __init__(self, dialect: str, store: str, connection: Any = None, session: Optional[Session] = None):
+        self.dialect, self.store = dialect, store  # store: its URL (`database_url`), as a key
+        self._connection, self._session = connection, session
+
+    @property
+    def locks_rows(self) -> bool:
+        return self.dialect == "postgresql"
+
+    def _driver(self) -> Any:
+        if self._session is None:
+            return self._connection
+        # Asked again on every statement: a session hands its connection back when it commits.
+        return cast(Any, self._session.connection().connection).driver_connection
+
+    def _value(self, v: Any) -> Any:
+        return sqlite_timestamp(v) if isinstance(v, datetime) and self.dialect == "sqlite" else v
+
+    def execute(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> Any:
+        """Run one statement; returns the driver's cursor (the caller fetches and closes it)."""
+        flat: dict[str, Any] = {}
+        lists = []
+        for k, v in (params or {}).items():
+            if isinstance(v, (list, tuple)):
+                if not v:
+                    raise ValueError(f"list parameter {k!r} is empty")
+                lists.append((k, len(v)))
+                flat.update({f"{k}_{i}": self._value(x) for i, x in enumerate(v)})
+            else:
+                flat[k] = self._value(v)
+        cur = self._driver().cursor()
+        cur.execute(driver_sql(sql, self.dialect, tuple(lists)), flat)
+        return cur
+
+    def rows(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> list[tuple]:
+        cur = self.execute(sql, params)
+        try:
+            return list(cur.fetchall())
+        finally:
+            cur.close()
+
+    def first(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> Optional[tuple]:
+        cur = self.execute(sql, params)
+        try:
+            return cur.fetchone()
+        finally:
+            cur.close()
+
+    def scalar(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> Any:
+        row = self.first(sql, params)
+        return None if row is None else row[0]
+
+    def run(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> int:
+        """A write; returns how many rows it changed."""
+        cur = self.execute(sql, params)
+        try:
+            return int(cur.rowcount)
+        finally:
+            cur.close()
+
+    def timestamp(self, value: Any) -> Optional[datetime]:
+        """A timestamp column's value as the ORM reads it: a datetime in UTC (the store keeps UTC
+        wall time; SQLite gives it as text)."""
+        if value is None:
+            return None
+        value = datetime.fromisoformat(value) if isinstance(value, str) else value
+        return value if value.tzinfo is not None else value.replace(tzinfo=UTC)
+
+    def commit(self) -> None:
+        (self._session or self._connection).commit()
+
+    def rollback(self) -> None:
+        (self._session or self._connection).rollback()
+
+
+Store = Union[Session, Plain]
+
+
+def plain_of(s: Store) -> Plain:
+    """Plain statements in the transaction of `s` (a session's pending rows are flushed first)."""
+    if isinstance(s, Plain):
+        return s
+    s.flush()
+    return Plain(backend(s), s.get_bind().engine.url.render_as_string(hide_password=False), session=s)
+
+
+@contextmanager
+def plain(target: Union[Path, str, None] = None) -> Iterator[Plain]:
+    """A pool connection of the store at `target` for plain statements; commits on success,
+    rolls back on an error, and goes back to the pool."""
+    url = database_url(target)
+    eng = engine(url)
+    raw = eng.raw_connection()
+    try:
+        p = Plain(eng.dialect.name, url, connection=raw.driver_connection)
+        with _committed(p):
+            yield p
+    finally:
+        raw.close()
 
 
 def analyze(s: Session, *tables: str) -> None:

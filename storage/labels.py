@@ -17,7 +17,6 @@ from datetime import datetime
 from typing import Any, Optional
 
 import numpy as np
-from sqlalchemy import bindparam, text
 from sqlmodel import Session, col, func, select
 
 from storage import db
@@ -245,6 +244,27 @@ def get_batch(s: Session, batch_id: int) -> Batch:
     return row
 
 
+@dataclass(frozen=True)
+class BatchState:
+    """What an annotator's requests read of their batch (one plain statement, no ORM row)."""
+
+    n_pairs: int
+    labels_per_pair: int
+    status: str
+    created_at: Any  # as the store gives it: a key, not a time to compute with
+    done_pairs: int
+
+
+_BATCH_STATE = "SELECT n_pairs, labels_per_pair, status, created_at, done_pairs FROM batch WHERE id = :b"
+
+
+def batch_state(s: db.Store, batch_id: int) -> BatchState:
+    row = db.plain_of(s).first(_BATCH_STATE, {"b": batch_id})
+    if row is None:
+        raise NotFound(f"no batch with id {batch_id}")
+    return BatchState(int(row[0]), int(row[1]), str(row[2]), row[3], int(row[4]))
+
+
 def list_batches(s: Session, dataset_id: Optional[int] = None) -> list[Batch]:
     q = select(Batch).order_by(col(Batch.id))
     if dataset_id is not None:
@@ -383,7 +403,20 @@ class LabelIn:
     request_id: Optional[str] = None
 
 
-def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> int:
+_LABEL_COLUMNS = ("comparison_id", "labeller_id", "choice", "shown_at", "answered_at", "response_ms",
+                  "request_id")
+_LABELS_PER_INSERT = 200  # rows per multi-row INSERT (7 parameters each, well under SQLite's limit)
+
+
+def _insert_labels(n: int) -> str:
+    """An INSERT of n label rows that skips any a unique constraint says exist (comparison and
+    labeller, or request id) and returns the new rows' comparison ids."""
+    values = ", ".join("(" + ", ".join(f":{c}_{i}" for c in _LABEL_COLUMNS) + ")" for i in range(n))
+    return (f"INSERT INTO label ({', '.join(_LABEL_COLUMNS)}) VALUES {values} "
+            "ON CONFLICT DO NOTHING RETURNING comparison_id")
+
+
+def write_labels(s: db.Store, *, labeller_id: int, labels: Iterable[LabelIn]) -> int:
     """Insert labels, keeping any that already exist for (comparison, labeller) or request id.
 
     Returns how many rows were new. Re-running an oracle, or a retried POST, adds nothing.
@@ -392,16 +425,18 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
     choice: dict[int, str] = {}
     for lab in labels:
         choice_to_label(lab.choice)  # validates
-        row = {"comparison_id": lab.comparison_id, "labeller_id": labeller_id,
-               "choice": lab.choice, "shown_at": lab.shown_at,
-               "answered_at": lab.answered_at or utcnow(),
-               "response_ms": lab.response_ms, "request_id": lab.request_id}
-        rows.append(row)
+        rows.append((lab.comparison_id, labeller_id, lab.choice, lab.shown_at, lab.answered_at or utcnow(),
+                     lab.response_ms, lab.request_id))
         choice.setdefault(lab.comparison_id, lab.choice)  # of two rows for one pair, the first is inserted
     if not rows:
         return 0
-    new = db.inserted(s, Label, rows, "comparison_id")
-    count_human_answers(s, labeller_id=labeller_id, delta=1,
+    p = db.plain_of(s)
+    new: list[int] = []
+    for i in range(0, len(rows), _LABELS_PER_INSERT):
+        chunk = rows[i:i + _LABELS_PER_INSERT]
+        params = {f"{c}_{j}": v for j, row in enumerate(chunk) for c, v in zip(_LABEL_COLUMNS, row)}
+        new += [int(r[0]) for r in p.rows(_insert_labels(len(chunk)), params)]
+    count_human_answers(p, labeller_id=labeller_id, delta=1,
                         comparison_ids=[c for c in new if choice[c] != "skip"])
     return len(new)
 
@@ -409,26 +444,26 @@ def write_labels(s: Session, *, labeller_id: int, labels: Iterable[LabelIn]) -> 
 # A labeller's answers change the kept counts (`Comparison.human_answers`, `Batch.done_pairs`)
 # when the labeller is human and the answer is not a skip. A pair is done when its count reaches
 # its batch's labels_per_pair: after adding one, the pairs now at k; after removing one, at k - 1.
-_HUMAN = text("SELECT kind = 'human' FROM labeller WHERE id = :l")
-_ANSWERS = text("UPDATE comparison SET human_answers = human_answers + :d WHERE id IN :ids").bindparams(
-    bindparam("ids", expanding=True))
-_DONE = text("""
+_HUMAN = "SELECT kind = 'human' FROM labeller WHERE id = :l"
+_ANSWERS = "UPDATE comparison SET human_answers = human_answers + :d WHERE id IN (:ids)"
+_DONE = """
 UPDATE batch SET done_pairs = done_pairs + :d * (
-    SELECT count(*) FROM comparison c WHERE c.batch_id = batch.id AND c.id IN :ids
+    SELECT count(*) FROM comparison c WHERE c.batch_id = batch.id AND c.id IN (:ids)
     AND c.human_answers = batch.labels_per_pair - :below)
-WHERE id IN (SELECT batch_id FROM comparison WHERE id IN :ids)
-""").bindparams(bindparam("ids", expanding=True))
+WHERE id IN (SELECT batch_id FROM comparison WHERE id IN (:ids))
+"""
 
 
-def count_human_answers(s: Session, *, labeller_id: int, comparison_ids: Sequence[int], delta: int) -> None:
+def count_human_answers(s: db.Store, *, labeller_id: int, comparison_ids: Sequence[int], delta: int) -> None:
     """Keep the counts as one answer (not a skip) by this labeller to each of these pairs is
     added (`delta` 1) or removed (-1), in the caller's transaction."""
-    if not comparison_ids or not s.execute(_HUMAN, {"l": labeller_id}).scalar():
+    p = db.plain_of(s)
+    if not comparison_ids or not p.scalar(_HUMAN, {"l": labeller_id}):
         return
     for i in range(0, len(comparison_ids), 500):
         ids = [int(c) for c in comparison_ids[i:i + 500]]
-        s.execute(_ANSWERS, {"d": delta, "ids": ids})
-        s.execute(_DONE, {"d": delta, "ids": ids, "below": 0 if delta > 0 else 1})
+        p.run(_ANSWERS, {"d": delta, "ids": ids})
+        p.run(_DONE, {"d": delta, "ids": ids, "below": 0 if delta > 0 else 1})
 
 
 @dataclass

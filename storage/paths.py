@@ -63,7 +63,12 @@ def db_path() -> Path:
 def database_url() -> str:
     """The label store: the configured URL, else PAWS_DATABASE_URL, else the SQLite file in the
     data folder. `postgresql+psycopg://user:password@host:port/name` names a PostgreSQL database."""
-    return _configured_url or os.environ.get("PAWS_DATABASE_URL") or f"sqlite:///{db_path()}"
+    return _configured_url or os.environ.get("PAWS_DATABASE_URL") or _sqlite_url(_root())
+
+
+@lru_cache(maxsize=16)
+def _sqlite_url(root: Path) -> str:  # asked on every request: paths are slow to join and print
+    return f"sqlite:///{db_path()}"
 
 
 def datasets_dir() -> Path:

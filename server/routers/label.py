@@ -1,18 +1,19 @@
 """Annotator routes: the next pairs (leased), posting a label, undo. All need an annotator token.
 
 The three a label page calls on every answer are async and do their store work in one trip to
-the threadpool (`server.deps.in_store`)."""
+the threadpool: the next pairs and an answer on a plain store connection (`server.deps.in_plain`),
+an undo in an ORM session (`server.deps.in_store`)."""
 
 from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Query
+from fastapi import Query, Request
 from sqlmodel import Session
 
 from server import schemas, views
-from server.deps import AnnotatorDep, SessionDep, SettingsDep, StoreRouter, in_store
-from storage import annotation
+from server.deps import AnnotatorDep, SessionDep, SettingsDep, StoreRouter, in_plain, in_store
+from storage import annotation, db
 from storage import clips as clipstore
 from storage import labels as store
 from storage.models import row_id
@@ -28,13 +29,14 @@ def open_batches(s: SessionDep, who: AnnotatorDep) -> list[schemas.BatchPublic]:
 
 
 @router.get("/next", response_model=schemas.NextPublic, responses=schemas.errors(404))
-async def next_pairs(who: AnnotatorDep, settings: SettingsDep, batch: schemas.IdQuery,
+async def next_pairs(request: Request, who: AnnotatorDep, batch: schemas.IdQuery,
                      n: Annotated[int, Query(ge=1, le=5, description="How many (current + preloads).")] = 2,
                      ) -> schemas.NextPublic:
     """The pairs this annotator holds, then new leases, up to n; both clips of each are rendered."""
-    def work(s: Session) -> schemas.NextPublic:
+    lease_s = request.app.state.settings.lease_s  # not a dependency: one less to solve per request
+    def work(s: db.Plain) -> schemas.NextPublic:
         leased = annotation.next_comparisons(s, batch_id=batch, labeller_id=row_id(who), n=n,
-                                             lease_s=settings.lease_s)
+                                             lease_s=lease_s)
         progress = views.progress_public(s, batch, who.id)
         # The clip counts only matter for saying why nothing came back.
         clips = clipstore.clip_counts(s, batch_id=batch) if not leased else {}
@@ -42,13 +44,13 @@ async def next_pairs(who: AnnotatorDep, settings: SettingsDep, batch: schemas.Id
         return schemas.NextPublic(state=state, comparisons=views.comparisons_public(s, leased),
                                   progress=progress)
 
-    return await in_store(work)
+    return await in_plain(work)
 
 
 @router.post("", response_model=schemas.LabelPublic, responses=schemas.errors(404, 409))
 async def post_label(who: AnnotatorDep, body: schemas.LabelCreate) -> schemas.LabelPublic:
     """Record an answer. Idempotent on request_id: a retry returns the stored label."""
-    def work(s: Session) -> schemas.LabelPublic:
+    def work(s: db.Plain) -> schemas.LabelPublic:
         r = annotation.post_label(s, labeller_id=row_id(who), comparison_id=body.comparison_id,
                                   choice=body.choice, request_id=body.request_id,
                                   shown_at=body.shown_at, response_ms=body.response_ms)
@@ -56,7 +58,7 @@ async def post_label(who: AnnotatorDep, body: schemas.LabelCreate) -> schemas.La
                                    choice=r.label.choice, answered_at=r.label.answered_at,
                                    created=r.created, progress=views.progress_public(s, r.batch_id, who.id))
 
-    return await in_store(work)
+    return await in_plain(work)
 
 
 @router.post("/undo", response_model=schemas.UndoPublic, responses=schemas.errors(404, 409))

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from fastapi import Request, Response, status
 
-from server.deps import SESSION_COOKIE, AnnotatorDep, StoreRouter, header_token
+from server.deps import SESSION_COOKIE, AnnotatorDep, StoreRouter, request_token
 
 router = StoreRouter(prefix="/api/session", tags=["session"])
 
@@ -15,8 +15,7 @@ def start(request: Request, who: AnnotatorDep) -> Response:
     """Set the annotator's session cookie: HttpOnly (scripts cannot read it), SameSite=Strict (no
     other site's page can send it), for this server's paths."""
     response = Response(status_code=status.HTTP_204_NO_CONTENT)
-    token = (header_token(request.headers.get("authorization"), request.headers.get("x-paws-token"))
-             or request.cookies.get(SESSION_COOKIE) or request.query_params.get("token"))
+    token = request_token(request)
     response.set_cookie(SESSION_COOKIE, token or "", httponly=True, samesite="strict", path="/",
                         secure=request.url.scheme == "https")
     return response

@@ -180,8 +180,12 @@ def _fuzz(strategy, headers: dict, checks: list, failures: list[str], label: str
     @hypothesis.given(case=strategy)
     def fuzz(case) -> None:
         nonlocal calls
+        # The caller's token comes from `headers`, not from the generator: a request made invalid
+        # only in its token (the security scheme's header) is valid once the real one replaces it.
+        data = case.meta.phase.data if case.meta is not None else None
+        broken = {getattr(data, "parameter", None)} | {m.parameter for m in getattr(data, "mutations", None) or ()}
+        hypothesis.assume(not broken & {"Authorization", "authorization"})
         calls += 1
-        # The caller's token comes from `headers`, not from the generator.
         for name in ("authorization", "x-paws-token", "Authorization", "X-Paws-Token"):
             (case.headers or {}).pop(name, None)
         (case.query or {}).pop("token", None)
