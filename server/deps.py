@@ -170,10 +170,23 @@ async def in_store(work: Callable[[Session], T]) -> T:
 
 
 async def in_plain(work: Callable[[db.Plain], T]) -> T:
-    """`work(p)` in the threadpool, on a plain store connection (`db.plain`) that commits (or
-    rolls back on an error) and goes back to the pool before the thread is given back: for the
-    routes a label page calls on every answer, whose store work is all plain SQL (an ORM session
-    cost more than all their statements)."""
+    """`work(p)` on a plain store connection (`db.plain`) that commits (or rolls back on an
+    error) and goes back to the pool: for the routes a label page calls on every answer, whose
+    store work is all plain SQL (an ORM session cost more than all their statements).
+
+    On SQLite it runs first in the event loop itself, on a connection that never waits: with
+    nothing else writing, it takes well under a millisecond, and the trip to a thread and back
+    (waking it, the event loop and the GIL between them) cost more. Should it meet a lock taken
+    (another writer of this process or of another), it is rolled back and runs again in the
+    threadpool, which waits for the store as long as it must. A PostgreSQL store always answers
+    over the network, so there the work always runs in the threadpool."""
+    if db.backend_of_url(db.database_url()) == "sqlite":
+        try:
+            with db.plain(waits=False) as p:
+                return work(p)
+        except db.Busy:
+            pass
+
     def run() -> T:
         with db.plain() as p:
             return work(p)

@@ -50,6 +50,8 @@ log = logging.getLogger(__name__)
 # seed a caller gives is at most this.
 MAX_INTEGER = 2**63 - 1
 
+BUSY_TIMEOUT_MS = 30_000  # how long a SQLite connection waits for a lock another holds
+
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 BACKENDS = ("sqlite", "postgresql")
 _MIGRATION_LOCK_KEY = 0x5A75_0001  # pg_advisory_xact_lock's key: "one process migrates at a time"
@@ -82,6 +84,12 @@ def _normalised(text: str) -> str:
     return url.render_as_string(hide_password=False)
 
 
+@lru_cache(maxsize=64)
+def backend_of_url(url: str) -> str:
+    """`sqlite` or `postgresql`: the backend of the store at `url` (a `database_url`)."""
+    return make_url(url).get_backend_name()
+
+
 def _create(url: URL) -> Engine:
     if url.get_backend_name() == "postgresql":
         # The server runs sync routes on a threadpool of 40, and a request waits for a connection
@@ -95,8 +103,9 @@ def _create(url: URL) -> Engine:
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
     # queue for a connection while SQLite (WAL: readers never block) could serve them, or, with
     # overflow, opens and closes a connection (and sets its pragmas) per request under load.
-    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": 30},
-                           pool_size=40, max_overflow=24)
+    # LIFO: the connection used last is used next, its page cache still warm.
+    engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": BUSY_TIMEOUT_MS / 1000},
+                           pool_size=40, max_overflow=24, pool_use_lifo=True)
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn: DBAPIConnection, _record: ConnectionPoolEntry) -> None:
@@ -104,7 +113,7 @@ def _create(url: URL) -> Engine:
         _wal(cur)
         cur.execute("PRAGMA foreign_keys=ON")
         cur.execute("PRAGMA synchronous=NORMAL")
-        cur.execute("PRAGMA busy_timeout=30000")
+        cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
         cur.close()
 
     return engine
@@ -285,8 +294,16 @@ def write_transaction(s: S) -> Iterator[S]:
         with _committed(s):
             yield s
         return
-    with _WRITE_LOCK, _committed(s):
-        yield s
+    if isinstance(s, Plain) and not s.waits:
+        if not _WRITE_LOCK.acquire(blocking=False):
+            raise Busy("another writer of this process holds the store")
+    else:
+        _WRITE_LOCK.acquire()
+    try:
+        with _committed(s):
+            yield s
+    finally:
+        _WRITE_LOCK.release()
 
 
 def lock_row(s: Session, model: type[SQLModel], key: int) -> None:
@@ -355,6 +372,11 @@ def sqlite_timestamp(value: datetime) -> str:
     return value.strftime("%Y-%m-%d %H:%M:%S.%f")
 
 
+class Busy(Exception):
+    """A plain connection that must not wait (`plain(waits=False)`) found the store's write lock,
+    or another lock it needs, taken; what it did is rolled back."""
+
+
 class Plain:
     """SQL text straight to the store's driver, with nothing between: for the statements every
     annotator request runs. One statement costs about 12 us on the driver's cursor against 105 us
@@ -365,11 +387,17 @@ class Plain:
     session (`plain_of(session)`: its statements run in the session's transaction, and its commit
     is the session's). Statements are written with `:name` parameters (`driver_sql`); a list
     value expands; a datetime is written as the store keeps timestamps. Rows come back as the
-    driver gives them: on SQLite a timestamp is text (`timestamp()` reads it)."""
+    driver gives them: on SQLite a timestamp is text (`timestamp()` reads it).
 
-    def __init__(self, dialect: str, store: str, connection: Any = None, session: Optional[Session] = None):
+    One that does not wait (`waits` False, SQLite only) raises `Busy` where it would wait for a
+    lock: SQLite's busy timeout is 0 on it, and `write_transaction` does not queue for the
+    process's write lock."""
+
+    def __init__(self, dialect: str, store: str, connection: Any = None, session: Optional[Session] = None,
+                 waits: bool = True):
         self.dialect, self.store = dialect, store  # store: its URL (`database_url`), as a key
         self._connection, self._session = connection, session
+        self.waits = waits
 
     @property
     def locks_rows(self) -> bool:
@@ -397,7 +425,13 @@ class Plain:
             else:
                 flat[k] = self._value(v)
         cur = self._driver().cursor()
-        cur.execute(driver_sql(sql, self.dialect, tuple(lists)), flat)
+        try:
+            cur.execute(driver_sql(sql, self.dialect, tuple(lists)), flat)
+        except sqlite3.OperationalError as e:
+            cur.close()
+            if not self.waits and e.sqlite_errorcode in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED):
+                raise Busy(str(e)) from e
+            raise
         return cur
 
     def rows(self, sql: str, params: Optional[Mapping[str, Any]] = None) -> list[tuple]:
@@ -453,16 +487,26 @@ def plain_of(s: Store) -> Plain:
 
 
 @contextmanager
-def plain(target: Union[Path, str, None] = None) -> Iterator[Plain]:
+def plain(target: Union[Path, str, None] = None, *, waits: bool = True) -> Iterator[Plain]:
     """A pool connection of the store at `target` for plain statements; commits on success,
-    rolls back on an error, and goes back to the pool."""
+    rolls back on an error, and goes back to the pool. `waits=False` (SQLite): `Busy` instead
+    of waiting for a lock (see `Plain`)."""
     url = database_url(target)
     eng = engine(url)
+    if not waits and eng.dialect.name != "sqlite":
+        raise ValueError("only a SQLite store answers a statement without waiting on a network")
     raw = eng.raw_connection()
     try:
-        p = Plain(eng.dialect.name, url, connection=raw.driver_connection)
-        with _committed(p):
-            yield p
+        conn = cast(Any, raw.driver_connection)
+        p = Plain(eng.dialect.name, url, connection=conn, waits=waits)
+        if not waits:
+            conn.execute("PRAGMA busy_timeout=0")
+        try:
+            with _committed(p):
+                yield p
+        finally:
+            if not waits:
+                conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
     finally:
         raw.close()
 

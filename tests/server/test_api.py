@@ -165,6 +165,32 @@ def test_undone_request_id_stays_consumed(client, rendered, admin_h, annotator):
 
 
 @pytest.mark.backends
+def test_the_label_routes_wait_for_a_store_another_process_is_writing(client, rendered, annotator):
+    """The next pair and an answer run in the event loop on a connection that never waits; while
+    another process holds SQLite's write lock they run again in a thread that waits for it, and
+    answer once it is free, not with an error."""
+    import sqlite3
+    import threading
+
+    if rendered["database_url"] is not None:
+        pytest.skip("SQLite's write lock: PostgreSQL's writers take row locks")
+    b, h = rendered["batch_id"], annotator("waits")
+    other = sqlite3.connect(rendered["dir"] / "paws.sqlite", isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")
+    threading.Timer(0.5, other.execute, ["COMMIT"]).start()
+    t0 = time.perf_counter()
+    nxt = client.get(f"/api/label/next?batch={b}&n=1", headers=h)
+    assert nxt.status_code == 200 and nxt.json()["state"] == "ok"
+    assert time.perf_counter() - t0 >= 0.4  # it waited for the lock
+    other.execute("BEGIN IMMEDIATE")
+    threading.Timer(0.5, other.execute, ["COMMIT"]).start()
+    pair = nxt.json()["comparisons"][0]["id"]
+    r = client.post("/api/label", headers=h, json={"comparison_id": pair, "choice": "left", "request_id": rid(),
+                                                   "response_ms": 99_999})
+    assert r.status_code == 200 and r.json()["created"] is True and r.json()["progress"]["mine"] == 1
+    other.close()
+
+
 def test_a_label_answers_a_lease_the_caller_holds(client, rendered, admin_h, annotator):
     """Another annotator's pair, a pair never handed out and an oracle batch's pair are refused
     with 409 and store nothing; the holder's answer and its retry go through."""

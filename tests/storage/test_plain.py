@@ -4,6 +4,7 @@ transaction; on their own connection they commit or roll back as a whole."""
 
 from __future__ import annotations
 
+import sqlite3
 from datetime import UTC, datetime, timedelta, timezone
 
 import pytest
@@ -64,3 +65,27 @@ def test_their_own_connection_commits_as_a_whole_or_not_at_all(data_dir):
             assert p.run(_INSERT, {"name": "kept", "kind": "human", "at": _AT}) == 1
     with db.session() as s:
         assert [w.name for w in s.exec(select(Labeller))] == ["kept"]
+
+
+def test_one_that_must_not_wait_is_busy_while_another_writer_holds_the_store_and_leaves_nothing(data_dir, backend):
+    if backend != "sqlite":
+        with pytest.raises(ValueError, match="SQLite"), db.plain(waits=False):
+            pass
+        return
+    other = sqlite3.connect(db.engine().url.database, isolation_level=None)
+    other.execute("BEGIN IMMEDIATE")  # another process's write transaction
+    try:
+        with pytest.raises(db.Busy), db.plain(waits=False) as p:
+            assert p.scalar("SELECT count(*) FROM labeller") == 0  # reads do not wait
+            p.run(_INSERT, {"name": "blocked", "kind": "human", "at": _AT})
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+    with db.plain(waits=False) as p, db.write_transaction(p):
+        p.run(_INSERT, {"name": "free", "kind": "human", "at": _AT})
+        # a writer of this process holds the store: another that must not wait does not queue
+        with pytest.raises(db.Busy), db.plain(waits=False) as q, db.write_transaction(q):
+            pass
+    with db.plain() as p:
+        assert [r[0] for r in p.rows("SELECT name FROM labeller")] == ["free"]
+        assert p.scalar("PRAGMA busy_timeout") == db.BUSY_TIMEOUT_MS  # the connection waits again
