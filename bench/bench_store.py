@@ -8,7 +8,9 @@ one process, PostgreSQL (a throwaway cluster, fsync on) with `--workers 2`, or a
 - Open loop (`--open-loop N`, default 500 annotators): each annotator answers on its own
   schedule, a pair every `--think` s on average (exponential think times), whatever the server's
   latency, so the offered rate is N / think answers a second; answers that start more than a
-  second behind their schedule are counted (the server not keeping up).
+  second behind their schedule are counted (the server not keeping up). `--with-open-loop N`
+  runs one after the closed loop, on a fresh copy of the store (`--with-open-loop 50 --think 2`:
+  the 25 labels/s at which the latency goal is set).
 - `--kill-one` (with a backend of 2 or more processes): halfway through, one server worker
   process (a child of the `paws serve` this bench started) is killed with SIGKILL; uvicorn's
   supervisor starts another, and clients resend a request whose connection failed, with the same
@@ -26,7 +28,7 @@ without rendering (next-pair and label never read the files), so the numbers are
 the store's own.
 
     .venv/bin/python bench/bench_store.py [--configs sqlite:1,postgresql:2] [--annotators 50]
-        [--pairs 1000] [--seconds 20] [--open-loop [N]] [--think 10] [--kill-one]
+        [--pairs 1000] [--seconds 20] [--open-loop [N] | --with-open-loop N] [--think 10] [--kill-one]
 """
 
 from __future__ import annotations
@@ -480,19 +482,29 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--open-loop", type=int, nargs="?", const=500, default=None, metavar="N",
                     help="open loop with N annotators (default 500), each answering every --think s on average")
+    ap.add_argument("--with-open-loop", type=int, default=None, metavar="N",
+                    help="after the closed loop, an open loop with N annotators on a fresh copy of the store")
     ap.add_argument("--think", type=float, default=10.0, help="open loop: mean think time (s), exponential")
     ap.add_argument("--kill-one", action="store_true",
                     help="kill -9 one server worker process halfway (backends of 2 or more processes)")
     ap.add_argument("--no-bare", action="store_true", help="skip the bare reference route")
     args = ap.parse_args()
-    n = args.open_loop if args.open_loop else args.annotators
+    if args.open_loop and args.with_open_loop:
+        raise SystemExit("--with-open-loop follows a closed loop; --open-loop replaces it")
+    n = args.open_loop if args.open_loop else max(args.annotators, args.with_open_loop or 0)
     work = Path(tempfile.mkdtemp(prefix="paws-bench-store-"))
     failures: list[str] = []
     try:
         pristine = work / "pristine"
         batch, tokens = setup(pristine, args.pairs, n)
-        rates = {config.strip(): one(config.strip(), pristine, batch, tokens, args, work, failures)
-                 for config in args.configs.split(",")}
+        configs = [config.strip() for config in args.configs.split(",")]
+        rates = {config: one(config, pristine, batch, tokens[:n if args.open_loop else args.annotators], args, work,
+                             failures) for config in configs}
+        if args.with_open_loop:
+            (work / "open").mkdir()
+            opened = argparse.Namespace(**{**vars(args), "open_loop": args.with_open_loop})
+            for config in configs:
+                one(config, pristine, batch, tokens[:args.with_open_loop], opened, work / "open", failures)
         if not args.no_bare:
             bare = bare_reference(args.annotators, args.seconds, work)
             mode = "open loop" if args.open_loop else f"closed loop, {args.annotators} clients"

@@ -25,8 +25,8 @@ OUT = HERE / "out"
 BENCHES = {
     "render": ["bench_render.py", "--clips", "8"],
     "generation": ["bench_generation.py", "--episodes-per-level", "10", "--segments", "200"],
-    "store": ["bench_store.py", "--configs", "sqlite:1", "--annotators", "50", "--pairs", "1500",
-              "--seconds", "10"],
+    "store": ["bench_store.py", "--configs", "sqlite:1", "--annotators", "50", "--pairs", "2000",
+              "--seconds", "10", "--with-open-loop", "50", "--think", "2"],
     "train": ["bench_train_throughput.py", "--steps", "100", "--model-steps", "20", "--algos", "paws"],
 }
 

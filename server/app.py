@@ -3,8 +3,10 @@ one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests
 
 from __future__ import annotations
 
+import gc
 import logging
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
+from contextlib import asynccontextmanager
 from functools import partial
 from pathlib import Path
 from typing import Any, Optional
@@ -66,6 +68,28 @@ def _error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(StarletteHTTPException, _http_error)
 
 
+_frozen = False
+
+
+@asynccontextmanager
+async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
+    """As the server starts: everything made so far (modules, the app, its routes and schemas) is
+    kept out of the garbage collector's full passes (`gc.freeze`): those passes visited every one
+    of those objects, and a request that met one waited for it. A SQLite store's log is copied
+    into its file from a thread (`storage.db.Checkpointer`), not by the commit of a request."""
+    global _frozen
+    if not _frozen:  # once a process: what a later app leaves behind stays collectable
+        gc.collect()
+        gc.freeze()
+        _frozen = True
+    checkpointer = db.Checkpointer().start() if db.backend_of_url(db.database_url()) == "sqlite" else None
+    try:
+        yield
+    finally:
+        if checkpointer is not None:
+            checkpointer.stop()
+
+
 def create_app(settings: Optional[Settings] = None) -> FastAPI:
     settings = settings or Settings()
     if not settings.admin_token:
@@ -73,7 +97,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
         log.warning("PAWS_ADMIN_TOKEN is not set; this run's admin token is %s", settings.admin_token)
     paths.configure(settings.data_dir, settings.database_url)
 
-    app = FastAPI(title="PAWS Studio", version="0.1.0",
+    app = FastAPI(title="PAWS Studio", version="0.1.0", lifespan=_lifespan,
                   description="Pairwise preferences over robot behaviour: labelling API and pages.")
     app.state.settings = settings
     app.state.web_dir = Path(settings.web_dir or WEB_DIR)

@@ -511,6 +511,37 @@ def plain(target: Union[Path, str, None] = None, *, waits: bool = True) -> Itera
         raw.close()
 
 
+class Checkpointer:
+    """Copies a SQLite store's write-ahead log into its file from a thread of its own, every
+    `interval` seconds (a PASSIVE checkpoint: it waits for no reader or writer), so the log
+    stays short and the commit that would have found it over SQLite's 1000 pages, and copied
+    them all before answering, does not come. A server runs one (`server.app`)."""
+
+    def __init__(self, target: Union[Path, str, None] = None, interval: float = 0.25):
+        self.url, self.interval = database_url(target), interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="wal-checkpoint", daemon=True)
+
+    def start(self) -> Checkpointer:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        eng = engine(self.url)
+        while not self._stop.wait(self.interval):
+            raw = eng.raw_connection()
+            try:
+                cast(Any, raw.driver_connection).execute("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+            except sqlite3.Error as e:  # the next interval tries again
+                log.debug("checkpoint of %s: %s", self.url, e)
+            finally:
+                raw.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+
 def analyze(s: Session, *tables: str) -> None:
     """Refresh PostgreSQL's planner statistics of `tables` after a bulk insert (SQLite: nothing).
     Until autovacuum gets to a table its statistics are stale or missing, and the lease query's

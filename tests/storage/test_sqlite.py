@@ -35,3 +35,34 @@ def test_a_store_opened_while_another_connection_writes_waits_for_wal_mode(tmp_p
         release.join()
         other.close()
         db.dispose(path)
+
+
+def test_the_checkpointer_copies_the_log_into_the_file_while_writers_leave_it(tmp_path: Path):
+    """Writers that never checkpoint leave their pages in the write-ahead log; the checkpointer's
+    thread copies them into the store's file (read alone, `immutable`, it then holds them)."""
+    path = tmp_path / "paws.sqlite"
+    db.engine(path)  # a migrated store
+    writer = sqlite3.connect(path, isolation_level=None)
+    writer.execute("PRAGMA wal_autocheckpoint=0")
+    writer.execute("PRAGMA wal_checkpoint(TRUNCATE)")  # the schema into the file, the log empty
+    for i in range(50):
+        writer.execute("INSERT INTO labeller (name, kind, created_at) VALUES (?, 'human', '2026-01-01')", (f"w{i}",))
+
+    def in_file() -> int:
+        alone = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+        try:
+            return alone.execute("SELECT count(*) FROM labeller").fetchone()[0]
+        finally:
+            alone.close()
+
+    assert in_file() == 0
+    checkpointer = db.Checkpointer(path, interval=0.05).start()
+    try:
+        for _ in range(100):
+            if in_file() == 50:
+                break
+            threading.Event().wait(0.05)
+        assert in_file() == 50
+    finally:
+        checkpointer.stop()
+        writer.close()
