@@ -20,7 +20,8 @@ one process, PostgreSQL (a throwaway cluster, fsync on) with `--workers 2`, or a
   one FastAPI route that inserts one row into a SQLite file in WAL mode (`bench/bare_route.py`)
   on the same uvicorn. The last line is each configuration's requests/s over the bare route's.
 
-Prints p50 / p99 latency per route and labels/s, then checks what the store holds against what
+Prints p50 / p99 latency per route, also over the warm requests (all but each annotator's first
+answer, whose requests find the server cold for them), and labels/s, then checks what the store holds against what
 the clients were told: no pair handed to two annotators, every answer acknowledged with 200/201
 stored (its request id on its pair), no pair with two labels, no label that no client was told
 of; every retry answered with the label it repeats. The batch's clips are marked rendered
@@ -175,12 +176,20 @@ async def send(client, rec: dict, method: str, url: str, **kw):
     raise AssertionError("unreachable")
 
 
-async def answer_one(client, batch: int, token: str, rec: dict) -> bool:
+def timed(rec: dict, route: str, seconds: float, first: bool) -> None:
+    """A request's latency, also among the warm ones unless it was its annotator's first answer
+    (whose requests find the server cold for them: a token looked up, a connection opened)."""
+    rec["lat"][route].append(seconds)
+    if not first:
+        rec["warm"][route].append(seconds)
+
+
+async def answer_one(client, batch: int, token: str, rec: dict, first: bool = False) -> bool:
     """Ask for the next pair and answer it (timed per route); False when the batch has none left."""
     h = {"Authorization": f"Bearer {token}"}
     t0 = time.perf_counter()
     r = await send(client, rec, "GET", f"/api/label/next?batch={batch}&n=1", headers=h)
-    rec["lat"]["next"].append(time.perf_counter() - t0)
+    timed(rec, "next", time.perf_counter() - t0, first)
     assert r.status_code == 200, r.text
     comps = r.json()["comparisons"]
     if not comps:
@@ -191,42 +200,47 @@ async def answer_one(client, batch: int, token: str, rec: dict) -> bool:
             "request_id": uuid.uuid4().hex}
     t0 = time.perf_counter()
     r = await send(client, rec, "POST", "/api/label", json=body, headers=h)
-    rec["lat"]["label"].append(time.perf_counter() - t0)
+    timed(rec, "label", time.perf_counter() - t0, first)
     assert r.status_code in (200, 201), r.text
     rec["answered"].append(cid)
     rec["acked"][body["request_id"]] = cid
     if random.random() < 0.1:  # the same request again: the stored label comes back, nothing is added
         t0 = time.perf_counter()
         again = await send(client, rec, "POST", "/api/label", json=body, headers=h)
-        rec["lat"]["label retry"].append(time.perf_counter() - t0)
+        timed(rec, "label retry", time.perf_counter() - t0, first)
         assert again.status_code == 200 and again.json()["id"] == r.json()["id"], again.text
     return True
 
 
 async def annotator(client, batch: int, token: str, until: float, rec: dict) -> None:
     """Closed loop: the next answer as soon as the last one is acknowledged."""
+    first = True
     while time.perf_counter() < until:
-        if not await answer_one(client, batch, token, rec):
+        if not await answer_one(client, batch, token, rec, first):
             return
+        first = False
 
 
 async def open_annotator(client, batch: int, token: str, until: float, rec: dict, think: float) -> None:
     """Open loop: answers at scheduled times, think times exponential with mean `think` s."""
     due = time.perf_counter() + random.expovariate(1 / think)
+    first = True
     while due < until and time.perf_counter() < until:  # a server behind schedule is not caught up on afterwards
         wait = due - time.perf_counter()
         if wait > 0:
             await asyncio.sleep(wait)
         elif wait < -1.0:
             rec["late"] += 1
-        if not await answer_one(client, batch, token, rec):
+        if not await answer_one(client, batch, token, rec, first):
             return
+        first = False
         due += random.expovariate(1 / think)
 
 
 async def load(base: str, batch: int, tokens: list[str], args: argparse.Namespace,
                kill=None) -> dict:
-    rec: dict = {"lat": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "acked": {},
+    rec: dict = {"lat": {"next": [], "label": [], "label retry": []},
+                 "warm": {"next": [], "label": [], "label retry": []}, "handed": {}, "answered": [], "acked": {},
                  "resent": 0, "late": 0, "errors": [], "attempts": 10, "killed": None}
     async with Client(base) as client:
         until = time.perf_counter() + args.seconds
@@ -441,10 +455,12 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
                 if args.open_loop else f"closed loop, {len(tokens)} annotators")
         print(f"{backend}, {workers} process{'es' if workers > 1 else ''}, {mode}, {args.seconds:g} s:")
         for route, lat in rec["lat"].items():
-            ms = np.array(lat) * 1000
+            ms, warm = np.array(lat) * 1000, np.array(rec["warm"][route]) * 1000
             if len(ms):
                 print(f"  {route:>11}: {len(ms):6d} requests {len(ms) / dt:7.1f}/s  p50 {np.percentile(ms, 50):6.1f} ms  "
-                      f"p99 {np.percentile(ms, 99):6.1f} ms")
+                      f"p99 {np.percentile(ms, 99):6.1f} ms"
+                      + (f"  (warm: p50 {np.percentile(warm, 50):6.1f} ms  p99 {np.percentile(warm, 99):6.1f} ms)"
+                         if len(warm) else ""))
         print(f"  labels: {len(rec['answered'])} in {dt:.1f} s = {len(rec['answered']) / dt:.1f} labels/s; "
               f"requests resent after a failed connection: {rec['resent']}"
               + (f"; answers started over 1 s late: {rec['late']}" if args.open_loop else ""))
