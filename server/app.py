@@ -76,12 +76,14 @@ async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
     """As the server starts: everything made so far (modules, the app, its routes and schemas) is
     kept out of the garbage collector's full passes (`gc.freeze`): those passes visited every one
     of those objects, and a request that met one waited for it. A SQLite store's log is copied
-    into its file from a thread (`storage.db.Checkpointer`), not by the commit of a request."""
+    into its file from a thread (`storage.db.Checkpointer`), not by the commit of a request. The
+    store is opened here: the first requests found its engine made and its schema checked."""
     global _frozen
     if not _frozen:  # once a process: what a later app leaves behind stays collectable
         gc.collect()
         gc.freeze()
         _frozen = True
+    db.engine()  # the store opened (and its schema checked) before the first request, not by it
     checkpointer = db.Checkpointer().start() if db.backend_of_url(db.database_url()) == "sqlite" else None
     try:
         yield

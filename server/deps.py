@@ -68,13 +68,12 @@ def known_annotator(given: str) -> Optional[Labeller]:
     return _ANNOTATORS.get((db.database_url(), given))
 
 
-def find_annotator(given: str) -> Optional[Labeller]:
-    """The annotator whose token `given` is, looked up in the store (blocking)."""
+def find_annotator(p: db.Plain, given: str) -> Optional[Labeller]:
+    """The annotator whose token `given` is, looked up in the store."""
     key = (db.database_url(), given)
     if key in _ANNOTATORS:
         return _ANNOTATORS[key]
-    with db.session() as s:
-        who = annotator_labeller(s, token=given)
+    who = annotator_labeller(p, token=given)
     if who is not None:
         if len(_ANNOTATORS) >= _ANNOTATORS_MAX:
             _ANNOTATORS.clear()
@@ -85,12 +84,13 @@ def find_annotator(given: str) -> Optional[Labeller]:
 async def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, str, None]:
     """`ADMIN` for the admin token, the annotator whose token `given` is, or None (which of the
     two a route wants, the route's own dependency checks). A store lookup, if one is needed,
-    runs in the threadpool."""
+    runs as the label routes' store work does (`in_plain`): 50 annotators arriving at once each
+    looked their token up in a thread, in an ORM session, and the last waited about 100 ms."""
     if not given:
         return None
     if is_admin(settings, given):
         return ADMIN
-    return known_annotator(given) or await run_in_threadpool(find_annotator, given)
+    return known_annotator(given) or await in_plain(functools.partial(find_annotator, given=given))
 
 
 # The request-scope key under which `server.guard.BodyGuard` leaves (token, annotator) once it

@@ -347,6 +347,15 @@ def batch_stats(s: Session, *, batch_id: int) -> BatchStats:
                       agree / total if total else None, total, oracle_agreement, labeller_quality(rows))
 
 
-def annotator_labeller(s: Session, *, token: str) -> Optional[Labeller]:
-    who = store.labeller_by_token(s, token)
-    return who if who is not None and who.kind == "human" else None
+_ANNOTATOR = ("SELECT id, name, kind, token_hash, teacher_json, created_at FROM labeller "
+              "WHERE token_hash = :h AND kind = 'human'")
+
+
+def annotator_labeller(s: db.Store, *, token: str) -> Optional[Labeller]:
+    """The human labeller whose token this is (a row not bound to any session), or None."""
+    p = db.plain_of(s)
+    row = p.first(_ANNOTATOR, {"h": store.hash_token(token)})
+    if row is None:
+        return None
+    return Labeller(id=row[0], name=row[1], kind=row[2], token_hash=row[3], teacher_json=row[4],
+                    created_at=cast(datetime, p.timestamp(row[5])))
