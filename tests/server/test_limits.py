@@ -96,37 +96,33 @@ def test_tokens_stay_out_of_the_access_log_and_a_session_cookie_carries_them(ser
     assert token not in logged and ADMIN not in logged
 
 
-def test_a_token_is_looked_up_once_and_an_unknown_one_every_time(client, rendered, annotator):
+def test_a_token_is_looked_up_once_and_an_unknown_one_every_time(client, rendered, annotator, monkeypatch):
     """A server process looks an annotator's token up in the store once (the next pair's), not
     on every request; an unknown token is looked up each time, so an annotator made after it was
     refused is known at once."""
-    from sqlalchemy import event
-
-    from storage import db
+    from server import deps
 
     lookups: list[str] = []
+    look_up = deps.annotator_labeller
 
-    def count(_conn, _cursor, statement, *_args) -> None:
-        if "token_hash" in statement:
-            lookups.append(statement)
+    def counted(s, *, token):
+        lookups.append(token)
+        return look_up(s, token=token)
 
+    monkeypatch.setattr(deps, "annotator_labeller", counted)
     b = rendered["batch_id"]
-    event.listen(db.engine(), "before_cursor_execute", count)
-    try:
-        h = annotator("once")
-        made = len(lookups)  # creating it checks nothing by token
-        pair = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()["comparisons"][0]["id"]
-        for _ in range(2):
-            r = client.post("/api/label", headers=h, json={"comparison_id": pair, "choice": "left",
-                                                           "request_id": uuid.uuid4().hex})
-            assert r.status_code in (200, 201), r.text
-        assert len(lookups) - made == 1, lookups
-        for _ in range(2):  # a bad token is refused, and looked up each time
-            r = client.post("/api/label", headers={"Authorization": "Bearer nope"}, json={"comparison_id": pair})
-            assert r.status_code == 401
-        assert len(lookups) - made == 3, lookups
-    finally:
-        event.remove(db.engine(), "before_cursor_execute", count)
+    h = annotator("once")
+    assert lookups == []  # creating it checks nothing by token
+    pair = client.get(f"/api/label/next?batch={b}&n=1", headers=h).json()["comparisons"][0]["id"]
+    for _ in range(2):
+        r = client.post("/api/label", headers=h, json={"comparison_id": pair, "choice": "left",
+                                                       "request_id": uuid.uuid4().hex})
+        assert r.status_code in (200, 201), r.text
+    assert len(lookups) == 1, lookups
+    for _ in range(2):  # a bad token is refused, and looked up each time
+        r = client.post("/api/label", headers={"Authorization": "Bearer nope"}, json={"comparison_id": pair})
+        assert r.status_code == 401
+    assert lookups[1:] == ["nope", "nope"]
 
 
 def test_a_finished_route_gives_its_connection_back_before_its_response_waits_for_a_thread(
