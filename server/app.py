@@ -79,11 +79,11 @@ async def _lifespan(_app: FastAPI) -> AsyncIterator[None]:
     into its file from a thread (`storage.db.Checkpointer`), not by the commit of a request. The
     store is opened here: the first requests found its engine made and its schema checked."""
     global _frozen
+    db.engine()  # the store opened (and its schema checked) before the first request, not by it
     if not _frozen:  # once a process: what a later app leaves behind stays collectable
         gc.collect()
         gc.freeze()
         _frozen = True
-    db.engine()  # the store opened (and its schema checked) before the first request, not by it
     checkpointer = db.Checkpointer().start() if db.backend_of_url(db.database_url()) == "sqlite" else None
     try:
         yield

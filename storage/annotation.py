@@ -82,7 +82,7 @@ _TAKE_PICKED = (f"{_INSERT} {_FREE} AND c.id = :cid RETURNING comparison_id, exp
 
 def _take(p: db.Plain, params: dict[str, float]) -> Optional[tuple]:
     """Lease the next free pair: (comparison id, expiry), or None when there is none."""
-    if not p.locks_rows:
+    if not db.locks_rows(p):
         return p.first(_TAKE, params)
     for _ in range(1000):  # a retry follows a lease another taker committed meanwhile
         cid = p.scalar(_PICK, params)
@@ -126,7 +126,7 @@ def next_comparisons(s: db.Store, *, batch_id: int, labeller_id: int, n: int = 1
     got = [(int(cid), float(exp)) for cid, exp in held]
     if len(got) < n:
         with db.write_transaction(p):
-            p.run(_PURGE_SKIPPING if p.locks_rows else _PURGE, {"now": now})
+            p.run(_PURGE_SKIPPING if db.locks_rows(p) else _PURGE, {"now": now})
             while len(got) < n:
                 row = _take(p, {"lab": labeller_id, "batch": batch_id, "now": now, "exp": now + lease_s})
                 if row is None:

@@ -399,10 +399,6 @@ class Plain:
         self._connection, self._session = connection, session
         self.waits = waits
 
-    @property
-    def locks_rows(self) -> bool:
-        return self.dialect == "postgresql"
-
     def _driver(self) -> Any:
         if self._session is None:
             return self._connection
