@@ -1,16 +1,21 @@
-"""Clip rendering throughput at 256 px: the raw renderer (frames/s, one process, no encoding)
-against whole clips (render + H.264 encode) on all cores. Prints one line per measure.
+"""Clip rendering throughput at 256 px: whole clips (restore, render, H.264) on all cores against
+the raw renderer (restore and render, nothing encoded) in the same processes at once. Both run in
+a worker's kept render processes, started and warmed by a first batch. The raw renderer alone in
+one process is printed too: Mesa's llvmpipe gives it part of a second core, so that rate times the
+number of cores is more than the cores can render together. Prints one line per measure.
 
-    .venv/bin/python bench/bench_render.py [--clips 24] [--size 256] [--first-pair]
+    .venv/bin/python bench/bench_render.py [--clips 24] [--rounds 4] [--size 256] [--first-pair]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +27,7 @@ def main() -> None:
     ap.add_argument("--clips", type=int, default=24)
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--workers", type=int, default=os.cpu_count())
+    ap.add_argument("--rounds", type=int, default=4, help="rounds of raw frames, then clips, alternating")
     ap.add_argument("--first-pair", action="store_true",
                     help="also time a new batch's first pair, with a worker already running")
     args = ap.parse_args()
@@ -30,43 +36,90 @@ def main() -> None:
     try:
         from storage.datasets import segment_arrays
         from trainer.behaviour.datasets import create_dataset
-        from trainer.sim.render import STATE_KEYS, ClipSpec, ClipTask, SegmentRenderer, configure_gl, render_clips
+        from trainer.sim import render
+        from trainer.sim.render import STATE_KEYS, ClipSpec, ClipTask, configure_gl, render_clips
 
         configure_gl()
         ds = create_dataset("door-open-v3", episodes_per_level=2, segments=max(args.clips, 50), seed=0, workers=1)
         segs = segment_arrays(ds, STATE_KEYS)
         spec = ClipSpec(size=args.size)
-        r = SegmentRenderer(ds.task, spec)
-        r.frames(segs["layout"][0], {k: segs[k][0][:4] for k in STATE_KEYS})  # warm up
-        n = min(4, args.clips)
+
+        def tasks(name: str, count: int) -> list[ClipTask]:
+            return [ClipTask(i, tmp / name / f"{i}.mp4", segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS})
+                    for i in range(count)]
+
+        # One process alone, warm: its clips (in-process, `workers=1`) against its raw renderer.
+        r = render._renderer_for(ds.task, spec)
+        r.frames(segs["layout"][0], {k: segs[k][0][:4] for k in STATE_KEYS})
+        lone_raw, lone_clip = Rate(), Rate()
+        for i in range(min(4, args.clips)):
+            with lone_raw.timing():
+                lone_raw.frames += len(r.frames(segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS}))
+            with lone_clip.timing():
+                lone_clip.frames += sum(x.frames for x in render_clips(ds.task, spec, tasks("lone", 1)[i:], workers=1)[:1])
+        print(f"1 process alone: raw renderer {lone_raw.per_s:.1f} frames/s at {args.size} px (restore + render, "
+              f"no encode), clips {lone_clip.per_s:.1f} frames/s ({lone_clip.per_s / lone_raw.per_s:.2f})")
+
+        # A running worker's processes: started, renderer and GL context made, by a first batch.
         t0 = time.perf_counter()
-        for i in range(n):
-            r.frames(segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS})
-        raw = n * ds.segment_len / (time.perf_counter() - t0)
-        r.close()
-        print(f"raw renderer (1 process, restore + render, no encode): {raw:.1f} frames/s at {args.size} px")
-        tasks = [ClipTask(i, tmp / "clips" / f"{i}.mp4", segs["layout"][i],
-                          {k: segs[k][i] for k in STATE_KEYS}) for i in range(args.clips)]
-        t0 = time.perf_counter()
-        res = render_clips(ds.task, spec, tasks, workers=args.workers)
-        dt = time.perf_counter() - t0
-        ok = [x for x in res if x.ok]
-        frames = sum(x.frames for x in ok)
-        kib = np.mean([x.bytes for x in ok]) / 1024
-        print(f"clips on {args.workers} processes (render + H.264, incl. process start): "
-              f"{len(ok) / dt:.2f} clips/s, {frames / dt:.1f} frames/s, {dt:.1f} s for {len(ok)} clips, "
-              f"{kib:.0f} KiB/clip")
-        per_clip = np.median([x.seconds for x in ok])
-        print(f"per clip in a warm process: median {per_clip:.2f} s "
-              f"({ds.segment_len / per_clip:.1f} frames/s per process)")
-        report(f"clip frames/s on {args.workers} processes, against the raw renderer x {args.workers}",
-               frames / dt, raw * args.workers, "frames/s", "restore + render, no encode, x processes",
-               goal=0.9, command=f"bench_render.py --clips {args.clips}")
+        render_clips(ds.task, spec, tasks("warm", args.workers), workers=args.workers)
+        print(f"{args.workers} render processes started and warm in {time.perf_counter() - t0:.1f} s")
+        # The reference, in rounds alternating with the clips (this machine's speed drifts): the
+        # same processes rendering the same segments at once, nothing encoded.
+        pool = render._pool(configure_gl(), args.workers)
+        raw, clips = Rate(), Rate()
+        per_round = max(args.workers, args.clips // args.rounds)
+        results = []
+        for k in range(args.rounds):
+            batch = tasks(f"round{k}", per_round)
+            with raw.timing():
+                raw.frames += sum(pool.map(raw_frames, [ds.task] * len(batch), [spec] * len(batch), batch))
+            with clips.timing():
+                res = render_clips(ds.task, spec, batch, workers=args.workers)
+            assert all(x.ok for x in res), [x.error for x in res if not x.ok]
+            clips.frames += sum(x.frames for x in res)
+            results += res
+        print(f"raw renderer on {args.workers} processes at once: {raw.per_s:.1f} frames/s "
+              f"({raw.per_s / args.workers / lone_raw.per_s:.2f} x the lone process's rate each: "
+              f"Mesa's threads give a lone renderer part of another core)")
+        kib = np.mean([x.bytes for x in results]) / 1024
+        print(f"clips on {args.workers} warm processes (restore + render + H.264): {clips.per_s:.1f} frames/s, "
+              f"{len(results) / clips.seconds:.2f} clips/s, {len(results)} clips in {args.rounds} rounds, "
+              f"{kib:.0f} KiB/clip, median {np.median([x.seconds for x in results]):.2f} s a clip")
+        print(f"clips against the lone raw renderer x {args.workers}: "
+              f"{clips.per_s / (lone_raw.per_s * args.workers):.2f}")
+        report(f"clip frames/s on {args.workers} processes, against the raw renderer on {args.workers} processes",
+               clips.per_s, raw.per_s, "frames/s", "restore + render, no encode, the same processes at once",
+               goal=0.9, command=f"bench_render.py --clips {args.clips} --rounds {args.rounds}")
         if args.first_pair:
             print(f"first pair's two clips rendered, one worker already running: "
                   f"{first_pair_seconds(ds.id, tmp):.2f} s after the batch was created (goal <= 2 s)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+class Rate:
+    """Frames over the seconds spent in `timing()` blocks."""
+
+    def __init__(self) -> None:
+        self.frames, self.seconds = 0, 0.0
+
+    @contextlib.contextmanager
+    def timing(self) -> Iterator[None]:
+        t0 = time.perf_counter()
+        yield
+        self.seconds += time.perf_counter() - t0
+
+    @property
+    def per_s(self) -> float:
+        return self.frames / self.seconds
+
+
+def raw_frames(task: str, spec, job) -> int:
+    """In a render process: one segment's frames from that process's kept renderer, not encoded."""
+    from trainer.sim import render
+
+    return len(render._renderer_for(task, spec).frames(job.layout, job.states))
 
 
 def first_pair_seconds(dataset_id: int, tmp: Path) -> float:

@@ -11,7 +11,9 @@ section 5), so a clip shows exactly the behaviour the label will be about.
 - One renderer per process (`SegmentRenderer`); `render_clips` fans a batch's clips out to one
   spawned process per core.
 - Encoding: H.264 yuv420p with +faststart (plays in every browser, starts before it has fully
-  loaded), or VP9 webm, through imageio's bundled ffmpeg.
+  loaded), or VP9 webm, through FFmpeg's libraries (PyAV) in a thread beside the renderer, each
+  frame as soon as it is rendered (`ClipWriter`). An ffmpeg subprocess fed through a pipe took
+  twice the CPU (0.30 against 0.16 s for a 64-frame 256 px clip).
 """
 
 from __future__ import annotations
@@ -21,18 +23,20 @@ import ctypes
 import logging
 import multiprocessing as mp
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
+from fractions import Fraction
 from pathlib import Path
 from typing import Any, Optional
 
-import imageio.v2 as iio
 import numpy as np
 
 from trainer.sim.envs import METAWORLD_TASKS, SimState, make_env
@@ -193,13 +197,19 @@ class SegmentRenderer:
         img = self.renderer.render()
         return np.ascontiguousarray(img[::-1, ::-1]) if self.flip else img.copy()
 
+    def iter_frames(self, layout: np.ndarray, states: dict[str, np.ndarray]) -> Iterator[np.ndarray]:
+        """One segment's (H, W, 3) uint8 frames, one by one, from its layout and (T, ...) stored
+        states."""
+        self.env.set_layout(layout)
+        for t in range(len(states["qpos"])):
+            self.env.restore(SimState(*(states[k][t] for k in STATE_KEYS)))
+            yield self.frame()
+
     def frames(self, layout: np.ndarray, states: dict[str, np.ndarray]) -> np.ndarray:
         """(T, H, W, 3) uint8 frames of one segment from its layout and (T, ...) stored states."""
-        self.env.set_layout(layout)
         out = np.empty((len(states["qpos"]), self.spec.size, self.spec.size, 3), np.uint8)
-        for t in range(len(out)):
-            self.env.restore(SimState(*(states[k][t] for k in STATE_KEYS)))
-            out[t] = self.frame()
+        for t, f in enumerate(self.iter_frames(layout, states)):
+            out[t] = f
         return out
 
     def close(self) -> None:
@@ -215,28 +225,94 @@ def _backend_hint(e: Exception) -> str:
             f"needs {DEBIAN_PACKAGES['osmesa']}")
 
 
+# Codec and options per format. One encoder thread: a clip is 64 small frames and every core
+# already renders its own clip, so x264's threads only added synchronisation.
+CODECS = {
+    "mp4": ("libx264", {"preset": "veryfast", "crf": "23"}),
+    "webm": ("libvpx-vp9", {"deadline": "realtime", "cpu-used": "8", "b": "0", "crf": "33"}),
+}
+
+
+class ClipWriter:
+    """A browser-playable video written frame by frame and moved into place only when it is
+    complete (`close`); a failed or abandoned clip leaves no file behind.
+
+    The frames are encoded in a thread of this process while the caller renders the next ones
+    (FFmpeg's libraries let go of the GIL): rendering with llvmpipe leaves a core partly idle,
+    which the encoder fills.
+    """
+
+    _END, _CANCEL = object(), object()
+
+    def __init__(self, path: Path, fps: float, fmt: str, size: tuple[int, int]):
+        if fmt not in CODECS:
+            raise ValueError(f"unknown clip format {fmt!r}; expected one of {', '.join(FORMATS)}")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.part.{fmt}")
+        self.fps, self.fmt, self.size = fps, fmt, size
+        self.frames: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.error: Optional[Exception] = None
+        self.thread = threading.Thread(target=self._encode, name=f"encode {self.path.name}", daemon=True)
+        self.thread.start()
+
+    def _encode(self) -> None:
+        import av  # FFmpeg's libraries, with libx264 and libvpx
+
+        codec, options = CODECS[self.fmt]
+        try:
+            with av.open(str(self.tmp), "w", format=self.fmt,
+                         options={"movflags": "+faststart"} if self.fmt == "mp4" else {}) as container:
+                stream = container.add_stream(codec, rate=Fraction(self.fps).limit_denominator(1000),
+                                              options=options)
+                stream.height, stream.width = self.size
+                stream.pix_fmt = "yuv420p"
+                stream.codec_context.thread_count = 1
+                while (frame := self.frames.get()) is not self._END:
+                    if frame is self._CANCEL:
+                        return
+                    for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+                        container.mux(packet)
+                for packet in stream.encode():
+                    container.mux(packet)
+        except Exception as e:  # noqa: BLE001 - raised in the caller's thread by write() or close()
+            self.error = e
+
+    def write(self, frame: np.ndarray) -> None:
+        """Queue one (H, W, 3) uint8 frame; the array must not change afterwards."""
+        if self.error is not None:
+            raise self.error
+        self.frames.put(frame)
+
+    def close(self) -> int:
+        """Encode what is queued, close and move the clip into place; returns its size in bytes."""
+        self.frames.put(self._END)
+        self.thread.join()
+        try:
+            if self.error is not None:
+                raise self.error
+            os.replace(self.tmp, self.path)
+        finally:
+            self.tmp.unlink(missing_ok=True)
+        return self.path.stat().st_size
+
+    def abandon(self) -> None:
+        """Stop encoding and leave no file."""
+        self.frames.put(self._CANCEL)
+        self.thread.join()
+        self.tmp.unlink(missing_ok=True)
+
+
 def encode(frames: np.ndarray, path: Path, fps: float, fmt: str = "mp4") -> int:
     """Write (T, H, W, 3) uint8 frames as a browser-playable video atomically; returns its bytes."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.part.{fmt}")
-    if fmt == "mp4":
-        kw = dict(codec="libx264", pixelformat="yuv420p",
-                  ffmpeg_params=["-preset", "veryfast", "-crf", "23", "-movflags", "+faststart"])
-    elif fmt == "webm":
-        kw = dict(codec="libvpx-vp9", pixelformat="yuv420p",
-                  ffmpeg_params=["-deadline", "realtime", "-cpu-used", "8", "-b:v", "0", "-crf", "33"])
-    else:
-        raise ValueError(f"unknown clip format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    writer = ClipWriter(path, fps, fmt, frames.shape[1:3])
     try:
-        with iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, quality=None,
-                            macro_block_size=16, ffmpeg_log_level="error", **kw) as w:
-            for f in frames:
-                w.append_data(f)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path.stat().st_size
+        for f in frames:
+            writer.write(f)
+    except BaseException:
+        writer.abandon()
+        raise
+    return writer.close()
 
 
 # --- a batch of clips on all cores -------------------------------------------------------------
@@ -278,15 +354,24 @@ def render_one(task: str, spec: ClipSpec, job: ClipTask) -> ClipResult:
     """Render and encode one clip; any failure is returned, not raised, so others go on."""
     t0 = time.perf_counter()
     try:
-        frames = _renderer_for(task, spec).frames(job.layout, job.states)
-        size = encode(frames, job.path, spec.fps, spec.fmt)
+        renderer = _renderer_for(task, spec)
+        writer = ClipWriter(job.path, spec.fps, spec.fmt, (spec.size, spec.size))
+        frames = 0
+        try:
+            for f in renderer.iter_frames(job.layout, job.states):
+                writer.write(f)
+                frames += 1
+        except BaseException:
+            writer.abandon()
+            raise
+        size = writer.close()
     except RenderBackendError:
         raise  # the whole machine is unfit; no point in trying the next clip
     except Exception as e:
         log.exception("clip %s failed", job.clip_id)
         return ClipResult(job.clip_id, False, seconds=time.perf_counter() - t0,
                           error=f"{type(e).__name__}: {e}", pid=os.getpid())
-    return ClipResult(job.clip_id, True, len(frames), size, time.perf_counter() - t0, pid=os.getpid())
+    return ClipResult(job.clip_id, True, frames, size, time.perf_counter() - t0, pid=os.getpid())
 
 
 _PR_SET_PDEATHSIG = 1

@@ -9,9 +9,16 @@ import pytest
 pytestmark = pytest.mark.render
 
 
+def decode(path) -> np.ndarray:
+    """A video's frames as (T, H, W, 3) uint8 RGB, decoded by FFmpeg (PyAV)."""
+    import av
+
+    with av.open(str(path)) as c:
+        return np.stack([f.to_ndarray(format="rgb24") for f in c.decode(video=0)])
+
+
 @pytest.mark.slow
 def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
-    import imageio.v3 as iio
     import mujoco
 
     from storage import db
@@ -28,7 +35,7 @@ def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     assert frames.shape == (ds.segment_len, 96, 96, 3) and frames.dtype == np.uint8
     mp4 = tmp_path / "a.mp4"
     assert encode(frames, mp4, spec.fps, "mp4") > 1000
-    video = iio.imread(mp4)
+    video = decode(mp4)
     assert video.shape == frames.shape
     assert mp4.read_bytes()[4:8] == b"ftyp"
     # +faststart: the index (moov) comes before the media data (mdat)
@@ -36,7 +43,7 @@ def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     assert head.index(b"moov") < head.index(b"mdat")
     webm = tmp_path / "a.webm"
     encode(frames, webm, spec.fps, "webm")
-    assert iio.imread(webm).shape == frames.shape
+    assert decode(webm).shape == frames.shape
 
     # A direct render of step t, independent of SegmentRenderer: its own env, layout, state.
     t = 40
@@ -99,17 +106,22 @@ def test_a_failed_clip_is_recorded_and_others_render(dataset, tmp_path):
     with db.session() as s:
         ds = get_dataset(s, dataset)
     segs = segment_arrays(ds, STATE_KEYS, indices=np.array([2, 3]))
-    good = [ClipTask(i, tmp_path / f"{i}.mp4", segs["layout"][i], {k: segs[k][i][:8] for k in STATE_KEYS})
+    out = tmp_path / "clips"
+    good = [ClipTask(i, out / f"{i}.mp4", segs["layout"][i], {k: segs[k][i][:8] for k in STATE_KEYS})
             for i in range(2)]
-    broken = ClipTask(9, tmp_path / "9.mp4", segs["layout"][0],
+    broken = ClipTask(9, out / "9.mp4", segs["layout"][0],
                       {k: segs[k][0][:8, :2] for k in STATE_KEYS})  # truncated state vectors
+    # Fails half-way, after four frames went to the encoder: qvel stops at step 4.
+    half = ClipTask(7, out / "7.mp4", segs["layout"][0],
+                    {k: segs[k][0][:4 if k == "qvel" else 8] for k in STATE_KEYS})
     seen = []
-    results = render_clips(ds.task, ClipSpec(size=32), [good[0], broken, good[1]], workers=1,
+    results = render_clips(ds.task, ClipSpec(size=32), [good[0], broken, half, good[1]], workers=1,
                            on_result=seen.append)
-    assert [r.clip_id for r in seen] == [0, 9, 1]
+    assert [r.clip_id for r in seen] == [0, 9, 7, 1]
     by_id = {r.clip_id: r for r in results}
     assert by_id[0].ok and by_id[1].ok and by_id[0].frames == 8
-    assert not by_id[9].ok and by_id[9].error and not (tmp_path / "9.mp4").exists()
+    assert not by_id[9].ok and by_id[9].error and not by_id[7].ok and "index" in by_id[7].error
+    assert sorted(p.name for p in out.iterdir()) == ["0.mp4", "1.mp4"]  # no partial file left
 
 
 def test_render_processes_are_kept_for_the_next_batch(dataset, tmp_path):
