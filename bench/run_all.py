@@ -24,7 +24,7 @@ OUT = HERE / "out"
 # name -> the script and its arguments (a few minutes in all on 2 cores)
 BENCHES = {
     "render": ["bench_render.py", "--clips", "16", "--first-pair"],
-    "generation": ["bench_generation.py", "--episodes-per-level", "10", "--segments", "200"],
+    "generation": ["bench_generation.py", "--episodes-per-level", "25", "--segments", "500"],
     "store": ["bench_store.py", "--configs", "sqlite:1", "--annotators", "50", "--pairs", "2000",
               "--seconds", "10", "--with-open-loop", "50", "--think", "2"],
     "train": ["bench_train_throughput.py", "--steps", "100", "--model-steps", "20", "--algos", "paws"],

@@ -17,7 +17,7 @@ from trainer import seeds
 from trainer.behaviour import calibrate
 from trainer.behaviour.levels import MANIFEST, SHIPPED_DIR, level_checkpoints
 from trainer.behaviour.policies import BehaviourSpec
-from trainer.behaviour.rollouts import collect, episode_summary
+from trainer.behaviour.rollouts import collect, episode_summary, process_env
 from trainer.behaviour.segments import DEFAULT_SEGMENT_LEN, sample_segments
 from trainer.provenance import git_revision
 from trainer.sim.envs import DEFAULT_HORIZON, METAWORLD_TASKS, check_task, env_spec
@@ -78,7 +78,7 @@ def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
 
     created = datetime.now(UTC)
     name = f"{task}__s{seed}__{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
-    spec = env_spec(task, horizon)
+    spec = env_spec(task, horizon, env=process_env(task, horizon))  # the env collect() rolled out in
     metadata = {
         "format_version": FORMAT_VERSION,
         "name": name,

@@ -13,8 +13,10 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
-from trainer.behaviour.actor import load_actor, squashed_log_prob
+from trainer.behaviour.actor import LOG_STD_MAX, LOG_STD_MIN, load_actor, squashed_log_prob
 
 
 @dataclass(frozen=True)
@@ -96,17 +98,31 @@ class SACPolicy:
         self.actor, self.meta = load_actor(checkpoint)
         self.deterministic = deterministic
         self.rng = rng if rng is not None else np.random.default_rng()
+        self.layers = [(m.weight.detach(), m.bias.detach()) for m in self.actor.trunk if isinstance(m, nn.Linear)]
+        self.head = (self.actor.head.weight.detach(), self.actor.head.bias.detach())
 
     def _dist(self, obs: np.ndarray):
         with torch.no_grad():
             return self.actor(torch.as_tensor(np.ascontiguousarray(obs, dtype=np.float32)))
 
+    def _dist_one(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`actor.forward` for one observation, the same torch operations on the same weights
+        (so the same numbers) without the modules' call overhead: 0.24 against 0.40 ms an action
+        (one thread, 2-core machine)."""
+        with torch.inference_mode():
+            x = torch.from_numpy(np.asarray(obs, dtype=np.float32))
+            for w, b in self.layers:
+                x = torch.relu(F.linear(x, w, b))
+            mean, log_std = F.linear(x, *self.head).chunk(2, dim=-1)
+            std = torch.exp(log_std.clamp(LOG_STD_MIN, LOG_STD_MAX))
+            return mean.numpy().astype(np.float64), std.numpy().astype(np.float64)
+
     def act(self, env: Any, obs: np.ndarray) -> np.ndarray:
-        mean, log_std = self._dist(obs)
+        mean, std = self._dist_one(obs)
         if self.deterministic:
-            return np.tanh(mean.numpy().astype(np.float64))
+            return np.tanh(mean)
         eps = self.rng.standard_normal(mean.shape)
-        return np.tanh(mean.numpy().astype(np.float64) + torch.exp(log_std).numpy().astype(np.float64) * eps)
+        return np.tanh(mean + std * eps)
 
     def log_prob(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         """log pi(a|s) through the squashed Gaussian, for stacks (..., D_obs), (..., D_act) -> (...).

@@ -4,14 +4,19 @@ Per step t: the observation the policy saw (35-dim, and MetaWorld's full 39-dim)
 reward and success that followed it, and the simulator state (qpos, qvel, mocap) in which the
 observation was taken, so the step can be re-rendered exactly. Per episode: the layout vector,
 the seed and the behaviour level. Episodes all have the env's fixed horizon, so arrays are dense
-(E, H, ...). Generation fans out over processes, one environment per process.
+(E, H, ...). Generation fans out over this process and spawned ones, one environment each.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Callable, Iterable
+import queue
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import ExitStack, contextmanager
 from typing import Any
 
 import numpy as np
@@ -19,7 +24,7 @@ import numpy as np
 from trainer.behaviour.policies import BehaviourSpec, build_policy
 from trainer.sim.envs import make_env
 
-FLOAT_KEYS = ("obs", "obs_full", "action", "reward")
+STATE_FIELDS = ("qpos", "qvel", "mocap_pos", "mocap_quat")  # SimState, in its order
 
 
 def episode_seeds(seed: int, n_levels: int, episodes_per_level: int) -> np.ndarray:
@@ -66,32 +71,31 @@ def process_env(task: str, horizon: int) -> Any:
 
 def _one_episode(env: Any, policy: Any, seed: int, horizon: int,
                  rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One episode's arrays, each step written in place into arrays made at its start."""
     obs = env.reset(seed=seed)
     if hasattr(policy, "rng"):
         policy.rng = np.random.default_rng(seed + 1)  # episode-level reproducibility
-    steps: dict[str, list] = {k: [] for k in
-                              ("obs", "obs_full", "action", "reward", "success",
-                               "qpos", "qvel", "mocap_pos", "mocap_quat")}
+    st = env.sim_state()
+    out = {"obs": np.empty((horizon, len(obs)), np.float32),
+           "obs_full": np.empty((horizon, len(env.full_obs)), np.float32),
+           "action": np.empty((horizon, env.action_dim), np.float32),
+           "reward": np.empty(horizon, np.float32), "success": np.empty(horizon, bool),
+           **{k: np.empty((horizon, *np.shape(getattr(st, k)))) for k in STATE_FIELDS}}
     layout = env.layout
-    for _ in range(horizon):
-        st = env.sim_state()
-        steps["obs"].append(obs)
-        steps["obs_full"].append(np.array(env.full_obs, dtype=np.float64))
-        steps["qpos"].append(st.qpos)
-        steps["qvel"].append(st.qvel)
-        steps["mocap_pos"].append(st.mocap_pos)
-        steps["mocap_quat"].append(st.mocap_quat)
+    t = 0
+    while t < horizon:
+        for k in STATE_FIELDS:
+            out[k][t] = getattr(st, k)
+        out["obs"][t] = obs
+        out["obs_full"][t] = env.full_obs
         action = policy.act(env, obs)
         obs, reward, done, info = env.step(action)
-        steps["action"].append(action)
-        steps["reward"].append(reward)
-        steps["success"].append(info["success"])
+        out["action"][t], out["reward"][t], out["success"][t] = action, reward, info["success"]
+        t += 1
         if done:
             break
-    out = {k: np.asarray(v) for k, v in steps.items()}
-    for k in FLOAT_KEYS:
-        out[k] = out[k].astype(np.float32)
-    out["success"] = out["success"].astype(bool)
+        st = env.sim_state()
+    out = {k: v[:t] for k, v in out.items()}
     out["layout"] = layout
     return out
 
@@ -110,26 +114,81 @@ def collect(task: str, horizon: int, specs: list[BehaviourSpec], episodes_per_le
         for level, spec in enumerate(specs)
         for i in range(0, episodes_per_level, chunk)
     ]
-    results = list(_map(_run_chunk, jobs, workers, progress))
+    results = _map(_run_chunk, jobs, workers, progress)
     return {k: np.concatenate([r[k] for r in results]) for k in results[0]}
 
 
 def _map(fn: Callable, jobs: list, workers: int | None,
-         progress: Callable[[int], None] | None) -> Iterable:
-    """Ordered parallel map over processes (one env each), reporting episodes done."""
+         progress: Callable[[int], None] | None) -> list:
+    """Map `fn` over `jobs` on `workers` processes, results in job order: this process and
+    `workers - 1` spawned ones (one env each) each take the next job when they finish one, so no
+    process start is spent on a process that only waits. `progress` hears episodes done, always in
+    this thread."""
     workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers <= 1:
-        for j in jobs:
-            r = fn(j)
-            if progress:
-                progress(len(r["level"]))
-            yield r
-        return
-    with mp.get_context("spawn").Pool(workers) as pool:
-        for r in pool.imap(fn, jobs):
-            if progress:
-                progress(len(r["level"]))
-            yield r
+    results: list = [None] * len(jobs)
+    pending = iter(range(len(jobs)))
+    finished: queue.SimpleQueue[tuple[int, Any, BaseException | None]] = queue.SimpleQueue()
+    lock, stop = threading.Lock(), threading.Event()
+
+    def take() -> int | None:
+        with lock:
+            return None if stop.is_set() else next(pending, None)
+
+    def absorb(item: tuple[int, Any, BaseException | None]) -> None:
+        """Take in a job another process finished (or raise its error)."""
+        i, r, error = item
+        if error is not None:
+            stop.set()
+            raise error
+        results[i] = r
+        if progress:
+            progress(len(r["level"]))
+
+    def elsewhere(pool: ProcessPoolExecutor) -> None:
+        while (i := take()) is not None:
+            try:
+                finished.put((i, pool.submit(fn, jobs[i]).result(), None))
+            except BaseException as e:  # noqa: BLE001 - raised in this process's thread by absorb()
+                finished.put((i, None, e))
+                return
+
+    with ExitStack() as stack:
+        threads = []
+        if workers > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(workers - 1, mp_context=mp.get_context("spawn")))
+            threads = [threading.Thread(target=elsewhere, args=(pool,), daemon=True) for _ in range(workers - 1)]
+            stack.callback(lambda: [t.join() for t in threads])
+            stack.callback(stop.set)  # first (callbacks run last in, first out): no new jobs
+            for t in threads:
+                t.start()
+        done = 0
+        with torch_threads_restored():
+            while (i := take()) is not None:
+                results[i] = fn(jobs[i])
+                if progress:
+                    progress(len(results[i]["level"]))
+                done += 1
+                while not finished.empty():
+                    absorb(finished.get())
+                    done += 1
+        while done < len(jobs):
+            absorb(finished.get())
+            done += 1
+    return results
+
+
+@contextmanager
+def torch_threads_restored() -> Iterator[None]:
+    """Put back torch's thread count, which SAC levels set to 1 (`run_episodes`), for whatever
+    this process runs next."""
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else None
+    try:
+        yield
+    finally:
+        torch = sys.modules.get("torch")
+        if torch is not None and before is not None:
+            torch.set_num_threads(before)
 
 
 def episode_summary(rollouts: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -289,15 +289,19 @@ def make_env(task: str, seed: int = 0, horizon: int = DEFAULT_HORIZON, **kwargs:
     return LocomotionEnv(task, seed=seed, horizon=horizon, **kwargs)
 
 
-def env_spec(task: str, horizon: int = DEFAULT_HORIZON) -> dict[str, Any]:
-    """A JSON-able description of the environment, stored in every dataset's metadata."""
+def env_spec(task: str, horizon: int = DEFAULT_HORIZON, env: Any = None) -> dict[str, Any]:
+    """A JSON-able description of the environment, stored in every dataset's metadata; from `env`
+    (of this task) where one is at hand, else from one made here (1.6 s for MetaWorld)."""
     import metaworld  # noqa: F401
     import mujoco
 
     check_task(task)
-    env = make_env(task, seed=0, horizon=horizon)
+    own = env is None
+    if own:
+        env = make_env(task, seed=0, horizon=horizon)
     dt = float(env.raw.dt if task in METAWORLD_TASKS else env.gym_env.dt)
-    env.close()
+    if own:
+        env.close()
     spec: dict[str, Any] = {"task": task, "horizon": horizon, "mujoco": mujoco.__version__,
                             "control_hz": round(1.0 / dt, 3)}
     if task in METAWORLD_TASKS:

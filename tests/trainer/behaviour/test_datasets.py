@@ -3,6 +3,8 @@ or checkpoints given by hand; and the oracle that goes with each."""
 
 from __future__ import annotations
 
+import threading
+
 import pytest
 
 from trainer.behaviour import datasets
@@ -56,7 +58,21 @@ def test_episodes_do_not_depend_on_the_chunks_or_the_process_that_ran_them(behav
 
     levels, _ = resolve_levels("door-open-v3", 30, None, behaviour)
     runs = [rollouts.collect("door-open-v3", 30, levels[:2], 3, seed=5, workers=1, chunk=c) for c in (1, 3, 2)]
+    # This process and a spawned one sharing the chunks; progress is heard in this thread.
+    heard = []
+    runs.append(rollouts.collect("door-open-v3", 30, levels[:2], 3, seed=5, workers=2, chunk=1,
+                                 progress=lambda n: heard.append((n, threading.get_ident()))))
+    assert sum(n for n, _ in heard) == 6 and {t for _, t in heard} == {threading.get_ident()}
     for other in runs[1:]:
         assert sorted(other) == sorted(runs[0])
         for k in runs[0]:
             assert np.array_equal(runs[0][k], other[k]), k
+
+
+def test_a_chunk_that_fails_fails_the_whole_collection():
+    from trainer.behaviour import rollouts
+
+    jobs = [("door-open-v3", 5, {"kind": "scripted", "p_random": 0.0, "noise": 0.0}, 0, [1])] * 3
+    jobs += [("no-such-task-v3", 5, {"kind": "scripted", "p_random": 0.0, "noise": 0.0}, 0, [2])] * 2
+    with pytest.raises(ValueError, match="no-such-task-v3"):
+        rollouts._map(rollouts._run_chunk, jobs, 2, None)
