@@ -303,18 +303,6 @@ class ClipWriter:
         self.tmp.unlink(missing_ok=True)
 
 
-def encode(frames: np.ndarray, path: Path, fps: float, fmt: str = "mp4") -> int:
-    """Write (T, H, W, 3) uint8 frames as a browser-playable video atomically; returns its bytes."""
-    writer = ClipWriter(path, fps, fmt, frames.shape[1:3])
-    try:
-        for f in frames:
-            writer.write(f)
-    except BaseException:
-        writer.abandon()
-        raise
-    return writer.close()
-
-
 # --- a batch of clips on all cores -------------------------------------------------------------
 
 @dataclass

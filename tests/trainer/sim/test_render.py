@@ -9,6 +9,12 @@ import pytest
 pytestmark = pytest.mark.render
 
 
+def write_clip(writer, frames: np.ndarray) -> int:
+    for f in frames:
+        writer.write(f)
+    return writer.close()
+
+
 def decode(path) -> np.ndarray:
     """A video's frames as (T, H, W, 3) uint8 RGB, decoded by FFmpeg (PyAV)."""
     import av
@@ -24,7 +30,7 @@ def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     from storage import db
     from storage.datasets import get_dataset, segment_arrays
     from trainer.sim.envs import SimState, make_env
-    from trainer.sim.render import STATE_KEYS, ClipSpec, SegmentRenderer, encode
+    from trainer.sim.render import STATE_KEYS, ClipSpec, ClipWriter, SegmentRenderer
 
     with db.session() as s:
         ds = get_dataset(s, dataset)
@@ -34,7 +40,7 @@ def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     frames = r.frames(segs["layout"][0], {k: segs[k][0] for k in STATE_KEYS})
     assert frames.shape == (ds.segment_len, 96, 96, 3) and frames.dtype == np.uint8
     mp4 = tmp_path / "a.mp4"
-    assert encode(frames, mp4, spec.fps, "mp4") > 1000
+    assert write_clip(ClipWriter(mp4, spec.fps, "mp4", (96, 96)), frames) > 1000
     video = decode(mp4)
     assert video.shape == frames.shape
     assert mp4.read_bytes()[4:8] == b"ftyp"
@@ -42,7 +48,7 @@ def test_clip_decodes_and_matches_direct_render(dataset, tmp_path):
     head = mp4.read_bytes()
     assert head.index(b"moov") < head.index(b"mdat")
     webm = tmp_path / "a.webm"
-    encode(frames, webm, spec.fps, "webm")
+    write_clip(ClipWriter(webm, spec.fps, "webm", (96, 96)), frames)
     assert decode(webm).shape == frames.shape
 
     # A direct render of step t, independent of SegmentRenderer: its own env, layout, state.
