@@ -238,8 +238,8 @@ class ClipWriter:
     complete (`close`); a failed or abandoned clip leaves no file behind.
 
     The frames are encoded in a thread of this process while the caller renders the next ones
-    (FFmpeg's libraries let go of the GIL): rendering with llvmpipe leaves a core partly idle,
-    which the encoder fills.
+    (FFmpeg's libraries let go of the GIL), so a clip is done soon after its last frame is
+    rendered, without a second pass over its frames.
     """
 
     _END, _CANCEL = object(), object()
