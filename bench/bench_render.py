@@ -52,11 +52,11 @@ def main() -> None:
         r = render._renderer_for(ds.task, spec)
         r.frames(segs["layout"][0], {k: segs[k][0][:4] for k in STATE_KEYS})
         lone_raw, lone_clip = Rate(), Rate()
-        for i in range(min(4, args.clips)):
+        for job in tasks("lone", min(4, args.clips)):
             with lone_raw.timing():
-                lone_raw.frames += len(r.frames(segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS}))
+                lone_raw.frames += len(r.frames(job.layout, job.states))
             with lone_clip.timing():
-                lone_clip.frames += sum(x.frames for x in render_clips(ds.task, spec, tasks("lone", 1)[i:], workers=1)[:1])
+                lone_clip.frames += sum(x.frames for x in render_clips(ds.task, spec, [job], workers=1))
         print(f"1 process alone: raw renderer {lone_raw.per_s:.1f} frames/s at {args.size} px (restore + render, "
               f"no encode), clips {lone_clip.per_s:.1f} frames/s ({lone_clip.per_s / lone_raw.per_s:.2f})")
 

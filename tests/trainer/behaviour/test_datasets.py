@@ -76,3 +76,21 @@ def test_a_chunk_that_fails_fails_the_whole_collection():
     jobs += [("no-such-task-v3", 5, {"kind": "scripted", "p_random": 0.0, "noise": 0.0}, 0, [2])] * 2
     with pytest.raises(ValueError, match="no-such-task-v3"):
         rollouts._map(rollouts._run_chunk, jobs, 2, None)
+
+
+def test_the_behaviour_policy_acts_with_exactly_the_actors_numbers():
+    """`SACPolicy` acts through its own copy of the actor's forward pass (no module overhead);
+    it must give the actor's own mean and std, bit for bit, or datasets would change."""
+    import numpy as np
+    import torch
+
+    from trainer.behaviour.policies import SACPolicy
+
+    levels, _ = resolve_levels("door-open-v3", 30, None, "checkpoints")
+    policy = SACPolicy(levels[2].checkpoint)
+    for obs in np.random.default_rng(0).normal(size=(50, policy.actor.obs_dim)) * 3:
+        mean, std = policy._dist_one(obs)
+        with torch.no_grad():
+            m, log_std = policy.actor(torch.as_tensor(obs, dtype=torch.float32))
+        assert np.array_equal(mean, m.numpy().astype(np.float64))
+        assert np.array_equal(std, torch.exp(log_std).numpy().astype(np.float64))
