@@ -3,9 +3,17 @@
 `select_levels` reads a run's `checkpoints.json` (written by `trainer.behaviour.sac`) and picks,
 worst first, one checkpoint per band: success <= 15 %, 30-50 %, 60-80 % and >= 90 %, at increasing
 steps (each level comes later in training than the one before). L0-L2 take the earliest checkpoint
-of their band after the level before, L3 the best one after L2 (success, then return). `write_manifest`
-records them with the training command; `ship` copies the four actor files and the manifest into
-`trainer/behaviour/checkpoints/<task>/`, the checkpoints this repository ships.
+of their band after the level before, L3 the best one after L2 (success, then return).
+
+A checkpoint's 50-episode success rate has a standard error of about 7 points at 50 %, and the best
+of several such reads overstates its checkpoint (sweep-into's L3 read 92 % over 50 episodes and gave
+85 % over its dataset's 250). So `confirm_levels` measures each selected checkpoint again over
+fresh episodes (`CONFIRM_EPISODES`, seeds no checkpoint evaluation uses), selects again with the
+confirmed rates in place of the first reads, and repeats until every selected level is confirmed.
+Confirmations are kept in the run's `confirmations.json`, so a selection resumes where it stopped.
+
+`write_manifest` records the levels with the training command; `ship` copies the four actor files
+and the manifest into `trainer/behaviour/checkpoints/<task>/`, the checkpoints this repository ships.
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any, Optional
 
 from trainer.behaviour.actor import write_json
@@ -21,6 +30,10 @@ BANDS: tuple[tuple[float, float], ...] = ((0.0, 0.15), (0.30, 0.50), (0.60, 0.80
 MIN_EVAL_EPISODES = 50
 SHIPPED_DIR = Path(__file__).resolve().parent / "checkpoints"
 MANIFEST = "manifest.json"
+CONFIRMATIONS = "confirmations.json"
+CONFIRM_EPISODES = 200
+CONFIRM_CHUNK = 50  # episodes stepped in lockstep (each holds an env)
+MEASURED = ("success_rate", "mean_return", "episodes")
 
 
 class LevelsNotFound(ValueError):
@@ -61,6 +74,62 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     return chosen
 
 
+def with_confirmations(index: list[dict[str, Any]], confirmed: dict[int, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The index with each confirmed checkpoint's measurement in place of its first read (kept as `screen`)."""
+    out = []
+    for e in index:
+        c = confirmed.get(e["step"])
+        out.append(e if c is None else {**e, **{k: c[k] for k in MEASURED},
+                                        "screen": {k: e[k] for k in MEASURED if k in e}})
+    return out
+
+
+def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any]], dict[str, Any]],
+                   confirmed: Optional[dict[int, dict[str, Any]]] = None,
+                   save: Callable[[dict[int, dict[str, Any]]], None] = lambda c: None,
+                   min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0) -> list[dict[str, Any]]:
+    """Select, measure every selected checkpoint not yet confirmed (`measure(entry)` returns
+    success_rate, mean_return and episodes over fresh episodes; `save` is called after each), and
+    select again with those measurements, until the selected four are all confirmed. Each round
+    confirms at least one more checkpoint, so it ends; a checkpoint whose confirmation leaves its
+    band gives way to the next candidate, or to LevelsNotFound if none is left."""
+    confirmed = dict(confirmed or {})
+    while True:
+        levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step)
+        todo = [e for e in levels if e["step"] not in confirmed]
+        if not todo:
+            return levels
+        for e in todo:
+            m = measure(e)
+            confirmed[e["step"]] = {k: m[k] for k in MEASURED}
+            save(confirmed)
+
+
+def checkpoint_measure(folder: Path, task: str, horizon: int, seed: int,
+                       episodes: int = CONFIRM_EPISODES) -> Callable[[dict[str, Any]], dict[str, Any]]:
+    """`measure` for `confirm_levels`: the checkpoint's stochastic actor over `episodes` fresh
+    episodes (seeds CONFIRM_SEED_BASE + i), in lockstep chunks of CONFIRM_CHUNK."""
+    import numpy as np
+
+    from trainer.behaviour.actor import load_actor
+    from trainer.behaviour.sac import CONFIRM_SEED_BASE, Evaluator
+
+    def measure(entry: dict[str, Any]) -> dict[str, Any]:
+        actor, _ = load_actor(Path(folder) / entry["path"])
+        success = ret = 0.0
+        for start in range(0, episodes, CONFIRM_CHUNK):
+            n = min(CONFIRM_CHUNK, episodes - start)
+            ev = Evaluator(task, n, horizon, seed_base=CONFIRM_SEED_BASE + start)
+            try:
+                r = ev(actor, np.random.default_rng([seed, entry["step"], 1, start]))
+            finally:
+                ev.close()
+            success, ret = success + r["success_rate"] * n, ret + r["mean_return"] * n
+        return {"success_rate": success / episodes, "mean_return": ret / episodes, "episodes": episodes}
+
+    return measure
+
+
 def _missing(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...], b: int,
              after: Optional[int] = None) -> str:
     lo, hi = bands[b]
@@ -72,6 +141,14 @@ def _missing(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ..
 
 def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> dict[str, Any]:
     cfg = json.loads((folder / "config.json").read_text())
+
+    def level(i: int, e: dict[str, Any]) -> dict[str, Any]:
+        out = {"level": i, "step": e["step"], "path": Path(e["path"]).name, "success_rate": e["success_rate"],
+               "mean_return": e["mean_return"], "eval_episodes": e["episodes"]}
+        if "screen" in e:  # the confirmed measurement above; the checkpoint evaluation's here
+            out["screen"] = e["screen"]
+        return out
+
     return {
         "format": "paws-behaviour-levels-1",
         "task": cfg["task"],
@@ -79,17 +156,49 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> di
         "command": command,
         "config": cfg,
         "bands": [list(b) for b in BANDS],
-        "levels": [{"level": i, "step": e["step"], "path": Path(e["path"]).name, "success_rate": e["success_rate"],
-                    "mean_return": e["mean_return"], "eval_episodes": e["episodes"]} for i, e in enumerate(levels)],
+        "levels": [level(i, e) for i, e in enumerate(levels)],
     }
 
 
-def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPISODES) -> dict[str, Any]:
-    """Select the levels of the run in `folder` and write `folder/manifest.json`."""
+def load_confirmations(folder: Path) -> dict[int, dict[str, Any]]:
+    path = Path(folder) / CONFIRMATIONS
+    if not path.is_file():
+        return {}
+    return {int(c["step"]): {k: c[k] for k in MEASURED} for c in json.loads(path.read_text())}
+
+
+def save_confirmations(folder: Path, confirmed: dict[int, dict[str, Any]]) -> None:
+    write_json(Path(folder) / CONFIRMATIONS, [{"step": s, **confirmed[s]} for s in sorted(confirmed)])
+
+
+def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPISODES,
+                   confirm_episodes: int = CONFIRM_EPISODES,
+                   measure: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None,
+                   report: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
+    """Select the levels of the run in `folder` and write `folder/manifest.json`. With
+    `confirm_episodes` > 0 the levels are confirmed (`confirm_levels`) by `measure`, by default
+    the checkpoint's actor over that many fresh episodes; `confirm_episodes=0` selects on the
+    checkpoint evaluations alone."""
     folder = Path(folder)
     index = json.loads((folder / "checkpoints.json").read_text())
-    min_step = int(json.loads((folder / "config.json").read_text()).get("learning_starts", 0))
-    manifest = manifest_for(folder, select_levels(index, min_episodes, min_step=min_step), command)
+    cfg = json.loads((folder / "config.json").read_text())
+    min_step = int(cfg.get("learning_starts", 0))
+    if confirm_episodes > 0:
+        measure = measure or checkpoint_measure(folder, cfg["task"], int(cfg["horizon"]), int(cfg["seed"]),
+                                                confirm_episodes)
+
+        def measured(entry: dict[str, Any]) -> dict[str, Any]:
+            m = measure(entry)
+            report(f"confirmed step {entry['step']}: success {m['success_rate']:.3f} over {m['episodes']} "
+                   f"episodes (checkpoint evaluation {entry['success_rate']:.2f} over {entry['episodes']})")
+            return m
+
+        kept = {s: c for s, c in load_confirmations(folder).items() if c["episodes"] == confirm_episodes}
+        levels = confirm_levels(index, measured, kept,
+                                lambda c: save_confirmations(folder, c), min_episodes, min_step)
+    else:
+        levels = select_levels(index, min_episodes, min_step=min_step)
+    manifest = manifest_for(folder, levels, command)
     write_json(folder / MANIFEST, manifest)
     return manifest
 

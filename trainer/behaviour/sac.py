@@ -59,6 +59,7 @@ from trainer.behaviour.policies import ScriptedExpert
 from trainer.sim.envs import DEFAULT_HORIZON, METAWORLD_TASKS, make_env
 
 EVAL_SEED_BASE = 1_000_000_000  # eval episode i uses seed EVAL_SEED_BASE + i
+CONFIRM_SEED_BASE = 1_200_000_000  # a level's confirmation episodes (trainer.behaviour.levels), fresh seeds
 DEMO_SEED_BASE = 1_500_000_000  # demo episode i of a run with seed s: DEMO_SEED_BASE + 1000 s + i
 TRAIN_SEED_MAX = 900_000_000  # training episodes draw their seeds below this
 STATE_FORMAT = 1
@@ -171,15 +172,16 @@ class ReplayBuffer:
 # --- evaluation ----------------------------------------------------------------------------------
 
 class Evaluator:
-    """`episodes` envs stepped in lockstep with a stochastic actor (one batched forward per step)."""
+    """`episodes` envs stepped in lockstep with a stochastic actor (one batched forward per step);
+    episode i uses seed `seed_base + i`."""
 
-    def __init__(self, task: str, episodes: int, horizon: int):
-        self.task, self.episodes, self.horizon = task, episodes, horizon
-        self.envs = [make_env(task, seed=EVAL_SEED_BASE + i, horizon=horizon) for i in range(episodes)]
+    def __init__(self, task: str, episodes: int, horizon: int, seed_base: int = EVAL_SEED_BASE):
+        self.task, self.episodes, self.horizon, self.seed_base = task, episodes, horizon, seed_base
+        self.envs = [make_env(task, seed=seed_base + i, horizon=horizon) for i in range(episodes)]
 
     @torch.no_grad()
     def __call__(self, actor: Actor, rng: np.random.Generator) -> dict[str, float]:
-        obs = np.stack([env.reset(seed=EVAL_SEED_BASE + i) for i, env in enumerate(self.envs)]).astype(np.float32)
+        obs = np.stack([env.reset(seed=self.seed_base + i) for i, env in enumerate(self.envs)]).astype(np.float32)
         returns = np.zeros(self.episodes)
         success = np.zeros(self.episodes, bool)
         for _ in range(self.horizon):

@@ -271,9 +271,13 @@ def sac_train_cmd(
     eval_episodes: Annotated[int, typer.Option(help="Stochastic evaluation episodes per checkpoint.")] = 50,
     learning_starts: Annotated[int, typer.Option(help="Random steps before learning.")] = 2_500,
     demo_episodes: Annotated[int, typer.Option(help="Scripted-expert episodes in the demo buffer (MetaWorld).")] = 25,
+    confirm_episodes: Annotated[int, typer.Option(
+        help="Measure each selected level again over this many fresh episodes and select again until the four "
+             "are confirmed in their bands (0: select on the checkpoint evaluations alone).")] = 200,
     ship: Annotated[bool, typer.Option(help="Copy the selected levels to trainer/behaviour/checkpoints/<task>/.")] = False,
 ) -> None:
-    """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels and write manifest.json."""
+    """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels, confirm them and
+    write manifest.json."""
     from trainer.behaviour.levels import LevelsNotFound, write_manifest
     from trainer.behaviour.levels import ship as ship_levels
     from trainer.behaviour.sac import train_sac
@@ -282,17 +286,20 @@ def sac_train_cmd(
     check_task(task)
     if steps < 1 or checkpoint_every < 1:
         raise CliError("--steps and --checkpoint-every must be >= 1")
+    if confirm_episodes < 0:
+        raise CliError(f"--confirm-episodes must be >= 0, got {confirm_episodes}")
     folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=out, seed=seed,
                        learning_starts=learning_starts, eval_episodes=eval_episodes, demo_episodes=demo_episodes)
     command = " ".join(["paws", *sys.argv[1:]])
     try:
-        manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50))
+        manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50),
+                                  confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True))
     except LevelsNotFound as e:
         typer.echo(f"no behaviour levels yet: {e}", err=True)
     else:
         for lvl in manifest["levels"]:
             typer.echo(f"L{lvl['level']}: step {lvl['step']} success {lvl['success_rate']:.2f} "
-                       f"return {lvl['mean_return']:.1f} ({lvl['path']})")
+                       f"return {lvl['mean_return']:.1f} over {lvl['eval_episodes']} episodes ({lvl['path']})")
         if ship:
             typer.echo(f"shipped to {ship_levels(folder)}")
     typer.echo(str(folder))

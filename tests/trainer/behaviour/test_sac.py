@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from trainer.behaviour.actor import Actor, save_actor
-from trainer.behaviour.levels import LevelsNotFound, level_checkpoints, select_levels, ship, write_manifest
+from trainer.behaviour.levels import (LevelsNotFound, checkpoint_measure, confirm_levels, level_checkpoints,
+                                      load_confirmations, select_levels, ship, write_manifest)
 from trainer.behaviour.policies import BehaviourSpec, SACPolicy, build_policy
 from trainer.behaviour.sac import train_sac
 
@@ -88,7 +89,7 @@ def test_level_selection_picks_one_checkpoint_per_band(tmp_path):
     actor = Actor(35, 4, (8,))
     for s, _ in curve:
         save_actor(actor, run / f"actor_{s * 1000:09d}.pt", {"step": s * 1000})
-    manifest = write_manifest(run, "paws behaviour train --task door-open-v3 --seed 3")
+    manifest = write_manifest(run, "paws behaviour train --task door-open-v3 --seed 3", confirm_episodes=0)
     assert manifest["task"] == "door-open-v3" and manifest["seed"] == 3
     assert [lvl["step"] for lvl in manifest["levels"]] == [10000, 20000, 35000, 55000]
     with pytest.raises(LevelsNotFound, match=r"\[0.00, 0.15\]"):  # min_step leaves no poor checkpoint
@@ -101,6 +102,68 @@ def test_level_selection_picks_one_checkpoint_per_band(tmp_path):
         ["manifest.json"] + [f"actor_{s:09d}.{x}" for s in (10000, 20000, 35000, 55000) for x in ("pt", "json")])
     paths = level_checkpoints(dest / "manifest.json")
     assert [SACPolicy(p).meta["step"] for p in paths] == [10000, 20000, 35000, 55000]
+
+
+CURVE = [(5, 0.0), (10, 0.1), (15, 0.2), (20, 0.36), (25, 0.44), (30, 0.9), (35, 0.7), (40, 0.62),
+         (45, 0.96), (50, 0.98), (55, 0.98), (60, 0.5)]
+
+
+def test_confirmation_replaces_a_lucky_read_and_selects_again(tmp_path):
+    index = [_entry(s * 1000, p) for s, p in CURVE]
+    # what fresh episodes say: L1's 0.36 was lucky (0.28 leaves its band), so was L3's 0.98 at 55k
+    truth = {10000: 0.12, 20000: 0.28, 25000: 0.41, 35000: 0.72, 45000: 0.95, 50000: 0.93, 55000: 0.85}
+    calls = []
+
+    def measure(e):
+        calls.append(e["step"])
+        return {"success_rate": truth[e["step"]], "mean_return": 1.0, "episodes": 200}
+
+    saved = []
+    levels = confirm_levels(index, measure, save=lambda c: saved.append(dict(c)))
+    # L1 moves to 25k; L3 is the best confirmed checkpoint after L2, not the best first read
+    assert [e["step"] for e in levels] == [10000, 25000, 35000, 45000]
+    assert [e["success_rate"] for e in levels] == [0.12, 0.41, 0.72, 0.95]
+    assert all(e["episodes"] == 200 for e in levels) and levels[1]["screen"]["success_rate"] == 0.44
+    assert sorted(calls) == sorted(set(calls))  # nothing measured twice
+    assert set(calls) == {10000, 20000, 25000, 35000, 45000, 50000, 55000}
+    assert set(saved[-1]) == set(calls)
+    # resumed with the saved confirmations: nothing is measured again, the same levels come back
+    assert [e["step"] for e in confirm_levels(index, lambda e: pytest.fail("measured again"), saved[-1])] == \
+        [10000, 25000, 35000, 45000]
+    # a band that no confirmed checkpoint stays in
+    with pytest.raises(LevelsNotFound, match=r"\[0.90, 1.00\]"):
+        confirm_levels(index, lambda e: {"success_rate": min(truth[e["step"]], 0.89), "mean_return": 1.0,
+                                         "episodes": 200})
+
+    # write_manifest keeps the confirmations in the run folder and both reads in the manifest
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "door-open-v3", "seed": 3, "horizon": 50,
+                                                 "learning_starts": 2000}))
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    manifest = write_manifest(run, "paws behaviour train --task door-open-v3", confirm_episodes=200, measure=measure)
+    assert [lvl["step"] for lvl in manifest["levels"]] == [10000, 25000, 35000, 45000]
+    assert manifest["levels"][3] == {"level": 3, "step": 45000, "path": "actor_000045000.pt", "success_rate": 0.95,
+                                     "mean_return": 1.0, "eval_episodes": 200,
+                                     "screen": {"success_rate": 0.96, "mean_return": 450000, "episodes": 50}}
+    assert set(load_confirmations(run)) == set(calls)
+    # confirmations over another number of episodes do not count
+    calls.clear()
+    write_manifest(run, "x", confirm_episodes=100,
+                   measure=lambda e: {**measure(e), "episodes": 100})
+    assert calls and set(load_confirmations(run)) == set(calls)
+
+
+@pytest.mark.slow
+def test_checkpoint_measure_rolls_out_the_actor_on_fresh_seeds(tmp_path):
+    actor = Actor(35, 4, (8,))
+    save_actor(actor, tmp_path / "actor_000000100.pt", {"step": 100})
+    measure = checkpoint_measure(tmp_path, "door-open-v3", horizon=20, seed=0, episodes=3)
+    entry = {"step": 100, "path": "actor_000000100.pt"}
+    a, b = measure(entry), measure(entry)
+    assert a == b and a["episodes"] == 3 and 0.0 <= a["success_rate"] <= 1.0 and np.isfinite(a["mean_return"])
+    # other actions, other returns: the seed of the step is in the actions' generator
+    assert measure({**entry, "step": 101})["mean_return"] != a["mean_return"]
 
 
 def test_log_prob_matches_a_hand_computation(tmp_path):
