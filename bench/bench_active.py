@@ -17,10 +17,14 @@ copy, for every dataset and seed:
    run's early stopping on its held-out tenth) is trained on every label so far and scored on the
    held-out set: `--heldout` pairs drawn uniformly with a fixed seed, answered by the same oracle,
    exact ties left out. Reported: the share of held-out pairs it orders as the oracle does, and
-   the Spearman correlation of its segment scores with the oracle's over all of D.
+   the Spearman correlation of its segment scores with the oracle's over all of D;
+4. with `--policy` (the default), a PAWS run (the `cpu` preset, one thread) on the same labels is
+   trained and evaluated in simulation, after that (dataset, seed, scheme)'s accuracy rows:
+   reported is its success (max of the 8-point moving average, and the last point).
 
 Every finished (dataset, seed, scheme) writes its rows to `--out/results.json`; a second start
-skips them, and finds the rounds it had already stored by their batch names. `results.md` (mean
+skips them, and finds the rounds it had already stored by their batch names. A PAWS run's id is
+written into its row as soon as the run exists, so a cut-off run resumes from its checkpoint. `results.md` (mean
 ± 2 SE over seeds) and `accuracy_vs_preferences.png` are rewritten after each.
 """
 
@@ -56,16 +60,25 @@ def prepare_store(source: Path, work: Path) -> None:
     db.copy_store(source / "paws.sqlite", work / "paws.sqlite")
 
 
-def oracle_scores(dataset_id: int) -> tuple[np.ndarray, Any]:
-    """The expert oracle's score of every segment of the dataset, and the teacher."""
+def expert_teacher(dataset_id: int) -> tuple[Any, Any]:
+    """The dataset's row and its expert oracle."""
     from storage import db
-    from storage.datasets import get_dataset, load_metadata, segment_arrays
-    from trainer.labelling.oracle import SCORE_KEYS, teacher_for
-    from trainer.labelling.teachers import TeacherConfig, segment_scores
+    from storage.datasets import get_dataset, load_metadata
+    from trainer.labelling.oracle import teacher_for
+    from trainer.labelling.teachers import TeacherConfig
 
     with db.session() as s:
         ds = get_dataset(s, dataset_id)
-    teacher = teacher_for(load_metadata(ds), TeacherConfig("expert"))
+    return ds, teacher_for(load_metadata(ds), TeacherConfig("expert"))
+
+
+def oracle_scores(dataset_id: int) -> tuple[np.ndarray, Any]:
+    """The expert oracle's score of every segment of the dataset, and the teacher."""
+    from storage.datasets import segment_arrays
+    from trainer.labelling.oracle import SCORE_KEYS
+    from trainer.labelling.teachers import segment_scores
+
+    ds, teacher = expert_teacher(dataset_id)
     return segment_scores(teacher, ds.task, segment_arrays(ds, SCORE_KEYS)), teacher
 
 
@@ -166,6 +179,39 @@ def one(dataset_id: int, seed: int, scheme: str, sizes: list[int], heldout_n: in
     return rows
 
 
+def policy_success(row: dict[str, Any], labeller: str, options: dict[str, Any], save: Any) -> None:
+    """Train (or resume) the PAWS run on the row's labels in the current store (`options`: config
+    overrides) and put its success into the row; `save()` is called once the run exists and again
+    when it has ended."""
+    from storage import db
+    from storage import runs as runstore
+    from storage.runspec import RunSpec
+    from trainer.service.pipeline import run_summary
+    from trainer.service.sweep import execute_run
+    from trainer.service.train_job import create_local_run, take_over
+
+    with db.session() as s:
+        have = {r.id: r.status for r in runstore.list_runs(s, limit=10**9)}
+    run_id = row.get("policy_run")
+    if run_id not in have:  # none yet, or the store lost it
+        spec = RunSpec.make(dataset_id=row["dataset_id"], algo="paws", seed=row["seed"], batch_ids=row["batches"],
+                            labeller=labeller, options={"runtime": {"threads": 1}, **options}).to_json()
+        row["policy_run"] = run_id = create_local_run(spec)
+        save()
+    if have.get(run_id) in runstore.FINAL:  # ended before its row was written
+        result = {**run_summary(run_id), "wall_s": row.get("policy_s", float("nan"))}
+    else:
+        if run_id in have:
+            take_over(run_id)
+        result = execute_run(run_id)
+    summary = result.get("summary") or {}
+    row.update(policy_status=result["status"], success=summary.get("eval/success_rate/max_smoothed"),
+               success_last=summary.get("eval/success_rate/last"), policy_s=round(result["wall_s"], 1))
+    save()
+    print(f"{row['task']} s{row['seed']} {row['scheme']} {row['preferences']}: PAWS {result['status']}, success "
+          f"{row['success']} (run {run_id}, {result['wall_s']:.0f} s)", flush=True)
+
+
 def _pm(m: float, se: float, digits: int) -> str:
     return f"{m:.{digits}f}" + ("" if math.isnan(se) else f" ± {se:.{digits}f}")
 
@@ -173,15 +219,19 @@ def _pm(m: float, se: float, digits: int) -> str:
 def markdown(rows: list[dict[str, Any]], command: str) -> str:
     out = [f"Command: `{command}`", "",
            "The advantage model's agreement with the expert oracle on the held-out pairs (%) and its "
-           "Spearman correlation with the oracle's segment scores over D; mean ± 2 SE over seeds:", "",
-           "| task | preferences | scheme | held-out accuracy | Spearman | seeds |",
-           "| --- | ---: | --- | ---: | ---: | ---: |"]
+           "Spearman correlation with the oracle's segment scores over D, and the success (%, max of the "
+           "8-point moving average) of PAWS trained on the same labels (its seeds in brackets); "
+           "mean ± 2 SE over seeds:", "",
+           "| task | preferences | scheme | held-out accuracy | Spearman | seeds | PAWS success |",
+           "| --- | ---: | --- | ---: | ---: | ---: | ---: |"]
     keys = sorted({(r["task"], r["preferences"], r["scheme"]) for r in rows})
     for task, size, scheme in keys:
         sel = [r for r in rows if (r["task"], r["preferences"], r["scheme"]) == (task, size, scheme)]
         acc, acc_se, n = mean_2se([100 * r["accuracy"] for r in sel])
         rho, rho_se, _ = mean_2se([r["spearman"] for r in sel])
-        out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} |")
+        ok = [100 * r["success"] for r in sel if r.get("policy_status") == "succeeded"]
+        succ = _pm(*mean_2se(ok)[:2], 0) + f" ({len(ok)})" if ok else "-"
+        out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} | {succ} |")
     return "\n".join(out) + "\n"
 
 
@@ -192,23 +242,34 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     tasks = sorted({r["task"] for r in rows})
-    fig, axes = plt.subplots(1, len(tasks), figsize=(4.2 * len(tasks), 3.6), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        for scheme in SCHEMES:
-            sizes = sorted({r["preferences"] for r in rows if r["task"] == task and r["scheme"] == scheme})
-            if not sizes:
-                continue
-            stats = [mean_2se([100 * r["accuracy"] for r in rows
-                               if (r["task"], r["scheme"], r["preferences"]) == (task, scheme, n)]) for n in sizes]
-            ax.errorbar(sizes, [m for m, _, _ in stats], yerr=[0 if math.isnan(se) else se for _, se, _ in stats],
-                        marker="o", capsize=3, label=scheme)
-        ax.set_xscale("log")
-        ax.minorticks_off()
-        ticks = sorted({r["preferences"] for r in rows if r["task"] == task})
-        ax.set_xticks(ticks, [str(n) for n in ticks])
-        ax.set_title(task)
-        ax.set_xlabel("preferences")
-    axes[0][0].set_ylabel("held-out accuracy % (± 2 SE)")
+    if not tasks:
+        return
+    metrics = [("accuracy", "held-out accuracy % (± 2 SE)")]
+    if any(r.get("policy_status") == "succeeded" for r in rows):
+        metrics.append(("success", "PAWS success % (± 2 SE)"))
+    fig, axes = plt.subplots(len(metrics), len(tasks), figsize=(4.2 * len(tasks), 3.4 * len(metrics)),
+                             squeeze=False)
+    for (metric, label), row_axes in zip(metrics, axes):
+        for ax, task in zip(row_axes, tasks):
+            for scheme in SCHEMES:
+                pts = {r["preferences"]: [] for r in rows if (r["task"], r["scheme"]) == (task, scheme)}
+                for r in rows:
+                    if (r["task"], r["scheme"]) == (task, scheme) and (
+                            metric == "accuracy" or r.get("policy_status") == "succeeded"):
+                        pts[r["preferences"]].append(100 * r[metric])
+                sizes = sorted(n for n, v in pts.items() if v)
+                if not sizes:
+                    continue
+                stats = [mean_2se(pts[n]) for n in sizes]
+                ax.errorbar(sizes, [m for m, _, _ in stats], yerr=[0 if math.isnan(se) else se for _, se, _ in stats],
+                            marker="o", capsize=3, label=scheme)
+            ax.set_xscale("log")
+            ax.minorticks_off()
+            ticks = sorted({r["preferences"] for r in rows if r["task"] == task})
+            ax.set_xticks(ticks, [str(n) for n in ticks])
+            ax.set_title(task)
+            ax.set_xlabel("preferences")
+        row_axes[0].set_ylabel(label)
     axes[0][-1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -232,8 +293,12 @@ def main() -> None:
     ap.add_argument("--heldout", type=int, default=2000, help="held-out pairs drawn (before ties are left out)")
     ap.add_argument("--work", type=Path, required=True, help="folder for one store copy a scheme")
     ap.add_argument("--out", type=Path, default=Path("bench/active"))
+    ap.add_argument("--no-policy", dest="policy", action="store_false",
+                    help="leave out the PAWS runs on each size's labels (accuracy only)")
+    ap.add_argument("--option", default="{}", help="JSON config overrides for the PAWS runs")
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plot from results.json")
     args = ap.parse_args()
+    options = json.loads(args.option)
     if any(b <= a for a, b in zip(args.sizes, args.sizes[1:])) or args.sizes[0] < 1:
         ap.error(f"--sizes must be positive and increasing, got {args.sizes}")
     from storage import paths
@@ -250,13 +315,19 @@ def main() -> None:
     done = {(r["dataset_id"], r["seed"], r["scheme"]) for r in rows}
     for scheme in args.schemes:
         prepare_store(source, (args.work / scheme).resolve())
+    def save() -> None:
+        write(rows, args.out, command)
+
     for seed in args.seeds:  # seed by seed, so that a cut-off run has whole seeds of every scheme
         for ds in args.datasets:
             for scheme in args.schemes:
+                paths.configure((args.work / scheme).resolve())
                 if (ds, seed, scheme) not in done:
-                    paths.configure((args.work / scheme).resolve())
                     rows += one(ds, seed, scheme, args.sizes, args.heldout)
                     write(rows, args.out, command)
+                for row in [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)
+                            and r["preferences"] in args.sizes and args.policy and "success" not in r]:
+                    policy_success(row, expert_teacher(ds)[1].labeller_name(), options, save)
     paths.configure(None)
     print(markdown(rows, command))
 

@@ -8,8 +8,16 @@ import pytest
 import torch
 
 from trainer.behaviour.actor import Actor, save_actor
-from trainer.behaviour.levels import (LevelsNotFound, checkpoint_measure, confirm_levels, level_checkpoints,
-                                      load_confirmations, select_levels, ship, write_manifest)
+from trainer.behaviour.levels import (
+    LevelsNotFound,
+    checkpoint_measure,
+    confirm_levels,
+    level_checkpoints,
+    load_confirmations,
+    select_levels,
+    ship,
+    write_manifest,
+)
 from trainer.behaviour.policies import BehaviourSpec, SACPolicy, build_policy
 from trainer.behaviour.sac import train_sac
 
