@@ -62,6 +62,8 @@ def test_create_list_show_label_export(tmp_path):
     (("dataset", "create", "--task", "door-open-v3", "--segment-len", "300"), "segment length must be in [1, horizon=250], got 300"),
     (("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "0"), "episodes per level must be >= 1, got 0"),
     (("dataset", "show", "42"), "no dataset with id 42"),
+    (("behaviour", "train", "--task", "door-open-v3", "--confirm-episodes", "-1"),
+     "--confirm-episodes must be >= 0, got -1"),
     (("label", "oracle", "--dataset", "42", "--pairs", "3"), "no dataset with id 42"),
     (("label", "oracle", "--dataset", "1"), "exactly one of --pairs"),
     (("import", "/nonexistent/export"), "not a paws export folder"),
