@@ -63,13 +63,13 @@ def prepare_store(source: Path, work: Path) -> None:
 def expert_teacher(dataset_id: int) -> tuple[Any, Any]:
     """The dataset's row and its expert oracle."""
     from storage import db
-    from storage.datasets import get_dataset, load_metadata
+    from storage.datasets import dataset_folder, get_dataset, load_metadata
     from trainer.labelling.oracle import teacher_for
     from trainer.labelling.teachers import TeacherConfig
 
     with db.session() as s:
         ds = get_dataset(s, dataset_id)
-    return ds, teacher_for(load_metadata(ds), TeacherConfig("expert"))
+    return ds, teacher_for(load_metadata(ds), TeacherConfig("expert"), dataset_folder(ds))
 
 
 def oracle_scores(dataset_id: int) -> tuple[np.ndarray, Any]:

@@ -120,7 +120,8 @@ def data_table(plan: Plan) -> list[str]:
             meta = load_metadata(get_dataset(s, ds_id))
         for i, lvl in enumerate(meta["levels"]):
             b = lvl["behaviour"]
-            what = f"SAC {Path(b['checkpoint']).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"
+            src = lvl.get("checkpoint_source") or b.get("checkpoint") or ""  # a dataset holds a copy
+            what = f"SAC {Path(src).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"
             out.append(f"| {task} | L{i} | {what} | {100 * lvl['success_rate']:.0f} | {lvl['mean_return']:.0f} |")
     return out
 

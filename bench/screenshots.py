@@ -39,7 +39,7 @@ def make_data(pairs: int, steps: int) -> dict:
     from storage import db
     from storage import labels as store
     from storage import runs as runstore
-    from storage.datasets import get_dataset, load_metadata, segment_arrays
+    from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
     from storage.runspec import RunSpec
     from trainer.behaviour.datasets import create_dataset
     from trainer.cli.studio import create_human_batch, render_now
@@ -54,9 +54,10 @@ def make_data(pairs: int, steps: int) -> dict:
     with db.session() as s:
         comps = store.comparisons(s, batch.id)
         meta = load_metadata(get_dataset(s, ds.id))
+        folder = dataset_folder(get_dataset(s, ds.id))
     # ana answers as the expert oracle does (the best checkpoint's log-probability), ben at random;
     # written to the store directly (the label page's minimum-viewing check is the server's)
-    teacher = teacher_for(meta, TeacherConfig("expert"))
+    teacher = teacher_for(meta, TeacherConfig("expert"), folder)
     with db.session() as s:
         segs = segment_arrays(get_dataset(s, ds.id), SCORE_KEYS)
     scores = segment_scores(teacher, "door-open-v3", {k: segs[k] for k in SCORE_KEYS})

@@ -36,6 +36,7 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 SEGMENT_KEYS = ("episode", "start")
+LEVELS_DIR = "levels"  # a dataset's SAC levels' actor checkpoints, which its metadata names relative to it
 LABEL_CONVENTION = {
     "choices": ["left", "right", "equal", "skip"],
     "label": "probability that segment 2 (right) is preferred: right 1.0, left 0.0, equal 0.5; "

@@ -26,9 +26,11 @@ from storage.arrays import CorruptDataError, load_npz, save_npz
 from storage.datasets import (
     FORMAT_VERSION,
     LABEL_CONVENTION,
+    LEVELS_DIR,
     ROLLOUT_EPISODE_KEYS,
     ROLLOUT_STEP_KEYS,
     TASK_STATEMENTS,
+    dataset_folder,
     get_dataset,
     load_metadata,
     new_stage_dir,
@@ -146,6 +148,8 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
     tmp.mkdir(parents=True)
     try:
         save_npz(tmp / "segments.npz", segs)
+        if (dataset_folder(ds) / LEVELS_DIR).is_dir():  # the levels' checkpoints: the expert oracle travels
+            shutil.copytree(dataset_folder(ds) / LEVELS_DIR, tmp / LEVELS_DIR)
         _write_label_table(tmp / "labels.csv", rows)
         summary = label_summary(read_label_table(tmp / "labels.csv"))
         summary["aggregation"] = _write_aggregated(tmp / AGGREGATED_FILE, rows)
@@ -243,6 +247,8 @@ def import_export(s: Session, path: Path) -> Dataset:
         save_npz(stage / "segments.npz", {"episode": np.arange(k, dtype=np.int64),
                                           "start": np.zeros(k, dtype=np.int64)})
         write_metadata(stage, ds_meta)
+        if (path / LEVELS_DIR).is_dir():
+            shutil.copytree(path / LEVELS_DIR, stage / LEVELS_DIR)
         return register_staged(s, stage, ds_meta, source="imported",
                                fill=lambda ds: _import_labels(s, ds, table, batch_info))
     finally:

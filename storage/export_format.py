@@ -3,8 +3,9 @@
 - `paws` (a folder): `metadata.json` (described by `schema/metadata.schema.json`), `segments.npz`
   (every segment of the dataset: per step (K, T, ...) obs, obs_full, action, reward, success, qpos,
   qvel, mocap_pos, mocap_quat; per segment layout, episode_seed, level), `labels.csv` (one row per
-  label, described by `schema/labels.schema.json`) and `README.md`, the dataset card written from
-  the metadata. `load_export(folder)` reads it.
+  label, described by `schema/labels.schema.json`), `levels/` where the levels are SAC checkpoints
+  (their actors, which the metadata names relative to the folder) and `README.md`, the dataset
+  card written from the metadata. `load_export(folder)` reads it.
 - `cpl` (one .npz, the layout CPL's preference loader reads): obs_1, action_1, reward_1, obs_2,
   action_2, reward_2 shaped (N, T, ...), label (N,) = P(segment 2 preferred) with 0.5 for equal,
   all float32, actions inside (-1, 1); skips left out; plus `format_version`.
@@ -291,6 +292,11 @@ def dataset_card(meta: dict[str, Any]) -> str:
               "- `segments.npz`: every segment, per step (K, T, ...) " + ", ".join(ROLLOUT_STEP_KEYS)
               + "; per segment " + ", ".join(ROLLOUT_EPISODE_KEYS) + " (simulator state to re-render them).",
               "- `labels.csv` (`schema/labels.schema.json`): one row per label, " + ", ".join(LABEL_COLUMNS) + ".",
+              *(["- `levels/`: the SAC behaviour levels' actor checkpoints (.pt weights, .json shapes), "
+                 "named by `levels[].behaviour.checkpoint`; the best one is the expert oracle."]
+                if any((lvl.get("behaviour") or {}).get("kind") == "sac" and
+                       not Path(str((lvl.get("behaviour") or {}).get("checkpoint") or "/")).is_absolute()
+                       for lvl in meta.get("levels", [])) else []),
               "", "Read it with numpy alone: `from storage.export_format import load_export; "
               "ex = load_export(folder)`.", ""]
     return "\n".join(lines)

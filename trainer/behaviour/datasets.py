@@ -5,13 +5,21 @@ from __future__ import annotations
 import shutil
 import uuid
 from collections.abc import Callable
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Optional
 
 from storage import db
 from storage.arrays import save_npz
-from storage.datasets import FORMAT_VERSION, LABEL_CONVENTION, new_stage_dir, register_staged, write_metadata
+from storage.datasets import (
+    FORMAT_VERSION,
+    LABEL_CONVENTION,
+    LEVELS_DIR,
+    new_stage_dir,
+    register_staged,
+    write_metadata,
+)
 from storage.models import Dataset
 from trainer import seeds
 from trainer.behaviour import calibrate
@@ -70,44 +78,46 @@ def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
     if not 1 <= segment_len <= horizon:
         raise ValueError(f"segment length must be in [1, horizon={horizon}], got {segment_len}")
     levels, levels_source = resolve_levels(task, horizon, checkpoints, behaviour)
-    rollouts = collect(task, horizon, levels, episodes_per_level, seed, workers=workers,
-                       progress=progress)
-    summary = episode_summary(rollouts)
-    segs = sample_segments(len(rollouts["level"]), horizon, segment_len, segments,
-                           seeds.rng(seed, seeds.SEGMENT_SAMPLING))
-
-    created = datetime.now(UTC)
-    name = f"{task}__s{seed}__{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
-    spec = env_spec(task, horizon, env=process_env(task, horizon))  # the env collect() rolled out in
-    metadata = {
-        "format_version": FORMAT_VERSION,
-        "name": name,
-        "task": task,
-        "env_spec": spec,
-        "segment_len": segment_len,
-        "fps": spec["control_hz"],
-        "seed": seed,
-        "label_convention": LABEL_CONVENTION,
-        "levels_source": levels_source,
-        "levels": [
-            {
-                "level": i,
-                "behaviour": spec.to_dict(),
-                "episodes": int((rollouts["level"] == i).sum()),
-                "success_rate": float(summary["success"][rollouts["level"] == i].mean()),
-                "mean_return": float(summary["return"][rollouts["level"] == i].mean()),
-            }
-            for i, spec in enumerate(levels)
-        ],
-        "counts": {"episodes": int(len(rollouts["level"])), "segments": segments,
-                   "steps": int(rollouts["reward"].size)},
-        "arrays": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in rollouts.items()},
-        "created_at": created.isoformat(),
-        "git_revision": git_revision(),
-        "generator": "paws dataset create",
-    }
     stage = new_stage_dir()
     try:
+        held = hold_checkpoints(levels, stage)
+        rollouts = collect(task, horizon, [spec for spec, _ in held], episodes_per_level, seed, workers=workers,
+                           progress=progress)
+        summary = episode_summary(rollouts)
+        segs = sample_segments(len(rollouts["level"]), horizon, segment_len, segments,
+                               seeds.rng(seed, seeds.SEGMENT_SAMPLING))
+
+        created = datetime.now(UTC)
+        name = f"{task}__s{seed}__{created:%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
+        spec = env_spec(task, horizon, env=process_env(task, horizon))  # the env collect() rolled out in
+        metadata = {
+            "format_version": FORMAT_VERSION,
+            "name": name,
+            "task": task,
+            "env_spec": spec,
+            "segment_len": segment_len,
+            "fps": spec["control_hz"],
+            "seed": seed,
+            "label_convention": LABEL_CONVENTION,
+            "levels_source": levels_source,
+            "levels": [
+                {
+                    "level": i,
+                    "behaviour": recorded.to_dict(),
+                    **({"checkpoint_source": original.checkpoint} if original.checkpoint else {}),
+                    "episodes": int((rollouts["level"] == i).sum()),
+                    "success_rate": float(summary["success"][rollouts["level"] == i].mean()),
+                    "mean_return": float(summary["return"][rollouts["level"] == i].mean()),
+                }
+                for i, (original, (_, recorded)) in enumerate(zip(levels, held))
+            ],
+            "counts": {"episodes": int(len(rollouts["level"])), "segments": segments,
+                       "steps": int(rollouts["reward"].size)},
+            "arrays": {k: {"shape": list(v.shape), "dtype": str(v.dtype)} for k, v in rollouts.items()},
+            "created_at": created.isoformat(),
+            "git_revision": git_revision(),
+            "generator": "paws dataset create",
+        }
         save_npz(stage / "rollouts.npz", rollouts)
         save_npz(stage / "segments.npz", segs)
         write_metadata(stage, metadata)
@@ -115,3 +125,22 @@ def create_dataset(task: str, episodes_per_level: int, segments: int, seed: int,
             return register_staged(s, stage, metadata, source="generated")
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def hold_checkpoints(levels: list[BehaviourSpec], folder: Path) -> list[tuple[BehaviourSpec, BehaviourSpec]]:
+    """Copy each SAC level's actor (.pt and its .json) into the dataset folder's `levels/`, so the
+    dataset holds the policies it was rolled out with and its expert oracle, whatever later
+    happens to the files it came from. Per level: the spec that reads the copy (to roll out) and
+    the one the metadata records (the copy's path relative to the dataset folder)."""
+    out = []
+    for i, spec in enumerate(levels):
+        if spec.kind != "sac" or not spec.checkpoint:
+            out.append((spec, spec))
+            continue
+        src = Path(spec.checkpoint).with_suffix(".pt")
+        rel = Path(LEVELS_DIR) / f"L{i}_{src.name}"
+        (folder / LEVELS_DIR).mkdir(exist_ok=True)
+        for f, suffix in ((src, ".pt"), (src.with_suffix(".json"), ".json")):
+            shutil.copyfile(f, folder / rel.with_suffix(suffix))
+        out.append((replace(spec, checkpoint=str(folder / rel)), replace(spec, checkpoint=rel.as_posix())))
+    return out

@@ -17,7 +17,7 @@ import numpy as np
 from storage import clips as clipstore
 from storage import db
 from storage import labels as store
-from storage.datasets import get_dataset, load_metadata, segment_arrays
+from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
 from storage.pairs import pair_key, sample_pairs
 from trainer import seeds
 from trainer.labelling.oracle import SCORE_KEYS, teacher_for
@@ -39,7 +39,7 @@ def choose_gold(dataset_id: int, n_gold: int, seed: int, exclude: Iterable[tuple
     """`n_gold` clearly decided pairs of the dataset's segments, none of them in `exclude`."""
     with db.session() as s:
         ds = get_dataset(s, dataset_id)
-    teacher = teacher_for(load_metadata(ds), teacher)
+    teacher = teacher_for(load_metadata(ds), teacher, dataset_folder(ds))
     rng = seeds.rng(seed, seeds.GOLD_PAIRS)
     scored = np.sort(rng.choice(ds.n_segments, size=min(ds.n_segments, MAX_SCORED), replace=False))
     segs = segment_arrays(ds, SCORE_KEYS, indices=scored)

@@ -7,13 +7,14 @@ the best level's own log-probability of a segment's actions, unless another chec
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
 from storage import db
 from storage import labels as store
-from storage.datasets import check_arrays, get_dataset, load_metadata, segment_arrays
+from storage.datasets import check_arrays, dataset_folder, get_dataset, load_metadata, segment_arrays
 from trainer import seeds
 from trainer.labelling.teachers import TeacherConfig, decide, exact_ties, segment_scores
 
@@ -47,11 +48,12 @@ def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
                                 name=f"{scheme}-{n_pairs}-s{seed}").id
 
 
-def teacher_for(metadata: dict, teacher: TeacherConfig) -> TeacherConfig:
-    """The expert teachers score with the best level's SAC checkpoint where the data has one."""
+def teacher_for(metadata: dict, teacher: TeacherConfig, folder: Optional[Path] = None) -> TeacherConfig:
+    """The expert teachers score with the best level's SAC checkpoint where the data has one; a
+    dataset holds its levels' checkpoints (`levels/`), read from its `folder`."""
     best = metadata["levels"][-1]["behaviour"]
     if teacher.name in ("expert", "advantage") and teacher.checkpoint is None and best["kind"] == "sac":
-        return replace(teacher, checkpoint=best["checkpoint"])
+        return replace(teacher, checkpoint=best["checkpoint"], base=None if folder is None else str(folder))
     return teacher
 
 
@@ -61,7 +63,7 @@ def label_batch(batch_id: int, teacher: TeacherConfig, seed: int = 0) -> OracleR
         batch = store.get_batch(s, batch_id)
         ds = get_dataset(s, batch.dataset_id)
         comps = store.comparisons(s, batch_id)
-    teacher = teacher_for(load_metadata(ds), teacher)
+    teacher = teacher_for(load_metadata(ds), teacher, dataset_folder(ds))
     used = np.unique([c.seg_1 for c in comps] + [c.seg_2 for c in comps])
     segs = segment_arrays(ds, SCORE_KEYS, indices=used)
     scores = np.zeros(ds.n_segments)

@@ -22,6 +22,7 @@ with `mistake_rate` > 0 a decided answer is flipped with that probability.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
@@ -49,6 +50,9 @@ class TeacherConfig:
     """A SAC checkpoint to use as the expert instead of the scripted one."""
     tie_rtol: float = 1e-6
     """Scores within this relative distance are an exact tie: `equal`, whatever beta or mistakes."""
+    base: Optional[str] = None
+    """The folder a relative `checkpoint` is read from (a dataset's, whose levels it holds); where
+    the files lie, so not part of the labeller's name or record."""
 
     def __post_init__(self) -> None:
         if self.name not in TEACHERS:
@@ -80,7 +84,15 @@ class TeacherConfig:
         return ":".join(parts)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        out = asdict(self)
+        del out["base"]
+        return out
+
+    def checkpoint_path(self) -> Optional[str]:
+        """The checkpoint's file: a relative `checkpoint` is read from `base`."""
+        if not self.checkpoint or self.base is None or Path(self.checkpoint).is_absolute():
+            return self.checkpoint
+        return str(Path(self.base) / self.checkpoint)
 
 
 def gaussian_log_likelihood(actions: np.ndarray, expert_actions: np.ndarray, sigma: float) -> np.ndarray:
@@ -122,7 +134,7 @@ def segment_scores(cfg: TeacherConfig, task: str, segments: dict[str, np.ndarray
     if cfg.name == "return":
         return summed_reward(segments["reward"])
     if cfg.checkpoint:
-        policy = SACPolicy(cfg.checkpoint)
+        policy = SACPolicy(cfg.checkpoint_path())
         per_step = policy.log_prob(segments["obs"], segments["action"])  # (K, T)
         if cfg.name == "advantage":
             per_step = per_step - policy.expected_log_prob(segments["obs"])

@@ -94,3 +94,51 @@ def test_the_behaviour_policy_acts_with_exactly_the_actors_numbers():
             m, log_std = policy.actor(torch.as_tensor(obs, dtype=torch.float32))
         assert np.array_equal(mean, m.numpy().astype(np.float64))
         assert np.array_equal(std, torch.exp(log_std).numpy().astype(np.float64))
+
+
+def test_a_dataset_holds_its_checkpoint_levels_and_its_oracle_travels_with_an_export(data_dir, tmp_path):
+    """The levels' actors are copied into the dataset (`levels/`): the oracle still answers when the
+    files it came from are gone, reads the same weights, and an export and its import carry them."""
+    import numpy as np
+    import torch
+
+    from storage import db
+    from storage.datasets import dataset_folder, load_metadata, segment_arrays
+    from storage.export import export, import_export
+    from trainer.behaviour.actor import Actor, save_actor
+    from trainer.behaviour.datasets import create_dataset
+    from trainer.labelling.oracle import SCORE_KEYS, label_oracle
+    from trainer.labelling.teachers import segment_scores
+
+    src = tmp_path / "run"
+    src.mkdir()
+    torch.manual_seed(0)
+    for step in (100, 200):
+        save_actor(Actor(35, 4, (8,)), src / f"actor_{step:09d}.pt", {"step": step})
+    ckpts = [str(src / "actor_000000100.pt"), str(src / "actor_000000200.pt")]
+    ds = create_dataset("door-open-v3", 1, 6, seed=0, horizon=20, segment_len=8, checkpoints=ckpts, workers=1)
+    with db.session() as s:
+        folder = dataset_folder(ds)
+        meta = load_metadata(ds)
+        segs = segment_arrays(ds, SCORE_KEYS)
+    assert [lvl["behaviour"]["checkpoint"] for lvl in meta["levels"]] == \
+        ["levels/L0_actor_000000100.pt", "levels/L1_actor_000000200.pt"]
+    assert [lvl["checkpoint_source"] for lvl in meta["levels"]] == ckpts
+    assert (folder / "levels" / "L1_actor_000000200.pt").read_bytes() == (src / "actor_000000200.pt").read_bytes()
+    expected = segment_scores(TeacherConfig("expert", checkpoint=ckpts[1]), "door-open-v3", segs)
+    for f in src.iterdir():  # the run folder is gone (a level re-shipped, the repository moved)
+        f.unlink()
+    teacher = teacher_for(meta, TeacherConfig("expert"), folder)
+    assert teacher.labeller_name() == "oracle:expert:ckpt=levels/L1_actor_000000200.pt"
+    assert "base" not in teacher.to_dict()
+    np.testing.assert_array_equal(segment_scores(teacher, "door-open-v3", segs), expected)
+    lab = label_oracle(ds.id, 3, TeacherConfig("expert"), seed=0)
+    assert lab.new_labels == 3 and lab.labeller == teacher.labeller_name()
+
+    out = tmp_path / "export"
+    with db.session() as s:
+        export(s, dataset_id=ds.id, out=out, fmt="paws")
+        assert sorted(p.name for p in (out / "levels").iterdir()) == sorted(p.name for p in (folder / "levels").iterdir())
+        imported = import_export(s, out)
+        assert (dataset_folder(imported) / "levels" / "L1_actor_000000200.pt").is_file()
+    assert label_oracle(imported.id, 2, TeacherConfig("expert"), seed=1).new_labels == 2
