@@ -283,8 +283,10 @@ def main() -> None:
     print(f"{len(keys)} runs: {len(done & {k.id for k in keys})} finished before, {len(todo)} to go "
           f"on {where}", flush=True)
     run_ids = prepare(todo, settings, plan)
-    for k in todo:  # runs an earlier start left running are held (and heartbeaten) by this one
-        take_over(run_ids[k.id])
+    # runs an earlier start left running are held (and heartbeaten) by this one
+    taken = sum(take_over(run_ids[k.id]) for k in todo)
+    if taken:
+        print(f"holding {taken} unfinished runs of earlier starts (their old jobs ended)", flush=True)
     key_of = {run_ids[k.id]: k for k in todo}
     t0 = time.monotonic()
 

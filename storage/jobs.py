@@ -156,8 +156,10 @@ def finish(s: Session, *, job_id: int, worker_id: Optional[str] = None,
                 result_json=None if result is None else json.dumps(result, sort_keys=True))
 
 
-def fail(s: Session, *, job_id: int, error: str, worker_id: Optional[str] = None) -> bool:
-    log.warning("job %s failed: %s", job_id, error)
+def fail(s: Session, *, job_id: int, error: str, worker_id: Optional[str] = None, expected: bool = False) -> bool:
+    """End a job as failed with `error`; logged as a warning unless the caller `expected` it (a
+    job superseded by design, e.g. taken over by a resumed sweep)."""
+    log.log(logging.DEBUG if expected else logging.WARNING, "job %s failed: %s", job_id, error)
     return _end(s, job_id, worker_id, status="failed", error=error[:4000])
 
 

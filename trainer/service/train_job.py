@@ -84,7 +84,8 @@ def take_over(run_id: int) -> bool:
         s.add(row)
         s.commit()
         if old is not None and old.status == "running":
-            jobstore.fail(s, job_id=row_id(old), worker_id=old.worker_id, error="taken over by a resumed sweep")
+            jobstore.fail(s, job_id=row_id(old), worker_id=old.worker_id, error="taken over by a resumed sweep",
+                          expected=True)
     return True
 
 
