@@ -315,6 +315,7 @@ def main() -> None:
     done = {(r["dataset_id"], r["seed"], r["scheme"]) for r in rows}
     for scheme in args.schemes:
         prepare_store(source, (args.work / scheme).resolve())
+
     def save() -> None:
         write(rows, args.out, command)
 
@@ -324,7 +325,7 @@ def main() -> None:
                 paths.configure((args.work / scheme).resolve())
                 if (ds, seed, scheme) not in done:
                     rows += one(ds, seed, scheme, args.sizes, args.heldout)
-                    write(rows, args.out, command)
+                    save()
                 for row in [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)
                             and r["preferences"] in args.sizes and args.policy and "success" not in r]:
                     policy_success(row, expert_teacher(ds)[1].labeller_name(), options, save)
