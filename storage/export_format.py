@@ -294,12 +294,16 @@ def dataset_card(meta: dict[str, Any]) -> str:
               "- `labels.csv` (`schema/labels.schema.json`): one row per label, " + ", ".join(LABEL_COLUMNS) + ".",
               *(["- `levels/`: the SAC behaviour levels' actor checkpoints (.pt weights, .json shapes), "
                  "named by `levels[].behaviour.checkpoint`; the best one is the expert oracle."]
-                if any((lvl.get("behaviour") or {}).get("kind") == "sac" and
-                       not Path(str((lvl.get("behaviour") or {}).get("checkpoint") or "/")).is_absolute()
-                       for lvl in meta.get("levels", [])) else []),
+                if _holds_levels(meta) else []),
               "", "Read it with numpy alone: `from storage.export_format import load_export; "
               "ex = load_export(folder)`.", ""]
     return "\n".join(lines)
+
+
+def _holds_levels(meta: dict[str, Any]) -> bool:
+    """Whether the levels' checkpoints lie in the folder (named relative to it)."""
+    checkpoints = [(lvl.get("behaviour") or {}).get("checkpoint") for lvl in meta.get("levels", [])]
+    return any(c and not Path(c).is_absolute() for c in checkpoints)
 
 
 def _aggregation_lines(meta: dict[str, Any]) -> list[str]:
