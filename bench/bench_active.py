@@ -122,6 +122,25 @@ def next_round(dataset_id: int, n: int, scheme: str, batches: list[int], seed: i
     return batch_id
 
 
+def round_names(scheme: str, seed: int, sizes: list[int]) -> list[str]:
+    """The batch names of the rounds up to each size: the sparse batch, then one a later round."""
+    return [f"sparse-{sizes[0]}-s{seed}",
+            *(f"{scheme}-r{r}-{b - a}-s{seed}" for r, (a, b) in enumerate(zip(sizes, sizes[1:]), start=2))]
+
+
+def holds_rounds(row: dict[str, Any], sizes: list[int]) -> bool:
+    """Whether the current store holds the row's batches, under its dataset and the rounds' names
+    (a store made again, in a new data folder, gives other batches those ids)."""
+    from storage import db
+    from storage.models import Batch
+
+    names = round_names(row["scheme"], row["seed"], sizes[:len(row["batches"])])
+    with db.session() as s:
+        found = [s.get(Batch, b) for b in row["batches"]]
+        return all(b is not None and b.dataset_id == row["dataset_id"] and b.name == name
+                   for b, name in zip(found, names))
+
+
 def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np.ndarray,
                       heldout: np.ndarray, labeller: str) -> dict[str, Any]:
     """Fit the advantage model a PAWS run would on these batches' labels; its agreement with the
@@ -179,6 +198,22 @@ def one(dataset_id: int, seed: int, scheme: str, sizes: list[int], heldout_n: in
     return rows
 
 
+def redo(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of a (dataset, seed, scheme) made again in a store that lost their batches. A new
+    row whose accuracy is the old row's to the bit was fitted on the same labels, so it keeps the
+    old row's PAWS result; any other gets a PAWS run of its own."""
+    before = {r["preferences"]: r for r in old}
+    for row in new:
+        prev = before.get(row["preferences"], {})
+        same = prev.get("accuracy") == row["accuracy"] and prev.get("spearman") == row["spearman"]
+        print(f"{row['task']} s{row['seed']} {row['scheme']} {row['preferences']}: made again, accuracy "
+              f"{row['accuracy']:.4f} (before {prev.get('accuracy')}; {'the same' if same else 'differs'})", flush=True)
+        if same and "success" in prev:
+            row.update({k: prev[k] for k in ("policy_status", "success", "success_last", "policy_s") if k in prev},
+                       policy_run_before=prev.get("policy_run"))
+    return new
+
+
 def policy_success(row: dict[str, Any], labeller: str, options: dict[str, Any], save: Any) -> None:
     """Train (or resume) the PAWS run on the row's labels in the current store (`options`: config
     overrides) and put its success into the row; `save()` is called once the run exists and again
@@ -190,12 +225,14 @@ def policy_success(row: dict[str, Any], labeller: str, options: dict[str, Any], 
     from trainer.service.sweep import execute_run
     from trainer.service.train_job import create_local_run, take_over
 
+    spec = RunSpec.make(dataset_id=row["dataset_id"], algo="paws", seed=row["seed"], batch_ids=row["batches"],
+                        labeller=labeller, options={"runtime": {"threads": 1}, **options}).to_json()
+    run_id = row.get("policy_run")
     with db.session() as s:
         have = {r.id: r.status for r in runstore.list_runs(s, limit=10**9)}
-    run_id = row.get("policy_run")
+        if run_id in have and json.loads(runstore.get_run(s, run_id).config_json) != json.loads(json.dumps(spec)):
+            have.pop(run_id)  # that id is another run in this store (a store made again)
     if run_id not in have:  # none yet, or the store lost it
-        spec = RunSpec.make(dataset_id=row["dataset_id"], algo="paws", seed=row["seed"], batch_ids=row["batches"],
-                            labeller=labeller, options={"runtime": {"threads": 1}, **options}).to_json()
         row["policy_run"] = run_id = create_local_run(spec)
         save()
     if have.get(run_id) in runstore.FINAL:  # ended before its row was written
@@ -312,7 +349,6 @@ def main() -> None:
         write(rows, args.out, command)
         print(markdown(rows, command))
         return
-    done = {(r["dataset_id"], r["seed"], r["scheme"]) for r in rows}
     for scheme in args.schemes:
         prepare_store(source, (args.work / scheme).resolve())
 
@@ -323,7 +359,12 @@ def main() -> None:
         for ds in args.datasets:
             for scheme in args.schemes:
                 paths.configure((args.work / scheme).resolve())
-                if (ds, seed, scheme) not in done:
+                group = [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)]
+                if group and not all(holds_rounds(r, args.sizes) for r in group):
+                    rows = [r for r in rows if r not in group]
+                    rows += redo(group, one(ds, seed, scheme, args.sizes, args.heldout))
+                    save()
+                elif not group:
                     rows += one(ds, seed, scheme, args.sizes, args.heldout)
                     save()
                 for row in [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)

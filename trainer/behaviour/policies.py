@@ -7,6 +7,7 @@ observation to an action in [-1, 1]; scripted experts read MetaWorld's 39-dim ob
 
 from __future__ import annotations
 
+import copy
 import warnings
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
@@ -100,10 +101,15 @@ class SACPolicy:
         self.rng = rng if rng is not None else np.random.default_rng()
         self.layers = [(m.weight.detach(), m.bias.detach()) for m in self.actor.trunk if isinstance(m, nn.Linear)]
         self.head = (self.actor.head.weight.detach(), self.actor.head.bias.detach())
+        # Scoring runs a float64 copy: a float32 matrix product's rounding can depend on how many
+        # rows it is given (seen on one CPU: 4e-7 relative between 2 and 6 rows), and a score must
+        # be a function of the state and action alone, whatever else is scored beside them.
+        self.scorer = copy.deepcopy(self.actor).double()
 
-    def _dist(self, obs: np.ndarray):
+    def _dist(self, obs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(mean, log_std) in float64 for a stack of observations (..., D_obs), as scoring uses them."""
         with torch.no_grad():
-            return self.actor(torch.as_tensor(np.ascontiguousarray(obs, dtype=np.float32)))
+            return self.scorer(torch.as_tensor(np.asarray(obs, dtype=np.float32).astype(np.float64)))
 
     def _dist_one(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`actor.forward` for one observation, the same torch operations on the same weights
@@ -131,7 +137,7 @@ class SACPolicy:
         flat_a = torch.as_tensor(np.asarray(actions, dtype=np.float64).reshape(-1, actions.shape[-1]))
         mean, log_std = self._dist(flat_o)
         with torch.no_grad():
-            lp = squashed_log_prob(mean.double(), log_std.double(), flat_a)
+            lp = squashed_log_prob(mean, log_std, flat_a)
         return lp.numpy().reshape(obs.shape[:-1])
 
     def expected_log_prob(self, obs: np.ndarray, samples: int = 16) -> np.ndarray:
@@ -140,12 +146,12 @@ class SACPolicy:
         function of the state alone (two equal states get equal values, whatever else is scored)."""
         flat_o = np.asarray(obs, dtype=np.float32).reshape(-1, obs.shape[-1])
         mean, log_std = self._dist(flat_o)
-        noise = np.random.default_rng(0).standard_normal((samples, mean.shape[-1]))
-        mu, sd = mean.numpy().astype(np.float64), np.exp(log_std.numpy().astype(np.float64))
-        total = np.zeros(len(flat_o))
-        for eps in noise:
-            total += self.log_prob(flat_o, np.tanh(mu + sd * eps))
-        return (total / samples).reshape(obs.shape[:-1])
+        noise = torch.as_tensor(np.random.default_rng(0).standard_normal((samples, mean.shape[-1])))
+        total = torch.zeros(len(flat_o), dtype=torch.float64)
+        with torch.no_grad():
+            for eps in noise:
+                total += squashed_log_prob(mean, log_std, torch.tanh(mean + torch.exp(log_std) * eps))
+        return (total / samples).numpy().reshape(obs.shape[:-1])
 
 
 def build_policy(spec: BehaviourSpec, task: str, rng: np.random.Generator) -> Policy:
