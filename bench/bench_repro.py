@@ -109,12 +109,28 @@ def pct(m: float, se: float) -> str:
     return f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}")
 
 
-def data_table(plan: Plan) -> list[str]:
-    """The datasets' own Table 8: each level's measured success and return."""
+_DIGESTS: dict[int, str] = {}
+
+
+def data_digest(dataset_id: int) -> str:
+    """The dataset's content digest (its arrays' sha256), read once a process."""
+    from storage import db
+    from storage.datasets import content_digest, get_dataset
+
+    if dataset_id not in _DIGESTS:
+        with db.session() as s:
+            _DIGESTS[dataset_id] = content_digest(get_dataset(s, dataset_id))
+    return _DIGESTS[dataset_id]
+
+
+def data_table(plan: Plan, rows: list[dict]) -> list[str]:
+    """The datasets' own Table 8 (each level's measured success and return), and which data each
+    task's runs were trained on: a data folder made again on another machine can differ."""
     from storage import db
     from storage.datasets import get_dataset, load_metadata
 
     out = ["| task | level | behaviour | success (%) | mean return |", "| --- | --- | --- | ---: | ---: |"]
+    used = []
     for task, ds_id in sorted(plan.data["datasets"].items()):
         with db.session() as s:
             meta = load_metadata(get_dataset(s, ds_id))
@@ -123,7 +139,18 @@ def data_table(plan: Plan) -> list[str]:
             src = lvl.get("checkpoint_source") or b.get("checkpoint") or ""  # a dataset holds a copy
             what = f"SAC {Path(src).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"
             out.append(f"| {task} | L{i} | {what} | {100 * lvl['success_rate']:.0f} | {lvl['mean_return']:.0f} |")
-    return out
+        now = data_digest(ds_id)
+        counts: dict[str, int] = {}
+        for r in rows:
+            if r["task"] == task:
+                d = r.get("data_digest")
+                counts[d or "not recorded"] = counts.get(d or "not recorded", 0) + 1
+        used.append(f"- {task}: the dataset now has content digest `{now[:12]}`; runs by the digest of their "
+                    "data: " + ", ".join(f"`{d[:12]}`{' (this one)' if d == now else ''}: {n}"
+                                         for d, n in sorted(counts.items())))
+    return [*out, "", "Data of the runs (the dataset's arrays' sha256, `storage.datasets.content_digest`; "
+            "'not recorded': runs finished before the digest was kept, on an earlier machine's data folder):",
+            "", *used]
 
 
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
@@ -154,7 +181,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
-    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan)]
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
     failed = [r for r in rows if r["status"] != "succeeded"]
     if failed:
         out += ["", f"{len(failed)} run(s) did not succeed: " +
@@ -292,7 +319,7 @@ def main() -> None:
 
     def finished(run_id: int, result: dict) -> None:
         key = key_of[run_id]
-        row = key_row(key, result)
+        row = {**key_row(key, result), "data_digest": data_digest(result["dataset_id"])}
         rows.append(row)
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
         print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "

@@ -8,6 +8,7 @@ a killed writer never leaves a half dataset registered.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -192,6 +193,20 @@ def check_arrays(row: Dataset) -> None:
     """Read a dataset's array files whole and check them; what creates rows for a dataset calls it
     first, so a corrupt dataset gets nothing new registered."""
     load_segments(row, load_rollouts(row))
+
+
+def content_digest(row: Dataset) -> str:
+    """sha256 over the dataset's arrays (rollouts, then segments; each array's name, dtype, shape
+    and bytes, names sorted): equal for two datasets exactly when their data are, whatever order
+    or compression their files were written with."""
+    h = hashlib.sha256()
+    rollouts = load_rollouts(row)
+    for part, arrays in (("rollouts", rollouts), ("segments", load_segments(row, rollouts))):
+        for name in sorted(arrays):
+            a = np.ascontiguousarray(arrays[name])
+            h.update(f"{part}/{name}:{a.dtype.str}:{a.shape};".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def segment_arrays(row: Dataset, keys: tuple[str, ...] = ("obs", "action"),

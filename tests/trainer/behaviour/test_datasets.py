@@ -142,3 +142,22 @@ def test_a_dataset_holds_its_checkpoint_levels_and_its_oracle_travels_with_an_ex
         imported = import_export(s, out)
         assert (dataset_folder(imported) / "levels" / "L1_actor_000000200.pt").is_file()
     assert label_oracle(imported.id, 2, TeacherConfig("expert"), seed=1).new_labels == 2
+
+
+def test_the_content_digest_follows_the_arrays_not_the_files(dataset):
+    from storage import db
+    from storage.arrays import load_npz, save_npz
+    from storage.datasets import content_digest, dataset_folder, get_dataset
+
+    with db.session() as s:
+        row = get_dataset(s, dataset)
+    before = content_digest(row)
+    assert len(before) == 64 and content_digest(row) == before
+    path = dataset_folder(row) / "rollouts.npz"
+    arrays = load_npz(path)
+    save_npz(path, {k: arrays[k] for k in reversed(list(arrays))})  # the same arrays, another order
+    assert content_digest(row) == before
+    arrays["reward"] = arrays["reward"].copy()
+    arrays["reward"].flat[0] += 1e-3  # one value changed
+    save_npz(path, arrays)
+    assert content_digest(row) != before

@@ -10,7 +10,7 @@ import pytest
 
 from storage import db
 from storage import runs as runstore
-from storage.datasets import get_dataset, load_rollouts, load_segments
+from storage.datasets import content_digest, get_dataset, load_rollouts, load_segments
 from storage.labels import label_rows
 from storage.runspec import RunSpec
 from trainer.behaviour.datasets import create_dataset
@@ -35,7 +35,8 @@ def pipeline(folder: Path, monkeypatch: pytest.MonkeyPatch) -> dict:
         labels = [(r.seg_1, r.seg_2, r.choice) for r in label_rows(s, dataset_id=ds.id)]
         # every value but the wall-clock throughput (perf/...)
         metrics = [(m.step, m.key, m.value) for m in runstore.metrics(s, run_id) if not m.key.startswith("perf/")]
-    return {"rollouts": load_rollouts(row), "segments": load_segments(row), "labels": labels, "metrics": metrics}
+    return {"rollouts": load_rollouts(row), "segments": load_segments(row), "labels": labels, "metrics": metrics,
+            "digest": content_digest(row)}
 
 
 @pytest.mark.slow
@@ -46,6 +47,7 @@ def test_two_fresh_folders_give_identical_results(tmp_path: Path, monkeypatch: p
         assert a[part].keys() == b[part].keys()
         for k in a[part]:
             np.testing.assert_array_equal(a[part][k], b[part][k], err_msg=f"{part}/{k}")
+    assert a["digest"] == b["digest"]  # equal data, equal digest, though the files were written apart
     assert a["labels"] == b["labels"] and len(a["labels"]) == 12
     assert len(a["metrics"]) > 20
     keys = {k for _, k, _ in a["metrics"]}
