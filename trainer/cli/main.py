@@ -24,7 +24,7 @@ from tqdm import tqdm
 from storage import db
 from storage import labels as store
 from storage.arrays import CorruptDataError
-from storage.datasets import DatasetNotFound, describe, get_dataset, list_datasets, load_metadata
+from storage.datasets import DatasetNotFound, content_digest, describe, get_dataset, list_datasets, load_metadata
 from storage.db import MAX_INTEGER
 from storage.export import FORMATS, export, import_export
 from storage.labels import NotFound
@@ -138,7 +138,9 @@ def dataset_show(
     """Show a dataset's metadata, behaviour levels and batches."""
 
     with db.session() as s:
-        d = describe(get_dataset(s, dataset_id), with_metadata=True)
+        row = get_dataset(s, dataset_id)
+        d = describe(row, with_metadata=True)
+        d["content_digest"] = content_digest(row)
         d["batches"] = [{"id": b.id, "name": b.name, "scheme": b.scheme, "pairs": b.n_pairs,
                          "labels": store.count_labels(s, b.id)}
                         for b in store.list_batches(s, dataset_id)]
@@ -152,6 +154,7 @@ def dataset_show(
     for b in d["batches"]:
         lines.append(f"  batch {b['id']} {b['name']}: {b['pairs']} pairs, labels {b['labels']}")
     lines.append(f"  git {m.get('git_revision', 'unknown')}, created {d['created_at']}")
+    lines.append(f"  content digest {d['content_digest']} (equal exactly when two datasets' arrays are)")
     _emit(d, as_json, "\n".join(lines))
 
 

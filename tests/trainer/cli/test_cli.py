@@ -47,6 +47,8 @@ def test_create_list_show_label_export(tmp_path):
     assert meta["format_version"] == 1 and meta["segment_len"] == 64
     assert [lvl["level"] for lvl in meta["levels"]] == [0, 1, 2, 3]
     assert meta["env_spec"]["obs_dim"] == 35 and meta["counts"]["episodes"] == 8
+    assert len(shown["content_digest"]) == 64
+    assert f"content digest {shown['content_digest']}" in paws("dataset", "show", "1", env_dir=d).stdout
     lab = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
     assert lab.stdout.strip().splitlines()[-1] == "1"
     again = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
