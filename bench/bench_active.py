@@ -60,6 +60,15 @@ def prepare_store(source: Path, work: Path) -> None:
     db.copy_store(source / "paws.sqlite", work / "paws.sqlite")
 
 
+def data_digest(dataset_id: int) -> str:
+    """The dataset's content digest in the current store (its arrays' sha256)."""
+    from storage import db
+    from storage.datasets import content_digest, get_dataset
+
+    with db.session() as s:
+        return content_digest(get_dataset(s, dataset_id))
+
+
 def expert_teacher(dataset_id: int) -> tuple[Any, Any]:
     """The dataset's row and its expert oracle."""
     from storage import db
@@ -269,6 +278,12 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         ok = [100 * r["success"] for r in sel if r.get("policy_status") == "succeeded"]
         succ = _pm(*mean_2se(ok)[:2], 0) + f" ({len(ok)})" if ok else "-"
         out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} | {succ} |")
+    used: dict[tuple[str, str], int] = {}
+    for r in rows:
+        k = (r["task"], r.get("data_digest", "not recorded")[:12])
+        used[k] = used.get(k, 0) + 1
+    out += ["", "Data of the rows (content digest of the dataset, `paws dataset show`): " +
+            ", ".join(f"{task} `{d}` ({n} rows)" for (task, d), n in sorted(used.items()))]
     return "\n".join(out) + "\n"
 
 
@@ -363,10 +378,12 @@ def main() -> None:
                 if group and not all(holds_rounds(r, args.sizes) for r in group):
                     rows = [r for r in rows if r not in group]
                     rows += redo(group, one(ds, seed, scheme, args.sizes, args.heldout))
-                    save()
                 elif not group:
                     rows += one(ds, seed, scheme, args.sizes, args.heldout)
-                    save()
+                for r in rows:  # rows on this store's data (their batches are its) name that data
+                    if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme):
+                        r.setdefault("data_digest", data_digest(ds))
+                save()
                 for row in [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)
                             and r["preferences"] in args.sizes and args.policy and "success" not in r]:
                     policy_success(row, expert_teacher(ds)[1].labeller_name(), options, save)
