@@ -43,7 +43,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from results import mean_2se
+from results import data_digest, mean_2se
 
 SCHEMES = ("uniform", "disagreement", "entropy")
 HELDOUT_SEED = 20261217
@@ -58,15 +58,6 @@ def prepare_store(source: Path, work: Path) -> None:
     work.mkdir(parents=True, exist_ok=True)
     (work / "datasets").symlink_to((source / "datasets").resolve())
     db.copy_store(source / "paws.sqlite", work / "paws.sqlite")
-
-
-def data_digest(dataset_id: int) -> str:
-    """The dataset's content digest in the current store (its arrays' sha256)."""
-    from storage import db
-    from storage.datasets import content_digest, get_dataset
-
-    with db.session() as s:
-        return content_digest(get_dataset(s, dataset_id))
 
 
 def expert_teacher(dataset_id: int) -> tuple[Any, Any]:

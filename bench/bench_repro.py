@@ -36,7 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from results import mean_2se
+from results import data_digest, mean_2se
 
 # The sweep's shared pieces: run keys, the plan, making datasets, batches and runs, and running them
 # (process pool or Ray). `execute_run` and `die_with_parent` stay importable from here for the
@@ -107,20 +107,6 @@ def pct(m: float, se: float) -> str:
     if math.isnan(m):
         return "-"
     return f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}")
-
-
-_DIGESTS: dict[int, str] = {}
-
-
-def data_digest(dataset_id: int) -> str:
-    """The dataset's content digest (its arrays' sha256), read once a process."""
-    from storage import db
-    from storage.datasets import content_digest, get_dataset
-
-    if dataset_id not in _DIGESTS:
-        with db.session() as s:
-            _DIGESTS[dataset_id] = content_digest(get_dataset(s, dataset_id))
-    return _DIGESTS[dataset_id]
 
 
 def data_table(plan: Plan, rows: list[dict]) -> list[str]:

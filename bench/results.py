@@ -2,7 +2,8 @@
 
 Every benchmark ends with `report(...)` for each of its goals. It prints the line and, when
 `PAWS_BENCH_RECORD` names a file, appends it there as one JSON object per line, which
-`bench/run_all.py` (`make bench`) turns into `bench/out/bench.md`.
+`bench/run_all.py` (`make bench`) turns into `bench/out/bench.md`. Also the pieces the result
+tables share: `mean_2se`, and `data_digest`, which names the data a result row was made on.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from functools import cache
 from typing import Optional
 
 
@@ -39,3 +41,13 @@ def mean_2se(xs: list[float]) -> tuple[float, float, int]:
         return m, float("nan"), 1
     sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1))
     return m, 2 * sd / math.sqrt(len(xs)), len(xs)
+
+
+@cache
+def data_digest(dataset_id: int) -> str:
+    """The content digest (the arrays' sha256) of the current store's dataset, read once a process."""
+    from storage import db
+    from storage.datasets import content_digest, get_dataset
+
+    with db.session() as s:
+        return content_digest(get_dataset(s, dataset_id))
