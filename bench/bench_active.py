@@ -20,7 +20,10 @@ copy, for every dataset and seed:
    the Spearman correlation of its segment scores with the oracle's over all of D;
 4. with `--policy` (the default), a PAWS run (the `cpu` preset, one thread) on the same labels is
    trained and evaluated in simulation, after that (dataset, seed, scheme)'s accuracy rows:
-   reported is its success (max of the 8-point moving average, and the last point).
+   reported is its success (max of the 8-point moving average, and the last point). A row whose
+   PAWS run would see exactly another row's preferences (`labels_digest`: the train and held-out
+   pairs the run loads; at the first size every scheme has the same round 1) on the same data
+   and seed takes that row's result instead of training the same run again (`policy_shared`).
 
 Every finished (dataset, seed, scheme) writes its rows to `--out/results.json`; a second start
 skips them, and finds the rounds it had already stored by their batch names. A PAWS run's id is
@@ -141,6 +144,39 @@ def holds_rounds(row: dict[str, Any], sizes: list[int]) -> bool:
                    for b, name in zip(found, names))
 
 
+def run_spec(dataset_id: int, batches: list[int], seed: int, labeller: str,
+             options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The spec of the PAWS run on these batches' labels (the `cpu` preset, one thread)."""
+    from storage.runspec import RunSpec
+
+    return RunSpec.make(dataset_id=dataset_id, algo="paws", seed=seed, batch_ids=batches, labeller=labeller,
+                        options={"runtime": {"threads": 1}, **(options or {})}).to_json()
+
+
+def labels_digest(row: dict[str, Any], labeller: str) -> str:
+    """sha256 (12 hex digits) of the preferences the row's PAWS run loads: its train and held-out
+    pairs, in order. Two rows with the same digest, data and seed train the same run."""
+    import hashlib
+
+    from trainer.learn.data import load
+    from trainer.service.train_job import resolve
+
+    _, cfg = resolve(run_spec(row["dataset_id"], row["batches"], row["seed"], labeller))
+    data = load(cfg.data, cfg.seed)
+    h = hashlib.sha256()
+    for part in (data.train, data.val):
+        for key in sorted(part):
+            h.update(key.encode() + np.ascontiguousarray(part[key]).tobytes())
+    return h.hexdigest()[:12]
+
+
+def twin(row: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Another row with a PAWS result on the same data, seed and preferences as `row`, if any."""
+    key = ("data_digest", "seed", "labels_digest")
+    return next((r for r in rows if r is not row and "success" in r and "policy_shared" not in r
+                 and all(r.get(k) is not None and r.get(k) == row.get(k) for k in key)), None)
+
+
 def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np.ndarray,
                       heldout: np.ndarray, labeller: str) -> dict[str, Any]:
     """Fit the advantage model a PAWS run would on these batches' labels; its agreement with the
@@ -148,7 +184,6 @@ def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np
     import torch
     from scipy.stats import spearmanr
 
-    from storage.runspec import RunSpec
     from trainer.algos import paws
     from trainer.learn import maths
     from trainer.learn.data import load
@@ -156,8 +191,7 @@ def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np
     from trainer.learn.policy import setup
     from trainer.service.train_job import resolve
 
-    _, cfg = resolve(RunSpec.make(dataset_id=dataset_id, algo="paws", seed=seed, batch_ids=batches,
-                                  labeller=labeller, options={"runtime": {"threads": 1}}).to_json())
+    _, cfg = resolve(run_spec(dataset_id, batches, seed, labeller))
     data = load(cfg.data, cfg.seed)
     device = setup(cfg.runtime, cfg.seed)
     net, info = paws.train_advantage(cfg, data, Tracker(), device)
@@ -220,13 +254,11 @@ def policy_success(row: dict[str, Any], labeller: str, options: dict[str, Any], 
     when it has ended."""
     from storage import db
     from storage import runs as runstore
-    from storage.runspec import RunSpec
     from trainer.service.pipeline import run_summary
     from trainer.service.sweep import execute_run
     from trainer.service.train_job import create_local_run, take_over
 
-    spec = RunSpec.make(dataset_id=row["dataset_id"], algo="paws", seed=row["seed"], batch_ids=row["batches"],
-                        labeller=labeller, options={"runtime": {"threads": 1}, **options}).to_json()
+    spec = run_spec(row["dataset_id"], row["batches"], row["seed"], labeller, options)
     run_id = row.get("policy_run")
     with db.session() as s:
         have = {r.id: r.status for r in runstore.list_runs(s, limit=10**9)}
@@ -269,6 +301,10 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         ok = [100 * r["success"] for r in sel if r.get("policy_status") == "succeeded"]
         succ = _pm(*mean_2se(ok)[:2], 0) + f" ({len(ok)})" if ok else "-"
         out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} | {succ} |")
+    shared = [r for r in rows if "policy_shared" in r]
+    if shared:
+        out += ["", f"{len(shared)} rows had exactly another scheme's preferences (the same labels digest, "
+                "data and seed: at the first size every scheme has the same round 1) and share its PAWS run."]
     used: dict[tuple[str, str], int] = {}
     for r in rows:
         k = (r["task"], r.get("data_digest", "not recorded")[:12])
@@ -371,13 +407,24 @@ def main() -> None:
                     rows += redo(group, one(ds, seed, scheme, args.sizes, args.heldout))
                 elif not group:
                     rows += one(ds, seed, scheme, args.sizes, args.heldout)
+                labeller = expert_teacher(ds)[1].labeller_name()
                 for r in rows:  # rows on this store's data (their batches are its) name that data
                     if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme):
                         r.setdefault("data_digest", data_digest(ds))
+                        if "labels_digest" not in r:
+                            r["labels_digest"] = labels_digest(r, labeller)
                 save()
                 for row in [r for r in rows if (r["dataset_id"], r["seed"], r["scheme"]) == (ds, seed, scheme)
                             and r["preferences"] in args.sizes and args.policy and "success" not in r]:
-                    policy_success(row, expert_teacher(ds)[1].labeller_name(), options, save)
+                    same = twin(row, rows) if not options else None
+                    if same is not None:
+                        row.update({k: same[k] for k in ("policy_status", "success", "success_last", "policy_s")},
+                                   policy_shared={"scheme": same["scheme"], "run": same.get("policy_run")})
+                        print(f"{row['task']} s{seed} {scheme} {row['preferences']}: the preferences of "
+                              f"{same['scheme']}'s row, so its PAWS result ({same['success']})", flush=True)
+                        save()
+                        continue
+                    policy_success(row, labeller, options, save)
     paths.configure(None)
     print(markdown(rows, command))
 
