@@ -195,6 +195,19 @@ def test_dropout_zeroes_a_share_p_scales_the_rest_and_follows_torchs_seed():
     assert torch.equal(drop(x), x)
 
 
+def test_dropout_mask_is_pcg64s_uint16s_below_the_keep_share_exactly():
+    """The mask every run's numbers rest on, written out: a change to how it is computed must give
+    the same floats (runs before and after it are compared)."""
+    drop = policy_mod.Dropout(0.25)
+    x = torch.randn(64, 96)
+    torch.manual_seed(11)
+    seed = int(torch.randint(0, 2**62, (1,)).item())
+    u = np.frombuffer(np.random.Generator(np.random.PCG64(seed)).bytes(2 * x.numel()), dtype=np.uint16)
+    mask = np.where(u < round(0.75 * 65536), np.float32(1 / 0.75), np.float32(0)).reshape(x.shape)
+    torch.manual_seed(11)
+    assert torch.equal(drop(x), x * torch.from_numpy(mask))
+
+
 def test_dropout_passes_gradients_through_the_kept_units_only():
     drop = policy_mod.Dropout(0.5)
     x = torch.ones(64, 64, requires_grad=True)
