@@ -6,7 +6,8 @@ What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size
 - main: every task x {paws, paws-state, bc, cpl, piql} x 5 seeds at 500 preferences;
 - another oracle: the first seed's pairs answered by the `advantage` oracle too, for every
   algorithm that reads labels (`--teachers`, `--teacher-seeds`);
-- few labels: {paws, bc} at 50 preferences;
+- few labels: {paws, bc} at 50 preferences (BC reads no labels: its row at 50 is its run at 500,
+  the same run to the bit, so it is not trained twice);
 - early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`, up to 5000
   advantage-model steps) beside the default held-out rule, after each seed's main runs;
 - n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`.
@@ -55,6 +56,9 @@ from trainer.service.sweep import (
 
 MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
 NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
+# Algorithms that read no labels: trained on every segment of D, their run on the few pairs' batch
+# is their run on the main batch (tests/trainer/algos/test_baselines.py), so it is reported from it.
+LABEL_FREE = ("bc",)
 # Eq. 3 on the training preferences with a cap it does not hit: on drawer-open's seed-0 pairs the
 # 3x256 MLP reaches alpha = 0.995 at step 1200 (the default cap, 500, stops it at 0.93).
 STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
@@ -82,7 +86,8 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
                          for algo in args.algos if algo != "bc"]
     for seed in args.seeds:
         for task in args.tasks:
-            keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos]
+            keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos
+                     if not label_free_twin(algo, args)]
     if args.ablation_task:
         for seed in args.seeds:
             for neff in args.neff:
@@ -90,6 +95,38 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
                     keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, f"neff={neff:g}",
                                        {"target_neff": neff}))
     return keys
+
+
+def label_free_twin(algo: str, args: argparse.Namespace) -> bool:
+    """Whether `algo`'s few-label rows are its main runs (it reads no labels and runs there too)."""
+    return algo in LABEL_FREE and algo in args.algos and args.few_pairs != args.pairs
+
+
+def drop_label_free_twins(args: argparse.Namespace, plan: Plan) -> None:
+    """Cancel the store's unfinished runs of few-label keys of label-free algorithms that an earlier
+    start planned (before they were reported from the main runs), so no worker trains them."""
+    from storage import db
+    from storage import runs as runstore
+
+    ids = [plan.data["runs"][k.id] for seed in args.seeds for task in args.tasks
+           for algo in args.few_label_algos if label_free_twin(algo, args)
+           if (k := RunKey(task, algo, args.few_pairs, seed)).id in plan.data["runs"]]
+    with db.session() as s:
+        have = {r.id: r.status for r in runstore.list_runs(s, limit=10**9)}
+        for run_id in ids:
+            if have.get(run_id) not in (None, *runstore.FINAL):
+                runstore.finish_run(s, run_id, "cancelled", error="BC reads no labels: its row at "
+                                    f"{args.few_pairs} preferences is its run at {args.pairs}")
+                print(f"run {run_id}: cancelled, reported from the main run (reads no labels)", flush=True)
+
+
+def with_label_free_twins(rows: list[dict], args: argparse.Namespace) -> list[dict]:
+    """The rows, and for each main run of a label-free algorithm its row at the few pairs (the same
+    run, `twin_of` naming it)."""
+    twins = [{**r, "pairs": args.few_pairs, "twin_of": r["key"]} for r in rows
+             if r["algo"] in args.few_label_algos and label_free_twin(r["algo"], args)
+             and r["pairs"] == args.pairs and r["variant"] == "default"]
+    return [*rows, *twins]
 
 
 # --- results ------------------------------------------------------------------------------------
@@ -142,7 +179,10 @@ def data_table(plan: Plan, rows: list[dict]) -> list[str]:
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
-    out = [f"Command: `{' '.join(sys.argv)}`; {len(rows)} runs finished.", "",
+    twins = sorted({r["algo"] for r in rows if "twin_of" in r})
+    out = [f"Command: `{' '.join(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
+           *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
+              "labels, so the run on either batch is the same run).", ""] if twins else []),
            "Success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
            "| task | algorithm | preferences | variant | success | last | seeds | paper |",
            "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
@@ -227,9 +267,10 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     tmp = args.out / "results.json.tmp"
     tmp.write_text(json.dumps(rows, indent=1, default=str))
     os.replace(tmp, args.out / "results.json")
-    md = markdown(rows, args, plan)
+    shown = with_label_free_twins(rows, args)
+    md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
-    plots(rows, args.out, args.ablation_task, args.pairs)
+    plots(shown, args.out, args.ablation_task, args.pairs)
     return md
 
 
@@ -290,6 +331,7 @@ def main() -> None:
     except ValueError as e:
         ap.error(f"{e} (another --out)")
     keys = matrix(args)
+    drop_label_free_twins(args, plan)
     done = {r["key"] for r in rows}
     todo = [k for k in keys if k.id not in done]
     where = (f"Ray at {args.address}" if args.address else "a local Ray") if args.ray else f"{args.workers} workers"

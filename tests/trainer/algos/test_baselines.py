@@ -33,6 +33,21 @@ def test_bc_uses_cpl_s_bc_phase_learning_rate():
     assert mod.Config().policy.lr == 1e-4
 
 
+def test_bc_reads_no_labels_so_its_run_on_few_pairs_is_its_run_on_many(dataset):
+    """The reproduction reports BC at 50 preferences from its run at 500: that rests on this."""
+    few = label_oracle(dataset, 10, TeacherConfig("expert"), seed=1).batch_id
+    many = label_oracle(dataset, 30, TeacherConfig("expert"), seed=0).batch_id
+    curves = []
+    for batch in (few, many):
+        mod, cfg = config("bc", {"dataset_id": dataset, "batch_id": batch}, steps=20)
+        tracker = Tracker()
+        mod.train(cfg, tracker)
+        curves.append({k: [v for _, v in pts] for k, pts in tracker.history.items()
+                       if not k.startswith(("perf/", "labels/"))})
+    assert curves[0]["train/policy_loss"] and curves[0]["eval/return"]
+    assert curves[0] == curves[1]
+
+
 def test_cpl_switch_resets_the_optimiser_and_warms_up(labelled, monkeypatch):
     """Record, at every update, the learning rate and whether Adam already has moments."""
     from trainer.learn import policy as policy_mod
