@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint bench calibrate clean
+.PHONY: setup demo test test-quick lint bench repro active-eval calibrate clean
 
 setup: $(VENV)/.installed
 
@@ -25,6 +25,17 @@ lint: setup
 
 bench: setup
 	$(BIN)/python bench/run_all.py
+
+# The reproduction and the active-selection evaluation: days of compute on 2 cores, cut off they
+# resume where they stopped (bench/repro/plan.json names REPRO_DIR's datasets 1-3).
+REPRO_DIR ?= paws-repro
+ACTIVE_DIR ?= $(REPRO_DIR)-active
+repro: setup
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_repro.py --workers 2 --out bench/repro
+
+active-eval: setup
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_active.py --datasets 1 2 --work $(ACTIVE_DIR) \
+		--out bench/active
 
 calibrate: setup
 	$(BIN)/paws calibrate --write
