@@ -303,8 +303,10 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} | {succ} |")
     shared = [r for r in rows if "policy_shared" in r]
     if shared:
-        out += ["", f"{len(shared)} rows had exactly another scheme's preferences (the same labels digest, "
-                "data and seed: at the first size every scheme has the same round 1) and share its PAWS run."]
+        one = len(shared) == 1
+        out += ["", f"{len(shared)} {'row has' if one else 'rows have'} exactly another scheme's preferences (the "
+                "same labels digest, data and seed: at the first size every scheme has the same round 1) and "
+                f"{'shares' if one else 'share'} its PAWS run."]
     used: dict[tuple[str, str], int] = {}
     for r in rows:
         k = (r["task"], r.get("data_digest", "not recorded")[:12])
