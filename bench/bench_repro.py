@@ -108,14 +108,14 @@ def drop_label_free_twins(args: argparse.Namespace, plan: Plan) -> None:
     from storage import db
     from storage import runs as runstore
 
-    ids = [plan.data["runs"][k.id] for seed in args.seeds for task in args.tasks
+    ids = [(algo, plan.data["runs"][k.id]) for seed in args.seeds for task in args.tasks
            for algo in args.few_label_algos if label_free_twin(algo, args)
            if (k := RunKey(task, algo, args.few_pairs, seed)).id in plan.data["runs"]]
     with db.session() as s:
         have = {r.id: r.status for r in runstore.list_runs(s, limit=10**9)}
-        for run_id in ids:
+        for algo, run_id in ids:
             if have.get(run_id) not in (None, *runstore.FINAL):
-                runstore.finish_run(s, run_id, "cancelled", error="BC reads no labels: its row at "
+                runstore.finish_run(s, run_id, "cancelled", error=f"{algo} reads no labels: its row at "
                                     f"{args.few_pairs} preferences is its run at {args.pairs}")
                 print(f"run {run_id}: cancelled, reported from the main run (reads no labels)", flush=True)
 
