@@ -350,6 +350,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
             ax.set_xticks(ticks, [str(n) for n in ticks])
             ax.set_title(task)
             ax.set_xlabel("preferences")
+            if metric == "success":
+                ax.set_ylim(0, 100)
         row_axes[0].set_ylabel(label)
     axes[0][-1].legend(fontsize=8)
     fig.tight_layout()

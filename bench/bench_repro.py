@@ -233,6 +233,7 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
                             yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts],
                             marker="o", capsize=3, label=algo)
         ax.set_xscale("log")
+        ax.minorticks_off()
         ticks = sorted({p for (t, _, p, _) in g if t == task})
         ax.set_xticks(ticks, [str(p) for p in ticks])
         ax.set_title(task)
@@ -254,6 +255,8 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
             ax.errorbar([x for x, _, _ in pts], [100 * m for _, m, _ in pts],
                         yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts], marker="o", capsize=3)
             ax.set_xscale("log")
+            ax.minorticks_off()
+            ax.set_xticks([x for x, _, _ in pts], [f"{x:g}" for x, _, _ in pts])
             ax.set_xlabel("target n_eff (fraction of D)")
             ax.set_ylabel("success % (max smoothed, ± 2 SE)")
             ax.set_title(f"PAWS, {ablation_task}, {pairs} preferences")
