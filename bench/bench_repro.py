@@ -176,6 +176,34 @@ def data_table(plan: Plan, rows: list[dict]) -> list[str]:
             "", *used]
 
 
+# the issue's goals at the main size: PAWS-MLP's lead over each, averaged over the tasks
+GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
+
+
+def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
+    """PAWS's lead over each goal's algorithm, paired by seed: for every seed with both algorithms'
+    default runs on all `tasks`, the mean over the tasks of PAWS minus the other; then mean ± 2 SE
+    over those seeds. Pairing removes what a seed's data and labels do to both."""
+    by = {(r["task"], r["algo"], r["seed"]): (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
+          for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    out = ["| PAWS-MLP minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
+           "| --- | ---: | ---: | ---: | --- |"]
+    for other, goal in GOALS:
+        seeds = sorted({s for _, a, s in by if a == "paws"} & {s for _, a, s in by if a == other})
+        leads = [100 * sum(by[(t, "paws", s)] - by[(t, other, s)] for t in tasks) / len(tasks) for s in seeds
+                 if all(by.get((t, a, s)) is not None for t in tasks for a in ("paws", other))]
+        m, se, n = mean_2se(leads)
+        if n == 0:
+            out.append(f"| {other} | +{goal:g} | - | 0 | - |")
+            continue
+        met, spread = "yes" if m >= goal else "no", ""
+        if not math.isnan(se):
+            side = "above" if m - se >= goal else "below" if m + se < goal else "spans"
+            met, spread = f"{met} (interval {side} the goal)", f" ± {se:.1f}"
+        out.append(f"| {other} | +{goal:g} | {m:+.1f}{spread} | {n} | {met} |")
+    return out
+
+
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
@@ -207,6 +235,10 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
+    if "paws" in args.algos:
+        out += ["", f"The goals at {args.pairs} preferences over {', '.join(args.tasks)} (the seeds whose "
+                "runs of both algorithms are done on every task):", "",
+                *goal_lines(rows, args.tasks, args.pairs)]
     out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
     failed = [r for r in rows if r["status"] != "succeeded"]
     if failed:

@@ -1,0 +1,55 @@
+"""The reproduction's goal table: PAWS's lead over each baseline, paired by seed over the tasks."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+
+from bench_repro import goal_lines
+
+TASKS = ["door-open-v3", "drawer-open-v3"]
+
+
+def row(task: str, algo: str, seed: int, success: float, *, pairs: int = 500, variant: str = "default",
+        status: str = "succeeded") -> dict:
+    return {"task": task, "algo": algo, "seed": seed, "pairs": pairs, "variant": variant, "status": status,
+            "summary": {"eval/success_rate/max_smoothed": success}}
+
+
+def lines_by_algo(rows: list[dict]) -> dict[str, list[str]]:
+    table = goal_lines(rows, TASKS, 500)
+    return {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in table[2:]}
+
+
+def test_the_lead_is_the_per_seed_mean_over_tasks_then_mean_and_2se_over_seeds():
+    rows = [row(t, "paws", s, 0.8) for t in TASKS for s in (0, 1)]
+    # BC 0.7 on both tasks for seed 0 (lead 10), 0.5 / 0.7 for seed 1 (lead 30 and 10: 20)
+    rows += [row(t, "bc", 0, 0.7) for t in TASKS] + [row("door-open-v3", "bc", 1, 0.5),
+                                                       row("drawer-open-v3", "bc", 1, 0.7)]
+    bc = lines_by_algo(rows)["bc"]
+    # leads 10 and 20: mean 15, sd 7.07, 2 SE = 2 * 7.07 / sqrt(2) = 10
+    assert bc == ["+20", "+15.0 ± 10.0", "2", "no (interval spans the goal)"]
+
+
+@pytest.mark.parametrize("other_success, expected", [(0.85, "no (interval below the goal)"),
+                                                     (0.3, "yes (interval above the goal)")])
+def test_the_verdict_names_where_the_interval_lies(other_success, expected):
+    rows = [row(t, "paws", s, 0.8 + 0.01 * s) for t in TASKS for s in (0, 1, 2)]
+    rows += [row(t, "paws-state", s, other_success) for t in TASKS for s in (0, 1, 2)]
+    assert lines_by_algo(rows)["paws-state"][3] == expected
+
+
+def test_only_seeds_done_on_every_task_count_and_other_runs_are_left_out():
+    rows = [row(t, "paws", s, 0.6) for t in TASKS for s in (0, 1)]
+    rows += [row(t, "cpl", 0, 0.5) for t in TASKS]
+    rows += [row("door-open-v3", "cpl", 1, 0.1)]  # seed 1 lacks drawer-open: not counted
+    rows += [row(t, "cpl", 0, 0.0, variant="stop=train") for t in TASKS]  # a variant, not the main run
+    rows += [row(t, "cpl", 0, 0.0, pairs=50) for t in TASKS]  # another size
+    rows += [row(t, "cpl", 2, 0.0, status="failed") for t in TASKS] + [row(t, "paws", 2, 0.9) for t in TASKS]
+    lines = lines_by_algo(rows)
+    assert lines["cpl"] == ["+0", "+10.0", "1", "yes"]
+    assert lines["bc"] == ["+20", "-", "0", "-"]
