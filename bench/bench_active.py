@@ -285,6 +285,38 @@ def _pm(m: float, se: float, digits: int) -> str:
     return f"{m:.{digits}f}" + ("" if math.isnan(se) else f" ± {se:.{digits}f}")
 
 
+def paired_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Each scheme against uniform sampling, paired by seed: a seed's two rows share their data,
+    round 1 and held-out pairs, so their difference leaves out what the seed does to both. Mean ± 2
+    SE over the seeds where both rows have the metric, and on how many seeds the scheme is ahead.
+    Sizes where the scheme's preferences are uniform's (the shared round 1) are left out."""
+    by = {(r["task"], r["preferences"], r["scheme"], r["seed"]): r for r in rows}
+    metrics = (("accuracy", 100, 1), ("spearman", 1, 3), ("success", 100, 0))
+    out = ["| task | preferences | scheme | held-out accuracy | Spearman | PAWS success |",
+           "| --- | ---: | --- | ---: | ---: | ---: |"]
+    for task, size, scheme in sorted({k[:3] for k in by if k[2] != "uniform"}):
+        same = [by[k].get("labels_digest") == by.get((*k[:2], "uniform", k[3]), {}).get("labels_digest")
+                for k in by if k[:3] == (task, size, scheme)]
+        if all(same):  # the same preferences as uniform's (round 1): nothing to compare
+            continue
+        cells = []
+        for metric, scale, digits in metrics:
+            diffs = []
+            for (t, n, sch, seed), r in sorted(by.items()):
+                base = by.get((t, n, "uniform", seed))
+                if (t, n, sch) != (task, size, scheme) or base is None:
+                    continue
+                if metric == "success" and not (r.get("policy_status") == base.get("policy_status") == "succeeded"):
+                    continue
+                diffs.append(scale * (r[metric] - base[metric]))
+            m, se, k = mean_2se(diffs)
+            ahead = sum(d > 0 for d in diffs)
+            cells.append("-" if k == 0 else f"{m:+.{digits}f}" + ("" if math.isnan(se) else f" ± {se:.{digits}f}")
+                         + f" ({ahead} of {k} ahead)")
+        out.append(f"| {task} | {size} | {scheme} | " + " | ".join(cells) + " |")
+    return out
+
+
 def markdown(rows: list[dict[str, Any]], command: str) -> str:
     out = [f"Command: `{command}`", "",
            "The advantage model's agreement with the expert oracle on the held-out pairs (%) and its "
@@ -301,6 +333,10 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
         ok = [100 * r["success"] for r in sel if r.get("policy_status") == "succeeded"]
         succ = _pm(*mean_2se(ok)[:2], 0) + f" ({len(ok)})" if ok else "-"
         out.append(f"| {task} | {size} | {scheme} | {_pm(acc, acc_se, 1)} | {_pm(rho, rho_se, 3)} | {n} | {succ} |")
+    if any(r["scheme"] != "uniform" for r in rows):
+        out += ["", "Against uniform sampling, paired by seed (the scheme's row minus uniform's of the same "
+                "seed; points of accuracy and success, Spearman's difference; mean ± 2 SE over seeds):", "",
+                *paired_lines(rows)]
     shared = [r for r in rows if "policy_shared" in r]
     if shared:
         one = len(shared) == 1
