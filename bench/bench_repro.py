@@ -88,6 +88,9 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
         for task in args.tasks:
             keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos
                      if not label_free_twin(algo, args)]
+        if "paws" in args.few_label_algos and args.stop_on_train:  # where the held-out split is 5 pairs
+            keys += [RunKey(task, "paws", args.few_pairs, seed, "stop=train", STOP_ON_TRAIN)
+                     for task in args.tasks]
     if args.ablation_task:
         for seed in args.seeds:
             for neff in args.neff:
