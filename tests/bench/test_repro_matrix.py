@@ -1,0 +1,36 @@
+"""The reproduction's run matrix: which runs it plans, once each."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+
+import bench_repro as repro
+
+TASKS = ["door-open-v3", "drawer-open-v3", "sweep-into-v3"]
+
+
+def args(**kw) -> argparse.Namespace:
+    base = dict(tasks=TASKS, algos=list(repro.MAIN_ALGOS), teachers=["advantage"], teacher_seeds=[0],
+                few_label_algos=["paws", "bc"], seeds=[0, 1, 2, 3, 4], pairs=500, few_pairs=50,
+                ablation_task="drawer-open-v3", neff=list(repro.NEFF_GRID), stop_on_train=True)
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_paws_runs_both_stopping_rules_at_both_sizes_and_bc_only_at_the_main_size():
+    keys = repro.matrix(args())
+    ids = [k.id for k in keys]
+    assert len(ids) == len(set(ids)) == 152
+    for size in (50, 500):
+        for variant in ("default", "stop=train"):
+            assert sum(k.algo == "paws" and k.pairs == size and k.variant == variant for k in keys) == 15
+    assert not [k for k in keys if k.algo == "bc" and k.pairs == 50]  # its 500-pair runs stand for them
+    assert all(k.options == repro.STOP_ON_TRAIN for k in keys if k.variant == "stop=train")
+
+
+def test_without_the_eq3_arm_no_run_stops_on_the_training_pairs():
+    keys = repro.matrix(args(stop_on_train=False))
+    assert not [k for k in keys if k.variant == "stop=train"] and len(keys) == 152 - 30
