@@ -295,20 +295,14 @@ def paired_lines(rows: list[dict[str, Any]]) -> list[str]:
     out = ["| task | preferences | scheme | held-out accuracy | Spearman | PAWS success |",
            "| --- | ---: | --- | ---: | ---: | ---: |"]
     for task, size, scheme in sorted({k[:3] for k in by if k[2] != "uniform"}):
-        same = [by[k].get("labels_digest") == by.get((*k[:2], "uniform", k[3]), {}).get("labels_digest")
-                for k in by if k[:3] == (task, size, scheme)]
-        if all(same):  # the same preferences as uniform's (round 1): nothing to compare
-            continue
+        pairs = [(by[k], by[(*k[:2], "uniform", k[3])]) for k in sorted(by)
+                 if k[:3] == (task, size, scheme) and (*k[:2], "uniform", k[3]) in by]
+        if all(r.get("labels_digest") == b.get("labels_digest") for r, b in pairs):
+            continue  # the same preferences as uniform's (round 1): nothing to compare
         cells = []
         for metric, scale, digits in metrics:
-            diffs = []
-            for (t, n, sch, seed), r in sorted(by.items()):
-                base = by.get((t, n, "uniform", seed))
-                if (t, n, sch) != (task, size, scheme) or base is None:
-                    continue
-                if metric == "success" and not (r.get("policy_status") == base.get("policy_status") == "succeeded"):
-                    continue
-                diffs.append(scale * (r[metric] - base[metric]))
+            diffs = [scale * (r[metric] - b[metric]) for r, b in pairs
+                     if metric != "success" or r.get("policy_status") == b.get("policy_status") == "succeeded"]
             m, se, k = mean_2se(diffs)
             ahead = sum(d > 0 for d in diffs)
             cells.append("-" if k == 0 else f"{m:+.{digits}f}" + ("" if math.isnan(se) else f" ± {se:.{digits}f}")

@@ -192,9 +192,8 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
     out = ["| PAWS-MLP minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
     for other, goal in GOALS:
-        seeds = sorted({s for _, a, s in by if a == "paws"} & {s for _, a, s in by if a == other})
-        leads = [100 * sum(by[(t, "paws", s)] - by[(t, other, s)] for t in tasks) / len(tasks) for s in seeds
-                 if all(by.get((t, a, s)) is not None for t in tasks for a in ("paws", other))]
+        leads = [100 * sum(by[(t, "paws", s)] - by[(t, other, s)] for t in tasks) / len(tasks)
+                 for s in sorted({s for *_, s in by}) if all(by.get((t, a, s)) is not None for t in tasks for a in ("paws", other))]
         m, se, n = mean_2se(leads)
         if n == 0:
             out.append(f"| {other} | +{goal:g} | - | 0 | - |")
