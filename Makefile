@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint bench repro active-eval calibrate clean
+.PHONY: setup demo test test-quick lint bench repro active-eval report calibrate clean
 
 setup: $(VENV)/.installed
 
@@ -36,6 +36,13 @@ repro: setup
 active-eval: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_active.py --datasets 1 2 --work $(ACTIVE_DIR) \
 		--out bench/active
+
+# their tables, plots and README blocks rewritten from the results so far (safe while they run)
+report: setup
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_repro.py --workers 2 --out bench/repro \
+		--report-only --readme README.md > /dev/null
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_active.py --datasets 1 2 --work $(ACTIVE_DIR) \
+		--out bench/active --report-only --readme README.md > /dev/null
 
 calibrate: setup
 	$(BIN)/paws calibrate --write

@@ -46,7 +46,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from results import data_digest, mean_2se
+from results import data_digest, mean_2se, replace_block, run_command
 
 SCHEMES = ("uniform", "disagreement", "entropy")
 HELDOUT_SEED = 20261217
@@ -297,7 +297,9 @@ def paired_lines(rows: list[dict[str, Any]]) -> list[str]:
     for task, size, scheme in sorted({k[:3] for k in by if k[2] != "uniform"}):
         pairs = [(by[k], by[(*k[:2], "uniform", k[3])]) for k in sorted(by)
                  if k[:3] == (task, size, scheme) and (*k[:2], "uniform", k[3]) in by]
-        if all(r.get("labels_digest") == b.get("labels_digest") for r, b in pairs):
+        known = [(r["labels_digest"], b["labels_digest"]) for r, b in pairs
+                 if "labels_digest" in r and "labels_digest" in b]  # a row gets it when its seed's turn comes
+        if known and all(x == y for x, y in known):
             continue  # the same preferences as uniform's (round 1): nothing to compare
         cells = []
         for metric, scale, digits in metrics:
@@ -346,6 +348,31 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
     return "\n".join(out) + "\n"
 
 
+def readme_summary(rows: list[dict[str, Any]]) -> str:
+    """The README's block: each scheme side by side per task and size (held-out accuracy / Spearman,
+    and PAWS's success), then the paired differences."""
+    schemes = [s for s in SCHEMES if any(r["scheme"] == s for r in rows)]
+    seeds = sorted({r["seed"] for r in rows})
+    out = [f"Held-out accuracy (%) / Spearman, then PAWS success (%, its number of seeds in brackets), "
+           f"mean ± 2 SE over the seeds done ({len(seeds)} so far):", "",
+           "| task | preferences | " + " | ".join(schemes) + " | " + " | ".join(f"PAWS, {s}" for s in schemes) + " |",
+           "|---|---:|" + "---:|" * (2 * len(schemes))]
+    for task, size in sorted({(r["task"], r["preferences"]) for r in rows}):
+        quality, success = [], []
+        for scheme in schemes:
+            sel = [r for r in rows if (r["task"], r["preferences"], r["scheme"]) == (task, size, scheme)]
+            acc, acc_se, n = mean_2se([100 * r["accuracy"] for r in sel])
+            rho, rho_se, _ = mean_2se([r["spearman"] for r in sel])
+            quality.append(f"{_pm(acc, acc_se, 1)} / {_pm(rho, rho_se, 3)}" if n else "-")
+            ok = [100 * r["success"] for r in sel if r.get("policy_status") == "succeeded"]
+            success.append(_pm(*mean_2se(ok)[:2], 0) + f" ({len(ok)})" if ok else "-")
+        out.append(f"| {task} | {size} | " + " | ".join([*quality, *success]) + " |")
+    if len(schemes) > 1:
+        out += ["", "Each scheme minus uniform, paired by seed (mean ± 2 SE, and on how many seeds it is ahead; "
+                "the first size, one round 1 for all, is left out):", "", *paired_lines(rows)]
+    return "\n".join(out) + "\n"
+
+
 def plot(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib
 
@@ -389,12 +416,18 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def write(rows: list[dict[str, Any]], out: Path, command: str) -> None:
-    tmp = out / "results.json.tmp"
-    tmp.write_text(json.dumps(rows, indent=1))
-    os.replace(tmp, out / "results.json")
+def write(rows: list[dict[str, Any]], out: Path, command: str, save_rows: bool = True,
+          readme: Path | None = None) -> None:
+    """results.json (unless only reporting: a running evaluation may be adding to it), results.md,
+    the plot and, given `readme`, the README's block."""
+    if save_rows:
+        tmp = out / "results.json.tmp"
+        tmp.write_text(json.dumps(rows, indent=1))
+        os.replace(tmp, out / "results.json")
     (out / "results.md").write_text(markdown(rows, command))
     plot(rows, out / "accuracy_vs_preferences.png")
+    if readme is not None:
+        replace_block(readme, "active-results", readme_summary(rows))
 
 
 def main() -> None:
@@ -410,6 +443,8 @@ def main() -> None:
                     help="leave out the PAWS runs on each size's labels (accuracy only)")
     ap.add_argument("--option", default="{}", help="JSON config overrides for the PAWS runs")
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plot from results.json")
+    ap.add_argument("--readme", type=Path, help="with --report-only, also write the summary between "
+                    "README.md's <!-- active-results:begin/end --> lines (make report)")
     args = ap.parse_args()
     options = json.loads(args.option)
     if any(b <= a for a, b in zip(args.sizes, args.sizes[1:])) or args.sizes[0] < 1:
@@ -420,9 +455,11 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results = args.out / "results.json"
     rows: list[dict[str, Any]] = json.loads(results.read_text()) if results.is_file() else []
-    command = " ".join(sys.argv)
+    command = run_command(sys.argv)
+    if args.readme and not args.report_only:
+        ap.error("--readme goes with --report-only")
     if args.report_only:
-        write(rows, args.out, command)
+        write(rows, args.out, command, save_rows=False, readme=args.readme)
         print(markdown(rows, command))
         return
     for scheme in args.schemes:

@@ -37,7 +37,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from results import data_digest, mean_2se
+from results import data_digest, mean_2se, replace_block, run_command
 
 # The sweep's shared pieces: run keys, the plan, making datasets, batches and runs, and running them
 # (process pool or Ray). `execute_run` and `die_with_parent` stay importable from here for the
@@ -206,14 +206,81 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
     return out
 
 
+NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
+
+
+def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[int]:
+    """The seeds whose default runs at `pairs` preferences have succeeded for every task and
+    algorithm: the main comparison's whole seeds."""
+    done = {(r["task"], r["algo"], r["seed"]) for r in rows
+            if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    return sorted(s for s in {s for *_, s in done} if all((t, a, s) in done for t in tasks for a in algos))
+
+
+def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[str]:
+    """Success per task and algorithm over the whole seeds only (every cell on the same seeds), the
+    mean over the tasks, and the paper's Table 1 beside them."""
+    seeds = complete_seeds(rows, tasks, algos, pairs)
+    if not seeds:
+        return []
+    by = {(r["task"], r["algo"], r["seed"]): (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
+          for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    ref_algos = [a for a in ("paws", "bc", "cpl", "piql") if a in algos]
+    paper = {t: [PAPER[t][a][pairs == 500] for a in ref_algos] for t in tasks
+             if pairs in (50, 500) and all(a in PAPER.get(t, {}) for a in ref_algos)}
+    out = ["| task | " + " | ".join(NAMES.get(a, a) for a in algos)
+           + (f" | paper {' / '.join(NAMES[a] for a in ref_algos)} |" if paper else " |"),
+           "|---|" + "---:|" * len(algos) + ("---|" if paper else "")]
+    means: dict[str, list[float]] = {a: [] for a in algos}
+    for task in tasks:
+        cells = []
+        for a in algos:
+            m, se, _ = mean_2se([by[(task, a, s)] for s in seeds])
+            means[a].append(m)
+            cells.append(pct(m, se))
+        ref = [" / ".join(str(v) for v in paper[task])] if paper else []
+        out.append(f"| {task} | " + " | ".join([*cells, *ref]) + " |")
+    ref = [" / ".join(f"{sum(paper[t][i] for t in tasks) / len(tasks):.0f}" for i in range(len(ref_algos)))] \
+        if len(paper) == len(tasks) else ([""] if paper else [])
+    out.append("| mean of the tasks | " + " | ".join([*(f"{100 * sum(v) / len(v):.0f}" for v in means.values()),
+                                                      *ref]) + " |")
+    return out
+
+
+def seeds_text(seeds: list[int]) -> str:
+    return f"seeds {seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 1 \
+        else ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
+
+
+def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
+    """The README's block: how far the matrix is, the main table and the goals."""
+    finished = sum("twin_of" not in r for r in rows)
+    seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs)
+    out = [f"{finished} of the {len(matrix(args))} runs have finished (`bench/repro/results.md`, which also has "
+           "every variant and partial seed)."]
+    if seeds:
+        out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
+                f"{seeds_text(seeds)}, the seeds done for every task and algorithm:", "",
+                *main_table(rows, args.tasks, args.algos, args.pairs)]
+    if "paws" in args.algos:
+        out += ["", "PAWS-MLP's lead, paired by seed (each seed's mean over the tasks of PAWS minus the other, "
+                "then mean ± 2 SE over the seeds; pairing leaves out what a seed's labels do to both):", "",
+                *goal_lines(rows, args.tasks, args.pairs)]
+    return "\n".join(out) + "\n"
+
+
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
-    out = [f"Command: `{' '.join(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
+    whole = complete_seeds(rows, args.tasks, args.algos, args.pairs)
+    out = [f"Command: `{run_command(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
            *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
-           "Success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
+           *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
+              f"at {args.pairs} preferences (paper = Table 1):", "",
+              *main_table(rows, args.tasks, args.algos, args.pairs), ""] if whole else []),
+           "Every run, success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
            "| task | algorithm | preferences | variant | success | last | seeds | paper |",
            "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
     for (task, algo, pairs, variant), v in sorted(g.items()):
@@ -300,14 +367,19 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
             plt.close(fig)
 
 
-def write(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
-    tmp = args.out / "results.json.tmp"
-    tmp.write_text(json.dumps(rows, indent=1, default=str))
-    os.replace(tmp, args.out / "results.json")
+def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: bool = True) -> str:
+    """results.json (unless only reporting: a running reproduction may be adding a row), results.md,
+    the plots and, with `--readme`, the README's block."""
+    if save_rows:
+        tmp = args.out / "results.json.tmp"
+        tmp.write_text(json.dumps(rows, indent=1, default=str))
+        os.replace(tmp, args.out / "results.json")
     shown = with_label_free_twins(rows, args)
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
     plots(shown, args.out, args.ablation_task, args.pairs)
+    if args.readme:
+        replace_block(args.readme, "repro-results", readme_summary(shown, args))
     return md
 
 
@@ -340,11 +412,15 @@ def main() -> None:
     ap.add_argument("--address", help="with --ray: a running Ray cluster (default: a local Ray started here)")
     ap.add_argument("--out", type=Path, default=Path("bench/repro"))
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots from results.json")
+    ap.add_argument("--readme", type=Path, help="also write the summary between README.md's "
+                    "<!-- repro-results:begin/end --> lines (make report)")
     args = ap.parse_args()
     from trainer.algos import ALGOS
     from trainer.service.sweep import ray_available
     from trainer.service.train_job import take_over
 
+    if args.readme and not args.report_only:
+        ap.error("--readme goes with --report-only")
     if args.address and not args.ray:
         ap.error("--address needs --ray")
     if args.ray and not ray_available():
@@ -358,7 +434,7 @@ def main() -> None:
     results_file = args.out / "results.json"
     rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []
     if args.report_only:
-        print(write(rows, args, plan))
+        print(write(rows, args, plan, save_rows=False))
         return
 
     settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,

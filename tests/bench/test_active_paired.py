@@ -7,7 +7,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
-from bench_active import paired_lines
+from bench_active import paired_lines, readme_summary
 
 
 def row(scheme: str, size: int, seed: int, accuracy: float, spearman: float, success: float | None = None,
@@ -30,3 +30,20 @@ def test_differences_are_paired_by_seed_and_round_one_is_left_out():
     # accuracy +2 and +4 points: mean 3, sd 1.414, 2 SE 2; Spearman +0.05 and -0.02
     assert cells == ["door-open-v3", "100", "disagreement", "+3.0 ± 2.0 (2 of 2 ahead)",
                      "+0.015 ± 0.070 (1 of 2 ahead)", "-10 (0 of 1 ahead)"]  # success: seed 0 only
+
+
+def test_round_one_stays_out_while_a_later_seed_has_no_labels_digest_yet():
+    rows = [row(s, 50, 0, 0.7, 0.6, digest="round1-0") for s in ("uniform", "disagreement")]
+    rows += [row("uniform", 50, 1, 0.7, 0.6, digest="round1-1"), row("disagreement", 50, 1, 0.7, 0.6)]
+    del rows[-1]["labels_digest"]  # its seed's turn has not come: the digest is not written yet
+    assert len(paired_lines(rows)) == 2  # header and rule only
+
+
+def test_the_readme_summary_puts_the_schemes_side_by_side():
+    rows = [row("uniform", 100, seed, 0.70 + 0.02 * seed, 0.6, success=0.5) for seed in (0, 1)]
+    rows += [row("disagreement", 100, 0, 0.75, 0.7)]
+    text = readme_summary(rows)
+    assert "| task | preferences | uniform | disagreement | PAWS, uniform | PAWS, disagreement |" in text
+    # uniform: 70 and 72 % (mean 71, 2 SE 2), success 50 on both seeds; disagreement one seed, no PAWS run
+    assert "| door-open-v3 | 100 | 71.0 ± 2.0 / 0.600 ± 0.000 | 75.0 / 0.700 | 50 ± 0 (2) | - |" in text
+    assert "| door-open-v3 | 100 | disagreement | +5.0 (1 of 1 ahead) | +0.100 (1 of 1 ahead) | - |" in text

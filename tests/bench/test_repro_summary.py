@@ -1,0 +1,68 @@
+"""The reproduction's summary: the main table over whole seeds, and its block in the README."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+
+from bench_repro import complete_seeds, main_table
+from results import replace_block
+
+TASKS = ["door-open-v3", "drawer-open-v3"]
+ALGOS = ["paws", "bc"]
+
+
+def row(task: str, algo: str, seed: int, success: float, *, variant: str = "default") -> dict:
+    return {"task": task, "algo": algo, "seed": seed, "pairs": 500, "variant": variant, "status": "succeeded",
+            "summary": {"eval/success_rate/max_smoothed": success}}
+
+
+def test_the_main_table_is_over_the_seeds_done_for_every_task_and_algorithm():
+    rows = [row(t, a, s, 0.5 + 0.1 * s) for t in TASKS for a in ALGOS for s in (0, 1)]
+    rows += [row(t, "paws", 2, 0.0) for t in TASKS]  # seed 2: BC not done, so not in the table
+    rows += [row("door-open-v3", "bc", 3, 0.0)]
+    rows += [row(t, "paws", 0, 0.0, variant="stop=train") for t in TASKS]
+    assert complete_seeds(rows, TASKS, ALGOS, 500) == [0, 1]
+    table = main_table(rows, TASKS, ALGOS, 500)
+    assert table[0] == "| task | PAWS-MLP | BC | paper PAWS-MLP / BC |"
+    # 0.5 and 0.6: mean 55, sd 0.0707, 2 SE = 10 points
+    assert table[2] == "| door-open-v3 | 55 ± 10 | 55 ± 10 | 98 / 52 |"
+    assert table[3] == "| drawer-open-v3 | 55 ± 10 | 55 ± 10 | 75 / 60 |"
+    assert table[4] == "| mean of the tasks | 55 | 55 | 86 / 56 |"
+
+
+def test_no_whole_seed_gives_no_table():
+    rows = [row(t, "paws", 0, 0.5) for t in TASKS]
+    assert complete_seeds(rows, TASKS, ALGOS, 500) == []
+    assert main_table(rows, TASKS, ALGOS, 500) == []
+
+
+def test_the_block_replaces_only_the_text_between_its_markers(tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("# top\n<!-- x:begin -->\nold\nlines\n<!-- x:end -->\nbelow\n")
+    replace_block(readme, "x", "new table\n")
+    assert readme.read_text() == "# top\n<!-- x:begin -->\nnew table\n<!-- x:end -->\nbelow\n"
+    replace_block(readme, "x", "again")
+    assert readme.read_text() == "# top\n<!-- x:begin -->\nagain\n<!-- x:end -->\nbelow\n"
+
+
+@pytest.mark.parametrize("text", ["no markers\n", "<!-- x:end -->\n<!-- x:begin -->\n",
+                                  "<!-- x:begin -->\n<!-- x:begin -->\n<!-- x:end -->\n"])
+def test_missing_or_misplaced_markers_are_refused_and_the_file_kept(tmp_path, text):
+    readme = tmp_path / "README.md"
+    readme.write_text(text)
+    with pytest.raises(ValueError, match="<!-- x:begin -->"):
+        replace_block(readme, "x", "new")
+    assert readme.read_text() == text
+
+
+def test_a_rewritten_table_names_the_command_that_made_its_rows():
+    from results import run_command
+
+    assert run_command(["bench/bench_repro.py", "--workers", "2", "--report-only", "--readme", "README.md",
+                        "--out", "bench/repro"]) == "bench/bench_repro.py --workers 2 --out bench/repro"
+    assert run_command(["b.py", "--readme=README.md", "--report-only"]) == "b.py"
