@@ -15,7 +15,7 @@ demo: setup
 test: lint
 	$(BIN)/python -m pytest -q
 
-test-quick: setup  # the inner loop: lint, then the tests not marked slow (under a minute)
+test-quick: setup  # the inner loop: ruff, then the tests not marked slow (about two minutes)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q -m "not slow"
 

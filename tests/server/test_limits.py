@@ -34,6 +34,7 @@ def _post_head_only(base: str, path: str, length: int, headers: dict | None = No
             answer += part
 
 
+@pytest.mark.slow
 def test_unauthenticated_or_oversized_bodies_are_refused_unread(serve_app, annotator):
     base = serve_app()
     answer = _post_head_only(base, "/api/batches", FIFTY_MB)

@@ -75,6 +75,7 @@ def test_minari_export_loads_in_minari_and_imports_back_the_same(dataset, tmp_pa
     assert _labels(again) == _labels(folder) and len(_labels(folder)) == 24
 
 
+@pytest.mark.slow
 def test_minari_cli_round_trip_and_bad_input(dataset, tmp_path, monkeypatch):
     label_oracle(dataset, 6, TeacherConfig("expert"), seed=0)
     data = Path(os.environ["PAWS_DATA_DIR"])

@@ -48,7 +48,7 @@ def test_the_expert_oracle_on_checkpoint_data_is_the_best_level():
     assert teacher_for(scripted, TeacherConfig("expert")).checkpoint is None
 
 
-@pytest.mark.parametrize("behaviour", ["checkpoints", "scripted"])
+@pytest.mark.parametrize("behaviour", ["checkpoints", pytest.param("scripted", marks=pytest.mark.slow)])
 def test_episodes_do_not_depend_on_the_chunks_or_the_process_that_ran_them(behaviour):
     """A process reuses one environment for every chunk of episodes it runs: the same seed gives
     bit-identical rollouts whatever the chunk size, and when the env was used before."""

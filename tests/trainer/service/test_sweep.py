@@ -38,6 +38,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.slow
 def test_a_sweep_on_ray_runs_every_run_and_a_second_start_submits_nothing(local_ray, data_dir):
     keys = sweep.grid(["door-open-v3", "drawer-open-v3"], ["bc", "paws"], [0], [5])
     lines: list[str] = []

@@ -130,6 +130,7 @@ def test_a_failed_clip_is_recorded_and_others_render(dataset, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["0.mp4", "1.mp4"]  # no partial file left
 
 
+@pytest.mark.slow
 def test_render_processes_are_kept_for_the_next_batch(dataset, tmp_path):
     """Two calls on 2 processes: the second batch's clips are rendered by the first one's
     processes (warm renderers, no start-up), and closing the pool lets a third start afresh."""
