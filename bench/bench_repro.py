@@ -62,6 +62,8 @@ LABEL_FREE = ("bc",)
 # Eq. 3 on the training preferences with a cap it does not hit: on drawer-open's seed-0 pairs the
 # 3x256 MLP reaches alpha = 0.995 at step 1200 (the default cap, 500, stops it at 0.93).
 STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
+STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
+                  "held-out rule (the default), paired by task and seed; success %, the means over the pairs:")
 # The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
 PAPER = {
     "door-open-v3": {"bc": (48, 52), "piql": (52, 83), "cpl": (36, 71), "paws": (65, 98)},
@@ -183,17 +185,37 @@ def data_table(plan: Plan, rows: list[dict]) -> list[str]:
 GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
 
 
+def paired_runs(rows: list[dict], pairs: int) -> dict[tuple, tuple[float, str | None]]:
+    """(task, algo, variant, seed) -> (success, data digest) of the succeeded runs at `pairs`."""
+    return {(r["task"], r["algo"], r["variant"], r["seed"]):
+            ((r.get("summary") or {}).get("eval/success_rate/max_smoothed"), r.get("data_digest"))
+            for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs}
+
+
+def left_out_line(left_out: list[str]) -> list[str]:
+    return ["", "Left out of the pairing, their two runs trained on different data (a data folder made again "
+            "on another machine): " + ", ".join(left_out) + "."] if left_out else []
+
+
 def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
     """PAWS's lead over each goal's algorithm, paired by seed: for every seed with both algorithms'
-    default runs on all `tasks`, the mean over the tasks of PAWS minus the other; then mean ± 2 SE
-    over those seeds. Pairing removes what a seed's data and labels do to both."""
-    by = {(r["task"], r["algo"], r["seed"]): (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
-          for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    default runs on all `tasks`, each pair trained on one dataset, the mean over the tasks of PAWS
+    minus the other; then mean ± 2 SE over those seeds. Pairing removes what a seed's data and
+    labels do to both."""
+    by = paired_runs(rows, pairs)
     out = ["| PAWS-MLP minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
+    left_out = []
     for other, goal in GOALS:
-        leads = [100 * sum(by[(t, "paws", s)] - by[(t, other, s)] for t in tasks) / len(tasks)
-                 for s in sorted({s for *_, s in by}) if all(by.get((t, a, s)) is not None for t in tasks for a in ("paws", other))]
+        leads = []
+        for s in sorted({k[3] for k in by}):
+            runs = [(by.get((t, "paws", "default", s)), by.get((t, other, "default", s))) for t in tasks]
+            if any(a is None or b is None or a[0] is None or b[0] is None for a, b in runs):
+                continue
+            if any(a[1] != b[1] for a, b in runs):
+                left_out.append(f"{other} seed {s}")
+                continue
+            leads.append(100 * sum(a[0] - b[0] for a, b in runs) / len(tasks))
         m, se, n = mean_2se(leads)
         if n == 0:
             out.append(f"| {other} | +{goal:g} | - | 0 | - |")
@@ -203,7 +225,35 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
             side = "above" if m - se >= goal else "below" if m + se < goal else "spans"
             met, spread = f"{met} (interval {side} the goal)", f" ± {se:.1f}"
         out.append(f"| {other} | +{goal:g} | {m:+.1f}{spread} | {n} | {met} |")
-    return out
+    return out + left_out_line(left_out)
+
+
+def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, sizes: list[int]) -> list[str]:
+    """`algo`'s `variant` against its default runs, paired by task and seed (the same data and
+    labels): per size, each task's and all tasks' pairs, mean ± 2 SE of the difference over the
+    pairs and on how many the variant is ahead."""
+    out = [f"| preferences | task | {variant} | default | {variant} minus default (points) | pairs ahead |",
+           "| ---: | --- | ---: | ---: | ---: | ---: |"]
+    left_out = []
+    for size in sizes:
+        by = paired_runs(rows, size)
+        both = []
+        for (t, a, v, s), (x, digest) in sorted(by.items()):
+            base = by.get((t, a, "default", s))
+            if a != algo or v != variant or t not in tasks or x is None or base is None or base[0] is None:
+                continue
+            if base[1] != digest:
+                left_out.append(f"{t} seed {s} at {size}")
+                continue
+            both.append((t, 100 * x, 100 * base[0]))
+        for name, sel in [*((t, [x for x in both if x[0] == t]) for t in tasks), ("all tasks", both)]:
+            if not sel or (name == "all tasks" and len({t for t, _, _ in sel}) < 2):
+                continue
+            m, se, n = mean_2se([x - b for _, x, b in sel])
+            ahead = sum(x > b for _, x, b in sel)
+            out.append(f"| {size} | {name} | {sum(x for _, x, _ in sel) / n:.1f} | {sum(b for *_, b in sel) / n:.1f} "
+                       f"| {m:+.1f}" + ("" if math.isnan(se) else f" ± {se:.1f}") + f" | {ahead} of {n} |")
+    return out + left_out_line(left_out)
 
 
 NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
@@ -266,6 +316,9 @@ def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
         out += ["", "PAWS-MLP's lead, paired by seed (each seed's mean over the tasks of PAWS minus the other, "
                 "then mean ± 2 SE over the seeds; pairing leaves out what a seed's labels do to both):", "",
                 *goal_lines(rows, args.tasks, args.pairs)]
+    if "paws" in args.algos and args.stop_on_train:
+        out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
+                                                      [args.pairs, args.few_pairs])]
     return "\n".join(out) + "\n"
 
 
@@ -308,7 +361,16 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         out += ["", f"The goals at {args.pairs} preferences over {', '.join(args.tasks)} (the seeds whose "
                 "runs of both algorithms are done on every task):", "",
                 *goal_lines(rows, args.tasks, args.pairs)]
+    if "paws" in args.algos and args.stop_on_train:
+        out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
+                                                      [args.pairs, args.few_pairs])]
     out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
+    superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
+    if superseded.is_file():
+        old = json.loads(superseded.read_text())
+        out += ["", f"Run again ({superseded.name} keeps the earlier rows): " + "; ".join(
+            f"{r['key']} (was {pct((r.get('summary') or {}).get('eval/success_rate/max_smoothed', math.nan), math.nan)} %"
+            f": {r['superseded']})" for r in old)]
     failed = [r for r in rows if r["status"] != "succeeded"]
     if failed:
         out += ["", f"{len(failed)} run(s) did not succeed: " +

@@ -15,14 +15,15 @@ TASKS = ["door-open-v3", "drawer-open-v3"]
 
 
 def row(task: str, algo: str, seed: int, success: float, *, pairs: int = 500, variant: str = "default",
-        status: str = "succeeded") -> dict:
+        status: str = "succeeded", digest: str | None = None) -> dict:
     return {"task": task, "algo": algo, "seed": seed, "pairs": pairs, "variant": variant, "status": status,
-            "summary": {"eval/success_rate/max_smoothed": success}}
+            "summary": {"eval/success_rate/max_smoothed": success}, "data_digest": digest}
 
 
 def lines_by_algo(rows: list[dict]) -> dict[str, list[str]]:
     table = goal_lines(rows, TASKS, 500)
-    return {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in table[2:]}
+    rows_end = table.index("") if "" in table else len(table)  # a note on left-out seeds may follow
+    return {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in table[2:rows_end]}
 
 
 def test_the_lead_is_the_per_seed_mean_over_tasks_then_mean_and_2se_over_seeds():
@@ -53,3 +54,12 @@ def test_only_seeds_done_on_every_task_count_and_other_runs_are_left_out():
     lines = lines_by_algo(rows)
     assert lines["cpl"] == ["+0", "+10.0", "1", "yes"]
     assert lines["bc"] == ["+20", "-", "0", "-"]
+
+
+def test_a_seed_whose_two_runs_trained_on_different_data_is_left_out_and_named():
+    rows = [row(t, a, s, 0.8 if a == "paws" else 0.5, digest="new") for t in TASKS for a in ("paws", "bc")
+            for s in (0, 1)]
+    rows[0]["data_digest"] = None  # door-open PAWS seed 0 on an earlier data folder's data (not recorded)
+    table = goal_lines(rows, TASKS, 500)
+    assert lines_by_algo(rows)["bc"] == ["+20", "+30.0", "1", "yes"]  # seed 1 only
+    assert table[-1].endswith("different data (a data folder made again on another machine): bc seed 0.")

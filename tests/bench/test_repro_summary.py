@@ -66,3 +66,20 @@ def test_a_rewritten_table_names_the_command_that_made_its_rows():
     assert run_command(["bench/bench_repro.py", "--workers", "2", "--report-only", "--readme", "README.md",
                         "--out", "bench/repro"]) == "bench/bench_repro.py --workers 2 --out bench/repro"
     assert run_command(["b.py", "--readme=README.md", "--report-only"]) == "b.py"
+
+
+def test_the_stop_rule_table_pairs_runs_of_one_task_seed_and_dataset():
+    from bench_repro import variant_lines
+
+    rows = [row(t, "paws", s, 0.5) for t in TASKS for s in (0, 1, 2)]
+    rows += [row("door-open-v3", "paws", 0, 0.7, variant="stop=train"),
+             row("door-open-v3", "paws", 1, 0.4, variant="stop=train"),
+             row("drawer-open-v3", "paws", 0, 0.9, variant="stop=train")]
+    for r in rows:
+        r["data_digest"] = "d"
+    rows[-1]["data_digest"] = "another"  # drawer-open's pair is on two datasets: left out
+    table = variant_lines(rows, TASKS, "paws", "stop=train", [500])
+    # door-open: +20 and -10 points: mean +5, sd 21.2, 2 SE 30; no drawer-open pair, so no all-tasks row
+    assert table[2] == "| 500 | door-open-v3 | 55.0 | 50.0 | +5.0 ± 30.0 | 1 of 2 |"
+    assert len([line for line in table if line.startswith("| 500")]) == 1
+    assert table[-1].endswith("on another machine): drawer-open-v3 seed 0 at 500.")
