@@ -262,8 +262,7 @@ NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL
 def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[int]:
     """The seeds whose default runs at `pairs` preferences have succeeded for every task and
     algorithm: the main comparison's whole seeds."""
-    done = {(r["task"], r["algo"], r["seed"]) for r in rows
-            if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == "default"}
     return sorted(s for s in {s for *_, s in done} if all((t, a, s) in done for t in tasks for a in algos))
 
 
@@ -273,8 +272,7 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
     seeds = complete_seeds(rows, tasks, algos, pairs)
     if not seeds:
         return []
-    by = {(r["task"], r["algo"], r["seed"]): (r.get("summary") or {}).get("eval/success_rate/max_smoothed")
-          for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs and r["variant"] == "default"}
+    by = paired_runs(rows, pairs)
     ref_algos = [a for a in ("paws", "bc", "cpl", "piql") if a in algos]
     paper = {t: [PAPER[t][a][pairs == 500] for a in ref_algos] for t in tasks
              if pairs in (50, 500) and all(a in PAPER.get(t, {}) for a in ref_algos)}
@@ -285,7 +283,7 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
     for task in tasks:
         cells = []
         for a in algos:
-            m, se, _ = mean_2se([by[(task, a, s)] for s in seeds])
+            m, se, _ = mean_2se([by[(task, a, "default", s)][0] for s in seeds])
             means[a].append(m)
             cells.append(pct(m, se))
         ref = [" / ".join(str(v) for v in paper[task])] if paper else []
@@ -312,14 +310,20 @@ def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
                 f"{seeds_text(seeds)}, the seeds done for every task and algorithm:", "",
                 *main_table(rows, args.tasks, args.algos, args.pairs)]
+    return "\n".join([*out, *paired_sections(rows, args)]) + "\n"
+
+
+def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """The paired comparisons: PAWS's lead over each goal's algorithm, and the two stopping rules."""
+    out = []
     if "paws" in args.algos:
-        out += ["", "PAWS-MLP's lead, paired by seed (each seed's mean over the tasks of PAWS minus the other, "
-                "then mean ± 2 SE over the seeds; pairing leaves out what a seed's labels do to both):", "",
-                *goal_lines(rows, args.tasks, args.pairs)]
+        out += ["", f"PAWS-MLP's lead at {args.pairs} preferences, paired by seed (each seed's mean over the tasks "
+                "of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what a seed's "
+                "labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs)]
     if "paws" in args.algos and args.stop_on_train:
         out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
                                                       [args.pairs, args.few_pairs])]
-    return "\n".join(out) + "\n"
+    return out
 
 
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
@@ -357,14 +361,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
-    if "paws" in args.algos:
-        out += ["", f"The goals at {args.pairs} preferences over {', '.join(args.tasks)} (the seeds whose "
-                "runs of both algorithms are done on every task):", "",
-                *goal_lines(rows, args.tasks, args.pairs)]
-    if "paws" in args.algos and args.stop_on_train:
-        out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
-                                                      [args.pairs, args.few_pairs])]
-    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
+    out += [*paired_sections(rows, args), "", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
         old = json.loads(superseded.read_text())
