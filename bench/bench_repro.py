@@ -286,7 +286,7 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
             m, se, _ = mean_2se([by[(task, a, "default", s)][0] for s in seeds])
             means[a].append(m)
             cells.append(pct(m, se))
-        ref = [" / ".join(str(v) for v in paper[task])] if paper else []
+        ref = [" / ".join(str(v) for v in paper[task]) if task in paper else "-"] if paper else []
         out.append(f"| {task} | " + " | ".join([*cells, *ref]) + " |")
     ref = [" / ".join(f"{sum(paper[t][i] for t in tasks) / len(tasks):.0f}" for i in range(len(ref_algos)))] \
         if len(paper) == len(tasks) else ([""] if paper else [])

@@ -83,3 +83,11 @@ def test_the_stop_rule_table_pairs_runs_of_one_task_seed_and_dataset():
     assert table[2] == "| 500 | door-open-v3 | 55.0 | 50.0 | +5.0 ± 30.0 | 1 of 2 |"
     assert len([line for line in table if line.startswith("| 500")]) == 1
     assert table[-1].endswith("on another machine): drawer-open-v3 seed 0 at 500.")
+
+
+def test_a_task_the_paper_did_not_run_gets_no_paper_numbers():
+    tasks = ["door-open-v3", "button-press-v3"]
+    rows = [row(t, a, s, 0.5) for t in tasks for a in ALGOS for s in (0, 1)]
+    table = main_table(rows, tasks, ALGOS, 500)
+    assert table[2].endswith("| 98 / 52 |") and table[3].endswith("| - |")
+    assert table[4] == "| mean of the tasks | 50 | 50 |  |"  # no paper mean over tasks it lacks
