@@ -197,19 +197,20 @@ def left_out_line(left_out: list[str]) -> list[str]:
             "on another machine): " + ", ".join(left_out) + "."] if left_out else []
 
 
-def goal_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
-    """PAWS's lead over each goal's algorithm, paired by seed: for every seed with both algorithms'
-    default runs on all `tasks`, each pair trained on one dataset, the mean over the tasks of PAWS
-    minus the other; then mean ± 2 SE over those seeds. Pairing removes what a seed's data and
-    labels do to both."""
+def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str = "default") -> list[str]:
+    """PAWS's lead over each goal's algorithm, paired by seed: for every seed with PAWS's
+    `paws_variant` runs and the other algorithm's default runs on all `tasks`, each pair trained on
+    one dataset, the mean over the tasks of PAWS minus the other; then mean ± 2 SE over those seeds.
+    Pairing removes what a seed's data and labels do to both."""
     by = paired_runs(rows, pairs)
-    out = ["| PAWS-MLP minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
+    name = "PAWS-MLP" if paws_variant == "default" else f"PAWS-MLP {paws_variant}"
+    out = [f"| {name} minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
     left_out = []
     for other, goal in GOALS:
         leads = []
         for s in sorted({k[3] for k in by}):
-            runs = [(by.get((t, "paws", "default", s)), by.get((t, other, "default", s))) for t in tasks]
+            runs = [(by.get((t, "paws", paws_variant, s)), by.get((t, other, "default", s))) for t in tasks]
             if any(a is None or b is None or a[0] is None or b[0] is None for a, b in runs):
                 continue
             if any(a[1] != b[1] for a, b in runs):
@@ -295,6 +296,23 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
     return out
 
 
+def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | None:
+    """Compute still to go, in hours: each unfinished run costs the mean wall time of the finished
+    runs of its algorithm and variant (else of its algorithm, else of all), shared over `workers`."""
+    walls = [(r["algo"], r["variant"], r["wall_s"]) for r in rows
+             if math.isfinite(r.get("wall_s") or math.nan) and "twin_of" not in r]
+    if not walls:
+        return None
+
+    def mean(sel: list[float]) -> float | None:
+        return sum(sel) / len(sel) if sel else None
+
+    overall = mean([w for *_, w in walls])
+    cost = sum(mean([w for a, v, w in walls if (a, v) == (k.algo, k.variant)])
+               or mean([w for a, _, w in walls if a == k.algo]) or overall for k in left)
+    return cost / max(workers, 1) / 3600
+
+
 def seeds_text(seeds: list[int]) -> str:
     return f"seeds {seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 1 \
         else ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
@@ -322,7 +340,10 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 "labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs)]
     if "paws" in args.algos and args.stop_on_train:
         out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
-                                                      [args.pairs, args.few_pairs])]
+                                                      [args.pairs, args.few_pairs]),
+                "", "The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default "
+                "if the pre-registered rule picks it), against the others' default runs:", "",
+                *goal_lines(rows, args.tasks, args.pairs, paws_variant="stop=train")]
     return out
 
 
@@ -494,6 +515,11 @@ def main() -> None:
     rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []
     if args.report_only:
         print(write(rows, args, plan, save_rows=False))
+        left = [k for k in matrix(args) if k.id not in {r["key"] for r in rows}]
+        eta = hours_left(rows, left, args.workers)
+        if left and eta:
+            print(f"{len(left)} runs to go: about {eta:.1f} h on {args.workers} workers at the finished runs' pace",
+                  file=sys.stderr)
         return
 
     settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
@@ -515,6 +541,10 @@ def main() -> None:
     if taken:
         print(f"holding {taken} unfinished runs of earlier starts (their old jobs ended)", flush=True)
     key_of = {run_ids[k.id]: k for k in todo}
+    left = list(todo)
+    eta = hours_left(rows, left, args.workers)
+    if eta:
+        print(f"about {eta:.1f} h of compute to go at the finished runs' pace", flush=True)
     t0 = time.monotonic()
 
     def finished(run_id: int, result: dict) -> None:
@@ -522,8 +552,10 @@ def main() -> None:
         row = {**key_row(key, result), "data_digest": data_digest(result["dataset_id"])}
         rows.append(row)
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+        left.remove(key)
+        eta = hours_left(rows, left, args.workers)
         print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
-              f"in {row['wall_s']:.0f}s", flush=True)
+              f"in {row['wall_s']:.0f}s" + (f"; about {eta:.1f} h to go" if left and eta else ""), flush=True)
         write(rows, args, plan)
 
     ids = [run_ids[k.id] for k in todo]

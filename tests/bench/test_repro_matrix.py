@@ -34,3 +34,18 @@ def test_paws_runs_both_stopping_rules_at_both_sizes_and_bc_only_at_the_main_siz
 def test_without_the_eq3_arm_no_run_stops_on_the_training_pairs():
     keys = repro.matrix(args(stop_on_train=False))
     assert not [k for k in keys if k.variant == "stop=train"] and len(keys) == 152 - 30
+
+
+def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
+    done = [{"algo": "paws", "variant": "default", "wall_s": 2000.0}, {"algo": "paws", "variant": "default",
+                                                                      "wall_s": 1600.0},
+            {"algo": "paws", "variant": "stop=train", "wall_s": 3600.0}, {"algo": "bc", "variant": "default",
+                                                                          "wall_s": 400.0},
+            {"algo": "bc", "variant": "default", "wall_s": float("nan")},  # a run taken over: no time
+            {"algo": "bc", "variant": "default", "wall_s": 400.0, "twin_of": "x"}]
+    left = [repro.RunKey(TASKS[0], "paws", 500, 3), repro.RunKey(TASKS[0], "paws", 500, 3, "stop=train"),
+            repro.RunKey(TASKS[0], "paws", 500, 3, "neff=0.5", {"target_neff": 0.5}),  # priced as paws
+            repro.RunKey(TASKS[0], "cpl", 500, 3)]  # no finished cpl run: the mean of all
+    # 1800 + 3600 + (2000 + 1600 + 3600) / 3 + (2000 + 1600 + 3600 + 400) / 4 = 9700 s, on 2 workers
+    assert abs(repro.hours_left(done, left, 2) - 9700 / 2 / 3600) < 1e-9
+    assert repro.hours_left([], left, 2) is None
