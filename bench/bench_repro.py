@@ -31,6 +31,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -229,6 +230,24 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str
     return out + left_out_line(left_out)
 
 
+def variant_pairs(rows: list[dict], tasks: list[str], algo: str, variant: str, size: int
+                  ) -> tuple[list[tuple[str, int, float, float]], list[str]]:
+    """`algo`'s `variant` runs at `size` beside its default run of the same task and seed:
+    (task, seed, variant %, default %) for the pairs trained on one dataset, and the names of those
+    left out because their two runs trained on different data."""
+    by = paired_runs(rows, size)
+    both, left_out = [], []
+    for (t, a, v, s), (x, digest) in sorted(by.items()):
+        base = by.get((t, a, "default", s))
+        if a != algo or v != variant or t not in tasks or x is None or base is None or base[0] is None:
+            continue
+        if base[1] != digest:
+            left_out.append(f"{t} seed {s} at {size}")
+            continue
+        both.append((t, s, 100 * x, 100 * base[0]))
+    return both, left_out
+
+
 def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, sizes: list[int]) -> list[str]:
     """`algo`'s `variant` against its default runs, paired by task and seed (the same data and
     labels): per size, each task's and all tasks' pairs, mean ± 2 SE of the difference over the
@@ -237,24 +256,40 @@ def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, s
            "| ---: | --- | ---: | ---: | ---: | ---: |"]
     left_out = []
     for size in sizes:
-        by = paired_runs(rows, size)
-        both = []
-        for (t, a, v, s), (x, digest) in sorted(by.items()):
-            base = by.get((t, a, "default", s))
-            if a != algo or v != variant or t not in tasks or x is None or base is None or base[0] is None:
-                continue
-            if base[1] != digest:
-                left_out.append(f"{t} seed {s} at {size}")
-                continue
-            both.append((t, 100 * x, 100 * base[0]))
+        both, dropped = variant_pairs(rows, tasks, algo, variant, size)
+        left_out += dropped
         for name, sel in [*((t, [x for x in both if x[0] == t]) for t in tasks), ("all tasks", both)]:
-            if not sel or (name == "all tasks" and len({t for t, _, _ in sel}) < 2):
+            if not sel or (name == "all tasks" and len({x[0] for x in sel}) < 2):
                 continue
-            m, se, n = mean_2se([x - b for _, x, b in sel])
-            ahead = sum(x > b for _, x, b in sel)
-            out.append(f"| {size} | {name} | {sum(x for _, x, _ in sel) / n:.1f} | {sum(b for *_, b in sel) / n:.1f} "
+            m, se, n = mean_2se([x - b for *_, x, b in sel])
+            ahead = sum(x > b for *_, x, b in sel)
+            out.append(f"| {size} | {name} | {sum(x for *_, x, _ in sel) / n:.1f} | {sum(b for *_, b in sel) / n:.1f} "
                        f"| {m:+.1f}" + ("" if math.isnan(se) else f" ± {se:.1f}") + f" | {ahead} of {n} |")
     return out + left_out_line(left_out)
+
+
+def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], sizes: list[int]) -> str:
+    """The pre-registered choice of PAWS's default stopping rule (README): once every task and seed
+    has its pair at every size (pairs on two datasets excepted), Eq. 3 on the training preferences
+    becomes the default unless the held-out rule's mean over the pairs is ahead at every size."""
+    leads, pending = {}, []
+    for size in sizes:
+        both, left_out = variant_pairs(rows, tasks, "paws", "stop=train", size)
+        wanted = len(tasks) * len(seeds) - len(left_out)
+        have = [x - b for t, s, x, b in both if s in seeds]
+        if len(have) < wanted:
+            pending.append(f"{len(have)} of {wanted} pairs at {size}")
+        elif have:
+            leads[size] = sum(have) / len(have)
+    if pending or len(leads) < len(sizes):
+        return "The pre-registered stopping rule: not decided yet (" + (", ".join(pending) or "no pairs") + " are in)."
+    said = ", ".join(f"{d:+.1f} at {size}" for size, d in leads.items())
+    if all(d < 0 for d in leads.values()):
+        return f"The pre-registered stopping rule: the held-out rule is ahead at every size ({said}), so it stays the default."
+    how = "ahead or level at every size" if all(d >= 0 for d in leads.values()) else \
+        "ahead at one size only, so the paper's rule is taken"
+    return (f"The pre-registered stopping rule: Eq. 3 on the training preferences is {how} ({said} points, "
+            "stop=train minus default), so `stop_on=train` becomes the default.")
 
 
 NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
@@ -297,19 +332,20 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
 
 
 def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | None:
-    """Compute still to go, in hours: each unfinished run costs the mean wall time of the finished
-    runs of its algorithm and variant (else of its algorithm, else of all), shared over `workers`."""
+    """Compute still to go, in hours: each unfinished run costs the median wall time of the finished
+    runs of its algorithm and variant (else of its algorithm, else of all), shared over `workers`.
+    The median, because a run taken over from an earlier start records only its own last part."""
     walls = [(r["algo"], r["variant"], r["wall_s"]) for r in rows
              if math.isfinite(r.get("wall_s") or math.nan) and "twin_of" not in r]
     if not walls:
         return None
 
-    def mean(sel: list[float]) -> float | None:
-        return sum(sel) / len(sel) if sel else None
+    def median(sel: list[float]) -> float | None:
+        return statistics.median(sel) if sel else None
 
-    overall = mean([w for *_, w in walls])
-    cost = sum(mean([w for a, v, w in walls if (a, v) == (k.algo, k.variant)])
-               or mean([w for a, _, w in walls if a == k.algo]) or overall for k in left)
+    overall = median([w for *_, w in walls])
+    cost = sum(median([w for a, v, w in walls if (a, v) == (k.algo, k.variant)])
+               or median([w for a, _, w in walls if a == k.algo]) or overall for k in left)
     return cost / max(workers, 1) / 3600
 
 
@@ -341,6 +377,7 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     if "paws" in args.algos and args.stop_on_train:
         out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
                                                       [args.pairs, args.few_pairs]),
+                "", stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs]),
                 "", "The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default "
                 "if the pre-registered rule picks it), against the others' default runs:", "",
                 *goal_lines(rows, args.tasks, args.pairs, paws_variant="stop=train")]

@@ -45,7 +45,7 @@ def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
             {"algo": "bc", "variant": "default", "wall_s": 400.0, "twin_of": "x"}]
     left = [repro.RunKey(TASKS[0], "paws", 500, 3), repro.RunKey(TASKS[0], "paws", 500, 3, "stop=train"),
             repro.RunKey(TASKS[0], "paws", 500, 3, "neff=0.5", {"target_neff": 0.5}),  # priced as paws
-            repro.RunKey(TASKS[0], "cpl", 500, 3)]  # no finished cpl run: the mean of all
-    # 1800 + 3600 + (2000 + 1600 + 3600) / 3 + (2000 + 1600 + 3600 + 400) / 4 = 9700 s, on 2 workers
-    assert abs(repro.hours_left(done, left, 2) - 9700 / 2 / 3600) < 1e-9
+            repro.RunKey(TASKS[0], "cpl", 500, 3)]  # no finished cpl run: the median of all
+    # medians: 1800 (paws default) + 3600 (stop=train) + 2000 (any paws) + 1800 (any run) = 9200 s, 2 workers
+    assert abs(repro.hours_left(done, left, 2) - 9200 / 2 / 3600) < 1e-9
     assert repro.hours_left([], left, 2) is None

@@ -91,3 +91,39 @@ def test_a_task_the_paper_did_not_run_gets_no_paper_numbers():
     table = main_table(rows, tasks, ALGOS, 500)
     assert table[2].endswith("| 98 / 52 |") and table[3].endswith("| - |")
     assert table[4] == "| mean of the tasks | 50 | 50 |  |"  # no paper mean over tasks it lacks
+
+
+def stop_rows(leads: dict[int, list[float]]) -> list[dict]:
+    """Default runs at 0.5 and stop=train runs `lead` points away, per size, task and seed."""
+    rows = []
+    for size, per_seed in leads.items():
+        for s, lead in enumerate(per_seed):
+            for t in TASKS:
+                rows += [dict(row(t, "paws", s, 0.5), pairs=size, data_digest="d"),
+                         dict(row(t, "paws", s, 0.5 + lead / 100, variant="stop=train"), pairs=size, data_digest="d")]
+    return rows
+
+
+@pytest.mark.parametrize("leads, verdict", [
+    ({500: [10, -2], 50: [0, 0]}, "is ahead or level at every size (+4.0 at 500, +0.0 at 50 points"),
+    ({500: [10, 2], 50: [-4, -2]}, "is ahead at one size only, so the paper's rule is taken (+6.0 at 500, -3.0"),
+    ({500: [-10, 2], 50: [-4, -2]}, "the held-out rule is ahead at every size (-4.0 at 500, -3.0 at 50), so it stays"),
+])
+def test_the_stopping_rule_is_chosen_as_pre_registered(leads, verdict):
+    from bench_repro import stop_rule_verdict
+
+    text = stop_rule_verdict(stop_rows(leads), TASKS, [0, 1], [500, 50])
+    assert verdict in text
+    assert text.endswith("so it stays the default.") == ("held-out rule is ahead" in verdict)
+
+
+def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_datasets():
+    from bench_repro import stop_rule_verdict
+
+    rows = stop_rows({500: [10, 10], 50: [5, 5]})
+    rows = [r for r in rows if not (r["pairs"] == 50 and r["seed"] == 1 and r["task"] == TASKS[0])]
+    assert stop_rule_verdict(rows, TASKS, [0, 1], [500, 50]).endswith("not decided yet (3 of 4 pairs at 50 are in).")
+    rows.append(dict(row(TASKS[0], "paws", 1, 0.5), pairs=50, data_digest="other"))
+    rows.append(dict(row(TASKS[0], "paws", 1, 0.9, variant="stop=train"), pairs=50, data_digest="d"))
+    assert "ahead or level at every size (+10.0 at 500, +5.0 at 50" in stop_rule_verdict(rows, TASKS, [0, 1], [500, 50])
+    assert "(0 of 4 pairs at 500, 0 of 4 pairs at 50 are in)" in stop_rule_verdict([], TASKS, [0, 1], [500, 50])
