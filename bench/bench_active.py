@@ -354,7 +354,7 @@ def readme_summary(rows: list[dict[str, Any]]) -> str:
     schemes = [s for s in SCHEMES if any(r["scheme"] == s for r in rows)]
     seeds = sorted({r["seed"] for r in rows})
     out = [f"Held-out accuracy (%) / Spearman, then PAWS success (%, its number of seeds in brackets), "
-           f"mean ± 2 SE over the seeds done ({len(seeds)} so far):", "",
+           f"mean ± 2 SE over the seeds done ({len(seeds)}: " + ", ".join(map(str, seeds)) + "):", "",
            "| task | preferences | " + " | ".join(schemes) + " | " + " | ".join(f"PAWS, {s}" for s in schemes) + " |",
            "|---|---:|" + "---:|" * (2 * len(schemes))]
     for task, size in sorted({(r["task"], r["preferences"]) for r in rows}):
