@@ -287,7 +287,7 @@ def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], size
     if all(d < 0 for d in leads.values()):
         return f"The pre-registered stopping rule: the held-out rule is ahead at every size ({said}), so it stays the default."
     how = "ahead or level at every size" if all(d >= 0 for d in leads.values()) else \
-        "ahead at one size only, so the paper's rule is taken"
+        "ahead at some sizes and behind at others, so the paper's rule is taken"
     return (f"The pre-registered stopping rule: Eq. 3 on the training preferences is {how} ({said} points, "
             "stop=train minus default), so `stop_on=train` becomes the default.")
 
@@ -347,6 +347,12 @@ def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | No
     cost = sum(median([w for a, v, w in walls if (a, v) == (k.algo, k.variant)])
                or median([w for a, _, w in walls if a == k.algo]) or overall for k in left)
     return cost / max(workers, 1) / 3600
+
+
+def to_go_text(rows: list[dict], left: list[RunKey], workers: int) -> str:
+    """'N runs to go: about H h on W workers', or '' when nothing is left or nothing can price it."""
+    eta = hours_left(rows, left, workers) if left else None
+    return f"{len(left)} runs to go: about {eta:.1f} h on {workers} workers at the finished runs' pace" if eta else ""
 
 
 def seeds_text(seeds: list[int]) -> str:
@@ -552,11 +558,8 @@ def main() -> None:
     rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []
     if args.report_only:
         print(write(rows, args, plan, save_rows=False))
-        left = [k for k in matrix(args) if k.id not in {r["key"] for r in rows}]
-        eta = hours_left(rows, left, args.workers)
-        if left and eta:
-            print(f"{len(left)} runs to go: about {eta:.1f} h on {args.workers} workers at the finished runs' pace",
-                  file=sys.stderr)
+        done = {r["key"] for r in rows}
+        print(to_go_text(rows, [k for k in matrix(args) if k.id not in done], args.workers), file=sys.stderr)
         return
 
     settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
@@ -579,9 +582,8 @@ def main() -> None:
         print(f"holding {taken} unfinished runs of earlier starts (their old jobs ended)", flush=True)
     key_of = {run_ids[k.id]: k for k in todo}
     left = list(todo)
-    eta = hours_left(rows, left, args.workers)
-    if eta:
-        print(f"about {eta:.1f} h of compute to go at the finished runs' pace", flush=True)
+    if to_go := to_go_text(rows, left, args.workers):
+        print(to_go, flush=True)
     t0 = time.monotonic()
 
     def finished(run_id: int, result: dict) -> None:
@@ -590,9 +592,9 @@ def main() -> None:
         rows.append(row)
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
         left.remove(key)
-        eta = hours_left(rows, left, args.workers)
+        to_go = to_go_text(rows, left, args.workers)
         print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
-              f"in {row['wall_s']:.0f}s" + (f"; about {eta:.1f} h to go" if left and eta else ""), flush=True)
+              f"in {row['wall_s']:.0f}s" + (f"; {to_go}" if to_go else ""), flush=True)
         write(rows, args, plan)
 
     ids = [run_ids[k.id] for k in todo]

@@ -49,3 +49,5 @@ def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
     # medians: 1800 (paws default) + 3600 (stop=train) + 2000 (any paws) + 1800 (any run) = 9200 s, 2 workers
     assert abs(repro.hours_left(done, left, 2) - 9200 / 2 / 3600) < 1e-9
     assert repro.hours_left([], left, 2) is None
+    assert repro.to_go_text(done, left, 2) == "4 runs to go: about 1.3 h on 2 workers at the finished runs' pace"
+    assert repro.to_go_text(done, [], 2) == repro.to_go_text([], left, 2) == ""

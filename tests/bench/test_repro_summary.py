@@ -106,7 +106,7 @@ def stop_rows(leads: dict[int, list[float]]) -> list[dict]:
 
 @pytest.mark.parametrize("leads, verdict", [
     ({500: [10, -2], 50: [0, 0]}, "is ahead or level at every size (+4.0 at 500, +0.0 at 50 points"),
-    ({500: [10, 2], 50: [-4, -2]}, "is ahead at one size only, so the paper's rule is taken (+6.0 at 500, -3.0"),
+    ({500: [10, 2], 50: [-4, -2]}, "ahead at some sizes and behind at others, so the paper's rule is taken (+6.0 at 500, -3.0"),
     ({500: [-10, 2], 50: [-4, -2]}, "the held-out rule is ahead at every size (-4.0 at 500, -3.0 at 50), so it stays"),
 ])
 def test_the_stopping_rule_is_chosen_as_pre_registered(leads, verdict):
