@@ -331,6 +331,49 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
     return out
 
 
+def one_decimal(x: float | None) -> str:
+    return "-" if x is None or math.isnan(x) else f"{round(x, 1):g}"
+
+
+def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[str]:
+    """Every seed's default run at `pairs` preferences, one row per task and algorithm: the runs the
+    main table's means are over, and those of seeds not yet whole ('-' where a run is missing)."""
+    by = paired_runs(rows, pairs)
+    seeds = sorted({s for (t, a, v, s) in by if v == "default" and t in tasks and a in algos})
+    if not seeds:
+        return []
+    out = ["| task | algorithm | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+           "| --- | --- |" + " ---: |" * len(seeds)]
+    for task in tasks:
+        for a in algos:
+            cells = [one_decimal(100 * x[0] if (x := by.get((task, a, "default", s))) and x[0] is not None
+                                 else None) for s in seeds]
+            out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
+    return out
+
+
+STOPS = {"default": "held-out pairs (default)", "stop=train": "Eq. 3 on the training pairs"}
+
+
+def stops_table(rows: list[dict], tasks: list[str]) -> list[str]:
+    """PAWS's runs under each stopping rule, run by run: success, and the advantage model the rule
+    kept (its step, and its accuracy on the training pairs and on the held-out pairs)."""
+    sel = sorted((r for r in rows if r["status"] == "succeeded" and r["algo"] == "paws"
+                  and r["variant"] in STOPS and r["task"] in tasks),
+                 key=lambda r: (-r["pairs"], r["task"], r["seed"], r["variant"]))
+    out = ["| preferences | task | seed | stopped by | success (%) | kept step | training accuracy (%) "
+           "| held-out accuracy (%) |", "| ---: | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
+    for r in sel:
+        s = r.get("summary") or {}
+        step = s.get("train/adv_best_step")
+        out.append(f"| {r['pairs']} | {r['task']} | {r['seed']} | {STOPS[r['variant']]} | "
+                   + " | ".join([one_decimal(100 * s.get("eval/success_rate/max_smoothed", math.nan)),
+                                 "-" if step is None else str(int(step)),
+                                 one_decimal(100 * s.get("train/adv_accuracy_best", math.nan)),
+                                 one_decimal(100 * s.get("train/adv_val_accuracy_best", math.nan))]) + " |")
+    return out if sel else []
+
+
 def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | None:
     """Compute still to go, in hours: each unfinished run costs the median wall time of the finished
     runs of its algorithm and variant (else of its algorithm, else of all), shared over `workers`.
@@ -425,7 +468,14 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
-    out += [*paired_sections(rows, args), "", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
+    out += paired_sections(rows, args)
+    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs):
+        out += ["", f"Every seed's run at {args.pairs} preferences (success %, max of the 8-point moving "
+                "average):", "", *by_seed]
+    if stops := stops_table(rows, args.tasks):
+        out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
+                "its accuracy on the training and the held-out preferences) and the policy's success:", "", *stops]
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
         old = json.loads(superseded.read_text())

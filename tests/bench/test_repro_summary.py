@@ -127,3 +127,33 @@ def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_dataset
     rows.append(dict(row(TASKS[0], "paws", 1, 0.9, variant="stop=train"), pairs=50, data_digest="d"))
     assert "ahead or level at every size (+10.0 at 500, +5.0 at 50" in stop_rule_verdict(rows, TASKS, [0, 1], [500, 50])
     assert "(0 of 4 pairs at 500, 0 of 4 pairs at 50 are in)" in stop_rule_verdict([], TASKS, [0, 1], [500, 50])
+
+
+def test_the_seed_table_has_every_seed_of_the_default_runs_and_marks_the_missing_ones():
+    from bench_repro import seed_table
+
+    rows = [row(t, a, 0, 0.455) for t in TASKS for a in ALGOS]
+    rows += [row("door-open-v3", "paws", 2, 0.8), row("door-open-v3", "paws", 1, 0.1, variant="stop=train")]
+    table = seed_table(rows, TASKS, ALGOS, 500)
+    assert table[0] == "| task | algorithm | seed 0 | seed 2 |"  # seed 1 has only a variant's run
+    assert table[2] == "| door-open-v3 | PAWS-MLP | 45.5 | 80 |"
+    assert table[3] == "| door-open-v3 | BC | 45.5 | - |"
+    assert len(table) == 2 + len(TASKS) * len(ALGOS)
+    assert seed_table(rows, TASKS, ALGOS, 50) == []
+
+
+def test_the_stops_table_shows_the_advantage_model_each_rule_kept():
+    from bench_repro import stops_table
+
+    kept = {"train/adv_best_step": 75, "train/adv_accuracy_best": 0.8556, "train/adv_val_accuracy_best": 0.88}
+    rows = [dict(row("drawer-open-v3", "paws", 4, 0.045), summary={"eval/success_rate/max_smoothed": 0.045, **kept}),
+            row("drawer-open-v3", "paws", 4, 0.5, variant="stop=train"),  # its model's numbers not logged
+            row("drawer-open-v3", "bc", 4, 0.4), row("drawer-open-v3", "paws", 4, 0.3, variant="neff=0.5"),
+            dict(row("door-open-v3", "paws", 0, 0.6), pairs=50)]
+    table = stops_table(rows, TASKS)
+    assert table[2:] == [
+        "| 500 | drawer-open-v3 | 4 | held-out pairs (default) | 4.5 | 75 | 85.6 | 88 |",
+        "| 500 | drawer-open-v3 | 4 | Eq. 3 on the training pairs | 50 | - | - | - |",
+        "| 50 | door-open-v3 | 0 | held-out pairs (default) | 60 | - | - | - |",
+    ]
+    assert stops_table([r for r in rows if r["algo"] == "bc"], TASKS) == []
