@@ -346,8 +346,8 @@ def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
            "| --- | --- |" + " ---: |" * len(seeds)]
     for task in tasks:
         for a in algos:
-            cells = [one_decimal(100 * x[0] if (x := by.get((task, a, "default", s))) and x[0] is not None
-                                 else None) for s in seeds]
+            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, "default", s))) and x[0] is not None
+                     else "-" for s in seeds]
             out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
     return out
 
