@@ -73,9 +73,11 @@ PAPER = {
 }
 
 
-def matrix(args: argparse.Namespace) -> list[RunKey]:
+def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
     """Every run, in the order they start: the main comparison seed by seed across tasks first, so
-    a reproduction cut off early still has whole seeds of it; then the variants."""
+    a reproduction cut off early still has whole seeds of it; then the variants. The n_eff
+    ablation runs PAWS as it stands: with the stopping rule that the pre-registered rule picks from
+    `rows` (the held-out rule's names and options while it is undecided; those runs wait)."""
     keys: list[RunKey] = []
     for seed in args.seeds:
         for task in args.tasks:
@@ -95,12 +97,24 @@ def matrix(args: argparse.Namespace) -> list[RunKey]:
             keys += [RunKey(task, "paws", args.few_pairs, seed, "stop=train", STOP_ON_TRAIN)
                      for task in args.tasks]
     if args.ablation_task:
+        rule = paws_rule(rows, args) or "default"
         for seed in args.seeds:
             for neff in args.neff:
                 if neff != 0.1 or args.ablation_task not in args.tasks:  # 0.1 is the main run
-                    keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, f"neff={neff:g}",
-                                       {"target_neff": neff}))
+                    keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, neff_variant(neff, rule),
+                                       {"target_neff": neff, **(STOP_ON_TRAIN if rule == "stop=train" else {})}))
     return keys
+
+
+def neff_variant(neff: float, rule: str) -> str:
+    """The n_eff ablation's variant name under the stopping rule `rule` ("default": the held-out rule)."""
+    return ("" if rule == "default" else f"{rule},") + f"neff={neff:g}"
+
+
+def waiting(keys: list[RunKey], rows: list[dict], args: argparse.Namespace) -> set[str]:
+    """The ids of the runs that wait for the pre-registered stopping rule: the n_eff ablation's,
+    while the rule is undecided."""
+    return set() if paws_rule(rows, args) is not None else {k.id for k in keys if "neff=" in k.variant}
 
 
 def label_free_twin(algo: str, args: argparse.Namespace) -> bool:
@@ -198,13 +212,14 @@ def left_out_line(left_out: list[str]) -> list[str]:
             "on another machine): " + ", ".join(left_out) + "."] if left_out else []
 
 
-def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str = "default") -> list[str]:
+def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str = "default",
+               name: str | None = None) -> list[str]:
     """PAWS's lead over each goal's algorithm, paired by seed: for every seed with PAWS's
     `paws_variant` runs and the other algorithm's default runs on all `tasks`, each pair trained on
     one dataset, the mean over the tasks of PAWS minus the other; then mean ± 2 SE over those seeds.
     Pairing removes what a seed's data and labels do to both."""
     by = paired_runs(rows, pairs)
-    name = "PAWS-MLP" if paws_variant == "default" else f"PAWS-MLP {paws_variant}"
+    name = name or ("PAWS-MLP" if paws_variant == "default" else f"PAWS-MLP {paws_variant}")
     out = [f"| {name} minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
     left_out = []
@@ -268,10 +283,13 @@ def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, s
     return out + left_out_line(left_out)
 
 
-def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], sizes: list[int]) -> str:
+def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], sizes: list[int]
+                      ) -> tuple[str | None, str]:
     """The pre-registered choice of PAWS's default stopping rule (README): once every task and seed
     has its pair at every size (pairs on two datasets excepted), Eq. 3 on the training preferences
-    becomes the default unless the held-out rule's mean over the pairs is ahead at every size."""
+    becomes the default unless the held-out rule's mean over the pairs is ahead at every size.
+    Returns the variant of the runs that stand for PAWS ("default", the held-out rule, or
+    "stop=train"; None while undecided) and the verdict's sentence."""
     leads, pending = {}, []
     for size in sizes:
         both, left_out = variant_pairs(rows, tasks, "paws", "stop=train", size)
@@ -282,30 +300,47 @@ def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], size
         elif have:
             leads[size] = sum(have) / len(have)
     if pending or len(leads) < len(sizes):
-        return "The pre-registered stopping rule: not decided yet (" + (", ".join(pending) or "no pairs") + " are in)."
+        return None, ("The pre-registered stopping rule: not decided yet (" + (", ".join(pending) or "no pairs")
+                      + " are in).")
     said = ", ".join(f"{d:+.1f} at {size}" for size, d in leads.items())
     if all(d < 0 for d in leads.values()):
-        return f"The pre-registered stopping rule: the held-out rule is ahead at every size ({said}), so it stays the default."
+        return "default", (f"The pre-registered stopping rule: the held-out rule is ahead at every size ({said}), "
+                           "so it stays the default.")
     how = "ahead or level at every size" if all(d >= 0 for d in leads.values()) else \
         "ahead at some sizes and behind at others, so the paper's rule is taken"
-    return (f"The pre-registered stopping rule: Eq. 3 on the training preferences is {how} ({said} points, "
-            "stop=train minus default), so `stop_on=train` becomes the default.")
+    return "stop=train", (f"The pre-registered stopping rule: Eq. 3 on the training preferences is {how} ({said} "
+                          "points, stop=train minus default), so `stop_on=train` becomes the default.")
+
+
+def paws_rule(rows: list[dict], args: argparse.Namespace) -> str | None:
+    """The variant of the reproduction's runs that stand for PAWS, as the pre-registered rule picks it
+    (None while it is undecided; "default" without the Eq. 3 arm, which has nothing to decide)."""
+    if not ("paws" in args.algos and args.stop_on_train):
+        return "default"
+    return stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])[0]
 
 
 NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
 
 
-def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[int]:
-    """The seeds whose default runs at `pairs` preferences have succeeded for every task and
-    algorithm: the main comparison's whole seeds."""
-    done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == "default"}
+def variant_of(algo: str, paws_variant: str) -> str:
+    """The variant of `algo`'s runs that stand for it: PAWS's is the stopping rule's pick."""
+    return paws_variant if algo == "paws" else "default"
+
+
+def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+                   paws_variant: str = "default") -> list[int]:
+    """The seeds whose runs at `pairs` preferences (PAWS's `paws_variant`, the others' default) have
+    succeeded for every task and algorithm: the main comparison's whole seeds."""
+    done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == variant_of(a, paws_variant)}
     return sorted(s for s in {s for *_, s in done} if all((t, a, s) in done for t in tasks for a in algos))
 
 
-def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[str]:
+def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+               paws_variant: str = "default") -> list[str]:
     """Success per task and algorithm over the whole seeds only (every cell on the same seeds), the
-    mean over the tasks, and the paper's Table 1 beside them."""
-    seeds = complete_seeds(rows, tasks, algos, pairs)
+    mean over the tasks, and the paper's Table 1 beside them; PAWS's cells are its `paws_variant` runs."""
+    seeds = complete_seeds(rows, tasks, algos, pairs, paws_variant)
     if not seeds:
         return []
     by = paired_runs(rows, pairs)
@@ -319,7 +354,7 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int)
     for task in tasks:
         cells = []
         for a in algos:
-            m, se, _ = mean_2se([by[(task, a, "default", s)][0] for s in seeds])
+            m, se, _ = mean_2se([by[(task, a, variant_of(a, paws_variant), s)][0] for s in seeds])
             means[a].append(m)
             cells.append(pct(m, se))
         ref = [" / ".join(str(v) for v in paper[task]) if task in paper else "-"] if paper else []
@@ -335,18 +370,21 @@ def one_decimal(x: float | None) -> str:
     return "-" if x is None or math.isnan(x) else f"{round(x, 1):g}"
 
 
-def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int) -> list[str]:
-    """Every seed's default run at `pairs` preferences, one row per task and algorithm: the runs the
-    main table's means are over, and those of seeds not yet whole ('-' where a run is missing)."""
+def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+               paws_variant: str = "default") -> list[str]:
+    """Every seed's run at `pairs` preferences (PAWS's `paws_variant`, the others' default), one row
+    per task and algorithm: the runs the main table's means are over, and those of seeds not yet
+    whole ('-' where a run is missing)."""
     by = paired_runs(rows, pairs)
-    seeds = sorted({s for (t, a, v, s) in by if v == "default" and t in tasks and a in algos})
+    seeds = sorted({s for (t, a, v, s) in by if v == variant_of(a, paws_variant) and t in tasks and a in algos})
     if not seeds:
         return []
     out = ["| task | algorithm | " + " | ".join(f"seed {s}" for s in seeds) + " |",
            "| --- | --- |" + " ---: |" * len(seeds)]
     for task in tasks:
         for a in algos:
-            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, "default", s))) and x[0] is not None
+            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, variant_of(a, paws_variant), s)))
+                     and x[0] is not None
                      else "-" for s in seeds]
             out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
     return out
@@ -406,30 +444,43 @@ def seeds_text(seeds: list[int]) -> str:
 def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
     """The README's block: how far the matrix is, the main table and the goals."""
     finished = sum("twin_of" not in r for r in rows)
-    seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs)
-    out = [f"{finished} of the {len(matrix(args))} runs have finished (`bench/repro/results.md`, which also has "
+    rule = paws_rule(rows, args) or "default"
+    seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, rule)
+    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`bench/repro/results.md`, which also has "
            "every variant and partial seed)."]
     if seeds:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
-                f"{seeds_text(seeds)}, the seeds done for every task and algorithm:", "",
-                *main_table(rows, args.tasks, args.algos, args.pairs)]
+                f"{seeds_text(seeds)}, the seeds done for every task and algorithm{paws_said(rule)}:", "",
+                *main_table(rows, args.tasks, args.algos, args.pairs, rule)]
     return "\n".join([*out, *paired_sections(rows, args)]) + "\n"
 
 
+def paws_said(rule: str) -> str:
+    """What the tables' PAWS-MLP is, where the pre-registered rule picked Eq. 3 on the training pairs."""
+    return "" if rule == "default" else (" (PAWS-MLP stopped by Eq. 3 on the training preferences, the stopping "
+                                         "rule that the pre-registered rule picked)")
+
+
 def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
-    """The paired comparisons: PAWS's lead over each goal's algorithm, and the two stopping rules."""
+    """The paired comparisons: PAWS's lead over each goal's algorithm (PAWS stopped as the
+    pre-registered rule picks, and by the other rule too), and the two stopping rules."""
     out = []
+    rule = paws_rule(rows, args) or "default"
     if "paws" in args.algos:
-        out += ["", f"PAWS-MLP's lead at {args.pairs} preferences, paired by seed (each seed's mean over the tasks "
-                "of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what a seed's "
-                "labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs)]
+        out += ["", f"PAWS-MLP's lead at {args.pairs} preferences{paws_said(rule)}, paired by seed (each seed's mean "
+                "over the tasks of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what "
+                "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, rule)]
     if "paws" in args.algos and args.stop_on_train:
+        other = ("The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default if the "
+                 "pre-registered rule picks it), against the others' default runs:") if rule == "default" else (
+                 "The same goals with PAWS-MLP stopped by the held-out rule (the default before the pre-registered "
+                 "rule picked Eq. 3), against the others' default runs:")
         out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
                                                       [args.pairs, args.few_pairs]),
-                "", stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs]),
-                "", "The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default "
-                "if the pre-registered rule picks it), against the others' default runs:", "",
-                *goal_lines(rows, args.tasks, args.pairs, paws_variant="stop=train")]
+                "", stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])[1],
+                "", other, "",
+                *(goal_lines(rows, args.tasks, args.pairs, "stop=train") if rule == "default"
+                  else goal_lines(rows, args.tasks, args.pairs, "default", name="PAWS-MLP held-out"))]
     return out
 
 
@@ -437,13 +488,14 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
-    whole = complete_seeds(rows, args.tasks, args.algos, args.pairs)
+    rule = paws_rule(rows, args) or "default"
+    whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, rule)
     out = [f"Command: `{run_command(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
            *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
            *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
-              f"at {args.pairs} preferences (paper = Table 1):", "",
-              *main_table(rows, args.tasks, args.algos, args.pairs), ""] if whole else []),
+              f"at {args.pairs} preferences{paws_said(rule)} (paper = Table 1):", "",
+              *main_table(rows, args.tasks, args.algos, args.pairs, rule), ""] if whole else []),
            "Every run, success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
            "| task | algorithm | preferences | variant | success | last | seeds | paper |",
            "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
@@ -451,7 +503,8 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         m, se, n = mean_2se(v)
         lm, lse, _ = mean_2se(last[(task, algo, pairs, variant)])
         paper = PAPER.get(task, {}).get(algo)
-        ref = "-" if paper is None or variant != "default" or pairs not in (50, 500) else str(paper[pairs == 500])
+        ref = ("-" if paper is None or variant != variant_of(algo, rule) or pairs not in (50, 500)
+               else str(paper[pairs == 500]))
         out.append(f"| {task} | {algo} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} | {ref} |")
     # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
     out += ["", f"Average over tasks at {args.pairs} preferences (the expert oracle's labels, and each other "
@@ -469,9 +522,9 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
     out += paired_sections(rows, args)
-    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs):
-        out += ["", f"Every seed's run at {args.pairs} preferences (success %, max of the 8-point moving "
-                "average):", "", *by_seed]
+    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, rule):
+        out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(rule)} (success %, max of the 8-point "
+                "moving average):", "", *by_seed]
     if stops := stops_table(rows, args.tasks):
         out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
                 "its accuracy on the training and the held-out preferences) and the policy's success:", "", *stops]
@@ -489,7 +542,9 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     return "\n".join(out) + "\n"
 
 
-def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) -> None:
+def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int, paws_variant: str = "default") -> None:
+    """Success against preferences per task (PAWS's `paws_variant` runs, the others' default), and
+    PAWS's against target n_eff on `ablation_task` (under the same stopping rule)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -501,7 +556,7 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
     for ax, task in zip(axes[0], tasks):
         for algo in MAIN_ALGOS:
             pts = sorted((p, *mean_2se(v)[:2]) for (t, a, p, var), v in g.items()
-                         if t == task and a == algo and var == "default")
+                         if t == task and a == algo and var == variant_of(algo, paws_variant))
             if pts:
                 ax.errorbar([p for p, _, _ in pts], [100 * m for _, m, _ in pts],
                             yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts],
@@ -519,10 +574,13 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
     fig.savefig(out / "success_vs_preferences.png", dpi=110)
     plt.close(fig)
     if ablation_task:
+        prefix = neff_variant(0, paws_variant).removesuffix("neff=0")
         pts = []
         for (t, a, p, var), v in g.items():
-            if t == ablation_task and a == "paws" and p == pairs and (var.startswith("neff=") or var == "default"):
-                pts.append((float(var[5:]) if var.startswith("neff=") else 0.1, *mean_2se(v)[:2]))
+            if t == ablation_task and a == "paws" and p == pairs and (var.startswith(prefix + "neff=")
+                                                                      or var == paws_variant):
+                pts.append((float(var.removeprefix(prefix + "neff=")) if var != paws_variant else 0.1,
+                            *mean_2se(v)[:2]))
         if pts:
             pts.sort()
             fig, ax = plt.subplots(figsize=(4.5, 3.6))
@@ -533,7 +591,7 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int) ->
             ax.set_xticks([x for x, _, _ in pts], [f"{x:g}" for x, _, _ in pts])
             ax.set_xlabel("target n_eff (fraction of D)")
             ax.set_ylabel("success % (max smoothed, ± 2 SE)")
-            ax.set_title(f"PAWS, {ablation_task}, {pairs} preferences")
+            ax.set_title(f"PAWS{'' if paws_variant == 'default' else ' (Eq. 3)'}, {ablation_task}, {pairs} preferences")
             ax.set_ylim(0, 100)
             fig.tight_layout()
             fig.savefig(out / "success_vs_neff.png", dpi=110)
@@ -550,10 +608,45 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     shown = with_label_free_twins(rows, args)
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
-    plots(shown, args.out, args.ablation_task, args.pairs)
+    plots(shown, args.out, args.ablation_task, args.pairs, paws_rule(shown, args) or "default")
     if args.readme:
         replace_block(args.readme, "repro-results", readme_summary(shown, args))
     return md
+
+
+def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: argparse.Namespace, plan: Plan,
+             settings: Settings) -> None:
+    """Make and run `todo`'s runs, taking over those an earlier start left unfinished; each finished
+    run's row goes into `rows` (and the results are rewritten) and its key out of `left`, the runs
+    still to go."""
+    from trainer.service.train_job import take_over
+
+    run_ids = prepare(todo, settings, plan)
+    # runs an earlier start left running are held (and heartbeaten) by this one
+    taken = sum(take_over(run_ids[k.id]) for k in todo)
+    if taken:
+        print(f"holding {taken} unfinished runs of earlier starts (their old jobs ended)", flush=True)
+    key_of = {run_ids[k.id]: k for k in todo}
+    if to_go := to_go_text(rows, left, args.workers):
+        print(to_go, flush=True)
+    total = len(matrix(args, rows))
+
+    def finished(run_id: int, result: dict) -> None:
+        key = key_of[run_id]
+        row = {**key_row(key, result), "data_digest": data_digest(result["dataset_id"])}
+        rows.append(row)
+        sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+        left.remove(key)
+        to_go = to_go_text(rows, left, args.workers)
+        print(f"[{len(rows)}/{total}] {key.id} {row['status']} success(max smoothed)={sm} "
+              f"in {row['wall_s']:.0f}s" + (f"; {to_go}" if to_go else ""), flush=True)
+        write(rows, args, plan)
+
+    ids = [run_ids[k.id] for k in todo]
+    if args.ray:
+        run_on_ray(ids, finished, address=args.address, num_cpus=None if args.address else args.workers)
+    else:
+        run_in_processes(ids, args.workers, finished)
 
 
 def main() -> None:
@@ -590,7 +683,6 @@ def main() -> None:
     args = ap.parse_args()
     from trainer.algos import ALGOS
     from trainer.service.sweep import ray_available
-    from trainer.service.train_job import take_over
 
     if args.readme and not args.report_only:
         ap.error("--readme goes with --report-only")
@@ -609,7 +701,7 @@ def main() -> None:
     if args.report_only:
         print(write(rows, args, plan, save_rows=False))
         done = {r["key"] for r in rows}
-        print(to_go_text(rows, [k for k in matrix(args) if k.id not in done], args.workers), file=sys.stderr)
+        print(to_go_text(rows, [k for k in matrix(args, rows) if k.id not in done], args.workers), file=sys.stderr)
         return
 
     settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
@@ -618,40 +710,21 @@ def main() -> None:
         plan.check_settings(settings.record())
     except ValueError as e:
         ap.error(f"{e} (another --out)")
-    keys = matrix(args)
     drop_label_free_twins(args, plan)
+    keys = matrix(args, rows)
     done = {r["key"] for r in rows}
-    todo = [k for k in keys if k.id not in done]
     where = (f"Ray at {args.address}" if args.address else "a local Ray") if args.ray else f"{args.workers} workers"
-    print(f"{len(keys)} runs: {len(done & {k.id for k in keys})} finished before, {len(todo)} to go "
-          f"on {where}", flush=True)
-    run_ids = prepare(todo, settings, plan)
-    # runs an earlier start left running are held (and heartbeaten) by this one
-    taken = sum(take_over(run_ids[k.id]) for k in todo)
-    if taken:
-        print(f"holding {taken} unfinished runs of earlier starts (their old jobs ended)", flush=True)
-    key_of = {run_ids[k.id]: k for k in todo}
-    left = list(todo)
-    if to_go := to_go_text(rows, left, args.workers):
-        print(to_go, flush=True)
+    print(f"{len(keys)} runs: {len(done & {k.id for k in keys})} finished before, "
+          f"{sum(k.id not in done for k in keys)} to go on {where}", flush=True)
     t0 = time.monotonic()
-
-    def finished(run_id: int, result: dict) -> None:
-        key = key_of[run_id]
-        row = {**key_row(key, result), "data_digest": data_digest(result["dataset_id"])}
-        rows.append(row)
-        sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
-        left.remove(key)
-        to_go = to_go_text(rows, left, args.workers)
-        print(f"[{len(rows)}/{len(keys)}] {key.id} {row['status']} success(max smoothed)={sm} "
-              f"in {row['wall_s']:.0f}s" + (f"; {to_go}" if to_go else ""), flush=True)
-        write(rows, args, plan)
-
-    ids = [run_ids[k.id] for k in todo]
-    if args.ray:
-        run_on_ray(ids, finished, address=args.address, num_cpus=None if args.address else args.workers)
-    else:
-        run_in_processes(ids, args.workers, finished)
+    # Runs that wait for the stopping rule start once the rows finished here decide it.
+    while left := [k for k in matrix(args, rows) if k.id not in {r["key"] for r in rows}]:
+        if wait := waiting(left, rows, args):
+            print(f"{len(wait)} runs of the n_eff ablation wait for the pre-registered stopping rule (they run "
+                  "PAWS with the rule it picks)", flush=True)
+        if not (now := [k for k in left if k.id not in wait]):
+            break
+        run_keys(now, left, rows, args, plan, settings)
     print(write(rows, args, plan))
     print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md}} and plots")
 

@@ -31,6 +31,29 @@ def test_paws_runs_both_stopping_rules_at_both_sizes_and_bc_only_at_the_main_siz
     assert all(k.options == repro.STOP_ON_TRAIN for k in keys if k.variant == "stop=train")
 
 
+def decided_rows(lead: float) -> list[dict]:
+    """Every pair of PAWS's two stopping rules at both sizes, Eq. 3's runs `lead` away."""
+    return [{"task": t, "algo": "paws", "seed": s, "pairs": n, "variant": v, "status": "succeeded",
+             "data_digest": "d", "summary": {"eval/success_rate/max_smoothed": 0.5 + (v != "default") * lead}}
+            for t in TASKS for s in range(5) for n in (50, 500) for v in ("default", "stop=train")]
+
+
+def test_the_neff_ablation_waits_for_the_stopping_rule_and_then_runs_paws_under_it():
+    keys = repro.matrix(args())
+    ablation = [k for k in keys if "neff=" in k.variant]
+    assert len(ablation) == 20 and repro.waiting(keys, [], args()) == {k.id for k in ablation}
+    assert all(k.options == {"target_neff": float(k.variant[5:])} for k in ablation)
+    for lead, variant, options in [(-0.1, "neff=0.5", {"target_neff": 0.5}),
+                                   (0.1, "stop=train,neff=0.5", {"target_neff": 0.5, **repro.STOP_ON_TRAIN})]:
+        rows = decided_rows(lead)
+        keys = repro.matrix(args(), rows)
+        assert repro.waiting(keys, rows, args()) == set()
+        ablation = [k for k in keys if "neff=" in k.variant]
+        assert len(ablation) == 20 and len(keys) == 152
+        assert [k.options for k in ablation if k.variant == variant] == [options] * 5
+    assert repro.waiting(keys, [], args(stop_on_train=False)) == set()  # nothing to decide
+
+
 def test_without_the_eq3_arm_no_run_stops_on_the_training_pairs():
     keys = repro.matrix(args(stop_on_train=False))
     assert not [k for k in keys if k.variant == "stop=train"] and len(keys) == 152 - 30

@@ -35,6 +35,18 @@ def test_the_main_table_is_over_the_seeds_done_for_every_task_and_algorithm():
     assert table[4] == "| mean of the tasks | 55 | 55 | 86 / 56 |"
 
 
+def test_with_eq3_picked_the_tables_stand_paws_on_its_eq3_runs():
+    from bench_repro import seed_table
+
+    rows = [row(t, a, s, 0.5) for t in TASKS for a in ALGOS for s in (0, 1)]
+    rows += [row(t, "paws", s, 0.7, variant="stop=train") for t in TASKS for s in (0, 1, 2)]
+    rows += [row(t, "bc", 2, 0.5) for t in TASKS]  # seed 2: PAWS has only its Eq. 3 runs
+    assert complete_seeds(rows, TASKS, ALGOS, 500) == [0, 1]
+    assert complete_seeds(rows, TASKS, ALGOS, 500, "stop=train") == [0, 1, 2]
+    assert main_table(rows, TASKS, ALGOS, 500, "stop=train")[2] == "| door-open-v3 | 70 ± 0 | 50 ± 0 | 98 / 52 |"
+    assert seed_table(rows, TASKS, ALGOS, 500, "stop=train")[2] == "| door-open-v3 | PAWS-MLP | 70 | 70 | 70 |"
+
+
 def test_no_whole_seed_gives_no_table():
     rows = [row(t, "paws", 0, 0.5) for t in TASKS]
     assert complete_seeds(rows, TASKS, ALGOS, 500) == []
@@ -112,9 +124,10 @@ def stop_rows(leads: dict[int, list[float]]) -> list[dict]:
 def test_the_stopping_rule_is_chosen_as_pre_registered(leads, verdict):
     from bench_repro import stop_rule_verdict
 
-    text = stop_rule_verdict(stop_rows(leads), TASKS, [0, 1], [500, 50])
+    rule, text = stop_rule_verdict(stop_rows(leads), TASKS, [0, 1], [500, 50])
     assert verdict in text
-    assert text.endswith("so it stays the default.") == ("held-out rule is ahead" in verdict)
+    assert text.endswith("so it stays the default.") == ("held-out rule is ahead" in verdict) == (rule == "default")
+    assert (rule == "stop=train") == text.endswith("so `stop_on=train` becomes the default.")
 
 
 def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_datasets():
@@ -122,11 +135,12 @@ def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_dataset
 
     rows = stop_rows({500: [10, 10], 50: [5, 5]})
     rows = [r for r in rows if not (r["pairs"] == 50 and r["seed"] == 1 and r["task"] == TASKS[0])]
-    assert stop_rule_verdict(rows, TASKS, [0, 1], [500, 50]).endswith("not decided yet (3 of 4 pairs at 50 are in).")
+    assert stop_rule_verdict(rows, TASKS, [0, 1], [500, 50]) == (
+        None, "The pre-registered stopping rule: not decided yet (3 of 4 pairs at 50 are in).")
     rows.append(dict(row(TASKS[0], "paws", 1, 0.5), pairs=50, data_digest="other"))
     rows.append(dict(row(TASKS[0], "paws", 1, 0.9, variant="stop=train"), pairs=50, data_digest="d"))
-    assert "ahead or level at every size (+10.0 at 500, +5.0 at 50" in stop_rule_verdict(rows, TASKS, [0, 1], [500, 50])
-    assert "(0 of 4 pairs at 500, 0 of 4 pairs at 50 are in)" in stop_rule_verdict([], TASKS, [0, 1], [500, 50])
+    assert "ahead or level at every size (+10.0 at 500, +5.0 at 50" in stop_rule_verdict(rows, TASKS, [0, 1], [500, 50])[1]
+    assert "(0 of 4 pairs at 500, 0 of 4 pairs at 50 are in)" in stop_rule_verdict([], TASKS, [0, 1], [500, 50])[1]
 
 
 def test_the_seed_table_has_every_seed_of_the_default_runs_and_marks_the_missing_ones():
