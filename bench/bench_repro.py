@@ -63,6 +63,10 @@ LABEL_FREE = ("bc",)
 # Eq. 3 on the training preferences with a cap it does not hit: on drawer-open's seed-0 pairs the
 # 3x256 MLP reaches alpha = 0.995 at step 1200 (the default cap, 500, stops it at 0.93).
 STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
+# The held-out rule as the reproduction runs it, named in every other run of the PAWS family (PAWS
+# and PAWS-state), so that its runs do not depend on which rule PAWS's defaults hold.
+HELD_OUT = {"stop_on": "heldout", "adv_max_steps": 500}
+PAWS_FAMILY = ("paws", "paws-state")
 STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
                   "held-out rule (the default), paired by task and seed; success %, the means over the pairs:")
 # The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
@@ -81,17 +85,17 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
     keys: list[RunKey] = []
     for seed in args.seeds:
         for task in args.tasks:
-            keys += [RunKey(task, algo, args.pairs, seed) for algo in args.algos]
+            keys += [RunKey(task, algo, args.pairs, seed, "default", held_out(algo)) for algo in args.algos]
         if "paws" in args.algos and args.stop_on_train:  # Eq. 3 as written: to alpha on D_pref
             keys += [RunKey(task, "paws", args.pairs, seed, "stop=train", STOP_ON_TRAIN)
                      for task in args.tasks]
         for teacher in args.teachers if seed in args.teacher_seeds else ():  # the same pairs answered
             for task in args.tasks:  # by another oracle, a diagnosis (BC reads no labels)
-                keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}")
+                keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}", held_out(algo))
                          for algo in args.algos if algo != "bc"]
     for seed in args.seeds:
         for task in args.tasks:
-            keys += [RunKey(task, algo, args.few_pairs, seed) for algo in args.few_label_algos
+            keys += [RunKey(task, algo, args.few_pairs, seed, "default", held_out(algo)) for algo in args.few_label_algos
                      if not label_free_twin(algo, args)]
         if "paws" in args.few_label_algos and args.stop_on_train:  # where the held-out split is 5 pairs
             keys += [RunKey(task, "paws", args.few_pairs, seed, "stop=train", STOP_ON_TRAIN)
@@ -102,8 +106,13 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
             for neff in args.neff:
                 if neff != 0.1 or args.ablation_task not in args.tasks:  # 0.1 is the main run
                     keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, neff_variant(neff, rule),
-                                       {"target_neff": neff, **(STOP_ON_TRAIN if rule == "stop=train" else {})}))
+                                       {"target_neff": neff, **(STOP_ON_TRAIN if rule == "stop=train" else HELD_OUT)}))
     return keys
+
+
+def held_out(algo: str) -> dict:
+    """A run's options for the held-out stopping rule: named for the PAWS family, nothing otherwise."""
+    return dict(HELD_OUT) if algo in PAWS_FAMILY else {}
 
 
 def neff_variant(neff: float, rule: str) -> str:

@@ -29,6 +29,10 @@ def test_paws_runs_both_stopping_rules_at_both_sizes_and_bc_only_at_the_main_siz
             assert sum(k.algo == "paws" and k.pairs == size and k.variant == variant for k in keys) == 15
     assert not [k for k in keys if k.algo == "bc" and k.pairs == 50]  # its 500-pair runs stand for them
     assert all(k.options == repro.STOP_ON_TRAIN for k in keys if k.variant == "stop=train")
+    # every other run of the PAWS family names the held-out rule: PAWS's defaults do not decide it
+    assert all(k.options.items() >= repro.HELD_OUT.items() for k in keys
+               if k.algo in repro.PAWS_FAMILY and k.variant != "stop=train")
+    assert all(k.options == {} for k in keys if k.algo not in repro.PAWS_FAMILY)
 
 
 def decided_rows(lead: float) -> list[dict]:
@@ -42,8 +46,8 @@ def test_the_neff_ablation_waits_for_the_stopping_rule_and_then_runs_paws_under_
     keys = repro.matrix(args())
     ablation = [k for k in keys if "neff=" in k.variant]
     assert len(ablation) == 20 and repro.waiting(keys, [], args()) == {k.id for k in ablation}
-    assert all(k.options == {"target_neff": float(k.variant[5:])} for k in ablation)
-    for lead, variant, options in [(-0.1, "neff=0.5", {"target_neff": 0.5}),
+    assert all(k.options == {"target_neff": float(k.variant[5:]), **repro.HELD_OUT} for k in ablation)
+    for lead, variant, options in [(-0.1, "neff=0.5", {"target_neff": 0.5, **repro.HELD_OUT}),
                                    (0.1, "stop=train,neff=0.5", {"target_neff": 0.5, **repro.STOP_ON_TRAIN})]:
         rows = decided_rows(lead)
         keys = repro.matrix(args(), rows)
