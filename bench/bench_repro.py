@@ -10,7 +10,9 @@ What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size
   the same run to the bit, so it is not trained twice);
 - early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`, up to 5000
   advantage-model steps) beside the default held-out rule, after each seed's main runs;
-- n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`.
+- n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`, under the
+  stopping rule that the pre-registered rule picks (it waits for it); if that is Eq. 3 on the
+  training preferences, paws-state runs under it too at the main size.
 One dataset per task (`--behaviour checkpoints`: the shipped SAC checkpoints, the paper's kind of
 data), oracle labels from the best level's log-probability, one sparse batch per seed and size.
 
@@ -81,7 +83,9 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
     """Every run, in the order they start: the main comparison seed by seed across tasks first, so
     a reproduction cut off early still has whole seeds of it; then the variants. The n_eff
     ablation runs PAWS as it stands: with the stopping rule that the pre-registered rule picks from
-    `rows` (the held-out rule's names and options while it is undecided; those runs wait)."""
+    `rows` (the held-out rule's names and options while it is undecided; those runs wait). If it
+    picks Eq. 3 on the training preferences, PAWS-state runs under it too (the same advantage
+    model, weighted per step), before the ablation."""
     keys: list[RunKey] = []
     for seed in args.seeds:
         for task in args.tasks:
@@ -100,8 +104,11 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
         if "paws" in args.few_label_algos and args.stop_on_train:  # where the held-out split is 5 pairs
             keys += [RunKey(task, "paws", args.few_pairs, seed, "stop=train", STOP_ON_TRAIN)
                      for task in args.tasks]
+    rule = paws_rule(rows, args) or "default"
+    if rule == "stop=train" and "paws-state" in args.algos:  # the state-level ablation under PAWS's rule
+        keys += [RunKey(task, "paws-state", args.pairs, seed, rule, STOP_ON_TRAIN)
+                 for seed in args.seeds for task in args.tasks]
     if args.ablation_task:
-        rule = paws_rule(rows, args) or "default"
         for seed in args.seeds:
             for neff in args.neff:
                 if neff != 0.1 or args.ablation_task not in args.tasks:  # 0.1 is the main run
@@ -221,13 +228,14 @@ def left_out_line(left_out: list[str]) -> list[str]:
             "on another machine): " + ", ".join(left_out) + "."] if left_out else []
 
 
-def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str = "default",
+def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, str] | None = None,
                name: str | None = None) -> list[str]:
-    """PAWS's lead over each goal's algorithm, paired by seed: for every seed with PAWS's
-    `paws_variant` runs and the other algorithm's default runs on all `tasks`, each pair trained on
+    """PAWS's lead over each goal's algorithm, paired by seed: for every seed with the runs that
+    `stand` names (else the default ones) of PAWS and the other on all `tasks`, each pair trained on
     one dataset, the mean over the tasks of PAWS minus the other; then mean ± 2 SE over those seeds.
     Pairing removes what a seed's data and labels do to both."""
     by = paired_runs(rows, pairs)
+    paws_variant = variant_of("paws", stand)
     name = name or ("PAWS-MLP" if paws_variant == "default" else f"PAWS-MLP {paws_variant}")
     out = [f"| {name} minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
@@ -235,7 +243,8 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, paws_variant: str
     for other, goal in GOALS:
         leads = []
         for s in sorted({k[3] for k in by}):
-            runs = [(by.get((t, "paws", paws_variant, s)), by.get((t, other, "default", s))) for t in tasks]
+            runs = [(by.get((t, "paws", paws_variant, s)), by.get((t, other, variant_of(other, stand), s)))
+                    for t in tasks]
             if any(a is None or b is None or a[0] is None or b[0] is None for a, b in runs):
                 continue
             if any(a[1] != b[1] for a, b in runs):
@@ -332,24 +341,40 @@ def paws_rule(rows: list[dict], args: argparse.Namespace) -> str | None:
 NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
 
 
-def variant_of(algo: str, paws_variant: str) -> str:
-    """The variant of `algo`'s runs that stand for it: PAWS's is the stopping rule's pick."""
-    return paws_variant if algo == "paws" else "default"
+def variant_of(algo: str, stand: dict[str, str] | None) -> str:
+    """The variant of `algo`'s runs that stand for it in the tables (`stand`: algorithm -> variant,
+    where it is not "default")."""
+    return (stand or {}).get(algo, "default")
+
+
+def standing(rows: list[dict], args: argparse.Namespace) -> dict[str, str]:
+    """Which runs stand for each algorithm in the tables: PAWS's are those of the stopping rule the
+    pre-registered rule picks; PAWS-state's are under the same rule once its Eq. 3 arm has run on
+    every seed of the main table (its held-out runs until then)."""
+    rule = paws_rule(rows, args) or "default"
+    stand = {"paws": rule}
+    if rule != "default" and "paws-state" in args.algos:
+        have = {(t, s) for (t, a, v, s) in paired_runs(rows, args.pairs) if a == "paws-state" and v == rule}
+        seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
+        if seeds and all((t, s) in have for t in args.tasks for s in seeds):
+            stand["paws-state"] = rule
+    return stand
 
 
 def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
-                   paws_variant: str = "default") -> list[int]:
-    """The seeds whose runs at `pairs` preferences (PAWS's `paws_variant`, the others' default) have
-    succeeded for every task and algorithm: the main comparison's whole seeds."""
-    done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == variant_of(a, paws_variant)}
+                   stand: dict[str, str] | None = None) -> list[int]:
+    """The seeds whose runs at `pairs` preferences (those that `stand` names, else the default ones)
+    have succeeded for every task and algorithm: the main comparison's whole seeds."""
+    done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == variant_of(a, stand)}
     return sorted(s for s in {s for *_, s in done} if all((t, a, s) in done for t in tasks for a in algos))
 
 
 def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
-               paws_variant: str = "default") -> list[str]:
+               stand: dict[str, str] | None = None) -> list[str]:
     """Success per task and algorithm over the whole seeds only (every cell on the same seeds), the
-    mean over the tasks, and the paper's Table 1 beside them; PAWS's cells are its `paws_variant` runs."""
-    seeds = complete_seeds(rows, tasks, algos, pairs, paws_variant)
+    mean over the tasks, and the paper's Table 1 beside them; each algorithm's cells are of the runs
+    that `stand` names (else its default ones)."""
+    seeds = complete_seeds(rows, tasks, algos, pairs, stand)
     if not seeds:
         return []
     by = paired_runs(rows, pairs)
@@ -363,7 +388,7 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
     for task in tasks:
         cells = []
         for a in algos:
-            m, se, _ = mean_2se([by[(task, a, variant_of(a, paws_variant), s)][0] for s in seeds])
+            m, se, _ = mean_2se([by[(task, a, variant_of(a, stand), s)][0] for s in seeds])
             means[a].append(m)
             cells.append(pct(m, se))
         ref = [" / ".join(str(v) for v in paper[task]) if task in paper else "-"] if paper else []
@@ -380,19 +405,19 @@ def one_decimal(x: float | None) -> str:
 
 
 def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
-               paws_variant: str = "default") -> list[str]:
-    """Every seed's run at `pairs` preferences (PAWS's `paws_variant`, the others' default), one row
+               stand: dict[str, str] | None = None) -> list[str]:
+    """Every seed's run at `pairs` preferences (those that `stand` names, else the default ones), one row
     per task and algorithm: the runs the main table's means are over, and those of seeds not yet
     whole ('-' where a run is missing)."""
     by = paired_runs(rows, pairs)
-    seeds = sorted({s for (t, a, v, s) in by if v == variant_of(a, paws_variant) and t in tasks and a in algos})
+    seeds = sorted({s for (t, a, v, s) in by if v == variant_of(a, stand) and t in tasks and a in algos})
     if not seeds:
         return []
     out = ["| task | algorithm | " + " | ".join(f"seed {s}" for s in seeds) + " |",
            "| --- | --- |" + " ---: |" * len(seeds)]
     for task in tasks:
         for a in algos:
-            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, variant_of(a, paws_variant), s)))
+            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, variant_of(a, stand), s)))
                      and x[0] is not None
                      else "-" for s in seeds]
             out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
@@ -453,32 +478,38 @@ def seeds_text(seeds: list[int]) -> str:
 def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
     """The README's block: how far the matrix is, the main table and the goals."""
     finished = sum("twin_of" not in r for r in rows)
-    rule = paws_rule(rows, args) or "default"
-    seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, rule)
+    stand = standing(rows, args)
+    seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
     out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`bench/repro/results.md`, which also has "
            "every variant and partial seed)."]
     if seeds:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
-                f"{seeds_text(seeds)}, the seeds done for every task and algorithm{paws_said(rule)}:", "",
-                *main_table(rows, args.tasks, args.algos, args.pairs, rule)]
+                f"{seeds_text(seeds)}, the seeds done for every task and algorithm{paws_said(stand)}:", "",
+                *main_table(rows, args.tasks, args.algos, args.pairs, stand)]
     return "\n".join([*out, *paired_sections(rows, args)]) + "\n"
 
 
-def paws_said(rule: str) -> str:
-    """What the tables' PAWS-MLP is, where the pre-registered rule picked Eq. 3 on the training pairs."""
-    return "" if rule == "default" else (" (PAWS-MLP stopped by Eq. 3 on the training preferences, the stopping "
-                                         "rule that the pre-registered rule picked)")
+def paws_said(stand: dict[str, str]) -> str:
+    """What the tables' PAWS-MLP and PAWS-state are, where the pre-registered rule picked Eq. 3 on
+    the training pairs."""
+    if variant_of("paws", stand) == "default":
+        return ""
+    state = ("PAWS-state too" if variant_of("paws-state", stand) != "default" else
+             "PAWS-state by the held-out rule until its Eq. 3 runs are in for these seeds")
+    return (" (PAWS-MLP stopped by Eq. 3 on the training preferences, the stopping rule that the pre-registered "
+            f"rule picked; {state})")
 
 
 def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     """The paired comparisons: PAWS's lead over each goal's algorithm (PAWS stopped as the
     pre-registered rule picks, and by the other rule too), and the two stopping rules."""
     out = []
-    rule = paws_rule(rows, args) or "default"
+    stand = standing(rows, args)
+    rule = variant_of("paws", stand)
     if "paws" in args.algos:
-        out += ["", f"PAWS-MLP's lead at {args.pairs} preferences{paws_said(rule)}, paired by seed (each seed's mean "
+        out += ["", f"PAWS-MLP's lead at {args.pairs} preferences{paws_said(stand)}, paired by seed (each seed's mean "
                 "over the tasks of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what "
-                "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, rule)]
+                "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, stand)]
     if "paws" in args.algos and args.stop_on_train:
         other = ("The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default if the "
                  "pre-registered rule picks it), against the others' default runs:") if rule == "default" else (
@@ -488,8 +519,8 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                                                       [args.pairs, args.few_pairs]),
                 "", stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])[1],
                 "", other, "",
-                *(goal_lines(rows, args.tasks, args.pairs, "stop=train") if rule == "default"
-                  else goal_lines(rows, args.tasks, args.pairs, "default", name="PAWS-MLP held-out"))]
+                *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
+                  else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
     return out
 
 
@@ -497,14 +528,14 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
-    rule = paws_rule(rows, args) or "default"
-    whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, rule)
+    stand = standing(rows, args)
+    whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
     out = [f"Command: `{run_command(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
            *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
            *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
-              f"at {args.pairs} preferences{paws_said(rule)} (paper = Table 1):", "",
-              *main_table(rows, args.tasks, args.algos, args.pairs, rule), ""] if whole else []),
+              f"at {args.pairs} preferences{paws_said(stand)} (paper = Table 1):", "",
+              *main_table(rows, args.tasks, args.algos, args.pairs, stand), ""] if whole else []),
            "Every run, success (%, max of the 8-point moving average; mean ± 2 SE over seeds; paper = Table 1):", "",
            "| task | algorithm | preferences | variant | success | last | seeds | paper |",
            "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
@@ -512,7 +543,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         m, se, n = mean_2se(v)
         lm, lse, _ = mean_2se(last[(task, algo, pairs, variant)])
         paper = PAPER.get(task, {}).get(algo)
-        ref = ("-" if paper is None or variant != variant_of(algo, rule) or pairs not in (50, 500)
+        ref = ("-" if paper is None or variant != variant_of(algo, stand) or pairs not in (50, 500)
                else str(paper[pairs == 500]))
         out.append(f"| {task} | {algo} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} | {ref} |")
     # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
@@ -531,8 +562,8 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
                 out.append(f"| {algo} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
     out += paired_sections(rows, args)
-    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, rule):
-        out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(rule)} (success %, max of the 8-point "
+    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand):
+        out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(stand)} (success %, max of the 8-point "
                 "moving average):", "", *by_seed]
     if stops := stops_table(rows, args.tasks):
         out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
@@ -551,9 +582,11 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     return "\n".join(out) + "\n"
 
 
-def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int, paws_variant: str = "default") -> None:
-    """Success against preferences per task (PAWS's `paws_variant` runs, the others' default), and
-    PAWS's against target n_eff on `ablation_task` (under the same stopping rule)."""
+def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
+          stand: dict[str, str] | None = None) -> None:
+    """Success against preferences per task (the runs that `stand` names, else the default ones),
+    and PAWS's against target n_eff on `ablation_task` (under PAWS's stopping rule there)."""
+    paws_variant = variant_of("paws", stand)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -565,7 +598,7 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int, pa
     for ax, task in zip(axes[0], tasks):
         for algo in MAIN_ALGOS:
             pts = sorted((p, *mean_2se(v)[:2]) for (t, a, p, var), v in g.items()
-                         if t == task and a == algo and var == variant_of(algo, paws_variant))
+                         if t == task and a == algo and var == variant_of(algo, stand))
             if pts:
                 ax.errorbar([p for p, _, _ in pts], [100 * m for _, m, _ in pts],
                             yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts],
@@ -617,7 +650,7 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     shown = with_label_free_twins(rows, args)
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
-    plots(shown, args.out, args.ablation_task, args.pairs, paws_rule(shown, args) or "default")
+    plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args))
     if args.readme:
         replace_block(args.readme, "repro-results", readme_summary(shown, args))
     return md

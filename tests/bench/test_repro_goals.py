@@ -68,7 +68,7 @@ def test_a_seed_whose_two_runs_trained_on_different_data_is_left_out_and_named()
 def test_the_stop_rule_variant_of_paws_is_set_against_the_others_default_runs():
     rows = [row(t, "paws", 0, 0.6) for t in TASKS] + [row(t, "paws", 0, 0.9, variant="stop=train") for t in TASKS]
     rows += [row(t, "bc", 0, 0.5) for t in TASKS] + [row(t, "bc", 0, 0.0, variant="stop=train") for t in TASKS]
-    table = goal_lines(rows, TASKS, 500, paws_variant="stop=train")
+    table = goal_lines(rows, TASKS, 500, {"paws": "stop=train"})
     assert table[0].startswith("| PAWS-MLP stop=train minus |")
     assert [c.strip() for c in table[2].split("|")[1:-1]] == ["bc", "+20", "+40.0", "1", "yes"]
     assert lines_by_algo(rows)["bc"][1] == "+10.0"  # the default PAWS runs, unchanged

@@ -53,8 +53,13 @@ def test_the_neff_ablation_waits_for_the_stopping_rule_and_then_runs_paws_under_
         keys = repro.matrix(args(), rows)
         assert repro.waiting(keys, rows, args()) == set()
         ablation = [k for k in keys if "neff=" in k.variant]
-        assert len(ablation) == 20 and len(keys) == 152
+        state_eq3 = [k for k in keys if k.algo == "paws-state" and k.variant == "stop=train"]
+        assert len(ablation) == 20 and len(keys) == 152 + len(state_eq3)
         assert [k.options for k in ablation if k.variant == variant] == [options] * 5
+        # with Eq. 3 picked, PAWS-state runs under it on every task and seed, before the ablation
+        assert len(state_eq3) == (15 if lead > 0 else 0)
+        assert all(k.options == repro.STOP_ON_TRAIN and k.pairs == 500 for k in state_eq3)
+        assert all(keys.index(k) < keys.index(ablation[0]) for k in state_eq3)
     assert repro.waiting(keys, [], args(stop_on_train=False)) == set()  # nothing to decide
 
 

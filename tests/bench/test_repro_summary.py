@@ -42,9 +42,32 @@ def test_with_eq3_picked_the_tables_stand_paws_on_its_eq3_runs():
     rows += [row(t, "paws", s, 0.7, variant="stop=train") for t in TASKS for s in (0, 1, 2)]
     rows += [row(t, "bc", 2, 0.5) for t in TASKS]  # seed 2: PAWS has only its Eq. 3 runs
     assert complete_seeds(rows, TASKS, ALGOS, 500) == [0, 1]
-    assert complete_seeds(rows, TASKS, ALGOS, 500, "stop=train") == [0, 1, 2]
-    assert main_table(rows, TASKS, ALGOS, 500, "stop=train")[2] == "| door-open-v3 | 70 ± 0 | 50 ± 0 | 98 / 52 |"
-    assert seed_table(rows, TASKS, ALGOS, 500, "stop=train")[2] == "| door-open-v3 | PAWS-MLP | 70 | 70 | 70 |"
+    assert complete_seeds(rows, TASKS, ALGOS, 500, {"paws": "stop=train"}) == [0, 1, 2]
+    assert main_table(rows, TASKS, ALGOS, 500, {"paws": "stop=train"})[2] == "| door-open-v3 | 70 ± 0 | 50 ± 0 | 98 / 52 |"
+    assert seed_table(rows, TASKS, ALGOS, 500, {"paws": "stop=train"})[2] == "| door-open-v3 | PAWS-MLP | 70 | 70 | 70 |"
+
+
+def test_paws_state_stands_on_its_eq3_runs_once_they_cover_the_main_tables_seeds():
+    import argparse
+
+    from bench_repro import paired_sections, standing
+
+    args = argparse.Namespace(tasks=TASKS, algos=["paws", "paws-state", "bc"], pairs=500, few_pairs=50,
+                              seeds=[0, 1], stop_on_train=True)
+    rows = [dict(row(t, a, s, 0.5), pairs=n, data_digest="d") for t in TASKS for s in (0, 1) for n in (50, 500)
+            for a in ("paws", "paws-state", "bc")]
+    rows += [dict(row(t, "paws", s, 0.6, variant="stop=train"), pairs=n, data_digest="d")
+             for t in TASKS for s in (0, 1) for n in (50, 500)]  # Eq. 3 ahead at both sizes: it is picked
+    eq3_state = [dict(row(t, "paws-state", s, 0.4, variant="stop=train"), data_digest="d") for t in TASKS for s in (0, 1)]
+    assert standing(rows, args) == {"paws": "stop=train"}
+    assert standing(rows + eq3_state[:-1], args) == {"paws": "stop=train"}  # one seed's task still missing
+    assert standing(rows + eq3_state, args) == {"paws": "stop=train", "paws-state": "stop=train"}
+    table = main_table(rows + eq3_state, TASKS, args.algos, 500, standing(rows + eq3_state, args))
+    assert table[2] == "| door-open-v3 | 60 ± 0 | 40 ± 0 | 50 ± 0 | 98 / 52 |"
+    assert standing(rows[:-1], args) == {"paws": "default"}  # a pair missing: undecided, the held-out runs
+    text = "\n".join(paired_sections(rows + eq3_state, argparse.Namespace(**vars(args), teachers=[])))
+    assert "| PAWS-MLP stop=train minus | goal |" in text and "| paws-state | +10 | +20.0 ± 0.0 | 2 |" in text
+    assert "| PAWS-MLP held-out minus | goal |" in text and "| paws-state | +10 | +0.0 ± 0.0 | 2 |" in text
 
 
 def test_no_whole_seed_gives_no_table():
