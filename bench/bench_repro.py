@@ -70,7 +70,8 @@ STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
 HELD_OUT = {"stop_on": "heldout", "adv_max_steps": 500}
 PAWS_FAMILY = ("paws", "paws-state")
 STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
-                  "held-out rule (the default), paired by task and seed; success %, the means over the pairs:")
+                  "held-out rule (the runs named `default`: PAWS's default when the matrix was planned, until the "
+                  "pre-registered rule below picked Eq. 3), paired by task and seed; success %, the means over the pairs:")
 # The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
 PAPER = {
     "door-open-v3": {"bc": (48, 52), "piql": (52, 83), "cpl": (36, 71), "paws": (65, 98)},
@@ -330,12 +331,41 @@ def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], size
                           "points, stop=train minus default), so `stop_on=train` becomes the default.")
 
 
+VERDICT_FILE = "stop_rule.json"
+
+
+def verdict(rows: list[dict], args: argparse.Namespace) -> tuple[str | None, str]:
+    """The pre-registered rule's verdict (`stop_rule_verdict`), made once: from `--out`'s
+    stop_rule.json once a report has recorded it there (`record_verdict`), so that runs added or
+    run again later do not reopen it; from the rows until then."""
+    f = Path(args.out) / VERDICT_FILE if getattr(args, "out", None) else None
+    if f is not None and f.is_file():
+        d = json.loads(f.read_text())
+        return d["variant"], d["text"]
+    return stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])
+
+
+def record_verdict(rows: list[dict], args: argparse.Namespace) -> None:
+    """Write stop_rule.json the first time the rows decide the pre-registered rule."""
+    f = Path(args.out) / VERDICT_FILE
+    if f.is_file() or not ("paws" in args.algos and args.stop_on_train):
+        return
+    variant, text = stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])
+    if variant is not None:
+        pairs = {n: len(variant_pairs(rows, args.tasks, "paws", "stop=train", n)[0]) for n in (args.pairs, args.few_pairs)}
+        when = time.strftime("%Y-%m-%d", time.gmtime())
+        f.write_text(json.dumps({"variant": variant, "decided": when, "pairs": pairs, "text": (
+            f"{text} Decided on {when} over the pairs then in ({pairs[args.pairs]} at {args.pairs}, "
+            f"{pairs[args.few_pairs]} at {args.few_pairs}); runs added or run again since do not reopen it.")},
+            indent=1) + "\n")
+
+
 def paws_rule(rows: list[dict], args: argparse.Namespace) -> str | None:
     """The variant of the reproduction's runs that stand for PAWS, as the pre-registered rule picks it
     (None while it is undecided; "default" without the Eq. 3 arm, which has nothing to decide)."""
     if not ("paws" in args.algos and args.stop_on_train):
         return "default"
-    return stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])[0]
+    return verdict(rows, args)[0]
 
 
 NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
@@ -424,7 +454,7 @@ def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
     return out
 
 
-STOPS = {"default": "held-out pairs (default)", "stop=train": "Eq. 3 on the training pairs"}
+STOPS = {"default": "the held-out pairs", "stop=train": "Eq. 3 on the training pairs"}
 
 
 def stops_table(rows: list[dict], tasks: list[str]) -> list[str]:
@@ -517,7 +547,7 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                  "rule picked Eq. 3), against the others' default runs:")
         out += ["", STOP_RULE_TEXT, "", *variant_lines(rows, args.tasks, "paws", "stop=train",
                                                       [args.pairs, args.few_pairs]),
-                "", stop_rule_verdict(rows, args.tasks, args.seeds, [args.pairs, args.few_pairs])[1],
+                "", verdict(rows, args)[1],
                 "", other, "",
                 *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
                   else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
@@ -648,6 +678,7 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
         tmp.write_text(json.dumps(rows, indent=1, default=str))
         os.replace(tmp, args.out / "results.json")
     shown = with_label_free_twins(rows, args)
+    record_verdict(shown, args)
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
     plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args))

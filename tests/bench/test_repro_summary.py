@@ -189,8 +189,25 @@ def test_the_stops_table_shows_the_advantage_model_each_rule_kept():
             dict(row("door-open-v3", "paws", 0, 0.6), pairs=50)]
     table = stops_table(rows, TASKS)
     assert table[2:] == [
-        "| 500 | drawer-open-v3 | 4 | held-out pairs (default) | 4.5 | 75 | 85.6 | 88 |",
+        "| 500 | drawer-open-v3 | 4 | the held-out pairs | 4.5 | 75 | 85.6 | 88 |",
         "| 500 | drawer-open-v3 | 4 | Eq. 3 on the training pairs | 50 | - | - | - |",
-        "| 50 | door-open-v3 | 0 | held-out pairs (default) | 60 | - | - | - |",
+        "| 50 | door-open-v3 | 0 | the held-out pairs | 60 | - | - | - |",
     ]
     assert stops_table([r for r in rows if r["algo"] == "bc"], TASKS) == []
+
+
+def test_the_stopping_rule_is_decided_once_and_later_rows_do_not_reopen_it(tmp_path):
+    import argparse
+
+    from bench_repro import record_verdict, verdict
+
+    args = argparse.Namespace(tasks=TASKS, algos=["paws", "bc"], pairs=500, few_pairs=50, seeds=[0, 1],
+                              stop_on_train=True, out=tmp_path)
+    rows = stop_rows({500: [10, 10], 50: [5, 5]})
+    record_verdict(rows[:-1], args)  # a pair still missing: nothing is recorded
+    assert not (tmp_path / "stop_rule.json").exists() and verdict(rows[:-1], args)[0] is None
+    record_verdict(rows, args)
+    rule, text = verdict(rows[:4], args)  # a seed's runs moved out to be run again: still decided
+    assert rule == "stop=train" and "(4 at 500, 4 at 50); runs added or run again since do not reopen it." in text
+    record_verdict([], args)  # never rewritten
+    assert verdict([], args) == (rule, text)

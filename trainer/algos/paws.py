@@ -19,9 +19,11 @@ Differences from the paper:
 - CPU defaults are smaller (advantage MLP 3x256, transformer width 64 with 2 layers and 4 heads,
   a few thousand policy steps); the `paper` preset has Table 10's sizes. The paper does not give
   the number of advantage or policy steps or batch sizes; ours are in `Config` and `PRESETS`.
-- Early stopping reads the held-out split's accuracy by default (`stop_on="heldout"`, DESIGN.md
-  section 6); `stop_on="train"` is Eq. 3 as written. With fewer than 10 labelled pairs nothing is
-  held out and the training accuracy is used.
+- Early stopping is Eq. 3 as written by default (`stop_on="train"`, on the training preferences,
+  capped at 5000 advantage-model steps), which the reproduction's pre-registered comparison picked
+  over the held-out rule (`stop_on="heldout"`, DESIGN.md section 6: the best model on a held-out
+  split, the default before; README). The held-out split is kept out of training under either rule
+  and its accuracy logged. With fewer than 10 labelled pairs nothing is held out.
 - The policy loss averages log pi over the steps of a batch of segments drawn from D with
   probability w_i (self-normalised); an unbiased estimate of Eq. 6 up to a constant factor, with
   the whole batch carrying weight (`PolicyFitter.weighted_mle_loss`).
@@ -79,15 +81,16 @@ class Config:
     """Advantage model learning rate (Table 10: 3e-4)."""
     adv_batch: int = 64
     """Labelled pairs per advantage-model step."""
-    adv_max_steps: int = 500
-    """Step cap of advantage-model training."""
+    adv_max_steps: int = 5000
+    """Step cap of advantage-model training (Eq. 3 reached alpha by step 1125-3075 on the
+    reproduction's 450 training pairs; the held-out rule ran there with a cap of 500)."""
     adv_min_steps: int = 100
     """Steps before early stopping may trigger."""
     adv_check_every: int = 25
     """Measure both splits' accuracy every this many advantage-model steps."""
     stop_accuracy: float = 0.995
     """Early stopping: preference accuracy (Eq. 3) at which to stop (Table 10: alpha = 0.995)."""
-    stop_on: Literal["heldout", "train"] = "heldout"
+    stop_on: Literal["heldout", "train"] = "train"
     """Which pairs Eq. 3's accuracy is measured on. `train`: the training preferences D_pref, as
     the paper writes it, and the model at the stop is kept. `heldout`: the held-out split, and the
     best model on it is kept. Both splits' accuracy is logged either way."""
