@@ -158,3 +158,11 @@ def test_a_selected_batch_survives_export_and_import(labelled, tmp_path, monkeyp
         again = [x for x in store.list_batches(s, row.id) if x.name == "chosen"][0]
         assert again.scheme == "disagreement" and again.status == "ready" and again.selection == c.record
         assert [(x.seg_1, x.seg_2) for x in store.comparisons(s, again.id)] == [tuple(p) for p in c.pairs.tolist()]
+
+
+def test_members_keep_their_best_model_on_the_pairs_their_resample_left_out():
+    from trainer.algos import paws
+
+    assert paws.Config().stop_on == "train"  # PAWS's own default is Eq. 3 on the training pairs
+    assert active.member_config({}, 0).stop_on == "heldout"
+    assert active.member_config({"stop_on": "train"}, 0).stop_on == "train"  # a request may choose
