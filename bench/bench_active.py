@@ -50,6 +50,9 @@ from results import data_digest, mean_2se, replace_block, run_command
 
 SCHEMES = ("uniform", "disagreement", "entropy")
 HELDOUT_SEED = 20261217
+# PAWS's stopping rule when these results were measured (its default then; README): named in every
+# run, so that the runs mean the same whichever rule PAWS's defaults hold.
+HELD_OUT = {"stop_on": "heldout", "adv_max_steps": 500}
 
 
 def prepare_store(source: Path, work: Path) -> None:
@@ -146,11 +149,12 @@ def holds_rounds(row: dict[str, Any], sizes: list[int]) -> bool:
 
 def run_spec(dataset_id: int, batches: list[int], seed: int, labeller: str,
              options: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The spec of the PAWS run on these batches' labels (the `cpu` preset, one thread)."""
+    """The spec of the PAWS run on these batches' labels (the `cpu` preset, one thread, and the
+    held-out stopping rule its results were measured with, unless `options` name another)."""
     from storage.runspec import RunSpec
 
     return RunSpec.make(dataset_id=dataset_id, algo="paws", seed=seed, batch_ids=batches, labeller=labeller,
-                        options={"runtime": {"threads": 1}, **(options or {})}).to_json()
+                        options={"runtime": {"threads": 1}, **HELD_OUT, **(options or {})}).to_json()
 
 
 def labels_digest(row: dict[str, Any], labeller: str) -> str:

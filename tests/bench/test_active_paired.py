@@ -47,3 +47,11 @@ def test_the_readme_summary_puts_the_schemes_side_by_side():
     # uniform: 70 and 72 % (mean 71, 2 SE 2), success 50 on both seeds; disagreement one seed, no PAWS run
     assert "| door-open-v3 | 100 | 71.0 ± 2.0 / 0.600 ± 0.000 | 75.0 / 0.700 | 50 ± 0 (2) | - |" in text
     assert "| door-open-v3 | 100 | disagreement | +5.0 (1 of 1 ahead) | +0.100 (1 of 1 ahead) | - |" in text
+
+
+def test_its_paws_runs_name_the_stopping_rule_they_were_measured_with():
+    from bench_active import HELD_OUT, run_spec
+
+    spec = run_spec(1, [2, 3], 0, "oracle:expert")
+    assert spec["options"]["stop_on"] == "heldout" and spec["options"]["adv_max_steps"] == HELD_OUT["adv_max_steps"]
+    assert run_spec(1, [2], 0, "oracle:expert", {"stop_on": "train"})["options"]["stop_on"] == "train"
