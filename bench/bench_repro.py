@@ -9,7 +9,8 @@ What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size
 - few labels: {paws, bc} at 50 preferences (BC reads no labels: its row at 50 is its run at 500,
   the same run to the bit, so it is not trained twice);
 - early stopping: paws with Eq. 3 on the training preferences (`stop_on=train`, up to 5000
-  advantage-model steps) beside the default held-out rule, after each seed's main runs;
+  advantage-model steps) beside the held-out rule (the runs named `default`, PAWS's default when the
+  matrix was planned), after each seed's main runs;
 - n_eff ablation: paws with target n_eff 0.02, 0.05, 0.1, 0.3, 0.5 on `--ablation-task`, under the
   stopping rule that the pre-registered rule picks (it waits for it); if that is Eq. 3 on the
   training preferences, paws-state runs under it too at the main size.
@@ -63,7 +64,7 @@ NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
 # is their run on the main batch (tests/trainer/algos/test_baselines.py), so it is reported from it.
 LABEL_FREE = ("bc",)
 # Eq. 3 on the training preferences with a cap it does not hit: on drawer-open's seed-0 pairs the
-# 3x256 MLP reaches alpha = 0.995 at step 1200 (the default cap, 500, stops it at 0.93).
+# 3x256 MLP reaches alpha = 0.995 at step 1200 (a cap of 500, the default then, stops it at 0.93).
 STOP_ON_TRAIN = {"stop_on": "train", "adv_max_steps": 5000}
 # The held-out rule as the reproduction runs it, named in every other run of the PAWS family (PAWS
 # and PAWS-state), so that its runs do not depend on which rule PAWS's defaults hold.
@@ -447,9 +448,8 @@ def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
            "| --- | --- |" + " ---: |" * len(seeds)]
     for task in tasks:
         for a in algos:
-            cells = [one_decimal(100 * x[0]) if (x := by.get((task, a, variant_of(a, stand), s)))
-                     and x[0] is not None
-                     else "-" for s in seeds]
+            cells = [one_decimal(100 * x[0] if (x := by.get((task, a, variant_of(a, stand), s))) and x[0] is not None
+                                 else None) for s in seeds]
             out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
     return out
 
@@ -795,9 +795,12 @@ def main() -> None:
         if wait := waiting(left, rows, args):
             print(f"{len(wait)} runs of the n_eff ablation wait for the pre-registered stopping rule (they run "
                   "PAWS with the rule it picks)", flush=True)
+        before = len(rows)
         if not (now := [k for k in left if k.id not in wait]):
             break
         run_keys(now, left, rows, args, plan, settings)
+        if len(rows) == before:  # nothing finished (the pool stopped): do not start the same runs again
+            break
     print(write(rows, args, plan))
     print(f"total {time.monotonic() - t0:.0f}s; wrote {args.out}/results.{{json,md}} and plots")
 
