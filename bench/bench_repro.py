@@ -711,8 +711,9 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
         left.remove(key)
         to_go = to_go_text(rows, left, args.workers)
-        print(f"[{len(rows)}/{total}] {key.id} {row['status']} success(max smoothed)={sm} "
-              f"in {row['wall_s']:.0f}s" + (f"; {to_go}" if to_go else ""), flush=True)
+        took = f"in {row['wall_s']:.0f}s" if math.isfinite(row["wall_s"]) else "(ended before this start)"
+        print(f"[{len(rows)}/{total}] {key.id} {row['status']} success(max smoothed)={sm} {took}"
+              + (f"; {to_go}" if to_go else ""), flush=True)
         write(rows, args, plan)
 
     ids = [run_ids[k.id] for k in todo]

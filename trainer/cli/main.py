@@ -401,7 +401,7 @@ def train_cmd(
 ) -> None:
     """Train a policy in this process (a run in the store, with metrics and checkpoints)."""
     from trainer.service.pipeline import results_table, run_summary
-    from trainer.service.train_job import create_local_run, run_local
+    from trainer.service.train_job import JobLost, create_local_run, run_local
 
     try:
         several = batch is not None and len(set(batch)) > 1
@@ -421,8 +421,11 @@ def train_cmd(
         bar.n = step
         bar.refresh()
 
-    with bar:
-        status = run_local(run_id, progress=tick, echo=True)
+    try:
+        with bar:
+            status = run_local(run_id, progress=tick, echo=True)
+    except JobLost as e:  # another process trains the run now: it ends the run, not this one
+        raise CliError(str(e)) from None
     typer.echo(results_table([run_summary(run_id)]))
     if status != "succeeded":
         raise CliError(f"run {run_id} {status}: {run_summary(run_id)['error'] or ''}")

@@ -32,6 +32,7 @@ from __future__ import annotations
 import io
 import json
 import logging
+import math
 import multiprocessing as mp
 import os
 import shutil
@@ -58,7 +59,7 @@ from trainer.labelling.teachers import TeacherConfig
 from trainer.learn.config import merge
 from trainer.service.heartbeat import beating
 from trainer.service.pipeline import run_summary
-from trainer.service.train_job import create_local_run, resolve, run_local, take_over
+from trainer.service.train_job import JobLost, create_local_run, resolve, run_local, take_over
 
 log = logging.getLogger(__name__)
 
@@ -280,13 +281,20 @@ def die_with_parent() -> None:
         pass
 
 
-def execute_run(run_id: int) -> dict[str, Any]:
+def execute_run(run_id: int) -> Optional[dict[str, Any]]:
     """Train (or resume) one run to its end, heartbeating and ending the job held for it; its
-    summary row with `wall_s`."""
+    summary row with `wall_s` (NaN for a run that had ended before: none of its time was spent
+    here), or None when another process took the run over (it reports the run, not this one)."""
+    with db.session() as s:
+        ended_before = runstore.get_run(s, run_id).status in runstore.FINAL
     t0 = time.monotonic()
-    run_local(run_id)
+    try:
+        run_local(run_id)
+    except JobLost as e:
+        log.warning("%s", e)
+        return None
     row = run_summary(run_id)
-    row["wall_s"] = time.monotonic() - t0
+    row["wall_s"] = math.nan if ended_before else time.monotonic() - t0
     return row
 
 
@@ -338,7 +346,7 @@ def dataset_blob(dataset_id: int) -> tuple[str, bytes]:
 
 
 def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[str, Any]] = None,
-             dataset: Optional[bytes] = None) -> dict[str, Any]:
+             dataset: Optional[bytes] = None) -> Optional[dict[str, Any]]:
     """The body of a run's Ray task, on whichever node it lands: use the data folder (the driver's,
     mounted, or the node's own with the shipped dataset and run folder placed in it) and the
     driver's store, train or resume the run, and return its summary row (with the run folder
@@ -353,6 +361,8 @@ def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[
             unpack(shipped["run"], folder)
         log.info("run %s on %s: dataset %s", run_id, here, "placed" if placed else "already there")
     row = execute_run(run_id)
+    if row is None:
+        return None
     row["node"] = os.uname().nodename
     if shipped is not None:
         row["run_blob"] = pack(here / row["folder"])
@@ -361,14 +371,16 @@ def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[
 
 def run_in_processes(run_ids: list[int], workers: int,
                      on_done: Callable[[int, dict[str, Any]], None]) -> None:
-    """Every run on a pool of spawned processes on this machine."""
+    """Every run on a pool of spawned processes on this machine; `on_done` for each that ended
+    here (not for one another process took over)."""
     # spawn, not fork: the parent may have run torch (an oracle) and a forked child can hang in
     # its thread pool before its first step
     with holding(run_ids), ProcessPoolExecutor(max_workers=max(1, workers), mp_context=mp.get_context("spawn"),
                                                initializer=die_with_parent) as pool:
         futures = {pool.submit(execute_run, r): r for r in run_ids}
         for f in as_completed(futures):
-            on_done(futures[f], f.result())
+            if (row := f.result()) is not None:
+                on_done(futures[f], row)
 
 
 def ray_available() -> bool:
@@ -438,6 +450,8 @@ def _collect(ray: Any, pending: list[Any], refs: dict[Any, int], driver_dir: Pat
         except Exception as e:  # noqa: BLE001 - out of retries, or a failure outside training
             give_up(run_id, f"{type(e).__name__}: {e}")
             row = dict(run_summary(run_id), wall_s=float("nan"))
+        if row is None:  # taken over by another process
+            continue
         blob = row.pop("run_blob", None)
         if blob is not None:
             unpack(blob, driver_dir / row["folder"])

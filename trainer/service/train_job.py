@@ -7,7 +7,10 @@ the checkpoint; a job out of attempts fails and the run with it (`storage.runs.s
 
 An in-process run (`create_local_run`, `run_local`) is a job its process holds
 (`storage.jobs.hold`: one attempt) and heartbeats, so when that process is killed the same
-recovery fails the job and the run with the reason, instead of leaving the run `running`.
+recovery fails the job and the run with the reason, instead of leaving the run `running`. A run
+has one trainer: a process whose held job is no longer its own (taken over by a sweep started
+again, or recovered as stale) stops training at its next check and leaves the run to its new owner
+(`JobLost`).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import dataclasses
 import json
 import logging
 import math
+import threading
 import traceback
 import types
 import typing
@@ -38,6 +42,12 @@ log = logging.getLogger(__name__)
 
 # How often an in-process run heartbeats its held job: well inside any worker's stale interval.
 HELD_HEARTBEAT_S = 1.0
+
+
+class JobLost(RuntimeError):
+    """The job this process held for the run it trains is no longer its own: another process took
+    the run over (`take_over`) or a recovery judged this one gone. The run is not this process's
+    to train or to end any more."""
 
 
 def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
@@ -92,18 +102,24 @@ def take_over(run_id: int) -> bool:
 def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = None,
               echo: bool = False) -> str:
     """Train a run of `create_local_run` in this process, heartbeating its held job, and end the
-    job with the run. Ctrl-C cancels both; returns the run's final status."""
+    job with the run. Ctrl-C cancels both; returns the run's final status. Raises `JobLost`,
+    leaving the run and both jobs as they are, once the held job is no longer this process's."""
     with db.session() as s:
         job = jobstore.get(s, job_id=runstore.get_run(s, run_id).job_id or 0)
     job_id, owner = row_id(job), job.worker_id
+    lost = threading.Event()
 
     def beat() -> None:
         with db.session() as s:
-            jobstore.heartbeat(s, job_id=job_id, worker_id=owner)
+            if not jobstore.heartbeat(s, job_id=job_id, worker_id=owner):
+                lost.set()
 
+    beat()  # a job taken over before this process began is lost from the start
     try:
         with beating(beat, HELD_HEARTBEAT_S):
-            state = execute(run_id, progress=progress, echo=echo)
+            state = execute(run_id, progress=progress, echo=echo, owned=lambda: not lost.is_set())
+    except JobLost:
+        raise
     except KeyboardInterrupt:
         _finish(run_id, "cancelled", error="interrupted")
         with db.session() as s:
@@ -167,8 +183,13 @@ class StoreSink:
 
 
 def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
-            progress: Optional[Callable[[int, int], None]] = None, echo: bool = False) -> str:
-    """Train run `run_id` to its end; returns the final status (succeeded, failed or cancelled)."""
+            progress: Optional[Callable[[int, int], None]] = None, echo: bool = False,
+            owned: Optional[Callable[[], bool]] = None) -> str:
+    """Train run `run_id` to its end; returns the final status (succeeded, failed or cancelled).
+    `owned` is asked at each of training's checks whether this process still holds the run's job;
+    when it says no, `JobLost` is raised there and the run is left to its new owner."""
+    if owned is not None and not owned():
+        raise JobLost(f"run {run_id}'s job is held by another process")
     with db.session() as s:
         row = runstore.get_run(s, run_id)
         if row.status in runstore.FINAL:
@@ -185,6 +206,8 @@ def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
         return _finish(run_id, "failed", error=f"invalid run options: {e}")
 
     def stop() -> bool:
+        if owned is not None and not owned():
+            raise JobLost(f"run {run_id}'s job is held by another process now; stopped training it here")
         if should_stop is not None and should_stop():
             return True
         with db.session() as s:
@@ -202,6 +225,8 @@ def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
         result = mod.train(cfg, tracker)
     except Cancelled:
         return _finish(run_id, "cancelled")
+    except JobLost:
+        raise
     except Exception as e:  # noqa: BLE001 - recorded on the run
         log.error("run %s failed:\n%s", run_id, traceback.format_exc())
         return _finish(run_id, "failed", error=f"{type(e).__name__}: {e}")

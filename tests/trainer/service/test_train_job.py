@@ -4,6 +4,7 @@ an in-process run that is killed or interrupted does not stay `running`."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -22,7 +23,8 @@ from trainer.algos import algo_module
 from trainer.labelling.oracle import label_oracle
 from trainer.labelling.teachers import TeacherConfig
 from trainer.learn.config import build, merge
-from trainer.service.train_job import options_schema
+from trainer.service.sweep import execute_run
+from trainer.service.train_job import create_local_run, options_schema, take_over
 
 
 def test_the_stored_options_schema_is_the_configs_own():
@@ -129,6 +131,44 @@ def test_ctrl_c_of_paws_train_cancels_its_run_and_job(dataset: int):
         run = runstore.get_run(s, run_id)
         assert (run.status, run.error) == ("cancelled", "interrupted")
         assert jobstore.get(s, job_id=row_id(job)).status == "cancelled"
+
+
+@pytest.mark.slow  # a training subprocess
+def test_a_paws_train_whose_job_is_taken_over_stops_and_leaves_the_run_to_its_new_owner(dataset: int):
+    """A sweep started again takes over a run whose trainer still lives (`take_over`): that trainer
+    stops at its next check with the reason, and ends neither the run nor the new owner's job, so
+    one run never has two trainers writing its folder."""
+    batch = label_oracle(dataset, 12, TeacherConfig("expert"), seed=0).batch_id
+    proc, run_id, job = _start_training(dataset, batch)
+    assert take_over(run_id)
+    assert proc.wait(timeout=60) == 2
+    assert f"error: run {run_id}'s job is held by another process now; stopped training it here" \
+        in (proc.stderr.read() if proc.stderr else "")
+    with db.session() as s:
+        run = runstore.get_run(s, run_id)
+        assert (run.status, run.error) == ("running", None)
+        new = jobstore.get(s, job_id=run.job_id or 0)
+        assert new.status == "running" and (new.worker_id or "").split(":")[1] == str(os.getpid())
+        old = jobstore.get(s, job_id=row_id(job))
+        assert (old.status, old.error) == ("failed", "taken over by a resumed sweep")
+
+
+def test_a_sweep_worker_reports_no_time_for_a_run_that_had_ended_and_no_row_for_one_taken_over(dataset: int):
+    """`execute_run`: a run that had ended before trains nothing (its wall time is not this start's:
+    NaN, so no pace counts it), and a run whose job another process holds is left untouched."""
+    batch = label_oracle(dataset, 12, TeacherConfig("expert"), seed=0).batch_id
+    spec = RunSpec.make(dataset_id=dataset, algo="bc", seed=0, batch_id=batch).to_json()
+    ended, lost = create_local_run(spec), create_local_run(spec)
+    with db.session() as s:
+        runstore.finish_run(s, ended, "succeeded", summary={"steps": 1})
+        job = jobstore.get(s, job_id=runstore.get_run(s, lost).job_id or 0)
+        jobstore.fail(s, job_id=row_id(job), worker_id=job.worker_id, error="taken over by a resumed sweep",
+                      expected=True)
+    row = execute_run(ended)
+    assert row is not None and row["status"] == "succeeded" and math.isnan(row["wall_s"])
+    assert execute_run(lost) is None
+    with db.session() as s:
+        assert runstore.get_run(s, lost).status == "queued"
 
 
 def test_a_held_job_of_a_silent_owner_elsewhere_fails_after_the_stale_interval(data_dir):
