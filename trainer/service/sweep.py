@@ -506,8 +506,9 @@ def sweep(keys: list[RunKey], settings: Settings, plan: Plan, *, backend: str = 
         nonlocal n_done
         n_done += 1
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+        wall = row.get("wall_s", math.nan)
         echo(f"[{n_done}/{len(todo)}] {by_run[run_id].id} run {run_id} {row['status']} "
-             f"success(max smoothed)={sm} in {row.get('wall_s', float('nan')):.0f}s"
+             f"success(max smoothed)={sm} " + (f"in {wall:.0f}s" if math.isfinite(wall) else "(not timed here)")
              + (f" on {row['node']}" if row.get("node") else ""))
 
     if todo:
