@@ -187,13 +187,14 @@ def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
             owned: Optional[Callable[[], bool]] = None) -> str:
     """Train run `run_id` to its end; returns the final status (succeeded, failed or cancelled).
     `owned` is asked at each of training's checks whether this process still holds the run's job;
-    when it says no, `JobLost` is raised there and the run is left to its new owner."""
-    if owned is not None and not owned():
-        raise JobLost(f"run {run_id}'s job is held by another process")
+    when it says no, `JobLost` is raised there and the run is left to its new owner. A run that
+    has ended is not trained again, whoever holds its job: its status comes back."""
     with db.session() as s:
         row = runstore.get_run(s, run_id)
         if row.status in runstore.FINAL:
             return row.status
+        if owned is not None and not owned():
+            raise JobLost(f"run {run_id}'s job is held by another process")
         runstore.mark_running(s, run_id, git_revision=git_revision())
         spec = json.loads(row.config_json)
         folder = runstore.run_folder(row)

@@ -154,18 +154,22 @@ def test_a_paws_train_whose_job_is_taken_over_stops_and_leaves_the_run_to_its_ne
 
 
 def test_a_sweep_worker_reports_no_time_for_a_run_that_had_ended_and_no_row_for_one_taken_over(dataset: int):
-    """`execute_run`: a run that had ended before trains nothing (its wall time is not this start's:
-    NaN, so no pace counts it), and a run whose job another process holds is left untouched."""
+    """`execute_run`: a run that had ended before, whoever holds its job, trains nothing and comes
+    back with its status (its wall time is not this start's: NaN, so no pace counts it); a run
+    whose job another process holds is left untouched."""
     batch = label_oracle(dataset, 12, TeacherConfig("expert"), seed=0).batch_id
     spec = RunSpec.make(dataset_id=dataset, algo="bc", seed=0, batch_id=batch).to_json()
-    ended, lost = create_local_run(spec), create_local_run(spec)
+    ended, ended_elsewhere, lost = (create_local_run(spec) for _ in range(3))
     with db.session() as s:
-        runstore.finish_run(s, ended, "succeeded", summary={"steps": 1})
-        job = jobstore.get(s, job_id=runstore.get_run(s, lost).job_id or 0)
-        jobstore.fail(s, job_id=row_id(job), worker_id=job.worker_id, error="taken over by a resumed sweep",
-                      expected=True)
-    row = execute_run(ended)
-    assert row is not None and row["status"] == "succeeded" and math.isnan(row["wall_s"])
+        for run_id in (ended, ended_elsewhere):
+            runstore.finish_run(s, run_id, "succeeded", summary={"steps": 1})
+        for run_id in (ended_elsewhere, lost):  # the job another process took over
+            job = jobstore.get(s, job_id=runstore.get_run(s, run_id).job_id or 0)
+            jobstore.fail(s, job_id=row_id(job), worker_id=job.worker_id, error="taken over by a resumed sweep",
+                          expected=True)
+    for run_id in (ended, ended_elsewhere):
+        row = execute_run(run_id)
+        assert row is not None and row["status"] == "succeeded" and math.isnan(row["wall_s"])
     assert execute_run(lost) is None
     with db.session() as s:
         assert runstore.get_run(s, lost).status == "queued"
