@@ -9,6 +9,9 @@ A handler is `handler(job, ctx) -> None`, registered by kind in `HANDLERS`:
   a background thread heartbeats anyway, so a slow step never looks like a dead worker;
 - `ctx.cancelled()` is true once someone asked to cancel: stop early and return (or raise
   `Cancelled`); the job then ends as `cancelled`;
+- `ctx.owned()` is false once the job is no longer this worker's (re-queued as stale while its
+  heartbeat stalled): a handler that raises `train_job.JobLost` then leaves the job to its new
+  owner, ending nothing;
 - return normally to succeed (`ctx.result` may hold a JSON-able summary); raise to fail (the
   message is stored on the job).
 
@@ -50,11 +53,16 @@ class JobContext:
     worker_id: str
     result: Optional[dict[str, Any]] = None
     _cancelled: bool = field(default=False, repr=False)
+    _lost: bool = field(default=False, repr=False)
 
     def heartbeat(self, progress: Optional[float] = None, message: Optional[str] = None) -> None:
         with db.session() as s:
-            jobstore.heartbeat(s, job_id=self.job_id, worker_id=self.worker_id, progress=progress,
-                               message=message)
+            if not jobstore.heartbeat(s, job_id=self.job_id, worker_id=self.worker_id, progress=progress,
+                                      message=message):
+                self._lost = True
+
+    def owned(self) -> bool:
+        return not self._lost
 
     def cancelled(self) -> bool:
         if not self._cancelled:
@@ -84,7 +92,7 @@ def render_handler(job: Job, ctx: JobContext) -> None:
 def train_handler(job: Job, ctx: JobContext) -> None:
     """The worker's `train` handler: payload {"run_id": int}."""
     run_id = int(job.payload["run_id"])
-    state = train_job.execute(run_id, should_stop=ctx.cancelled,
+    state = train_job.execute(run_id, should_stop=ctx.cancelled, owned=ctx.owned,
                               progress=lambda step, total: ctx.heartbeat(step / max(total, 1),
                                                                          f"step {step}/{total}"))
     with db.session() as s:
@@ -118,7 +126,8 @@ HANDLERS: dict[str, Handler] = {
 
 
 def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
-    """Run one claimed job to its end state; returns that state."""
+    """Run one claimed job to its end state; returns that state, or "lost" for a job that stopped
+    being this worker's while it ran (left as its new owner has it)."""
     ctx = JobContext(job.id, worker_id)
     handler = HANDLERS.get(job.kind)
     try:
@@ -130,6 +139,9 @@ def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
         with db.session() as s:
             jobstore.mark_cancelled(s, job_id=job.id, worker_id=worker_id)
         return "cancelled"
+    except train_job.JobLost as e:  # its new owner ends it
+        log.warning("job %s: %s", job.id, e)
+        return "lost"
     except KeyboardInterrupt:
         with db.session() as s:  # leave it for the next worker rather than failing it
             jobstore.release(s, job_id=job.id, worker_id=worker_id)

@@ -169,3 +169,51 @@ def test_a_batch_whose_filling_job_dies_on_its_last_attempt_is_failed_not_left_p
         assert jobstore.get(s, job_id=job_id).status == "failed"
         failed = store.get_batch(s, batch.id)
         assert failed.status == "failed" and "dead-worker stopped heartbeating" in failed.error
+
+
+@pytest.mark.slow  # real training in a thread
+def test_a_workers_train_job_re_queued_under_it_stops_training_and_ends_nothing(dataset):
+    """A worker whose train job was re-queued while it ran (its heartbeat stalled past the stale
+    interval, so another worker may claim it) stops at training's next check: it ends neither the
+    job nor the run, so one run never has two trainers writing its folder."""
+    import threading
+
+    from storage import runs as runstore
+    from storage.runspec import RunSpec
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+    from trainer.service import worker
+
+    batch = label_oracle(dataset, 12, TeacherConfig("expert"), seed=0).batch_id
+    options = {"steps": 1000000, "runtime": {"threads": 1}, "mlp_hidden": 16, "adv_max_steps": 20,
+               "adv_min_steps": 20, "policy": {"hidden": 16, "batch_segments": 2},
+               "eval": {"every": 100000, "episodes": 1, "horizon": 5}}
+    spec = RunSpec.make(dataset_id=dataset, algo="paws", seed=0, batch_id=batch, options=options)
+    with db.session() as s:
+        task = runstore.check_selection(s, spec).task
+        run = runstore.queue_training(s, task=task, algo="paws", seed=0, dataset_id=dataset,
+                                      config=spec.to_json())
+        run_id, job_id = run.id, run.job_id
+        job = jobstore.claim(s, kinds=["train"], worker_id="w1")
+    ended: list[str] = []
+    thread = threading.Thread(target=lambda: ended.append(worker.run_job(job, "w1", heartbeat_s=0.2)), daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # training, and heartbeating
+        with db.session() as s:
+            beat = jobstore.get(s, job_id=job_id).heartbeat_at
+            if runstore.get_run(s, run_id).status == "running" and beat is not None and beat > job.claimed_at:
+                break
+        time.sleep(0.1)
+    else:
+        raise AssertionError("the worker never started training")
+    with db.session() as s:  # what `recover_stale` does to a job whose heartbeat stalled
+        assert jobstore.release(s, job_id=job_id, worker_id="w1")
+    thread.join(timeout=60)
+    assert not thread.is_alive(), "the worker trained on after its job was re-queued"
+    assert ended == ["lost"]
+    with db.session() as s:
+        run = runstore.get_run(s, run_id)
+        assert (run.status, run.error) == ("running", None)
+        job = jobstore.get(s, job_id=job_id)
+        assert (job.status, job.worker_id, job.error) == ("queued", None, None)
