@@ -187,7 +187,7 @@ def test_a_workers_train_job_re_queued_under_it_stops_training_and_ends_nothing(
     batch = label_oracle(dataset, 12, TeacherConfig("expert"), seed=0).batch_id
     options = {"steps": 1000000, "runtime": {"threads": 1}, "mlp_hidden": 16, "adv_max_steps": 20,
                "adv_min_steps": 20, "policy": {"hidden": 16, "batch_segments": 2},
-               "eval": {"every": 100000, "episodes": 1, "horizon": 5}}
+               "eval": {"every": 200, "episodes": 1, "horizon": 5}}  # checks every 200 steps
     spec = RunSpec.make(dataset_id=dataset, algo="paws", seed=0, batch_id=batch, options=options)
     with db.session() as s:
         task = runstore.check_selection(s, spec).task
@@ -199,18 +199,21 @@ def test_a_workers_train_job_re_queued_under_it_stops_training_and_ends_nothing(
     thread = threading.Thread(target=lambda: ended.append(worker.run_job(job, "w1", heartbeat_s=0.2)), daemon=True)
     thread.start()
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:  # training, and heartbeating
+    while time.monotonic() < deadline:  # training the policy (its first check is past)
         with db.session() as s:
-            beat = jobstore.get(s, job_id=job_id).heartbeat_at
-            if runstore.get_run(s, run_id).status == "running" and beat is not None and beat > job.claimed_at:
+            if runstore.get_run(s, run_id).step > 0:
                 break
         time.sleep(0.1)
     else:
-        raise AssertionError("the worker never started training")
+        raise AssertionError("the worker never started training the policy")
     with db.session() as s:  # what `recover_stale` does to a job whose heartbeat stalled
         assert jobstore.release(s, job_id=job_id, worker_id="w1")
     thread.join(timeout=60)
-    assert not thread.is_alive(), "the worker trained on after its job was re-queued"
+    if thread.is_alive():
+        with db.session() as s:  # stop it, so it does not train on past the test
+            runstore.request_cancel(s, run_id)
+        thread.join(timeout=60)
+        raise AssertionError("the worker trained on after its job was re-queued")
     assert ended == ["lost"]
     with db.session() as s:
         run = runstore.get_run(s, run_id)

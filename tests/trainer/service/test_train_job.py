@@ -65,9 +65,10 @@ def test_check_options_agrees_with_building_the_config(algo, options):
             RunSpec.make(dataset_id=1, algo=algo, seed=0, options=options)
 
 
+# long enough to be stopped while it trains; its checks (cancel, a lost job) come every 200 steps
 SLOW_TRAIN = ["--steps", "100000", "--threads", "1", "--option", "mlp_hidden=16", "--option", "adv_max_steps=20",
               "--option", "adv_min_steps=20", "--option", "policy.hidden=16", "--option", "policy.batch_segments=2",
-              "--option", "eval.every=100000", "--option", "eval.episodes=1", "--option", "eval.horizon=5"]
+              "--option", "eval.every=200", "--option", "eval.episodes=1", "--option", "eval.horizon=5"]
 
 
 def _start_training(dataset: int, batch: int) -> tuple[subprocess.Popen, int, jobstore.Job]:
