@@ -303,6 +303,44 @@ def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, s
     return out + left_out_line(left_out)
 
 
+def neff_lines(rows: list[dict], task: str, pairs: int, rule: str, neffs: list[float]) -> list[str]:
+    """The n_eff ablation (the paper's Fig. 3b) on `task`: PAWS's success at each target n_eff, run
+    under the stopping rule `rule` (0.1, PAWS's default, is its main run where that is on `task`),
+    mean ± 2 SE over the seeds; and each other target against 0.1 paired by seed (the same data and
+    labels): mean ± 2 SE of the difference over the seeds and on how many it is ahead."""
+    by = paired_runs(rows, pairs)
+
+    def runs(neff: float) -> dict[int, tuple[float, str | None]]:
+        names = {neff_variant(neff, rule), *([rule] if neff == 0.1 else [])}
+        return {s: (x, d) for (t, a, v, s), (x, d) in by.items()
+                if t == task and a == "paws" and v in names and x is not None}
+
+    base = runs(0.1)
+    out = ["| target n_eff | success (%) | seeds | minus 0.1 (points, paired by seed) | seeds ahead |",
+           "| ---: | ---: | ---: | ---: | ---: |"]
+    left_out = []
+    for neff in sorted(set(neffs) | {0.1}):
+        if not (now := runs(neff)):
+            continue
+        m, se, n = mean_2se([x for x, _ in now.values()])
+        lead, ahead = "-", "-"
+        if neff != 0.1:
+            diffs = []
+            for s, (x, digest) in sorted(now.items()):
+                if s not in base:
+                    continue
+                if base[s][1] != digest:
+                    left_out.append(f"n_eff {neff:g} seed {s}")
+                    continue
+                diffs.append(100 * (x - base[s][0]))
+            dm, dse, dn = mean_2se(diffs)
+            if dn:
+                lead = f"{dm:+.1f}" + ("" if math.isnan(dse) else f" ± {dse:.1f}")
+                ahead = f"{sum(d > 0 for d in diffs)} of {dn}"
+        out.append(f"| {neff:g} | {pct(m, se)} | {n} | {lead} | {ahead} |")
+    return out + left_out_line(left_out) if len(out) > 2 else []
+
+
 def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], sizes: list[int]
                       ) -> tuple[str | None, str]:
     """The pre-registered choice of PAWS's default stopping rule (README): once every task and seed
@@ -532,7 +570,8 @@ def paws_said(stand: dict[str, str]) -> str:
 
 def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     """The paired comparisons: PAWS's lead over each goal's algorithm (PAWS stopped as the
-    pre-registered rule picks, and by the other rule too), and the two stopping rules."""
+    pre-registered rule picks, and by the other rule too), the two stopping rules and the n_eff
+    ablation."""
     out = []
     stand = standing(rows, args)
     rule = variant_of("paws", stand)
@@ -551,6 +590,12 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 "", other, "",
                 *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
                   else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
+    if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, args.pairs, rule, args.neff)):
+        how = " stopped by Eq. 3 on the training preferences" if rule == "stop=train" else ""
+        out += ["", f"The n_eff ablation (the paper's Fig. 3b: at 500 preferences over three tasks, success peaks at a "
+                f"target of 0.1) on {args.ablation_task} at {args.pairs} preferences, PAWS-MLP{how}, 0.1 its main "
+                "runs; success (max of the 8-point moving average), mean ± 2 SE over the seeds, and each target "
+                "minus 0.1 paired by seed:", "", *lines]
     return out
 
 
