@@ -303,25 +303,27 @@ def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, s
     return out + left_out_line(left_out)
 
 
-def neff_lines(rows: list[dict], task: str, pairs: int, rule: str, neffs: list[float]) -> list[str]:
-    """The n_eff ablation (the paper's Fig. 3b) on `task`: PAWS's success at each target n_eff, run
-    under the stopping rule `rule` (0.1, PAWS's default, is its main run where that is on `task`),
-    mean ± 2 SE over the seeds; and each other target against 0.1 paired by seed (the same data and
-    labels): mean ± 2 SE of the difference over the seeds and on how many it is ahead."""
-    by = paired_runs(rows, pairs)
+def neff_runs(rows: list[dict], task: str, pairs: int, rule: str) -> dict[float, dict[int, tuple[float, str | None]]]:
+    """The n_eff ablation's runs of PAWS on `task` under the stopping rule `rule`, by target n_eff
+    and seed: (success, data digest). 0.1, PAWS's default, is its main run where that is on `task`."""
+    prefix = neff_variant(0, rule).removesuffix("0")
+    out: dict[float, dict[int, tuple[float, str | None]]] = {}
+    for (t, a, v, s), (x, digest) in paired_runs(rows, pairs).items():
+        if t == task and a == "paws" and x is not None and (v == rule or v.startswith(prefix)):
+            out.setdefault(0.1 if v == rule else float(v.removeprefix(prefix)), {})[s] = (x, digest)
+    return dict(sorted(out.items()))
 
-    def runs(neff: float) -> dict[int, tuple[float, str | None]]:
-        names = {neff_variant(neff, rule), *([rule] if neff == 0.1 else [])}
-        return {s: (x, d) for (t, a, v, s), (x, d) in by.items()
-                if t == task and a == "paws" and v in names and x is not None}
 
-    base = runs(0.1)
+def neff_lines(rows: list[dict], task: str, pairs: int, rule: str) -> list[str]:
+    """The n_eff ablation (the paper's Fig. 3b) on `task` (`neff_runs`): PAWS's success at each
+    target n_eff, mean ± 2 SE over the seeds; and each other target against 0.1 paired by seed (the
+    same data and labels): mean ± 2 SE of the difference over the seeds and on how many it is ahead."""
+    by_neff = neff_runs(rows, task, pairs, rule)
+    base = by_neff.get(0.1, {})
     out = ["| target n_eff | success (%) | seeds | minus 0.1 (points, paired by seed) | seeds ahead |",
            "| ---: | ---: | ---: | ---: | ---: |"]
     left_out = []
-    for neff in sorted(set(neffs) | {0.1}):
-        if not (now := runs(neff)):
-            continue
+    for neff, now in by_neff.items():
         m, se, n = mean_2se([x for x, _ in now.values()])
         lead, ahead = "-", "-"
         if neff != 0.1:
@@ -338,7 +340,7 @@ def neff_lines(rows: list[dict], task: str, pairs: int, rule: str, neffs: list[f
                 lead = f"{dm:+.1f}" + ("" if math.isnan(dse) else f" ± {dse:.1f}")
                 ahead = f"{sum(d > 0 for d in diffs)} of {dn}"
         out.append(f"| {neff:g} | {pct(m, se)} | {n} | {lead} | {ahead} |")
-    return out + left_out_line(left_out) if len(out) > 2 else []
+    return out + left_out_line(left_out) if by_neff else []
 
 
 def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], sizes: list[int]
@@ -590,7 +592,7 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 "", other, "",
                 *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
                   else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
-    if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, args.pairs, rule, args.neff)):
+    if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, args.pairs, rule)):
         how = " stopped by Eq. 3 on the training preferences" if rule == "stop=train" else ""
         out += ["", f"The n_eff ablation (the paper's Fig. 3b: at 500 preferences over three tasks, success peaks at a "
                 f"target of 0.1) on {args.ablation_task} at {args.pairs} preferences, PAWS-MLP{how}, 0.1 its main "
@@ -691,15 +693,9 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
     fig.savefig(out / "success_vs_preferences.png", dpi=110)
     plt.close(fig)
     if ablation_task:
-        prefix = neff_variant(0, paws_variant).removesuffix("neff=0")
-        pts = []
-        for (t, a, p, var), v in g.items():
-            if t == ablation_task and a == "paws" and p == pairs and (var.startswith(prefix + "neff=")
-                                                                      or var == paws_variant):
-                pts.append((float(var.removeprefix(prefix + "neff=")) if var != paws_variant else 0.1,
-                            *mean_2se(v)[:2]))
+        pts = [(neff, *mean_2se([x for x, _ in runs.values()])[:2])
+               for neff, runs in neff_runs(rows, ablation_task, pairs, paws_variant).items()]
         if pts:
-            pts.sort()
             fig, ax = plt.subplots(figsize=(4.5, 3.6))
             ax.errorbar([x for x, _, _ in pts], [100 * m for _, m, _ in pts],
                         yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts], marker="o", capsize=3)

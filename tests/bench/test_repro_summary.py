@@ -53,7 +53,7 @@ def test_paws_state_stands_on_its_eq3_runs_once_they_cover_the_main_tables_seeds
     from bench_repro import paired_sections, standing
 
     args = argparse.Namespace(tasks=TASKS, algos=["paws", "paws-state", "bc"], pairs=500, few_pairs=50,
-                              seeds=[0, 1], stop_on_train=True, ablation_task="", neff=[])
+                              seeds=[0, 1], stop_on_train=True, ablation_task="")
     rows = [dict(row(t, a, s, 0.5), pairs=n, data_digest="d") for t in TASKS for s in (0, 1) for n in (50, 500)
             for a in ("paws", "paws-state", "bc")]
     rows += [dict(row(t, "paws", s, 0.6, variant="stop=train"), pairs=n, data_digest="d")
@@ -224,7 +224,7 @@ def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
                 for n, s, x, d in ((0.3, 0, 0.5, "d"), (0.3, 1, 0.4, "d"), (0.3, 2, 0.9, "other data"),
                                    (0.02, 0, 0.1, "d"))]
     other_task = [dict(row("door-open-v3", "paws", 0, 0.9, variant="stop=train,neff=0.3"), data_digest="d")]
-    lines = neff_lines(main + ablation + other_task, "drawer-open-v3", 500, "stop=train", [0.02, 0.05, 0.1, 0.3])
+    lines = neff_lines(main + ablation + other_task, "drawer-open-v3", 500, "stop=train")
     assert lines[:2] == ["| target n_eff | success (%) | seeds | minus 0.1 (points, paired by seed) | seeds ahead |",
                          "| ---: | ---: | ---: | ---: | ---: |"]
     # 0.05 has no runs: no line; 0.02 pairs one seed (no spread); 0.3's seed 2 trained on other data
@@ -233,9 +233,9 @@ def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
     assert lines[4] == "| 0.3 | 60 ± 31 | 3 | +5.0 ± 30.0 | 1 of 2 |"  # +20 and -10 points
     assert lines[5:] == ["", "Left out of the pairing, their two runs trained on different data (a data folder "
                          "made again on another machine): n_eff 0.3 seed 2."]
-    assert neff_lines(main, "drawer-open-v3", 500, "default", [0.3]) == []  # no run under that rule
+    assert neff_lines(main, "drawer-open-v3", 500, "default") == []  # no run under that rule
     args = argparse.Namespace(tasks=["drawer-open-v3"], algos=["paws"], pairs=500, few_pairs=50, seeds=[0, 1, 2],
-                              stop_on_train=False, ablation_task="drawer-open-v3", neff=[0.3])
+                              stop_on_train=False, ablation_task="drawer-open-v3")
     default_rule = [dict(r, variant=r["variant"].removeprefix("stop=train").removeprefix(",") or "default")
                     for r in main + ablation]
     text = "\n".join(paired_sections(default_rule, args))
