@@ -12,6 +12,12 @@ fresh episodes (`CONFIRM_EPISODES`, seeds no checkpoint evaluation uses), select
 confirmed rates in place of the first reads, and repeats until every selected level is confirmed.
 Confirmations are kept in the run's `confirmations.json`, so a selection resumes where it stopped.
 
+Locomotion has no success: there a checkpoint's score is its return as a share of the run's best
+checkpoint return (negative returns count as 0), and the same four bands and rules apply to that
+share (`score_key`). The run should go on until its best return reaches the best return that the
+paper's Table 2 reports for the task (`RETURN_TARGETS`), so that the data hold behaviour as good as
+the paper's best methods'; `levels_found` is the stop rule that says when a run has its levels.
+
 `write_manifest` records the levels with the training command; `ship` copies the four actor files
 and the manifest into `trainer/behaviour/checkpoints/<task>/`, the checkpoints this repository ships.
 """
@@ -25,6 +31,7 @@ from pathlib import Path
 from typing import Any, Optional
 
 from trainer.behaviour.actor import write_json
+from trainer.sim.envs import METAWORLD_TASKS
 
 BANDS: tuple[tuple[float, float], ...] = ((0.0, 0.15), (0.30, 0.50), (0.60, 0.80), (0.90, 1.0))
 MIN_EVAL_EPISODES = 50
@@ -34,20 +41,32 @@ CONFIRMATIONS = "confirmations.json"
 CONFIRM_EPISODES = 200
 CONFIRM_CHUNK = 50  # episodes stepped in lockstep (each holds an env)
 MEASURED = ("success_rate", "mean_return", "episodes")
+# The best method's return at 500 preferences in the paper's Table 2 (250 steps): a locomotion run's best
+# level must reach it for the table to mean anything.
+RETURN_TARGETS: dict[str, float] = {"HalfCheetah-v5": 1630.0, "Hopper-v5": 637.0, "Walker2d-v5": 1023.0}
 
 
 class LevelsNotFound(ValueError):
     """The run has no checkpoint in some band (yet): train longer or checkpoint more often."""
 
 
-def _in_band(entry: dict[str, Any], band: tuple[float, float]) -> bool:
+def score_key(task: str) -> str:
+    """What a task's bands are over: success on MetaWorld, the share of the run's best return elsewhere."""
+    return "success_rate" if task in METAWORLD_TASKS else "return_share"
+
+
+def _in_band(entry: dict[str, Any], band: tuple[float, float], key: str = "success_rate") -> bool:
     lo, hi = band
-    return lo - 1e-9 <= entry["success_rate"] <= hi + 1e-9
+    return lo - 1e-9 <= entry[key] <= hi + 1e-9
 
 
 def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPISODES,
-                  bands: tuple[tuple[float, float], ...] = BANDS, min_step: int = 0) -> list[dict[str, Any]]:
+                  bands: tuple[tuple[float, float], ...] = BANDS, min_step: int = 0,
+                  key: str = "success_rate") -> list[dict[str, Any]]:
     """Four checkpoint entries, worst first, one per band, at increasing steps.
+
+    `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
+    0 if negative, over the best mean return among the entries that count; added to the entries).
 
     Only checkpoints after `min_step` count: `write_manifest` passes the run's `learning_starts`,
     since an actor saved before any learning is its random initialisation, not a stage of training.
@@ -60,18 +79,44 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     (highest success, then return, then the earliest)."""
     entries = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes
                       and e["step"] > min_step), key=lambda e: e["step"])
+    if key == "return_share" and entries:
+        best = max(e["mean_return"] for e in entries)
+        entries = [{**e, "return_share": max(e["mean_return"], 0.0) / best if best > 0 else 0.0} for e in entries]
     chosen: list[dict[str, Any]] = []
     for b, band in enumerate(bands):
         after = chosen[-1]["step"] if chosen else None
-        candidates = [e for e in entries if (after is None or e["step"] > after) and _in_band(e, band)]
+        candidates = [e for e in entries if (after is None or e["step"] > after) and _in_band(e, band, key)]
         if not candidates:
-            raise LevelsNotFound(_missing(entries, bands, b, after))
+            raise LevelsNotFound(_missing(entries, bands, b, after, key))
         last = b == len(bands) - 1
-        chosen.append(max(candidates, key=lambda e: (e["success_rate"], e["mean_return"], -e["step"]))
+        chosen.append(max(candidates, key=lambda e: (e[key], e["mean_return"], -e["step"]))
                       if last else candidates[0])
     # any bottom-band checkpoint before L1 leaves L1 (the earliest after it) and so the rest the same
-    chosen[0] = [e for e in entries if e["step"] < chosen[1]["step"] and _in_band(e, bands[0])][-1]
+    chosen[0] = [e for e in entries if e["step"] < chosen[1]["step"] and _in_band(e, bands[0], key)][-1]
     return chosen
+
+
+def levels_found(task: str, min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
+                 confirmed: Callable[[], dict[int, dict[str, Any]]] = dict,
+                 return_target: Optional[float] = None) -> Callable[[list[dict[str, Any]]], bool]:
+    """The stop rule for `train_sac(stop=...)`: True once four levels can be selected from the index (with
+    the measurements `confirmed()` returns in place of their first reads, so that a run whose candidates
+    failed their confirmation goes on until a new one appears) and, where `return_target` is given, the
+    run's best return reaches it."""
+    key = score_key(task)
+
+    def found(index: list[dict[str, Any]]) -> bool:
+        index = with_confirmations(index, confirmed())
+        if return_target is not None and max((e.get("mean_return", float("-inf")) for e in index),
+                                             default=float("-inf")) < return_target:
+            return False
+        try:
+            select_levels(index, min_episodes, min_step=min_step, key=key)
+        except LevelsNotFound:
+            return False
+        return True
+
+    return found
 
 
 def with_confirmations(index: list[dict[str, Any]], confirmed: dict[int, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -87,7 +132,8 @@ def with_confirmations(index: list[dict[str, Any]], confirmed: dict[int, dict[st
 def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any]], dict[str, Any]],
                    confirmed: Optional[dict[int, dict[str, Any]]] = None,
                    save: Callable[[dict[int, dict[str, Any]]], None] = lambda c: None,
-                   min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0) -> list[dict[str, Any]]:
+                   min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
+                   key: str = "success_rate") -> list[dict[str, Any]]:
     """Select, measure every selected checkpoint not yet confirmed (`measure(entry)` returns
     success_rate, mean_return and episodes over fresh episodes; `save` is called after each), and
     select again with those measurements, until the selected four are all confirmed. Each round
@@ -95,7 +141,7 @@ def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any
     band gives way to the next candidate, or to LevelsNotFound if none is left."""
     confirmed = dict(confirmed or {})
     while True:
-        levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step)
+        levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step, key=key)
         todo = [e for e in levels if e["step"] not in confirmed]
         if not todo:
             return levels
@@ -131,20 +177,24 @@ def checkpoint_measure(folder: Path, task: str, horizon: int, seed: int,
 
 
 def _missing(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...], b: int,
-             after: Optional[int] = None) -> str:
+             after: Optional[int] = None, key: str = "success_rate") -> str:
     lo, hi = bands[b]
     where = f" after step {after}" if after is not None else ""
-    curve = ", ".join(f"{e['step']}:{e['success_rate']:.2f}" for e in entries[-12:])
-    return (f"no checkpoint with success in [{lo:.2f}, {hi:.2f}]{where} among {len(entries)} evaluated "
+    curve = ", ".join(f"{e['step']}:{e[key]:.2f}" for e in entries[-12:])
+    return (f"no checkpoint with {key.replace('_', ' ')} in [{lo:.2f}, {hi:.2f}]{where} among {len(entries)} evaluated "
             f"checkpoints (last: {curve or 'none'}); train longer or checkpoint more often")
 
 
 def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> dict[str, Any]:
     cfg = json.loads((folder / "config.json").read_text())
 
+    key = score_key(cfg["task"])
+
     def level(i: int, e: dict[str, Any]) -> dict[str, Any]:
         out = {"level": i, "step": e["step"], "path": Path(e["path"]).name, "success_rate": e["success_rate"],
                "mean_return": e["mean_return"], "eval_episodes": e["episodes"]}
+        if key != "success_rate":
+            out[key] = e[key]
         if "screen" in e:  # the confirmed measurement above; the checkpoint evaluation's here
             out["screen"] = e["screen"]
         return out
@@ -156,6 +206,7 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> di
         "command": command,
         "config": cfg,
         "bands": [list(b) for b in BANDS],
+        "selected_by": key,
         "levels": [level(i, e) for i, e in enumerate(levels)],
     }
 
@@ -195,9 +246,9 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
 
         kept = {s: c for s, c in load_confirmations(folder).items() if c["episodes"] == confirm_episodes}
         levels = confirm_levels(index, measured, kept,
-                                lambda c: save_confirmations(folder, c), min_episodes, min_step)
+                                lambda c: save_confirmations(folder, c), min_episodes, min_step, score_key(cfg["task"]))
     else:
-        levels = select_levels(index, min_episodes, min_step=min_step)
+        levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]))
     manifest = manifest_for(folder, levels, command)
     write_json(folder / MANIFEST, manifest)
     return manifest

@@ -316,8 +316,9 @@ _RESUME_KEYS = ("task", "seed", "horizon", "hidden", "batch_size", "utd", "gamma
 
 
 class Trainer:
-    def __init__(self, cfg: SACConfig, out: Path, report: Callable[[str], None]):
-        self.cfg, self.out, self.report = cfg, out, report
+    def __init__(self, cfg: SACConfig, out: Path, report: Callable[[str], None],
+                 stop: Optional[Callable[[list[dict[str, Any]]], bool]] = None):
+        self.cfg, self.out, self.report, self.stop = cfg, out, report, stop
         self.env = make_env(cfg.task, seed=cfg.seed, horizon=cfg.horizon)
         obs_dim, act_dim = self.env.observation_dim, self.env.action_dim
         torch.manual_seed(cfg.seed)
@@ -426,8 +427,9 @@ class Trainer:
             self.report(f"demos: {self.demo_summary}")
         t0 = time.perf_counter() - (self.index[-1]["wall_s"] if self.index else 0.0)
         state_due = False
+        stopping = self.stop is not None and bool(self.index) and self.stop(self.index)
         obs = None
-        while self.step < cfg.steps:
+        while self.step < cfg.steps and not (stopping and obs is None):
             if obs is None:  # a new episode (a resumed mid-episode state also starts one)
                 obs = self.env.reset(seed=int(self.rng.integers(0, TRAIN_SEED_MAX)))
             if self.step < cfg.learning_starts:
@@ -444,6 +446,7 @@ class Trainer:
             if self.step % cfg.checkpoint_every == 0:
                 self.checkpoint(time.perf_counter() - t0)
                 state_due = True
+                stopping = self.stop is not None and self.stop(self.index)
             if done:
                 obs = None
                 self.episodes += 1
@@ -467,9 +470,12 @@ def _stderr(msg: str) -> None:
 
 def train_sac(task: str, steps: int, checkpoint_every: int, out: Optional[Path] = None, seed: int = 0,
               learning_starts: int = 2_500, horizon: int = DEFAULT_HORIZON, hidden: tuple[int, ...] = (256, 256),
-              eval_episodes: int = 50, report: Callable[[str], None] = _stderr, **options: Any) -> Path:
+              eval_episodes: int = 50, report: Callable[[str], None] = _stderr,
+              stop: Optional[Callable[[list[dict[str, Any]]], bool]] = None, **options: Any) -> Path:
     """Train (or resume) one SAC run; returns its folder (actor checkpoints, checkpoints.json, state/).
 
+    `stop(index)`, asked after every checkpoint with the run's checkpoint index, ends the run early
+    (at the end of that episode, state saved) once it returns True, e.g. when four levels are found.
     `options` are further `SACConfig` fields (demo_episodes, batch_size, reward_scale, ...)."""
     if steps < 1 or checkpoint_every < 1:
         raise ValueError("steps and checkpoint_every must be >= 1")
@@ -479,6 +485,6 @@ def train_sac(task: str, steps: int, checkpoint_every: int, out: Optional[Path] 
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
     try:
-        return Trainer(cfg, out, report).run()
+        return Trainer(cfg, out, report, stop).run()
     finally:
         torch.set_num_threads(threads)

@@ -278,33 +278,52 @@ def sac_train_cmd(
         help="Measure each selected level again over this many fresh episodes and select again until the four "
              "are confirmed in their bands (0: select on the checkpoint evaluations alone).")] = 200,
     ship: Annotated[bool, typer.Option(help="Copy the selected levels to trainer/behaviour/checkpoints/<task>/.")] = False,
+    until_levels: Annotated[bool, typer.Option(
+        help="Stop before --steps once four levels are found and confirmed (and, on locomotion, the best return "
+             "reaches --return-target); a candidate that fails its confirmation lets training go on.")] = True,
+    return_target: Annotated[Optional[float], typer.Option(
+        help="Locomotion: the best return the run must reach before it stops early (default: the best method's "
+             "return in the paper's Table 2: HalfCheetah 1630, Hopper 637, Walker2d 1023).")] = None,
 ) -> None:
     """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels, confirm them and
     write manifest.json."""
-    from trainer.behaviour.levels import LevelsNotFound, write_manifest
+    from trainer.behaviour.levels import RETURN_TARGETS, LevelsNotFound, levels_found, load_confirmations, write_manifest
     from trainer.behaviour.levels import ship as ship_levels
-    from trainer.behaviour.sac import train_sac
-    from trainer.sim.envs import check_task
+    from trainer.behaviour.sac import default_folder, train_sac
+    from trainer.sim.envs import METAWORLD_TASKS, check_task
 
     check_task(task)
     if steps < 1 or checkpoint_every < 1:
         raise CliError("--steps and --checkpoint-every must be >= 1")
     if confirm_episodes < 0:
         raise CliError(f"--confirm-episodes must be >= 0, got {confirm_episodes}")
-    folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=out, seed=seed,
-                       learning_starts=learning_starts, eval_episodes=eval_episodes, demo_episodes=demo_episodes)
+    if return_target is not None and task in METAWORLD_TASKS:
+        raise CliError(f"--return-target is for locomotion tasks, not {task}")
+    folder = out or default_folder(task, seed)
+    target = return_target if return_target is not None else RETURN_TARGETS.get(task)
+    stop = levels_found(task, min_episodes=min(eval_episodes, 50), min_step=learning_starts,
+                        confirmed=lambda: load_confirmations(folder), return_target=target) if until_levels else None
     command = " ".join(["paws", *sys.argv[1:]])
-    try:
-        manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50),
-                                  confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True))
-    except LevelsNotFound as e:
-        typer.echo(f"no behaviour levels yet: {e}", err=True)
-    else:
-        for lvl in manifest["levels"]:
-            typer.echo(f"L{lvl['level']}: step {lvl['step']} success {lvl['success_rate']:.2f} "
-                       f"return {lvl['mean_return']:.1f} over {lvl['eval_episodes']} episodes ({lvl['path']})")
-        if ship:
-            typer.echo(f"shipped to {ship_levels(folder)}")
+    while True:
+        folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=folder, seed=seed,
+                           learning_starts=learning_starts, eval_episodes=eval_episodes, demo_episodes=demo_episodes,
+                           stop=stop)
+        try:
+            manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50),
+                                      confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True))
+        except LevelsNotFound as e:
+            step = json.loads((folder / "state" / "progress.json").read_text())["step"]
+            if stop is not None and step < steps:  # stopped on candidates that failed confirmation
+                typer.echo(f"training on from step {step}: {e}", err=True)
+                continue
+            typer.echo(f"no behaviour levels yet: {e}", err=True)
+        else:
+            for lvl in manifest["levels"]:
+                typer.echo(f"L{lvl['level']}: step {lvl['step']} success {lvl['success_rate']:.2f} "
+                           f"return {lvl['mean_return']:.1f} over {lvl['eval_episodes']} episodes ({lvl['path']})")
+            if ship:
+                typer.echo(f"shipped to {ship_levels(folder)}")
+        break
     typer.echo(str(folder))
 
 

@@ -13,6 +13,7 @@ from trainer.behaviour.levels import (
     checkpoint_measure,
     confirm_levels,
     level_checkpoints,
+    levels_found,
     load_confirmations,
     select_levels,
     ship,
@@ -204,3 +205,51 @@ def test_log_prob_matches_a_hand_computation(tmp_path):
     eps = np.random.default_rng(1).standard_normal(2)
     np.testing.assert_allclose(a1, np.tanh(mean[0] + std[0] * eps), rtol=1e-5)
     np.testing.assert_allclose(policy.act(None, obs[0, 0]), a1)
+
+
+def test_a_run_stops_early_at_the_episode_end_after_its_stop_rule_holds(tmp_path):
+    asked = []
+
+    def stop(index):
+        asked.append([e["step"] for e in index])
+        return len(index) >= 2
+
+    folder = train_sac("drawer-open-v3", steps=500, checkpoint_every=60, out=tmp_path / "run", stop=stop, **TINY)
+    index = json.loads((folder / "checkpoints.json").read_text())
+    # the rule holds at the second checkpoint (120); the run ends with that episode (horizon 50: at 150)
+    assert [e["step"] for e in index] == [60, 120] and asked == [[60], [60, 120]]
+    assert json.loads((folder / "state" / "progress.json").read_text())["step"] == 150
+    # started again with a rule that still holds, it trains no further
+    train_sac("drawer-open-v3", steps=500, checkpoint_every=60, out=folder, stop=stop, **TINY)
+    assert json.loads((folder / "state" / "progress.json").read_text())["step"] == 150
+
+
+def _returns(curve):
+    return [{"step": s * 1000, "path": f"actor_{s * 1000:09d}.pt", "success_rate": 0.0, "mean_return": r,
+             "episodes": 50} for s, r in curve]
+
+
+def test_locomotion_levels_are_bands_of_the_share_of_the_best_return():
+    # best 1000: shares -0.08 (counts as 0), 0.1, 0.2, 0.4, 0.65, 0.9, 1.0, 0.7
+    index = _returns([(5, -80.0), (10, 100.0), (15, 200.0), (20, 400.0), (25, 650.0), (30, 900.0), (35, 1000.0),
+                      (40, 700.0)])
+    levels = select_levels(index, key="return_share")
+    assert [e["step"] for e in levels] == [10000, 20000, 25000, 35000]
+    assert [e["return_share"] for e in levels] == [0.1, 0.4, 0.65, 1.0]
+    assert select_levels(index[:1] + index[2:], key="return_share")[0]["step"] == 5000  # 15k: 0.2 is above L0
+    rule = levels_found("Hopper-v5")
+    assert rule(index) and not rule(index[:4])  # no 60-80 % checkpoint yet
+    assert not levels_found("Hopper-v5", return_target=1001.0)(index)  # the best return is short of the target
+    assert levels_found("Hopper-v5", return_target=1000.0)(index)
+    # a confirmation that puts the best checkpoint lower changes every share
+    confirmed = {35000: {"success_rate": 0.0, "mean_return": 880.0, "episodes": 200}}
+    assert not levels_found("Hopper-v5", confirmed=lambda: confirmed, return_target=950.0)(index)
+
+
+def test_metaworld_stop_rule_waits_for_a_candidate_that_passed_its_confirmation():
+    index = [_entry(s * 1000, p) for s, p in CURVE[:9]]  # 0.96 at 45k is the only top-band read after L2
+    assert levels_found("door-open-v3")(index)
+    failed = {45000: {"success_rate": 0.86, "mean_return": 1.0, "episodes": 200}}
+    assert not levels_found("door-open-v3", confirmed=lambda: failed)(index)
+    later = index + [_entry(50000, 0.98)]
+    assert levels_found("door-open-v3", confirmed=lambda: failed)(later)
