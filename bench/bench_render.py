@@ -128,12 +128,12 @@ def first_pair_seconds(dataset_id: int, tmp: Path) -> float:
     import subprocess
     import sys
 
+    from cli.studio import create_human_batch
     from storage import db
     from storage.clips import ready_comparisons
-    from trainer.cli.studio import create_human_batch
 
     log = (tmp / "worker.log").open("w")
-    worker = subprocess.Popen([sys.executable, "-m", "trainer.cli", "worker", "--kind", "render", "--poll", "0.1"],
+    worker = subprocess.Popen([sys.executable, "-m", "cli", "worker", "--kind", "render", "--poll", "0.1"],
                               env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT)
 
     def wait_ready(batch_id: int, limit: float = 300.0) -> float:

@@ -66,11 +66,11 @@ def setup(data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from sqlalchemy import update
 
+    from cli.studio import create_human_batch
     from storage import db
     from storage.clips import Clip
     from storage.labels import create_annotator
     from trainer.behaviour.datasets import create_dataset
-    from trainer.cli.studio import create_human_batch
 
     ds = create_dataset("door-open-v3", episodes_per_level=3, segments=2 * pairs, seed=0, workers=1)
     batch, _ = create_human_batch(ds.id, pairs, min_viewing=False)
@@ -321,7 +321,7 @@ def killer(server: subprocess.Popen, after: float):
 def serve(env: dict, port: int, workers: int, log: Path) -> subprocess.Popen:
     import httpx
 
-    cmd = [sys.executable, "-m", "trainer.cli", "serve", "--port", str(port)]
+    cmd = [sys.executable, "-m", "cli", "serve", "--port", str(port)]
     if workers > 1:
         cmd += ["--workers", str(workers)]
     proc = subprocess.Popen(cmd, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=ROOT)

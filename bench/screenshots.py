@@ -36,13 +36,13 @@ def make_data(pairs: int, steps: int) -> dict:
     """Dataset, batch with rendered clips, two simulated annotators' labels and two runs."""
     import numpy as np
 
+    from cli.studio import create_human_batch, render_now
     from storage import db
     from storage import labels as store
     from storage import runs as runstore
     from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
     from storage.runspec import RunSpec
     from trainer.behaviour.datasets import create_dataset
-    from trainer.cli.studio import create_human_batch, render_now
     from trainer.labelling.oracle import SCORE_KEYS, teacher_for
     from trainer.labelling.teachers import TeacherConfig, decide, segment_scores
     from trainer.service.train_job import create_local_run, execute

@@ -1,5 +1,6 @@
-"""The import graph of storage/, server/ and trainer/ (imports inside functions included): data
-flows one way, `web -> server -> storage <- trainer`, and no module takes part in a circle."""
+"""The import graph of every top-level package (imports inside functions included): data flows one
+way, `web -> server -> storage <- trainer`, the command line (`cli`) is the one package that imports
+both the server and the trainer, and no module takes part in a circle."""
 
 from __future__ import annotations
 
@@ -9,7 +10,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("storage", "server", "trainer")
+# every top-level folder of Python code; a new one must be added here (test_every_package_is_checked)
+PACKAGES = ("storage", "server", "trainer", "cli", "bench", "tests")
+# (importer, imported): arrows that must never be
+FORBIDDEN = [
+    ("storage", "server"), ("storage", "trainer"), ("storage", "cli"),
+    ("server", "trainer"), ("server", "cli"),
+    ("trainer", "server"), ("trainer", "cli"),
+]
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -45,7 +53,7 @@ def imports_of(path: Path, root: Path, known: set[str]) -> set[str]:
 
 
 def graph(root: Path = ROOT) -> dict[str, set[str]]:
-    files = [f for pkg in PACKAGES for f in sorted((root / pkg).rglob("*.py"))]
+    files = [f for pkg in PACKAGES if (root / pkg).is_dir() for f in sorted((root / pkg).rglob("*.py"))]
     known = {module_name(f, root) for f in files}
     return {module_name(f, root): imports_of(f, root, known) for f in files}
 
@@ -90,25 +98,25 @@ def test_no_import_circles():
     assert not found, f"import circles: {found}"
 
 
-@pytest.mark.parametrize("lower", ["storage", "server"])
-def test_storage_and_server_never_import_the_trainer(lower: str):
-    bad = {m: sorted(t for t in deps if t.split(".")[0] == "trainer")
-           for m, deps in graph().items() if m.split(".")[0] == lower}
+@pytest.mark.parametrize(("importer", "imported"), FORBIDDEN, ids=[f"{a}-not-{b}" for a, b in FORBIDDEN])
+def test_forbidden_arrows(importer: str, imported: str):
+    bad = {m: sorted(t for t in deps if t.split(".")[0] == imported)
+           for m, deps in graph().items() if m.split(".")[0] == importer}
     assert not {m: d for m, d in bad.items() if d}, bad
 
 
-def test_storage_never_imports_the_server():
-    bad = {m: sorted(t for t in deps if t.split(".")[0] == "server")
-           for m, deps in graph().items() if m.split(".")[0] == "storage"}
-    assert not {m: d for m, d in bad.items() if d}, bad
+def test_every_package_is_checked():
+    """Every top-level folder holding Python code is in PACKAGES, so no arrow escapes the checks."""
+    skip = {".venv", ".git", "paws-data", "docs", "web", "scripts"}
+    found = {d.name for d in ROOT.iterdir()
+             if d.is_dir() and d.name not in skip and not d.name.startswith(".") and any(d.rglob("*.py"))}
+    assert found <= set(PACKAGES), sorted(found - set(PACKAGES))
 
 
 def test_the_checks_find_what_they_look_for(tmp_path: Path):
     """The graph sees imports inside functions, relative imports, and reports a circle."""
-    (tmp_path / "storage").mkdir()
-    (tmp_path / "trainer").mkdir()
-    (tmp_path / "server").mkdir()
-    for pkg in PACKAGES:
+    for pkg in ("storage", "trainer", "server"):
+        (tmp_path / pkg).mkdir()
         (tmp_path / pkg / "__init__.py").write_text("")
     (tmp_path / "storage" / "a.py").write_text("def f():\n    from storage import b\n")
     (tmp_path / "storage" / "b.py").write_text("from . import a\nimport trainer.x\n")

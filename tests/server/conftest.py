@@ -24,7 +24,7 @@ def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempP
     old = os.environ.get("PAWS_DATA_DIR")
     os.environ["PAWS_DATA_DIR"] = str(d)
     try:
-        from trainer.cli.studio import create_human_batch
+        from cli.studio import create_human_batch
         from trainer.labelling.clips import render_batch
 
         # Without minimum viewing, so that tests answer at once (its own tests turn it on).

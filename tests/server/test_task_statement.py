@@ -35,7 +35,7 @@ def test_api_batches_carry_their_task_statement(client, admin_h, rendered):
 @pytest.mark.slow
 def test_cli_batch_instructions(rendered):
     env = dict(os.environ, PAWS_DATA_DIR=str(rendered["dir"]))
-    cmd = [sys.executable, "-m", "trainer.cli", "label", "batch", "--dataset", str(rendered["dataset_id"]),
+    cmd = [sys.executable, "-m", "cli", "label", "batch", "--dataset", str(rendered["dataset_id"]),
            "--pairs", "2", "--size", "64", "--seed", "5"]
     p = subprocess.run([*cmd, "--instructions", "Close the gap: the door should end wide open."],
                        capture_output=True, text=True, env=env, timeout=300)

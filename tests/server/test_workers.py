@@ -46,7 +46,7 @@ def two_workers(rendered: dict, tmp_path: Path):
         port = sock.getsockname()[1]
     env = dict(os.environ, PAWS_ADMIN_TOKEN=ADMIN, PAWS_DATA_DIR=str(rendered["dir"]))
     log = tmp_path / "serve.log"
-    proc = subprocess.Popen([sys.executable, "-m", "trainer.cli", "serve", "--port", str(port), "--workers", "2"],
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--port", str(port), "--workers", "2"],
                             env=env, cwd=ROOT, stdout=log.open("w"), stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     try:

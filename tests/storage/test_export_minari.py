@@ -21,7 +21,7 @@ from trainer.labelling.oracle import label_oracle
 from trainer.labelling.teachers import TeacherConfig
 
 minari = pytest.importorskip("minari")
-PAWS = [sys.executable, "-m", "trainer.cli"]
+PAWS = [sys.executable, "-m", "cli"]
 
 
 def _labels(folder: Path) -> list[dict[str, str]]:

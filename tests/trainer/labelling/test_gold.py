@@ -34,8 +34,8 @@ def _simulate(batch_id: int, name: str, answer) -> None:
 
 @pytest.mark.slow
 def test_gold_pairs_separate_a_random_annotator_from_an_oracle_one(dataset, tmp_path):
+    from cli.studio import create_human_batch
     from storage.export import export
-    from trainer.cli.studio import create_human_batch
 
     batch, _job = create_human_batch(dataset, 50, scheme="uniform", seed=0, size=64, gold_fraction=0.2)
     with db.session() as s:
@@ -87,14 +87,14 @@ def _train_on_the_good_one_only(dataset: int, batch_id: int, bad_accuracy: float
     assert json.loads((folder / "labellers.json").read_text()) == {
         "min_gold_accuracy": 0.8, "kept": {"oracle-like": 1.0}, "dropped": {"random": bad_accuracy},
         "labels_kept": 50, "labels_dropped": 50}
-    p = subprocess.run([sys.executable, "-m", "trainer.cli", "train", "--dataset", str(dataset), "--batch",
+    p = subprocess.run([sys.executable, "-m", "cli", "train", "--dataset", str(dataset), "--batch",
                         str(batch_id), "--labeller", "random", "--min-gold-accuracy", "0.8"],
                        capture_output=True, text=True, env=dict(os.environ), timeout=300)
     assert p.returncode == 2 and p.stderr.startswith("error: no labeller reaches gold accuracy 0.8"), p.stderr
 
 
 def test_gold_fraction_is_validated(dataset):
-    from trainer.cli.studio import create_human_batch
+    from cli.studio import create_human_batch
 
     for frac, why in ((0.6, "gold fraction must be in [0, 0.5]"), (-0.1, "gold fraction must be in"),
                       (0.01, "is not one gold pair")):

@@ -73,7 +73,7 @@ SLOW_TRAIN = ["--steps", "100000", "--threads", "1", "--option", "mlp_hidden=16"
 
 def _start_training(dataset: int, batch: int) -> tuple[subprocess.Popen, int, jobstore.Job]:
     """A real `paws train` subprocess, once its run is running and its held job has heartbeaten."""
-    proc = subprocess.Popen([sys.executable, "-m", "trainer.cli", "train", "--dataset", str(dataset),
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "train", "--dataset", str(dataset),
                              "--batch", str(batch), *SLOW_TRAIN], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True,
                             # a test run in the background inherits SIGINT ignored; Ctrl-C must reach it

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-PAWS = [sys.executable, "-m", "trainer.cli"]
+PAWS = [sys.executable, "-m", "cli"]
 
 
 def paws(*args, env_dir: Path, check=True, timeout=600):

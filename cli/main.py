@@ -21,6 +21,7 @@ import typer
 from pydantic import ValidationError
 from tqdm import tqdm
 
+from cli import studio
 from storage import db
 from storage import labels as store
 from storage.arrays import CorruptDataError
@@ -29,7 +30,6 @@ from storage.db import MAX_INTEGER
 from storage.export import FORMATS, export, import_export
 from storage.labels import NotFound
 from storage.runspec import RunSpec
-from trainer.cli import studio
 
 app = typer.Typer(help="PAWS Studio: preference data, labels and PAWS training.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)

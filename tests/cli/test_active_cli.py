@@ -26,7 +26,7 @@ TINY_MODEL = {"mlp_hidden": 16, "mlp_layers": 2, "adv_max_steps": 20, "adv_min_s
 
 def paws(*args: str, env_dir: Path, check: bool = True) -> subprocess.CompletedProcess:
     env = dict(os.environ, PAWS_DATA_DIR=str(env_dir), OMP_NUM_THREADS="1")
-    p = subprocess.run([sys.executable, "-m", "trainer.cli", *args], capture_output=True, text=True, env=env,
+    p = subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True, env=env,
                        timeout=600)
     if check and p.returncode != 0:
         raise AssertionError(f"paws {args} failed ({p.returncode}): {p.stderr[-2000:]}")

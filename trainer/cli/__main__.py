@@ -1,3 +1,0 @@
-from trainer.cli.main import main
-
-main()
