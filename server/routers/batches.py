@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Optional
 
 from fastapi import BackgroundTasks, Query, Response, status
 from fastapi.responses import FileResponse
@@ -19,6 +19,7 @@ from storage.datasets import list_datasets
 from storage.export import export
 
 router = StoreRouter(prefix="/api", tags=["batches"])
+ExportFormat = Literal["paws", "cpl"]
 
 
 @router.get("/datasets", response_model=list[schemas.DatasetPublic])
@@ -90,8 +91,14 @@ def job(job_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> jobs.Job:
             responses={200: {"content": {"application/zip": {}, "application/octet-stream": {}}},
                        **schemas.errors(404)})
 def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: BackgroundTasks,
-                 fmt: Annotated[Literal["paws", "cpl"], Query()] = "paws") -> FileResponse:
-    """The batch's labelled dataset: `paws` (a zipped folder) or `cpl` (.npz)."""
+                 export_format: Annotated[Optional[ExportFormat], Query(alias="format")] = None,
+                 fmt: Annotated[Optional[ExportFormat], Query(deprecated=True, description="Alias of `format`.")] = None,
+                 ) -> FileResponse:
+    """The batch's labelled dataset: `?format=paws` (a zipped folder, the default) or `cpl` (.npz);
+    `fmt` is an alias of `format` (both given, they must agree)."""
+    if export_format and fmt and export_format != fmt:
+        raise ValueError(f"format={export_format} and fmt={fmt} disagree: give one of them")
+    fmt = export_format or fmt or "paws"
     batch = store.get_batch(s, batch_id)
     tmp = Path(tempfile.mkdtemp(prefix="paws-export-"))
     try:
