@@ -21,9 +21,11 @@ Differences from the paper:
   the number of advantage or policy steps or batch sizes; ours are in `Config` and `PRESETS`.
 - Early stopping is Eq. 3 as written by default (`stop_on="train"`, on the training preferences,
   capped at 5000 advantage-model steps), which the reproduction's pre-registered comparison picked
-  over the held-out rule (`stop_on="heldout"`, DESIGN.md section 6: the best model on a held-out
-  split, the default before; README). The held-out split is kept out of training under either rule
-  and its accuracy logged. With fewer than 10 labelled pairs nothing is held out.
+  over the held-out rule (`stop_on="heldout"`: the best model on a held-out split, the default
+  before; README). Under `stop_on="train"` the advantage model trains on every labelled pair, as
+  the paper trains on all of D_pref (`pairs_for_rule`); only `stop_on="heldout"` splits off its
+  held-out tenth (`data.val_fraction`), keeps it out of training and logs its accuracy. With fewer
+  than 10 labelled pairs nothing is held out.
 - The policy loss averages log pi over the steps of a batch of segments drawn from D with
   probability w_i (self-normalised); an unbiased estimate of Eq. 6 up to a constant factor, with
   the whole batch carrying weight (`PolicyFitter.weighted_mle_loss`).
@@ -32,6 +34,7 @@ Differences from the paper:
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Literal, Optional
@@ -92,8 +95,9 @@ class Config:
     """Early stopping: preference accuracy (Eq. 3) at which to stop (Table 10: alpha = 0.995)."""
     stop_on: Literal["heldout", "train"] = "train"
     """Which pairs Eq. 3's accuracy is measured on. `train`: the training preferences D_pref, as
-    the paper writes it, and the model at the stop is kept. `heldout`: the held-out split, and the
-    best model on it is kept. Both splits' accuracy is logged either way."""
+    the paper writes it, which are then every labelled pair, and the model at the stop is kept.
+    `heldout`: a held-out split (`data.val_fraction`, not trained on), and the best model on it is
+    kept; both splits' accuracy is logged."""
     gamma: float = 1.0
     """Discount inside a segment's summed advantage (Table 10: 1.0)."""
     standardise: bool = True
@@ -162,6 +166,15 @@ def build_advantage_model(cfg: Config, obs_dim: int, action_dim: int) -> nn.Modu
 
 
 # --- 1. advantage learning (Eq. 1-3) ----------------------------------------------------------
+
+def pairs_for_rule(cfg: Config, data: OfflineData) -> OfflineData:
+    """The pairs the advantage model trains on: all of them under Eq. 3 on D_pref (`stop_on=train`),
+    the loader's split (training part, held-out part) under `stop_on=heldout`."""
+    if cfg.stop_on == "heldout":
+        return data
+    every = {k: np.concatenate([data.train[k], data.val[k]]) for k in data.train}
+    return dataclasses.replace(data, train=every, val={k: v[:0] for k, v in data.val.items()})
+
 
 def pair_scores(model: nn.Module, batch: dict[str, torch.Tensor], cfg: Config,
                 device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
@@ -284,7 +297,7 @@ def preferred_weight_ratio(weights: np.ndarray, pairs: dict[str, np.ndarray]) ->
 def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
     tracker = tracker or Tracker()
     device = setup(cfg.runtime, cfg.seed)
-    data = offline.load(cfg.data, cfg.seed)
+    data = pairs_for_rule(cfg, offline.load(cfg.data, cfg.seed))
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed,
                           cfg.steps)
     ckpt = tracker.load_checkpoint(keep=("train/adv_", "labels/"))
@@ -293,7 +306,8 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
         weights, stats = ckpt["weights"], ckpt["stats"]
     else:
         tracker.log(0, {"labels/train_pairs": len(data.train["label"]),
-                        "labels/val_pairs": len(data.val["label"]), "labels/segments": len(data.obs)})
+                        "labels/val_pairs": len(data.val["label"]), "labels/pairs": data.n_labels,
+                        "labels/segments": len(data.obs)})
         model, stats = train_advantage(cfg, data, tracker, device)
         tracker.save_artifact("advantage.pt", {"state_dict": model.state_dict(),
                                                "obs_dim": data.obs_dim, "action_dim": data.action_dim})
@@ -301,8 +315,8 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
         stats.update(weight_stats)
         stats["train/weight_preferred_ratio"] = preferred_weight_ratio(weights, data.train)
         tracker.log(0, stats)
-        tracker.line(0, cfg.steps, {k: stats[k] for k in
-                                    ("train/adv_val_accuracy_best", "train/lambda", "train/n_eff")})
+        tracker.line(0, cfg.steps, {k: stats[k] for k in ("train/adv_accuracy_best", "train/adv_val_accuracy_best",
+                                                          "train/lambda", "train/n_eff")})
     fitter.extra = {"weights": weights, "stats": stats}
     fitter.checkpoint()
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps,
