@@ -402,7 +402,7 @@ def _train_options(steps: Optional[int], device: Optional[str], threads: Optiona
 @app.command("train")
 def train_cmd(
     dataset: Annotated[int, typer.Option(help="Dataset id.", min=1, max=MAX_INTEGER)],
-    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl or piql.")] = "paws",
+    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl, cpl-kl or piql.")] = "paws",
     batch: Annotated[Optional[list[int]], typer.Option(help="Only this batch's labels (repeat for several).",
                                                        min=1, max=MAX_INTEGER)] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,

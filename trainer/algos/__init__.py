@@ -19,6 +19,7 @@ ALGOS: dict[str, tuple[str, dict]] = {
     "paws-state": ("trainer.algos.paws", {"weighting": "state"}),
     "bc": ("trainer.algos.bc", {}),
     "cpl": ("trainer.algos.cpl", {}),
+    "cpl-kl": ("trainer.algos.cpl_kl", {}),
     "piql": ("trainer.algos.piql", {}),
 }
 

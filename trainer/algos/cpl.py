@@ -15,6 +15,7 @@ labelled pairs (no extra BC term, CPL's default for MetaWorld).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -26,7 +27,7 @@ from trainer.learn import maths
 from trainer.learn.data import DataConfig
 from trainer.learn.evaluation import EvalConfig
 from trainer.learn.metrics import Tracker
-from trainer.learn.policy import PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast, setup
+from trainer.learn.policy import GaussianPolicy, PolicyConfig, PolicyFitter, Result, RuntimeConfig, autocast, setup
 
 
 @dataclass
@@ -62,9 +63,19 @@ PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"bc_steps": 200000, "steps": 50
 
 
 def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
+    return train_contrastive(cfg, tracker)
+
+
+def train_contrastive(cfg: Config, tracker: Optional[Tracker] = None, *, reference: bool = False,
+                      lr_scale: float = 1.0) -> Result:
+    """The BC phase, then the CPL phase. `reference`: score alpha (log pi - log pi_ref) with pi_ref
+    the policy at the end of the BC phase, frozen (CPL+KL); `lr_scale`: the CPL phase's learning
+    rate as a multiple of the policy's (CPL's schedule `multiplier`)."""
     bc_steps = cfg.steps // 2 if cfg.bc_steps is None else cfg.bc_steps
     if not 0 <= bc_steps <= cfg.steps:
         raise ValueError(f"bc_steps must be in [0, steps={cfg.steps}], got {bc_steps}")
+    if not lr_scale > 0:
+        raise ValueError(f"the CPL phase's learning-rate scale must be > 0, got {lr_scale}")
     tracker = tracker or Tracker()
     device = setup(cfg.runtime, cfg.seed)
     data = offline.load(cfg.data, cfg.seed)
@@ -73,7 +84,8 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
     if len(pairs["label"]) == 0:
         raise ValueError("CPL needs labelled pairs")
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed, cfg.steps)
-    fitter.restore(tracker.load_checkpoint())
+    ckpt = tracker.load_checkpoint()
+    fitter.restore(ckpt)
     seg_len = data.obs.shape[1]
 
     # Phase 1: BC on all of D.
@@ -84,22 +96,44 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
     warmup = max(1, (cfg.steps - bc_steps) // 30) if cfg.warmup_steps is None else cfg.warmup_steps
     if warmup < 1:
         raise ValueError(f"warmup_steps must be >= 1, got {warmup}")
+    ref: Optional[GaussianPolicy] = None
+    if reference:  # the policy at the switch, frozen; a run resumed past it restores it
+        ref = copy.deepcopy(fitter.policy).eval().requires_grad_(False)
+        if fitter.step > bc_steps and ckpt is not None:
+            ref.load_state_dict(ckpt["reference"])
+        fitter.extra = {"reference": ref.state_dict()}
     if fitter.step <= bc_steps:  # a run resumed inside the CPL phase restored its optimiser already
         fitter.reset_optimizer()
-    fitter.schedule = lambda step: min(1.0, (step - bc_steps + 1) / warmup)
+    fitter.schedule = lambda step: lr_scale * min(1.0, (step - bc_steps + 1) / warmup)
+
+    def scores(b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The two segments' advantages (B,), (B,) and the log-likelihoods (2, B, T)."""
+        with autocast(cfg.runtime, device):
+            lp = torch.stack([fitter.policy.log_prob(b["obs_1"], b["action_1"]),
+                              fitter.policy.log_prob(b["obs_2"], b["action_2"])])  # (2, B, T)
+            if ref is None:
+                adv = maths.segment_scores(cfg.alpha * lp)  # (2, B)
+            else:
+                with torch.no_grad():
+                    ref_lp = torch.stack([ref.log_prob(b["obs_1"], b["action_1"]),
+                                          ref.log_prob(b["obs_2"], b["action_2"])])
+                adv = maths.kl_regularised_scores(lp, ref_lp, cfg.alpha)
+        return adv[0], adv[1], lp
 
     def cpl_loss(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
         idx = offline.batch_indices(len(pairs["label"]), cfg.pair_batch, rng)
         b = offline.pair_batch(data, pairs, idx, device)  # (B, T, D) each, label (B,)
-        with autocast(cfg.runtime, device):
-            lp_1 = fitter.policy.log_prob(b["obs_1"], b["action_1"])  # (B, T)
-            lp_2 = fitter.policy.log_prob(b["obs_2"], b["action_2"])  # (B, T)
-        adv_1 = maths.segment_scores(cfg.alpha * lp_1)  # (B,)
-        adv_2 = maths.segment_scores(cfg.alpha * lp_2)
+        adv_1, adv_2, lp = scores(b)
         loss = maths.biased_bce_with_logits(adv_1, adv_2, b["label"], cfg.bias)
         acc = maths.preference_accuracy(adv_1, adv_2, b["label"]).item()
         return loss, {"train/policy_loss": loss.item(), "train/cpl_accuracy": acc,
-                      "train/log_prob": 0.5 * (lp_1.mean() + lp_2.mean()).item()}
+                      "train/log_prob": lp.mean().item()}
 
     fitter.run(cpl_loss, cfg.steps, 2 * cfg.pair_batch * seg_len)
-    return fitter.finish({"labels/pairs": len(pairs["label"])})
+    fitter.policy.eval()
+    with torch.no_grad():
+        b = offline.pair_batch(data, pairs, np.arange(len(pairs["label"])), device)
+        adv_1, adv_2, _ = scores(b)
+    fitter.policy.train()
+    return fitter.finish({"labels/pairs": len(pairs["label"]),
+                          "train/cpl_pair_accuracy": maths.preference_accuracy(adv_1, adv_2, b["label"]).item()})

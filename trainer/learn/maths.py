@@ -11,7 +11,8 @@ Equations are numbered as in the PAWS paper (../shared/paws-paper.txt):
 - Section 3.3 epsilon adapted to a target n_eff: `lambda_for_target_neff` (dual route) and
            `lambda_by_bisection` (direct bisection on log lambda); both must agree because
            n_eff is monotone in lambda and, at the dual's optimum, eps = KL(w~ || uniform).
-- CPL's biased BCE (Hejna et al. 2024): `biased_bce_with_logits`.
+- CPL's biased BCE (Hejna et al. 2024): `biased_bce_with_logits`; CPL+KL's advantage relative to a
+  reference policy: `kl_regularised_scores`.
 - IQL's expectile loss (Kostrikov et al. 2022): `expectile_loss`.
 
 Labels follow DESIGN.md section 3: `label` = P[segment 2 preferred].
@@ -219,6 +220,16 @@ def biased_bce_with_logits(adv_1: torch.Tensor, adv_2: torch.Tensor, label: torc
     logit_21 = adv_2 - bias * adv_1
     logit_12 = adv_1 - bias * adv_2
     return (label * F.softplus(-logit_21) + (1 - label) * F.softplus(-logit_12)).mean()
+
+
+def kl_regularised_scores(log_prob: torch.Tensor, ref_log_prob: torch.Tensor, alpha: float) -> torch.Tensor:
+    """CPL+KL's segment advantage: alpha sum_t (log pi(a_t|s_t) - log pi_ref(a_t|s_t)): (..., T) -> (...).
+
+    The log-ratio to a frozen reference policy in place of CPL's log pi: a policy equal to the
+    reference scores 0 on every segment, and the preference loss moves it away only as far as the
+    labels ask (the KL-regularised objective whose optimal advantage this is).
+    """
+    return alpha * (log_prob - ref_log_prob).sum(-1)
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:
