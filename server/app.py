@@ -4,6 +4,7 @@ one `include_router` line below. Never imports torch, MuJoCo or MetaWorld (tests
 from __future__ import annotations
 
 import gc
+import importlib.util
 import logging
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
 from contextlib import asynccontextmanager
@@ -30,7 +31,18 @@ from storage.jobs import JobNotFound
 from storage.labels import NotFound, new_token
 
 log = logging.getLogger(__name__)
-WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def web_dir() -> Path:
+    """The label page's and the dashboard's files: the `web` package's folder, found by the import
+    system (the project's `web/` in a checkout or an editable install, `site-packages/web` from
+    the wheel). `web/` holds no Python, so it is a namespace package: its first folder is taken."""
+    spec = importlib.util.find_spec("web")
+    folders = list(spec.submodule_search_locations or []) if spec else []
+    found = [Path(f) for f in folders if (Path(f) / "label.html").is_file()]
+    if not found:
+        raise RuntimeError("the web pages (package `web`, label.html) are not installed: reinstall paws-studio")
+    return found[0]
 
 
 def error_body(detail: str, errors: Sequence[Any] = ()) -> dict[str, Any]:
@@ -102,7 +114,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app = FastAPI(title="PAWS Studio", version="0.1.0", lifespan=_lifespan,
                   description="Pairwise preferences over robot behaviour: labelling API and pages.")
     app.state.settings = settings
-    app.state.web_dir = Path(settings.web_dir or WEB_DIR)
+    app.state.web_dir = Path(settings.web_dir or web_dir())
     _error_handlers(app)
     # Every API route wants a token (401) and may get a body (413 over the limit, before it is
     # read; 400 when it is not JSON) or invalid input (422); a route declares its own 404 and 409.

@@ -63,7 +63,7 @@ from trainer.service.train_job import JobLost, create_local_run, resolve, run_lo
 
 log = logging.getLogger(__name__)
 
-INSTALL_RAY = "pip install -e .[cluster]"
+INSTALL_RAY = 'pip install "paws-studio[cluster]"'  # as a wheel user types it (in a checkout: pip install -e ".[cluster]")
 DATA_MODES = ("shared", "ship")
 DATASET_FILES = ("metadata.json", "rollouts.npz", "segments.npz")
 

@@ -86,12 +86,12 @@ def test_a_sweep_on_ray_runs_every_run_and_a_second_start_submits_nothing(local_
 def test_without_ray_the_sweep_says_how_to_install_it(monkeypatch, data_dir):
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError, as when not installed
     assert not sweep.ray_available()
-    with pytest.raises(ValueError, match=r"pip install -e \.\[cluster\]"):
+    with pytest.raises(ValueError, match=r'pip install "paws-studio\[cluster\]"'):
         sweep.sweep([], TINY, sweep.Plan(sweep.plan_path("none")), backend="ray")
     lines: list[str] = []
     out = sweep.sweep([], TINY, sweep.Plan(sweep.plan_path("none")), backend="auto", echo=lines.append)
     assert out["backend"] == "processes"
-    assert "pip install -e .[cluster]" in lines[0] and "local processes" in lines[0]
+    assert 'pip install "paws-studio[cluster]"' in lines[0] and "local processes" in lines[0]
     assert os.environ["PAWS_DATA_DIR"] == str(data_dir)
 
 
