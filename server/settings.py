@@ -26,4 +26,4 @@ class Settings(BaseSettings):
     lease_s: float = Field(default=300.0, gt=0, description="How long a pair handed out stays reserved.")
     max_body_bytes: int = Field(default=1024 * 1024, ge=1, le=2**40,
                                 description="Largest request body accepted (413 above it).")
-    web_dir: Optional[Path] = Field(default=None, description="Static web files (default: the installed `web` package, the project's web/).")
+    web_dir: Optional[Path] = Field(default=None, description="Static web files (default: the installed `web` package).")
