@@ -62,8 +62,12 @@ def _in_band(entry: dict[str, Any], band: tuple[float, float], key: str = "succe
 
 def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPISODES,
                   bands: tuple[tuple[float, float], ...] = BANDS, min_step: int = 0,
-                  key: str = "success_rate") -> list[dict[str, Any]]:
+                  key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
     """Four checkpoint entries, worst first, one per band, at increasing steps.
+
+    With `closest`, a band that no checkpoint (after the level before) falls in takes the checkpoint
+    nearest to it instead, marked `outside_band` (for a run that spent its budget without reaching
+    a band; the manifest then says so) rather than raising LevelsNotFound.
 
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
@@ -85,15 +89,28 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     chosen: list[dict[str, Any]] = []
     for b, band in enumerate(bands):
         after = chosen[-1]["step"] if chosen else None
-        candidates = [e for e in entries if (after is None or e["step"] > after) and _in_band(e, band, key)]
+        later = [e for e in entries if after is None or e["step"] > after]
+        candidates = [e for e in later if _in_band(e, band, key)]
+        if not candidates and closest and later:
+            # nearest to the band; leave a checkpoint for each band above
+            pool = later[: len(later) - (len(bands) - 1 - b)] or later
+            chosen.append({**min(pool, key=lambda e: (_distance(e[key], band), e["step"])), "outside_band": True})
+            continue
         if not candidates:
             raise LevelsNotFound(_missing(entries, bands, b, after, key))
         last = b == len(bands) - 1
         chosen.append(max(candidates, key=lambda e: (e[key], e["mean_return"], -e["step"]))
                       if last else candidates[0])
     # any bottom-band checkpoint before L1 leaves L1 (the earliest after it) and so the rest the same
-    chosen[0] = [e for e in entries if e["step"] < chosen[1]["step"] and _in_band(e, bands[0], key)][-1]
+    poor = [e for e in entries if e["step"] < chosen[1]["step"] and _in_band(e, bands[0], key)]
+    if poor:
+        chosen[0] = poor[-1]
     return chosen
+
+
+def _distance(score: float, band: tuple[float, float]) -> float:
+    lo, hi = band
+    return max(lo - score, score - hi, 0.0)
 
 
 def levels_found(task: str, min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
@@ -133,7 +150,7 @@ def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any
                    confirmed: Optional[dict[int, dict[str, Any]]] = None,
                    save: Callable[[dict[int, dict[str, Any]]], None] = lambda c: None,
                    min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
-                   key: str = "success_rate") -> list[dict[str, Any]]:
+                   key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
     """Select, measure every selected checkpoint not yet confirmed (`measure(entry)` returns
     success_rate, mean_return and episodes over fresh episodes; `save` is called after each), and
     select again with those measurements, until the selected four are all confirmed. Each round
@@ -141,7 +158,8 @@ def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any
     band gives way to the next candidate, or to LevelsNotFound if none is left."""
     confirmed = dict(confirmed or {})
     while True:
-        levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step, key=key)
+        levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step, key=key,
+                               closest=closest)
         todo = [e for e in levels if e["step"] not in confirmed]
         if not todo:
             return levels
@@ -189,6 +207,8 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> di
     cfg = json.loads((folder / "config.json").read_text())
 
     key = score_key(cfg["task"])
+    index = json.loads((folder / "checkpoints.json").read_text())
+    last = max((e["step"] for e in index), default=0)
 
     def level(i: int, e: dict[str, Any]) -> dict[str, Any]:
         out = {"level": i, "step": e["step"], "path": Path(e["path"]).name, "success_rate": e["success_rate"],
@@ -199,15 +219,26 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> di
             out["screen"] = e["screen"]
         return out
 
+    exceptions = [{"level": i, "why": f"no checkpoint's {key.replace('_', ' ')} in [{BANDS[i][0]:.2f}, {BANDS[i][1]:.2f}] "
+                                      f"after L{i - 1} within {last} steps; the nearest, {e[key]:.3f}, is shipped"}
+                  for i, e in enumerate(levels) if e.get("outside_band")]
+    target = RETURN_TARGETS.get(cfg["task"])
+    notes = {}
+    if target is not None and levels[3]["mean_return"] < target:
+        notes["return_target_note"] = (f"the best level's return {levels[3]['mean_return']:.0f} is below the target "
+                                       f"{target:.0f} (the paper's best method, Table 2) after {last} steps")
     return {
         "format": "paws-behaviour-levels-1",
         "task": cfg["task"],
         "seed": cfg["seed"],
-        "command": command,
+        # the run folder is this machine's: shipped manifests name it by a placeholder
+        "command": command.replace(str(Path(folder).resolve()), "RUN_DIR").replace(str(folder), "RUN_DIR"),
         "config": cfg,
         "bands": [list(b) for b in BANDS],
         "selected_by": key,
         "levels": [level(i, e) for i, e in enumerate(levels)],
+        **({"exceptions": exceptions} if exceptions else {}),
+        **notes,
     }
 
 
@@ -225,8 +256,9 @@ def save_confirmations(folder: Path, confirmed: dict[int, dict[str, Any]]) -> No
 def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPISODES,
                    confirm_episodes: int = CONFIRM_EPISODES,
                    measure: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None,
-                   report: Callable[[str], None] = lambda msg: None) -> dict[str, Any]:
-    """Select the levels of the run in `folder` and write `folder/manifest.json`. With
+                   report: Callable[[str], None] = lambda msg: None, closest: bool = False) -> dict[str, Any]:
+    """Select the levels of the run in `folder` and write `folder/manifest.json` (`closest`: see
+    `select_levels`; the manifest's `exceptions` name each level outside its band). With
     `confirm_episodes` > 0 the levels are confirmed (`confirm_levels`) by `measure`, by default
     the checkpoint's actor over that many fresh episodes; `confirm_episodes=0` selects on the
     checkpoint evaluations alone."""
@@ -246,9 +278,10 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
 
         kept = {s: c for s, c in load_confirmations(folder).items() if c["episodes"] == confirm_episodes}
         levels = confirm_levels(index, measured, kept,
-                                lambda c: save_confirmations(folder, c), min_episodes, min_step, score_key(cfg["task"]))
+                                lambda c: save_confirmations(folder, c), min_episodes, min_step, score_key(cfg["task"]),
+                                closest)
     else:
-        levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]))
+        levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]), closest=closest)
     manifest = manifest_for(folder, levels, command)
     write_json(folder / MANIFEST, manifest)
     return manifest

@@ -253,3 +253,23 @@ def test_metaworld_stop_rule_waits_for_a_candidate_that_passed_its_confirmation(
     assert not levels_found("door-open-v3", confirmed=lambda: failed)(index)
     later = index + [_entry(50000, 0.98)]
     assert levels_found("door-open-v3", confirmed=lambda: failed)(later)
+
+
+def test_a_run_short_of_a_band_ships_the_nearest_checkpoints_and_says_so(tmp_path):
+    # plate-slide-like: the curve jumps from 0.1 to 0.7, never in 30-50 %, and tops out at 0.86
+    curve = [(5, 0.02), (10, 0.1), (15, 0.7), (20, 0.62), (25, 0.8), (30, 0.86), (35, 0.84)]
+    index = [_entry(s * 1000, p) for s, p in curve]
+    with pytest.raises(LevelsNotFound):
+        select_levels(index)
+    levels = select_levels(index, closest=True)
+    assert [e["step"] for e in levels] == [10000, 20000, 25000, 30000]  # 0.62 is nearer 30-50 % than 0.1 or 0.7
+    assert [bool(e.get("outside_band")) for e in levels] == [False, True, False, True]
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "plate-slide-v3", "seed": 0, "learning_starts": 2000}))
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    manifest = write_manifest(run, f"paws behaviour train --task plate-slide-v3 --out {run}", confirm_episodes=0,
+                              closest=True)
+    assert [e["level"] for e in manifest["exceptions"]] == [1, 3]
+    assert "[0.30, 0.50]" in manifest["exceptions"][0]["why"] and "35000 steps" in manifest["exceptions"][0]["why"]
+    assert manifest["command"] == "paws behaviour train --task plate-slide-v3 --out RUN_DIR"
