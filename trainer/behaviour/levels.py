@@ -237,6 +237,8 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> di
         "bands": [list(b) for b in BANDS],
         "selected_by": key,
         "levels": [level(i, e) for i, e in enumerate(levels)],
+        # how far the run went and the wall time its training and checkpoint evaluations took
+        "trained": {"steps": last, "wall_s": max((e.get("wall_s", 0.0) for e in index), default=0.0)},
         **({"exceptions": exceptions} if exceptions else {}),
         **notes,
     }
