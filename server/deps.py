@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import hmac
 import inspect
+import time
 import typing
 from collections.abc import Callable, Iterator
 from typing import Annotated, Any, Optional, Union
@@ -54,31 +55,47 @@ def is_admin(settings: Settings, given: Optional[str]) -> bool:
 ADMIN = "admin"
 
 
-# Annotators by token, per store, as found in it. A labeller is never deleted and its token
-# never changes, so a token once found stays valid: each process looks a token up once, not on
-# every request (a lookup and the thread it needs were a tenth of a next-pair request). Tokens
-# that were not found are not remembered (an annotator created meanwhile is known at once).
-# Were tokens ever revocable, this would have to go.
-_ANNOTATORS: dict[tuple[str, str], Labeller] = {}
+# Annotators by token, per store, as found in it, each with when it was found (monotonic time).
+# A lookup and the thread it needs were a tenth of a next-pair request, so each process looks a
+# token up once and trusts what it found for TOKEN_CACHE_S, not on every request. A token can be
+# revoked (`storage.annotation.revoke_annotator`) by any process or by the CLI, so no process
+# trusts a found token longer than that: every process refuses a revoked token within
+# TOKEN_CACHE_S (the process that revokes it at once, `forget_annotator`). Tokens that were not
+# found are not remembered (an annotator created meanwhile is known at once).
+TOKEN_CACHE_S = 2.0
+_ANNOTATORS: dict[tuple[str, str], tuple[Labeller, float]] = {}
 _ANNOTATORS_MAX = 100_000
 
 
 def known_annotator(given: str) -> Optional[Labeller]:
-    """The annotator whose token `given` is, if this process has found it before."""
-    return _ANNOTATORS.get((db.database_url(), given))
+    """The annotator whose token `given` is, if this process found it in the last TOKEN_CACHE_S."""
+    hit = _ANNOTATORS.get((db.database_url(), given))
+    if hit is None or time.monotonic() - hit[1] >= TOKEN_CACHE_S:
+        return None
+    return hit[0]
 
 
 def find_annotator(p: db.Plain, given: str) -> Optional[Labeller]:
-    """The annotator whose token `given` is, looked up in the store."""
-    key = (db.database_url(), given)
-    if key in _ANNOTATORS:
-        return _ANNOTATORS[key]
-    who = annotator_labeller(p, token=given)
+    """The annotator whose token `given` is, looked up in the store (or found in the last
+    TOKEN_CACHE_S)."""
+    who = known_annotator(given)
     if who is not None:
+        return who
+    key = (db.database_url(), given)
+    who = annotator_labeller(p, token=given)
+    if who is None:
+        _ANNOTATORS.pop(key, None)
+    else:
         if len(_ANNOTATORS) >= _ANNOTATORS_MAX:
             _ANNOTATORS.clear()
-        _ANNOTATORS[key] = who
+        _ANNOTATORS[key] = (who, time.monotonic())
     return who
+
+
+def forget_annotator(labeller_id: int) -> None:
+    """Drop what this process found for the annotator's tokens (it has just revoked them)."""
+    for key in [k for k, (who, _) in list(_ANNOTATORS.items()) if who.id == labeller_id]:
+        _ANNOTATORS.pop(key, None)
 
 
 async def known_caller(settings: Settings, given: Optional[str]) -> Union[Labeller, str, None]:

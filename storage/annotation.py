@@ -359,3 +359,40 @@ def annotator_labeller(s: db.Store, *, token: str) -> Optional[Labeller]:
         return None
     return Labeller(id=row[0], name=row[1], kind=row[2], token_hash=row[3], teacher_json=row[4],
                     created_at=cast(datetime, p.timestamp(row[5])))
+
+
+class NotAnAnnotator(ValueError):
+    """The labeller named is an oracle teacher, which has no token to revoke."""
+
+
+def revoke_annotator(s: Session, *, name: Optional[str] = None, labeller_id: Optional[int] = None) -> Labeller:
+    """Revoke a human annotator's token (found by name or id): its hash is cleared, so the token
+    finds nobody, and the pairs the annotator holds and has not answered go back to the queue at
+    once. The annotator's labels stay. Revoking a revoked token again changes nothing.
+    `storage.labels.NotFound` for no such labeller, `NotAnAnnotator` for an oracle teacher."""
+    if (name is None) == (labeller_id is None):
+        raise TypeError("give the annotator's name or its id")
+    q = select(Labeller).where(Labeller.name == name) if name is not None else \
+        select(Labeller).where(Labeller.id == labeller_id)
+    with db.write_transaction(s):
+        row = s.exec(q).first()
+        if row is None:
+            raise store.NotFound(f"no annotator named {name!r}" if name is not None
+                                 else f"no annotator {labeller_id}")
+        if row.kind != "human":
+            raise NotAnAnnotator(f"labeller {row.name!r} is an {row.kind} teacher, not an annotator: "
+                                 "it has no token")
+        row.token_hash = None
+        s.add(row)
+        s.flush()
+        answered = select(Label.comparison_id).where(Label.labeller_id == row.id)
+        s.execute(delete(Lease).where(col(Lease.labeller_id) == row.id)
+                  .where(~col(Lease.comparison_id).in_(answered)))
+    s.refresh(row)
+    return row
+
+
+def has_token(row: Labeller) -> bool:
+    """Whether an annotator can sign in: it has a token that is not revoked (an annotator brought
+    in by `paws import` never had one)."""
+    return row.token_hash is not None
