@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint bench repro active-eval report calibrate clean
+.PHONY: setup demo test test-quick lint bench repro active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -46,6 +46,9 @@ report: setup
 
 calibrate: setup
 	$(BIN)/paws calibrate --write
+
+docs: setup  # the docs site on http://127.0.0.1:8000, rebuilt as its pages change
+	$(BIN)/mkdocs serve
 
 clean:
 	rm -rf $(VENV) paws-data .pytest_cache

@@ -2,7 +2,7 @@
 file in WAL mode (`POST /bare`), served by the same uvicorn as `paws serve`. What a request costs
 when a route does one write and nothing else; the labelling API's rate is printed against it.
 
-    BARE_DB=/tmp/x.sqlite .venv/bin/python -m uvicorn bare_route:app --app-dir bench --port 8000
+    BARE_DB=/tmp/x.sqlite .venv/bin/python -m uvicorn bench.bare_route:app --port 8000
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Behaviour-data generation throughput for one task: env steps/s, rollouts/s, MB per 1000 episodes.
 
-    .venv/bin/python bench/bench_generation.py [--task door-open-v3] [--episodes-per-level 50]
+    .venv/bin/python -m bench.bench_generation [--task door-open-v3] [--episodes-per-level 50]
 
 Runs `create_dataset` (all fields, all cores) in a temporary data folder and measures the whole
 call, including process start and writing the compressed arrays. The raw reference is the env
@@ -13,14 +13,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from results import report
+from bench.record import report
 
 
 def main() -> None:

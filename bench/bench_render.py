@@ -4,7 +4,7 @@ a worker's kept render processes, started and warmed by a first batch. The raw r
 one process is printed too: Mesa's llvmpipe gives it part of a second core, so that rate times the
 number of cores is more than the cores can render together. Prints one line per measure.
 
-    .venv/bin/python bench/bench_render.py [--clips 24] [--rounds 4] [--size 256] [--first-pair]
+    .venv/bin/python -m bench.bench_render [--clips 24] [--rounds 4] [--size 256] [--first-pair]
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from results import report
+
+from bench.record import report
 
 
 def main() -> None:

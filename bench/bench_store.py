@@ -28,7 +28,7 @@ of; every retry answered with the label it repeats. The batch's clips are marked
 without rendering (next-pair and label never read the files), so the numbers are the API's and
 the store's own.
 
-    .venv/bin/python bench/bench_store.py [--configs sqlite:1,postgresql:2] [--annotators 50]
+    .venv/bin/python -m bench.bench_store [--configs sqlite:1,postgresql:2] [--annotators 50]
         [--pairs 1000] [--seconds 20] [--open-loop [N] | --with-open-loop N] [--think 10] [--kill-one]
 """
 
@@ -52,10 +52,9 @@ from typing import Optional
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))  # this tree's code (and tests.pgcluster, for PostgreSQL)
+from bench.record import report
 
-from results import report  # noqa: E402
+ROOT = Path(__file__).resolve().parent.parent
 
 ADMIN = "bench"
 
@@ -354,7 +353,7 @@ def bare_reference(clients: int, seconds: float, work: Path) -> float:
         port = sock.getsockname()[1]
     log = work / "server-bare.log"
     env = dict(os.environ, BARE_DB=str(work / "bare.sqlite"))
-    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "bare_route:app", "--app-dir", str(ROOT / "bench"),
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "bench.bare_route:app",
                              "--port", str(port), "--log-level", "info"],
                             env=env, stdout=log.open("w"), stderr=subprocess.STDOUT, cwd=ROOT)
     try:
@@ -421,8 +420,8 @@ def one(config: str, pristine: Path, batch: int, tokens: list[str], args: argpar
     url = f"sqlite:///{data / 'paws.sqlite'}"
     try:
         if backend == "postgresql":
+            from devtools.pgcluster import Cluster
             from storage import db
-            from tests.pgcluster import Cluster
 
             cluster = Cluster(durable=True).start()
             url = cluster.url(cluster.create_database("paws"))

@@ -1,6 +1,6 @@
 """Training throughput per algorithm: gradient steps/s and samples/s (state-action pairs/s).
 
-    .venv/bin/python bench/bench_train_throughput.py --dataset ID [--steps 200] [--threads 2]
+    .venv/bin/python -m bench.bench_train_throughput --dataset ID [--steps 200] [--threads 2]
 
 Policy updates are timed by the shared fitter (`perf/steps_per_s`, `perf/samples_per_s`, training
 time only, evaluation excluded); PAWS advantage models and the P-IQL reward model are timed on
@@ -11,15 +11,12 @@ their own for a fixed number of steps (early stopping off). Uses the dataset's l
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 from typing import Optional
 
-from results import report
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from bench.record import report
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 goal's figure, its raw reference from the same run and their ratio (`bench/out/bench.md`, with
 the date and the machine). Each benchmark's own output goes to `bench/out/<name>.log`.
 
-    .venv/bin/python bench/run_all.py [--only render generation store train]
+    .venv/bin/python -m bench.run_all [--only render generation store train]
 """
 
 from __future__ import annotations
@@ -21,13 +21,13 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "out"
 
-# name -> the script and its arguments (a few minutes in all on 2 cores)
+# name -> the module (bench.<module>) and its arguments (a few minutes in all on 2 cores)
 BENCHES = {
-    "render": ["bench_render.py", "--clips", "16", "--first-pair"],
-    "generation": ["bench_generation.py", "--episodes-per-level", "25", "--segments", "500"],
-    "store": ["bench_store.py", "--configs", "sqlite:1", "--annotators", "50", "--pairs", "2000",
+    "render": ["bench_render", "--clips", "16", "--first-pair"],
+    "generation": ["bench_generation", "--episodes-per-level", "25", "--segments", "500"],
+    "store": ["bench_store", "--configs", "sqlite:1", "--annotators", "50", "--pairs", "2000",
               "--seconds", "10", "--with-open-loop", "50", "--think", "2"],
-    "train": ["bench_train_throughput.py", "--steps", "100", "--model-steps", "20", "--algos", "paws"],
+    "train": ["bench_train_throughput", "--steps", "100", "--model-steps", "20", "--algos", "paws"],
 }
 
 
@@ -54,11 +54,11 @@ def main() -> None:
         record = Path(d) / "record.jsonl"
         env = dict(os.environ, PAWS_BENCH_RECORD=str(record))
         for name in args.only:
-            script, *rest = BENCHES[name]
+            module, *rest = BENCHES[name]
             t0 = time.perf_counter()
             with (OUT / f"{name}.log").open("w") as log:
-                rc = subprocess.run([sys.executable, str(HERE / script), *rest], env=env, stdout=log,
-                                    stderr=subprocess.STDOUT).returncode
+                rc = subprocess.run([sys.executable, "-m", f"bench.{module}", *rest], env=env, stdout=log,
+                                    stderr=subprocess.STDOUT, cwd=HERE.parent).returncode
             print(f"{name}: exit {rc} in {time.perf_counter() - t0:.0f} s (bench/out/{name}.log)", flush=True)
             if rc:
                 failed.append(name)

@@ -1,6 +1,6 @@
 """Screenshots of the label page and the dashboard with real data, for the README.
 
-    .venv/bin/python bench/screenshots.py [--out bench/out/screenshots] [--steps 2000]
+    .venv/bin/python -m bench.screenshots [--out bench/out/screenshots] [--steps 2000]
 
 In a fresh data folder (a temporary one unless PAWS_DATA_DIR is set): a small door-open dataset on
 the shipped checkpoints, a batch of 30 pairs with 20 % gold pairs and three labels a pair, its clips
@@ -18,13 +18,10 @@ import argparse
 import json
 import os
 import socket
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",

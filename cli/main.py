@@ -22,6 +22,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 
 from cli import studio
+from cli.inspect import inspect_app
 from storage import db
 from storage import labels as store
 from storage.arrays import CorruptDataError
@@ -41,6 +42,7 @@ app.add_typer(dataset_app, name="dataset")
 app.add_typer(label_app, name="label")
 app.add_typer(sac_app, name="behaviour")
 app.add_typer(sac_app, name="sac", hidden=True)  # the old name, an alias
+app.add_typer(inspect_app, name="inspect")
 
 
 class CliError(Exception):

@@ -1,6 +1,6 @@
 """PAWS's weighting with the oracle's own scores in place of the learned advantage model.
 
-    PAWS_DATA_DIR=/work/paws-repro10k python bench/diag_oracle_weights.py --dataset 2 \
+    PAWS_DATA_DIR=paws-repro python -m experiments.diagnostics --dataset 2 \
         --checkpoint trainer/behaviour/checkpoints/drawer-open-v3/actor_000057500.pt --score centred
 
 Scores every segment of a dataset with the expert SAC checkpoint, per step:
@@ -9,7 +9,8 @@ Scores every segment of a dataset with the expert SAC checkpoint, per step:
   the estimate the README's numbers come from), the advantage oracle's score; the teacher itself
   uses `SACPolicy.expected_log_prob`, the same 16 draws at every state, so that equal states tie.
 Then PAWS's weights (Eq. 5-9, the run's `target_neff`) from those scores, their share by segment
-start and by behaviour level beside the data's share, and (without `--no-train`) PAWS's policy
+start and by behaviour level beside the data's share (`trainer.learn.inspect.shares`, the split
+`paws inspect weights` prints for a run's own weights), and (without `--no-train`) PAWS's policy
 step on them with the default policy, steps and evaluation. No labels and no advantage model are
 involved: what it measures is the weighting itself, given perfect knowledge of the oracle.
 """
@@ -17,14 +18,10 @@ involved: what it measures is the weighting itself, given perfect knowledge of t
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
+from trainer.learn.inspect import bin_name, shares, start_edges
 
 
 def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score: str) -> np.ndarray:
@@ -44,10 +41,6 @@ def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score:
             expected += policy.log_prob(flat, np.tanh(mu + sd * rng.standard_normal(mu.shape))) / 16
         lp = lp - expected
     return lp.reshape(k, t)
-
-
-def shares(w: np.ndarray, groups: np.ndarray, edges: list[tuple[int, int]]) -> list[float]:
-    return [round(float(w[(groups >= lo) & (groups < hi)].sum() / w.sum()), 3) for lo, hi in edges]
 
 
 def main() -> None:
@@ -75,12 +68,12 @@ def main() -> None:
         meta = segment_arrays(get_dataset(s, args.dataset), ())
     weights, stats = paws.segment_weights(per_step_scores(data.obs, data.action, args.checkpoint, args.score), cfg)
     w = weights[:, 0]
-    start_edges = list(zip(START_BINS[:-1], START_BINS[1:]))
+    edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
     print(f"score {args.score}, n_eff {stats['train/n_eff']:.0f} of {len(w)} segments")
-    print("start bins        ", [f"{lo}-{min(hi, 10**4) - 1}" if hi < 10**9 else f"{lo}+" for lo, hi in start_edges])
-    print("weight by start   ", shares(w, meta["start"], start_edges))
-    print("data by start     ", shares(np.ones_like(w), meta["start"], start_edges))
+    print("start bins        ", [bin_name(lo, hi) for lo, hi in edges])
+    print("weight by start   ", shares(w, meta["start"], edges))
+    print("data by start     ", shares(np.ones_like(w), meta["start"], edges))
     print("weight by level   ", shares(w, meta["level"], [(lv, lv + 1) for lv in levels]))
     if args.no_train:
         return

@@ -1,19 +1,15 @@
 """Measured quality of the calibrated behaviour levels on every MetaWorld task.
 
-    .venv/bin/python bench/bench_levels.py [--episodes 30] [--tasks door-open-v3 ...]
+    .venv/bin/python -m experiments.levels [--episodes 30] [--tasks door-open-v3 ...]
 
-Rolls out each task's four shipped levels (trainer/calibration.json) on fresh seeds and prints
+Rolls out each task's four shipped levels (trainer/behaviour/calibration.json) on fresh seeds and prints
 success rate (at any step) and mean return per level, beside the paper's target bands.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 
 The label store of a test is the SQLite file in its data folder. A test marked `backends` runs
 once per store backend: on SQLite, and on PostgreSQL, in a database of its own on a throwaway
-cluster the session starts (tests/pgcluster.py) and removes. The PostgreSQL runs need Debian's
+cluster the session starts (devtools/pgcluster.py) and removes. The PostgreSQL runs need Debian's
 `postgresql` package (scripts/setup.sh installs it): without it they fail, saying so, unless
 `--backends sqlite` deselects them (for a machine where you cannot install it).
 """
@@ -55,7 +55,7 @@ def backend(request: pytest.FixtureRequest) -> str:
 @pytest.fixture(scope="session")
 def pg_cluster() -> Iterator:
     """A PostgreSQL cluster for the session; fails (not skips) where PostgreSQL is missing."""
-    from tests.pgcluster import Cluster, NoPostgres
+    from devtools.pgcluster import Cluster, NoPostgres
 
     try:
         cluster = Cluster().start()

@@ -11,12 +11,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 # every top-level folder of Python code; a new one must be added here (test_every_package_is_checked)
-PACKAGES = ("storage", "server", "trainer", "cli", "bench", "tests")
+PACKAGES = ("storage", "server", "trainer", "cli", "bench", "experiments", "devtools", "tests")
 # (importer, imported): arrows that must never be
 FORBIDDEN = [
     ("storage", "server"), ("storage", "trainer"), ("storage", "cli"),
     ("server", "trainer"), ("server", "cli"),
     ("trainer", "server"), ("trainer", "cli"),
+    ("bench", "tests"), ("experiments", "tests"), ("experiments", "cli"),
+    ("devtools", "storage"), ("devtools", "server"), ("devtools", "trainer"), ("devtools", "cli"), ("devtools", "tests"),
 ]
 
 

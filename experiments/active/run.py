@@ -2,8 +2,8 @@
 fixed held-out set after 50, 100 and 200 oracle preferences (issue: ask humans the pairs that teach
 the most).
 
-    PAWS_DATA_DIR=/work/paws-repro10k python bench/bench_active.py --datasets 1 2 \
-        --work /work/active-eval --out bench/active
+    PAWS_DATA_DIR=paws-repro python -m experiments.active --datasets 1 2 \
+        --work paws-repro-active --out experiments/active
 
 For each scheme the script works in its own copy of the source store (`--work/<scheme>/`, the
 datasets linked, not copied), so one scheme's batches never change another's candidates. In each
@@ -44,9 +44,7 @@ from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from results import data_digest, mean_2se, replace_block, run_command
+from experiments.report import data_digest, mean_2se, run_command, write_block
 
 SCHEMES = ("uniform", "disagreement", "entropy")
 HELDOUT_SEED = 20261217
@@ -99,15 +97,12 @@ def heldout_pairs(scores: np.ndarray, n: int, rtol: float) -> np.ndarray:
 
 
 def batch_named(dataset_id: int, name: str) -> int | None:
-    from sqlmodel import col, select
-
+    """The id of the dataset's first batch called `name`, if any."""
     from storage import db
-    from storage.models import Batch
+    from storage import labels as store
 
     with db.session() as s:
-        row = s.exec(select(Batch).where(Batch.dataset_id == dataset_id, Batch.name == name)
-                     .order_by(col(Batch.id))).first()
-        return None if row is None else row.id
+        return next((int(b.id) for b in store.list_batches(s, dataset_id) if b.name == name), None)
 
 
 def next_round(dataset_id: int, n: int, scheme: str, batches: list[int], seed: int, name: str,
@@ -138,13 +133,12 @@ def holds_rounds(row: dict[str, Any], sizes: list[int]) -> bool:
     """Whether the current store holds the row's batches, under its dataset and the rounds' names
     (a store made again, in a new data folder, gives other batches those ids)."""
     from storage import db
-    from storage.models import Batch
+    from storage import labels as store
 
     names = round_names(row["scheme"], row["seed"], sizes[:len(row["batches"])])
     with db.session() as s:
-        found = [s.get(Batch, b) for b in row["batches"]]
-        return all(b is not None and b.dataset_id == row["dataset_id"] and b.name == name
-                   for b, name in zip(found, names))
+        have = {b.id: b.name for b in store.list_batches(s, row["dataset_id"])}
+    return all(have.get(b) == name for b, name in zip(row["batches"], names))
 
 
 def run_spec(dataset_id: int, batches: list[int], seed: int, labeller: str,
@@ -185,21 +179,15 @@ def advantage_quality(dataset_id: int, batches: list[int], seed: int, oracle: np
                       heldout: np.ndarray, labeller: str) -> dict[str, Any]:
     """Fit the advantage model a PAWS run would on these batches' labels; its agreement with the
     oracle on the held-out pairs and its rank correlation with the oracle over D."""
-    import torch
     from scipy.stats import spearmanr
 
-    from trainer.algos import paws
-    from trainer.learn import maths
+    from trainer.labelling.active import advantage_scores
     from trainer.learn.data import load
-    from trainer.learn.metrics import Tracker
-    from trainer.learn.policy import setup
     from trainer.service.train_job import resolve
 
     _, cfg = resolve(run_spec(dataset_id, batches, seed, labeller))
     data = load(cfg.data, cfg.seed)
-    device = setup(cfg.runtime, cfg.seed)
-    net, info = paws.train_advantage(cfg, data, Tracker(), device)
-    a = maths.segment_scores(torch.as_tensor(paws.score_all(net, data, cfg, device)), cfg.gamma).numpy()
+    a, info = advantage_scores(cfg, data)
     train = {tuple(sorted(p)) for p in zip(data.train["seg_1"].tolist(), data.train["seg_2"].tolist())}
     keep = np.array([tuple(sorted(p)) not in train for p in heldout.tolist()])
     h = heldout[keep]
@@ -352,8 +340,8 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
     return "\n".join(out) + "\n"
 
 
-def readme_summary(rows: list[dict[str, Any]]) -> str:
-    """The README's block: each scheme side by side per task and size (held-out accuracy / Spearman,
+def page_summary(rows: list[dict[str, Any]]) -> str:
+    """The results page's block: each scheme side by side per task and size (held-out accuracy / Spearman,
     and PAWS's success), then the paired differences."""
     schemes = [s for s in SCHEMES if any(r["scheme"] == s for r in rows)]
     seeds = sorted({r["seed"] for r in rows})
@@ -421,34 +409,35 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
 
 
 def write(rows: list[dict[str, Any]], out: Path, command: str, save_rows: bool = True,
-          readme: Path | None = None) -> None:
+          page: Path | None = None) -> None:
     """results.json (unless only reporting: a running evaluation may be adding to it), results.md,
-    the plot and, given `readme`, the README's block."""
+    the plot and, given `page`, the results page's block."""
     if save_rows:
         tmp = out / "results.json.tmp"
         tmp.write_text(json.dumps(rows, indent=1))
         os.replace(tmp, out / "results.json")
     (out / "results.md").write_text(markdown(rows, command))
     plot(rows, out / "accuracy_vs_preferences.png")
-    if readme is not None:
-        replace_block(readme, "active-results", readme_summary(rows))
+    if page is not None:
+        write_block(page, "active-results", page_summary(rows))
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m experiments.active", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--datasets", nargs="+", type=int, required=True, help="dataset ids in the source store")
     ap.add_argument("--schemes", nargs="+", default=["uniform", "disagreement"], choices=SCHEMES)
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     ap.add_argument("--sizes", nargs="+", type=int, default=[50, 100, 200], help="preferences, increasing")
     ap.add_argument("--heldout", type=int, default=2000, help="held-out pairs drawn (before ties are left out)")
     ap.add_argument("--work", type=Path, required=True, help="folder for one store copy a scheme")
-    ap.add_argument("--out", type=Path, default=Path("bench/active"))
+    ap.add_argument("--out", type=Path, default=Path("experiments/active"))
     ap.add_argument("--no-policy", dest="policy", action="store_false",
                     help="leave out the PAWS runs on each size's labels (accuracy only)")
     ap.add_argument("--option", default="{}", help="JSON config overrides for the PAWS runs")
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plot from results.json")
-    ap.add_argument("--readme", type=Path, help="with --report-only, also write the summary between "
-                    "README.md's <!-- active-results:begin/end --> lines (make report)")
+    ap.add_argument("--page", type=Path, help="with --report-only, also write the summary between the page's "
+                    "<!-- active-results:begin/end --> lines, added at its end if it has none (make report)")
     args = ap.parse_args()
     options = json.loads(args.option)
     if any(b <= a for a, b in zip(args.sizes, args.sizes[1:])) or args.sizes[0] < 1:
@@ -459,11 +448,13 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     results = args.out / "results.json"
     rows: list[dict[str, Any]] = json.loads(results.read_text()) if results.is_file() else []
-    command = run_command(sys.argv)
-    if args.readme and not args.report_only:
-        ap.error("--readme goes with --report-only")
+    command = run_command("experiments.active", sys.argv[1:])
+    if args.page and not args.report_only:
+        ap.error("--page goes with --report-only")
+    if args.page and not args.page.is_file():
+        ap.error(f"--page {args.page}: no such page")
     if args.report_only:
-        write(rows, args.out, command, save_rows=False, readme=args.readme)
+        write(rows, args.out, command, save_rows=False, page=args.page)
         print(markdown(rows, command))
         return
     for scheme in args.schemes:

@@ -1,6 +1,6 @@
 """The reproduction, in one command that survives being cut off and resumes.
 
-    PAWS_DATA_DIR=paws-repro python bench/bench_repro.py --out bench/repro
+    PAWS_DATA_DIR=paws-repro python -m experiments.repro --out experiments/repro
 
 What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size):
 - main: every task x {paws, paws-state, bc, cpl, piql} x 5 seeds at 500 preferences;
@@ -39,19 +39,14 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from results import data_digest, mean_2se, replace_block, run_command
+from experiments.report import data_digest, mean_2se, run_command, write_block
 
 # The sweep's shared pieces: run keys, the plan, making datasets, batches and runs, and running them
-# (process pool or Ray). `execute_run` and `die_with_parent` stay importable from here for the
-# workers of a reproduction started before they moved (they look them up by this module's name).
+# (process pool or Ray).
 from trainer.service.sweep import (
     Plan,
     RunKey,
     Settings,
-    die_with_parent,  # noqa: F401
-    execute_run,  # noqa: F401
     key_row,
     prepare,
     run_in_processes,
@@ -212,6 +207,17 @@ def data_table(plan: Plan, rows: list[dict]) -> list[str]:
     return [*out, "", "Data of the runs (the dataset's arrays' sha256, `storage.datasets.content_digest`; "
             "'not recorded': runs finished before the digest was kept, on an earlier machine's data folder):",
             "", *used]
+
+
+def missing_datasets(plan: Plan) -> list[str]:
+    """The plan's datasets (`task (id)`) that the current store does not hold: the report reads
+    each one's levels and content digest (`data_table`)."""
+    from storage import db
+    from storage.datasets import list_datasets
+
+    with db.session() as s:
+        have = {d.id for d in list_datasets(s)}
+    return [f"{task} ({ds_id})" for task, ds_id in sorted(plan.data["datasets"].items()) if ds_id not in have]
 
 
 # the issue's goals at the main size: PAWS-MLP's lead over each, averaged over the tasks
@@ -545,12 +551,12 @@ def seeds_text(seeds: list[int]) -> str:
         else ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
 
 
-def readme_summary(rows: list[dict], args: argparse.Namespace) -> str:
-    """The README's block: how far the matrix is, the main table and the goals."""
+def page_summary(rows: list[dict], args: argparse.Namespace) -> str:
+    """The results page's block: how far the matrix is, the main table and the goals."""
     finished = sum("twin_of" not in r for r in rows)
     stand = standing(rows, args)
     seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
-    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`bench/repro/results.md`, which also has "
+    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`experiments/repro/results.md`, which also has "
            "every variant and partial seed)."]
     if seeds:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
@@ -607,7 +613,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
     stand = standing(rows, args)
     whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
-    out = [f"Command: `{run_command(sys.argv)}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
+    out = [f"Command: `{run_command('experiments.repro', sys.argv[1:])}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
            *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
            *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
@@ -713,7 +719,7 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
 
 def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: bool = True) -> str:
     """results.json (unless only reporting: a running reproduction may be adding a row), results.md,
-    the plots and, with `--readme`, the README's block."""
+    the plots and, with `--page`, the results page's block."""
     if save_rows:
         tmp = args.out / "results.json.tmp"
         tmp.write_text(json.dumps(rows, indent=1, default=str))
@@ -723,8 +729,8 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
     plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args))
-    if args.readme:
-        replace_block(args.readme, "repro-results", readme_summary(shown, args))
+    if args.page:
+        write_block(args.page, "repro-results", page_summary(shown, args))
     return md
 
 
@@ -767,7 +773,8 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
 def main() -> None:
     from storage.runspec import PRESET_NAMES
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m experiments.repro", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
     ap.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="at 500 preferences")
     ap.add_argument("--teachers", nargs="*", default=["advantage"],
@@ -791,16 +798,18 @@ def main() -> None:
                     help="runs side by side (with --ray and no --address: the local Ray's CPUs)")
     ap.add_argument("--ray", action="store_true", help="run every run as a Ray task (pip install -e .[cluster])")
     ap.add_argument("--address", help="with --ray: a running Ray cluster (default: a local Ray started here)")
-    ap.add_argument("--out", type=Path, default=Path("bench/repro"))
+    ap.add_argument("--out", type=Path, default=Path("experiments/repro"))
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots from results.json")
-    ap.add_argument("--readme", type=Path, help="also write the summary between README.md's "
-                    "<!-- repro-results:begin/end --> lines (make report)")
+    ap.add_argument("--page", type=Path, help="with --report-only, also write the summary between the page's "
+                    "<!-- repro-results:begin/end --> lines, added at its end if it has none (make report)")
     args = ap.parse_args()
     from trainer.algos import ALGOS
     from trainer.service.sweep import ray_available
 
-    if args.readme and not args.report_only:
-        ap.error("--readme goes with --report-only")
+    if args.page and not args.report_only:
+        ap.error("--page goes with --report-only")
+    if args.page and not args.page.is_file():
+        ap.error(f"--page {args.page}: no such page")
     if args.address and not args.ray:
         ap.error("--address needs --ray")
     if args.ray and not ray_available():
@@ -814,6 +823,10 @@ def main() -> None:
     results_file = args.out / "results.json"
     rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []
     if args.report_only:
+        if missing := missing_datasets(plan):
+            ap.error(f"the store of PAWS_DATA_DIR does not hold {args.out / 'plan.json'}'s datasets "
+                     f"{', '.join(missing)}, whose levels and digest the report shows: name the reproduction's "
+                     "data folder (make report REPRO_DIR=...)")
         print(write(rows, args, plan, save_rows=False))
         done = {r["key"] for r in rows}
         print(to_go_text(rows, [k for k in matrix(args, rows) if k.id not in done], args.workers), file=sys.stderr)

@@ -2,12 +2,7 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-from bench_active import paired_lines, readme_summary
+from experiments.active.run import page_summary, paired_lines
 
 
 def row(scheme: str, size: int, seed: int, accuracy: float, spearman: float, success: float | None = None,
@@ -39,10 +34,10 @@ def test_round_one_stays_out_while_a_later_seed_has_no_labels_digest_yet():
     assert len(paired_lines(rows)) == 2  # header and rule only
 
 
-def test_the_readme_summary_puts_the_schemes_side_by_side():
+def test_the_page_summary_puts_the_schemes_side_by_side():
     rows = [row("uniform", 100, seed, 0.70 + 0.02 * seed, 0.6, success=0.5) for seed in (0, 1)]
     rows += [row("disagreement", 100, 0, 0.75, 0.7)]
-    text = readme_summary(rows)
+    text = page_summary(rows)
     assert "| task | preferences | uniform | disagreement | PAWS, uniform | PAWS, disagreement |" in text
     # uniform: 70 and 72 % (mean 71, 2 SE 2), success 50 on both seeds; disagreement one seed, no PAWS run
     assert "| door-open-v3 | 100 | 71.0 ± 2.0 / 0.600 ± 0.000 | 75.0 / 0.700 | 50 ± 0 (2) | - |" in text
@@ -50,7 +45,7 @@ def test_the_readme_summary_puts_the_schemes_side_by_side():
 
 
 def test_its_paws_runs_name_the_stopping_rule_they_were_measured_with():
-    from bench_active import HELD_OUT, run_spec
+    from experiments.active.run import HELD_OUT, run_spec
 
     spec = run_spec(1, [2, 3], 0, "oracle:expert")
     assert spec["options"]["stop_on"] == "heldout" and spec["options"]["adv_max_steps"] == HELD_OUT["adv_max_steps"]

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-from bench_repro import goal_lines
+from experiments.repro.run import goal_lines
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 

@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-
-import bench_repro as repro
+import experiments.repro.run as repro
 
 TASKS = ["door-open-v3", "drawer-open-v3", "sweep-into-v3"]
 

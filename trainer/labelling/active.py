@@ -69,6 +69,16 @@ def member_config(model: dict[str, Any], seed: int) -> paws.Config:
     return build(paws.Config, opts)
 
 
+def advantage_scores(cfg: paws.Config, data: OfflineData) -> tuple[np.ndarray, dict[str, float]]:
+    """PAWS's advantage model (Eq. 1-3) fitted as `cfg` says on `data`'s training pairs (its
+    held-out pairs for the held-out rule), and its score A(tau) of every segment of D: (K,), with
+    what the fit logged (`train/adv_steps`, ...)."""
+    device = setup(cfg.runtime, cfg.seed)
+    net, info = paws.train_advantage(cfg, data, Tracker(), device)
+    per_step = paws.score_all(net, data, cfg, device)  # (K, T)
+    return maths.segment_scores(torch.as_tensor(per_step), cfg.gamma).numpy(), info
+
+
 def _split(prefs: dict[str, np.ndarray], idx: np.ndarray) -> dict[str, np.ndarray]:
     return {k: v[idx] for k, v in prefs.items()}
 
@@ -89,10 +99,7 @@ def ensemble_scores(obs: np.ndarray, action: np.ndarray, prefs: dict[str, np.nda
         cfg = member_config(model or {}, int(rng.integers(0, 2**31 - 1)))
         data = OfflineData(task="", obs=obs, action=action, train=_split(prefs, boot),
                            val=_split(prefs, oob), n_labels=n)
-        device = setup(cfg.runtime, cfg.seed)
-        net, _ = paws.train_advantage(cfg, data, Tracker(), device)
-        per_step = paws.score_all(net, data, cfg, device)  # (K, T)
-        out.append(maths.segment_scores(torch.as_tensor(per_step), cfg.gamma).numpy())  # (K,)
+        out.append(advantage_scores(cfg, data)[0])
         if progress is not None:
             progress(m + 1, members)
     return np.stack(out)

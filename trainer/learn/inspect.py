@@ -1,78 +1,120 @@
-"""Where a PAWS run put its weight over D, read from the weights its checkpoint holds.
+"""Where a PAWS run put its weight over D, read from its own folder (`paws inspect weights RUN`).
 
-    PAWS_DATA_DIR=/work/paws-repro10k python bench/diag_run_weights.py \
-        /work/paws-repro10k/runs/drawer-open-v3__paws__s0__20261221-... [more run folders]
-
-For each run folder (a PAWS run that got past its advantage model: `checkpoints/last.pt` keeps the
-weights of Eq. 5-9 it trains the policy on), the share of the weight by segment start and by
-behaviour level, beside the data's own shares, with the run's n_eff and its success. The same
-shares as `diag_oracle_weights.py` prints for the oracle's scores, so the two read side by side:
-what the learned advantage model's weighting does against what perfect knowledge of the oracle
-would do.
+A PAWS run that got past its advantage model keeps, in `checkpoints/last.pt`, the weights of
+Eq. 5-9 it trains its policy on and their statistics (n_eff, lambda). `run_weights` reads them;
+`weight_shares` splits them by segment start (`START_BINS`, steps into the episode) and by
+behaviour level, beside the data's own shares, so a share of weight above the data's share is
+where PAWS looked. `shares` is that split for any per-segment weights
+(`experiments.diagnostics` uses it for the weights the oracle's own scores give).
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Optional
 
 import numpy as np
+import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from storage import db
+from storage import runs as runstore
+from storage.datasets import get_dataset, segment_arrays
 
-from bench.diag_oracle_weights import START_BINS, shares
+START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
+"""Edges of the segment-start bins, in steps from the episode's start (the last bin is open)."""
 
 
-def run_weights(folder: Path) -> tuple[dict, np.ndarray, dict]:
-    """The run's config, its per-segment weights (K,) (mean 1 over D) and their stats (n_eff...)."""
-    import torch
+class NoWeights(ValueError):
+    """The folder holds no PAWS weights: not a run folder, another algorithm, or not trained yet."""
 
+
+def shares(w: np.ndarray, groups: np.ndarray, edges: list[tuple[int, int]]) -> list[float]:
+    """The share of the total weight `w` (K,) on the segments whose `groups` value is in each
+    [lo, hi) of `edges`, rounded to 3 digits."""
+    return [round(float(w[(groups >= lo) & (groups < hi)].sum() / w.sum()), 3) for lo, hi in edges]
+
+
+def start_edges() -> list[tuple[int, int]]:
+    return list(zip(START_BINS[:-1], START_BINS[1:]))
+
+
+def bin_name(lo: int, hi: int) -> str:
+    return f"{lo}-{hi - 1}" if hi < START_BINS[-1] else f"{lo}+"
+
+
+def run_folder(run: str) -> Path:
+    """The folder of `run`: a run id of the current store, or a run folder's path."""
+    if run.isdigit():
+        with db.session() as s:
+            return runstore.run_folder(runstore.get_run(s, int(run)))
+    folder = Path(run)
+    if not folder.is_dir():
+        raise NoWeights(f"{run}: neither a run id nor a run folder")
+    return folder
+
+
+def run_weights(folder: Path) -> tuple[dict[str, Any], np.ndarray, dict[str, float]]:
+    """The run's config (its `config.json`), its per-segment weights (K,) (mean 1 over D) and their
+    stats (`train/n_eff`, ...)."""
     ckpt = folder / "checkpoints" / "last.pt"
     if not ckpt.is_file():
-        raise SystemExit(f"{folder}: no checkpoints/last.pt (not a run folder, or it has not trained yet)")
+        raise NoWeights(f"{folder}: no checkpoints/last.pt (not a run folder, or it has not trained yet)")
     state = torch.load(ckpt, map_location="cpu", weights_only=False)
     if "weights" not in state:
-        raise SystemExit(f"{folder}: its checkpoint holds no PAWS weights (another algorithm?)")
+        raise NoWeights(f"{folder}: its checkpoint holds no PAWS weights (another algorithm?)")
     config = json.loads((folder / "config.json").read_text())
-    return config, np.asarray(state["weights"]).mean(-1), state["stats"]
+    return config, np.asarray(state["weights"]).mean(-1), dict(state["stats"])
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("runs", nargs="+", type=Path, help="run folders")
-    args = ap.parse_args()
+@dataclass(frozen=True)
+class Split:
+    """The shares of the data (every segment counted once) and of the weight, group by group."""
 
-    from storage import db
-    from storage.datasets import get_dataset, segment_arrays
-
-    start_edges = list(zip(START_BINS[:-1], START_BINS[1:]))
-    print("start bins        ", [f"{lo}-{hi - 1}" if hi < 10**9 else f"{lo}+" for lo, hi in start_edges])
-    seen: set[int] = set()
-    for folder in args.runs:
-        config, w, stats = run_weights(folder)
-        ds = config["config"]["data"]["dataset_id"]
-        with db.session() as s:
-            meta = segment_arrays(get_dataset(s, ds), ())
-        if len(meta["start"]) != len(w):
-            raise SystemExit(f"{folder}: {len(w)} weights but dataset {ds} has {len(meta['start'])} segments "
-                             "(another PAWS_DATA_DIR?)")
-        summary_file = folder / "summary.json"
-        summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
-        success = summary.get("eval/success_rate/max_smoothed")
-        levels = sorted(set(meta["level"].tolist()))
-        if ds not in seen:
-            seen.add(ds)
-            print(f"dataset {ds}: data by start ", shares(np.ones_like(w), meta["start"], start_edges),
-                  " by level", shares(np.ones_like(w), meta["level"], [(lv, lv + 1) for lv in levels]))
-        print(f"{folder.name}: n_eff {stats['train/n_eff']:.0f} ({100 * stats['train/n_eff_fraction']:.0f} % "
-              f"of D), {config['algo']}, stop_on {config['config'].get('stop_on', '-')}, "
-              f"labels {config['config']['data'].get('labeller') or 'all'}, success "
-              f"{'-' if success is None else f'{100 * success:.1f} %'}")
-        print("  weight by start ", shares(w, meta["start"], start_edges))
-        print("  weight by level ", shares(w, meta["level"], [(lv, lv + 1) for lv in levels]))
+    groups: list[str]
+    data: list[float]
+    weight: list[float]
 
 
-if __name__ == "__main__":
-    main()
+@dataclass(frozen=True)
+class WeightShares:
+    run: str  # the run folder's name
+    algo: str
+    dataset_id: int
+    segments: int
+    n_eff: float
+    n_eff_fraction: float
+    stop_on: Optional[str]
+    labeller: Optional[str]
+    success: Optional[float]  # eval/success_rate/max_smoothed of its summary, if it has one
+    by_start: Split
+    by_level: Split
+
+
+def weight_shares(folder: Path) -> WeightShares:
+    """Where the PAWS run in `folder` put its weight: by segment start and by behaviour level,
+    beside the data's shares (its dataset read from the current store)."""
+    config, w, stats = run_weights(folder)
+    cfg = config["config"]
+    dataset_id = int(cfg["data"]["dataset_id"])
+    with db.session() as s:
+        meta = segment_arrays(get_dataset(s, dataset_id), ())
+    if len(meta["start"]) != len(w):
+        raise NoWeights(f"{folder}: {len(w)} weights but dataset {dataset_id} has {len(meta['start'])} segments "
+                        "(a run of another data folder?)")
+    summary_file = folder / "summary.json"
+    summary = json.loads(summary_file.read_text()) if summary_file.is_file() else {}
+    levels = [(lv, lv + 1) for lv in sorted(set(meta["level"].tolist()))]
+    ones = np.ones_like(w)
+
+    def split(groups: np.ndarray, edges: list[tuple[int, int]], names: list[str]) -> Split:
+        return Split(names, shares(ones, groups, edges), shares(w, groups, edges))
+
+    return WeightShares(
+        run=folder.name, algo=config["algo"], dataset_id=dataset_id, segments=len(w),
+        n_eff=float(stats["train/n_eff"]), n_eff_fraction=float(stats["train/n_eff_fraction"]),
+        stop_on=cfg.get("stop_on"), labeller=cfg["data"].get("labeller"),
+        success=summary.get("eval/success_rate/max_smoothed"),
+        by_start=split(meta["start"], start_edges(), [bin_name(lo, hi) for lo, hi in start_edges()]),
+        by_level=split(meta["level"], levels, [f"L{lo}" for lo, _ in levels]))

@@ -1,0 +1,59 @@
+"""What the experiments' reports share: the generated block in a results page, the command a table names."""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.report import mean_2se, run_command, write_block
+
+
+def test_the_block_replaces_only_the_text_between_its_markers(tmp_path):
+    page = tmp_path / "reproduction.md"
+    page.write_text("# top\n<!-- x:begin -->\nold\nlines\n<!-- x:end -->\nbelow\n")
+    write_block(page, "x", "new table\n")
+    assert page.read_text() == "# top\n<!-- x:begin -->\nnew table\n<!-- x:end -->\nbelow\n"
+    write_block(page, "x", "again")
+    assert page.read_text() == "# top\n<!-- x:begin -->\nagain\n<!-- x:end -->\nbelow\n"
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("# Results\n\nSome words.\n\n", "# Results\n\nSome words.\n\n<!-- x:begin -->\nnew\n<!-- x:end -->\n"),
+    ("", "<!-- x:begin -->\nnew\n<!-- x:end -->\n"),
+])
+def test_a_page_without_the_markers_gets_them_with_the_block_at_its_end(tmp_path, text, expected):
+    page = tmp_path / "page.md"
+    page.write_text(text)
+    write_block(page, "x", "new")
+    assert page.read_text() == expected
+    write_block(page, "x", "newer")  # the second time, between the markers it added
+    assert page.read_text() == expected.replace("\nnew\n", "\nnewer\n")
+
+
+@pytest.mark.parametrize("text", ["<!-- x:end -->\n<!-- x:begin -->\n", "<!-- x:begin -->\nno end\n",
+                                  "<!-- x:begin -->\n<!-- x:begin -->\n<!-- x:end -->\n"])
+def test_misplaced_markers_are_refused_and_the_page_kept(tmp_path, text):
+    page = tmp_path / "page.md"
+    page.write_text(text)
+    with pytest.raises(ValueError, match="<!-- x:begin -->"):
+        write_block(page, "x", "new")
+    assert page.read_text() == text
+
+
+def test_a_page_that_does_not_exist_is_an_error_and_is_not_made(tmp_path):
+    page = tmp_path / "docs" / "missing.md"
+    with pytest.raises(FileNotFoundError, match="missing.md: no such page"):
+        write_block(page, "x", "new")
+    assert not page.exists() and not page.parent.exists()
+
+
+def test_a_rewritten_table_names_the_command_that_made_its_rows():
+    assert run_command("experiments.repro", ["--workers", "2", "--report-only", "--page", "docs/r.md",
+                                             "--out", "experiments/repro"]) \
+        == "python -m experiments.repro --workers 2 --out experiments/repro"
+    assert run_command("experiments.active", ["--page=docs/a.md", "--report-only"]) == "python -m experiments.active"
+
+
+def test_mean_and_two_standard_errors_leave_out_missing_values():
+    m, se, n = mean_2se([1.0, 3.0, None, float("nan")])
+    assert (m, n) == (2.0, 2) and se == pytest.approx(2.0)  # sd sqrt(2), 2 SE = 2 sqrt(2) / sqrt(2)
+    assert mean_2se([5.0])[2] == 1 and mean_2se([])[2] == 0
