@@ -27,22 +27,23 @@ bench: setup
 	$(BIN)/python bench/run_all.py
 
 # The reproduction and the active-selection evaluation: days of compute on 2 cores, cut off they
-# resume where they stopped (bench/repro/plan.json names REPRO_DIR's datasets 1-3).
+# resume where they stopped (experiments/repro/plan.json names REPRO_DIR's datasets 1-3).
 REPRO_DIR ?= paws-repro
 ACTIVE_DIR ?= $(REPRO_DIR)-active
 repro: setup
-	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_repro.py --workers 2 --out bench/repro
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro
 
 active-eval: setup
-	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_active.py --datasets 1 2 --work $(ACTIVE_DIR) \
-		--out bench/active
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
+		--out experiments/active
 
-# their tables, plots and README blocks rewritten from the results so far (safe while they run)
+# their tables, plots and the results pages' generated blocks rewritten from the results so far
+# (safe while they run)
 report: setup
-	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_repro.py --workers 2 --out bench/repro \
-		--report-only --readme README.md > /dev/null
-	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python bench/bench_active.py --datasets 1 2 --work $(ACTIVE_DIR) \
-		--out bench/active --report-only --readme README.md > /dev/null
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro \
+		--report-only --page docs/results/reproduction.md > /dev/null
+	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
+		--out experiments/active --report-only --page docs/results/active-selection.md > /dev/null
 
 calibrate: setup
 	$(BIN)/paws calibrate --write
