@@ -1,6 +1,6 @@
 """Serving comparisons to human annotators: leases, labels with undo, progress and agreement.
 
-- A comparison handed to an annotator carries a lease with an expiry (DESIGN.md section 3). It is
+- A comparison handed to an annotator carries a lease with an expiry (docs/concepts.md). It is
   handed out only when both of its clips are rendered and while fewer than the batch's
   `labels_per_pair` human answers (labels or unexpired leases of others) exist for it, so with one
   label per pair two annotators never see the same pair at once. Expired leases simply stop

@@ -1,6 +1,6 @@
 """Dataset folders and their registry rows.
 
-A dataset folder describes itself (DESIGN.md section 4.7): `metadata.json` carries the format
+A dataset folder describes itself (docs/data-formats.md): `metadata.json` carries the format
 version, task, env spec, segment length, fps, label convention, behaviour levels and counts.
 A dataset is staged under tmp/, moved into datasets/ with one rename, and only then registered, so
 a killed writer never leaves a half dataset registered.

@@ -1,6 +1,6 @@
 """Labellers, batches, comparisons and labels: the one interface human and oracle labellers share.
 
-Pair vocabulary (DESIGN.md section 3): the UI and the store say left / right / equal / skip; the
+Pair vocabulary (docs/concepts.md): the UI and the store say left / right / equal / skip; the
 trainer says _1 / _2 and `label` = probability that segment 2 is preferred. `choice_to_label` and
 `label_to_choice` are the only conversions.
 """

@@ -1,6 +1,6 @@
 """Training runs and their metrics.
 
-A run is named `{task}__{algo}__s{seed}__{timestamp}` (DESIGN.md section 3) and owns a folder
+A run is named `{task}__{algo}__s{seed}__{timestamp}` (docs/concepts.md) and owns a folder
 `runs/<name>/` under the data folder holding `config.json` (the resolved config), `provenance.json`
 (the git revision), `checkpoints/` and `metrics.jsonl`: enough to rebuild and re-evaluate the
 policy. The store holds the run's status and every metric point, so the dashboard can follow a run

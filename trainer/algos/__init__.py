@@ -1,4 +1,4 @@
-"""Offline preference-learning algorithms, one file each (DESIGN.md section 4.1).
+"""Offline preference-learning algorithms, one file each (docs/training.md).
 
 `ALGOS` maps an algorithm name to its module; each module has a `Config` dataclass and
 `train(cfg, tracker=None) -> Result`.

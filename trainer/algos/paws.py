@@ -22,7 +22,7 @@ Differences from the paper:
 - Early stopping is Eq. 3 as written by default (`stop_on="train"`, on the training preferences,
   capped at 5000 advantage-model steps), which the reproduction's pre-registered comparison picked
   over the held-out rule (`stop_on="heldout"`: the best model on a held-out split, the default
-  before; README). Under `stop_on="train"` the advantage model trains on every labelled pair, as
+  before; docs/results/reproduction.md). Under `stop_on="train"` the advantage model trains on every labelled pair, as
   the paper trains on all of D_pref (`pairs_for_rule`); only `stop_on="heldout"` splits off its
   held-out tenth (`data.val_fraction`), keeps it out of training and logs its accuracy. With fewer
   than 10 labelled pairs nothing is held out.

@@ -2,7 +2,7 @@
 
 The paper mixes four SAC checkpoints whose success rates spread from poor to expert (Table 8).
 We degrade MetaWorld's scripted expert instead: with probability p each action is replaced by a
-uniform random one (Gaussian noise barely hurts these experts, DESIGN.md section 5). Success
+uniform random one (Gaussian noise barely hurts these experts). Success
 falls with p in task-specific steps, so p is chosen per task: measure success on a grid of p,
 fit a non-increasing curve to it (isotonic regression: measured success is noisy and need not be
 monotone, and a running minimum would let one unlucky point pull a level onto the expert), read

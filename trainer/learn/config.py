@@ -1,4 +1,4 @@
-"""Typed configs from plain dicts and back (DESIGN.md section 4.4: config is typed data).
+"""Typed configs from plain dicts and back: config is typed data and travels with the run.
 
 Algorithm configs are dataclasses that may nest other dataclasses (`data`, `policy`, `eval`).
 `build(Config, {"steps": 10, "eval": {"every": 5}})` fills them from JSON-able options and

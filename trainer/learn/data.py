@@ -3,7 +3,7 @@
 - `D`: every segment of the dataset, `obs` (K, T, D_obs) and `action` (K, T, D_act), labelled or
   not (the paper's offline segment set D).
 - Preferences: index pairs (seg_1, seg_2) into D with `label` = P[segment 2 preferred]
-  (DESIGN.md section 3), split into a training and a held-out part (for early stopping, Eq. 3).
+  (docs/concepts.md), split into a training and a held-out part (for early stopping, Eq. 3).
 - Batches are dicts keyed obs_1, action_1, obs_2, action_2, label with arrays (B, T, D) and
   label (B,).
 

@@ -1,6 +1,6 @@
 """The maths of PAWS and its baselines as pure functions (tensors or arrays in, tensors or arrays out).
 
-Equations are numbered as in the PAWS paper (../shared/paws-paper.txt):
+Equations are numbered as in the PAWS paper (Preference Learning with Advantage-weighted Segments):
 - Eq. 1-2  Bradley-Terry preference probability and loss over summed per-step scores:
            `segment_scores`, `bt_loss`.
 - Eq. 3    preference accuracy: `preference_accuracy`.
@@ -15,7 +15,7 @@ Equations are numbered as in the PAWS paper (../shared/paws-paper.txt):
   reference policy: `kl_regularised_scores`.
 - IQL's expectile loss (Kostrikov et al. 2022): `expectile_loss`.
 
-Labels follow DESIGN.md section 3: `label` = P[segment 2 preferred].
+Labels follow the pair vocabulary (docs/concepts.md): `label` = P[segment 2 preferred].
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """The metric logger every algorithm reports to, and the run's checkpoints and cancellation.
 
-Keys are namespaced (DESIGN.md section 3): `train/...`, `eval/success_rate`, `eval/return`,
+Keys are namespaced (docs/training.md lists them): `train/...`, `eval/success_rate`, `eval/return`,
 `eval/...`, `labels/...`, `perf/...`. A `Tracker` keeps every point in memory, appends it to the
 run folder's `metrics.jsonl` when it has a folder, and hands it to a `sink` (the store, for the
-dashboard). People get one compact line per interval (DESIGN.md section 4.8).
+dashboard). People get one compact line per interval.
 """
 
 from __future__ import annotations

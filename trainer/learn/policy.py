@@ -75,7 +75,7 @@ class RuntimeConfig:
 
 
 def setup(rt: RuntimeConfig, seed: int) -> torch.device:
-    """Seeds, threads and denormal flushing (DESIGN.md section 5); returns the device."""
+    """Seeds, threads and denormal flushing; returns the device."""
     torch.set_flush_denormal(True)
     torch.set_num_threads(max(1, min(rt.threads, os.cpu_count() or 1)))
     torch.manual_seed(seed)

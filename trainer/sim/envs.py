@@ -1,4 +1,4 @@
-"""Environments with the paper's modifications (DESIGN.md section 6, paper appendix E).
+"""Environments with the paper's modifications (its appendix E; docs/concepts.md).
 
 MetaWorld v3 tasks, following CPL's changes ported to v3:
 - goal and object placement re-drawn at every reset (``_freeze_rand_vec = False``) and the goal
@@ -11,7 +11,7 @@ MetaWorld v3 tasks, following CPL's changes ported to v3:
 Locomotion (HalfCheetah, Hopper, Walker2d, v5): fixed horizon, no early termination.
 
 Every env exposes ``sim_state()`` / ``restore()`` so that a stored step can be re-rendered
-exactly (DESIGN.md section 5), and ``full_obs`` (the raw 39-dim MetaWorld observation).
+exactly, and ``full_obs`` (the raw 39-dim MetaWorld observation).
 
 mujoco, metaworld and gymnasium are imported inside the functions that build environments: the
 off-screen GL backend (MUJOCO_GL) is fixed at mujoco's first import, and the renderer and the CLI

@@ -1,7 +1,7 @@
 """Off-screen clips of stored segments: restore each stored step's simulator state, render, encode.
 
-No re-simulation: a segment's frames come from its stored qpos/qvel/mocap state (DESIGN.md
-section 5), so a clip shows exactly the behaviour the label will be about.
+No re-simulation: a segment's frames come from its stored qpos/qvel/mocap state, so
+a clip shows exactly the behaviour the label will be about.
 
 - Backend: MUJOCO_GL must be chosen before mujoco (or metaworld) is first imported, so
   `configure_gl()` runs at the top of every function here that imports them. EGL by default (the
@@ -175,7 +175,7 @@ class SegmentRenderer:
         self.task, self.spec = task, spec
         self.env = make_env(task, seed=0)
         model = self.env.model
-        # Fast settings (DESIGN.md section 5): no multisampling, no shadows or reflections.
+        # Fast settings: no multisampling, no shadows or reflections.
         model.vis.quality.offsamples = 0
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.size)
         model.vis.global_.offheight = max(model.vis.global_.offheight, spec.size)
