@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import accesslog, schemas
 from server.guard import BodyGuard
-from server.routers import annotators, batches, clips, label, pages, runs, session
+from server.routers import annotators, batches, clips, comparisons, label, pages, runs, session
 from server.settings import Settings
 from storage import db, paths
 from storage.annotation import Conflict
@@ -127,6 +127,8 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(pages.router)
     app.include_router(runs.router, responses=api_errors)
     app.include_router(runs.pages)
+    app.include_router(comparisons.router, responses=api_errors)
+    app.include_router(comparisons.pages)
     app.include_router(session.router, responses=api_errors)
     app.add_middleware(BodyGuard, settings=settings)
     accesslog.install()

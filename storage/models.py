@@ -239,6 +239,30 @@ class Metric(SQLModel, table=True):
     created_at: datetime = Field(default_factory=utcnow)
 
 
+class MethodComparison(SQLModel, table=True):
+    """Several algorithms trained on the same labels over the same seeds, one run per (algorithm,
+    seed), and compared (storage.comparisons). Not a `Comparison`, which is one pair of segments."""
+
+    __tablename__ = "method_comparison"
+
+    id: Optional[int] = Field(default=None, primary_key=True)
+    dataset_id: int = Field(foreign_key="dataset.id", index=True)
+    task: str
+    # What was asked: the label selection, algorithms, seeds, preset and options, as JSON.
+    spec_json: str
+    cancel_requested: bool = False
+    created_at: datetime = Field(default_factory=utcnow)
+
+
+class MethodComparisonRun(SQLModel, table=True):
+    """One run of a method comparison; a run belongs to at most one."""
+
+    __tablename__ = "method_comparison_run"
+
+    run_id: int = Field(foreign_key="run.id", primary_key=True)
+    comparison_id: int = Field(foreign_key="method_comparison.id", index=True)
+
+
 # Every table above, for the engine to create (storage.db).
 metadata = SQLModel.metadata
 
