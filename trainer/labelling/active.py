@@ -46,7 +46,7 @@ log = logging.getLogger(__name__)
 # A member is PAWS's advantage MLP, narrower and with fewer steps than a training run's, so that a
 # five-member ensemble fits between two labelling rounds on a CPU.
 # Members keep their best model on the pairs their resample left out (the held-out rule), as
-# measured in bench/active, whichever rule PAWS's own training defaults to.
+# measured in experiments/active, whichever rule PAWS's own training defaults to.
 MODEL_DEFAULTS: dict[str, Any] = {"mlp_hidden": 128, "mlp_layers": 3, "adv_max_steps": 300,
                                   "adv_min_steps": 50, "stop_on": "heldout", "runtime": {"threads": 1}}
 CANDIDATES = 2000

@@ -70,7 +70,7 @@ class RuntimeConfig:
     bf16: Optional[bool] = None
     """bf16 autocast for network forwards on CPU (losses and log-probabilities stay fp32); None
     (auto) turns it on where the CPU multiplies bf16 natively (AVX512-BF16 or AMX). Elsewhere it is
-    emulated and slower than fp32 (`bench/bench_train_throughput.py --threads 1` on an AVX-512 Xeon
+    emulated and slower than fp32 (`python -m bench.bench_train_throughput --threads 1` on an AVX-512 Xeon
     without either: BC's policy step 2.4 times slower with it)."""
 
 

@@ -6,7 +6,7 @@ What a sweep needs is made like any other run's inputs and found again on the ne
 key (`train_job.create_local_run`), recording their ids in a `Plan` (plan.json) as soon as they
 exist. Started again, a sweep skips succeeded runs, resumes unfinished ones from their last
 checkpoint (`train_job.execute`) and, with `retry_failed`, makes a fresh run for a failed one.
-`bench/bench_repro.py` is a sweep with a results table of its own.
+`experiments.repro` (the reproduction) is a sweep with a results table of its own.
 
 Where the runs go:
 - `run_in_processes`: a spawned process pool on this machine (the default without Ray);
@@ -114,7 +114,7 @@ class Settings:
     """torch threads a run (runs go side by side; one thread a run is reproducible bit for bit)."""
 
     def record(self) -> dict[str, Any]:
-        """What plan.json keeps (the keys bench_repro's plans have always had, and the rest when set)."""
+        """What plan.json keeps (the keys the reproduction's plans have always had, and the rest when set)."""
         out: dict[str, Any] = {"behaviour": self.behaviour, "episodes_per_level": self.episodes_per_level,
                                "segments": self.segments, "preset": self.preset, "option": self.options}
         for k in ("horizon", "segment_len"):

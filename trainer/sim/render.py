@@ -386,7 +386,7 @@ def _pool(backend: str, workers: int) -> ProcessPoolExecutor:
     """This process's render processes, started once and kept for the next batch. Each keeps its
     renderer and GL context (`_renderer_for`), so a new batch's first clips start at once: the
     processes' start was 5.6 s of the 8.5 s from a new batch to its first pair (measured with a
-    worker running, `bench/bench_render.py --first-pair`)."""
+    worker running, `python -m bench.bench_render --first-pair`)."""
     global _POOL
     if _POOL is not None and _POOL[0] == (backend, workers):
         return _POOL[1]
