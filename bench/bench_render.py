@@ -129,9 +129,10 @@ def first_pair_seconds(dataset_id: int, tmp: Path) -> float:
     import subprocess
     import sys
 
-    from cli.studio import create_human_batch
     from storage import db
+    from storage.batchspec import BatchSpec
     from storage.clips import ready_comparisons
+    from trainer.labelling.batches import make_batch_here
 
     log = (tmp / "worker.log").open("w")
     worker = subprocess.Popen([sys.executable, "-m", "cli", "worker", "--kind", "render", "--poll", "0.1"],
@@ -149,11 +150,11 @@ def first_pair_seconds(dataset_id: int, tmp: Path) -> float:
         raise RuntimeError(f"no pair of batch {batch_id} was ready within {limit:g} s")
 
     try:
-        warm, _ = create_human_batch(dataset_id, 2, seed=1)
+        warm, _ = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=2, seed=1))
         wait_ready(warm.id)
         time.sleep(2.0)  # its job done, the worker idle again
         t0 = time.perf_counter()
-        batch, _ = create_human_batch(dataset_id, 20, seed=2)
+        batch, _ = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=20, seed=2))
         wait_ready(batch.id)
         return time.perf_counter() - t0
     finally:

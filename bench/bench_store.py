@@ -65,14 +65,15 @@ def setup(data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from sqlalchemy import update
 
-    from cli.studio import create_human_batch
     from storage import db
+    from storage.batchspec import BatchSpec
     from storage.clips import Clip
     from storage.labels import create_annotator
     from trainer.behaviour.datasets import create_dataset
+    from trainer.labelling.batches import make_batch_here
 
     ds = create_dataset("door-open-v3", episodes_per_level=3, segments=2 * pairs, seed=0, workers=1)
-    batch, _ = create_human_batch(ds.id, pairs, min_viewing=False)
+    batch, _ = make_batch_here(BatchSpec(dataset_id=ds.id, n_pairs=pairs, min_viewing=False))
     with db.session() as s:
         s.execute(update(Clip).values(status="rendered", path="none.mp4", frames=64, bytes=1))
         tokens = [create_annotator(s, f"bench{i}")[1] for i in range(annotators)]

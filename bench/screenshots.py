@@ -33,21 +33,23 @@ def make_data(pairs: int, steps: int) -> dict:
     """Dataset, batch with rendered clips, two simulated annotators' labels and two runs."""
     import numpy as np
 
-    from cli.studio import create_human_batch, render_now
     from storage import db
     from storage import labels as store
     from storage import runs as runstore
+    from storage.batchspec import BatchSpec
     from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
     from storage.runspec import RunSpec
     from trainer.behaviour.datasets import create_dataset
+    from trainer.labelling.batches import make_batch_here
+    from trainer.labelling.clips import render_batch
     from trainer.labelling.oracle import SCORE_KEYS, teacher_for
     from trainer.labelling.teachers import TeacherConfig, decide, segment_scores
     from trainer.service.train_job import create_local_run, execute
 
     ds = create_dataset("door-open-v3", 6, 400, seed=0, behaviour="checkpoints")
-    batch, _ = create_human_batch(ds.id, pairs, scheme="uniform", seed=0, size=256, gold_fraction=0.2,
-                                  labels_per_pair=3)
-    render_now(batch.id)
+    batch, _ = make_batch_here(BatchSpec(dataset_id=ds.id, n_pairs=pairs, scheme="uniform", seed=0, size=256,
+                                         gold_fraction=0.2, labels_per_pair=3))
+    render_batch(batch.id)
     with db.session() as s:
         comps = store.comparisons(s, batch.id)
         meta = load_metadata(get_dataset(s, ds.id))

@@ -8,20 +8,13 @@ from datetime import datetime
 from typing import Annotated, Any, Literal, Optional, Union
 
 from fastapi import Path, Query
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from storage.batchspec import BatchSpec
 from storage.db import MAX_INTEGER
-from storage.labels import ANNOTATOR_NAME_MAX, MAX_MEMBERS, check_annotator_name
+from storage.labels import ANNOTATOR_NAME_MAX, check_annotator_name
 
 Choice = Literal["left", "right", "equal", "skip"]
-Scheme = Literal["sparse", "uniform"]
-Selection = Literal["uniform", "disagreement", "entropy"]  # storage.pairs.SELECTIONS
-ClipFormat = Literal["mp4", "webm"]
-# Cameras of the MetaWorld scenes and the locomotion models' `track`, plus "default" (corner for
-# MetaWorld, track for locomotion) and "free" (MuJoCo's free camera).
-Camera = Literal["default", "free", "corner", "corner2", "corner3", "corner4", "topview",
-                 "behindGripper", "gripperPOV", "track"]
-
 # Every id a caller names, in a body, a path or a query: 1 .. 2^63-1 (SQLite's INTEGER).
 Id = Annotated[int, Field(ge=1, le=MAX_INTEGER)]
 IdPath = Annotated[int, Path(ge=1, le=MAX_INTEGER)]
@@ -70,48 +63,11 @@ def errors(*codes: int) -> dict[Union[int, str], dict[str, Any]]:
     return {code: {"model": ErrorPublic, "description": ERROR_STATUSES[code]} for code in codes}
 
 
-class BatchCreate(Strict):
-    dataset_id: Id
-    n_pairs: int = Field(ge=1, le=100_000, description="Number of comparisons to draw.")
-    scheme: Scheme = Field("sparse", description="sparse: each segment once; uniform: independent pairs.")
-    seed: Seed = 0
-    labels_per_pair: int = Field(1, ge=1, le=20, description=">1 for agreement studies.")
-    name: Optional[str] = Field(None, min_length=1, max_length=100)
-    camera: Camera = "default"
-    size: int = Field(256, ge=64, le=1024, description="Clip width = height in pixels.")
-    fps: float = Field(20.0, ge=1, le=120, description="Playback frames per second.")
-    fmt: ClipFormat = "mp4"
-    select: Optional[Selection] = Field(
-        None, description="Choose the pairs from the labels so far instead of drawing them by `scheme`: "
-                          "uniform (fresh pairs at random), disagreement (the ensemble's variance of the "
-                          "preference probability) or entropy (of its mean). A trainer worker chooses "
-                          "them (202, the batch `pending` until then).")
-    from_labels: list[Id] = Field(default_factory=list, max_length=1000,
-                                  description="The batches whose labels the ensemble learns from.")
-    members: int = Field(5, ge=2, le=MAX_MEMBERS, description="Ensemble members (bootstrap resamples).")
-    diversity: bool = Field(False, description="Pick the batch among the best-scored candidates by "
-                                               "k-center over segment features.")
-    instructions: Optional[str] = Field(
-        None, max_length=500, description="The task statement annotators see above the clips and in the help "
-                                          "(1-500 characters); left out: the task's own.")
-    gold_fraction: float = Field(0.0, ge=0, le=0.5, description="Share of gold pairs (an oracle fixes their answer "
-                                 "where it scores the clips far apart): a trainer worker draws the pairs "
-                                 "(202, the batch `pending` until then). Not with `select`.")
-    min_viewing: bool = Field(True, description="Accept an answer (not a skip) only once both clips have played "
-                                                "through once (the server checks the response time).")
+class BatchCreate(BatchSpec):
+    """A batch for the label page (`storage.batchspec.BatchSpec`: its fields and rules), strict as
+    every request body is."""
 
-    @model_validator(mode="after")
-    def _labels_only_with_a_selection(self) -> BatchCreate:
-        if self.from_labels and self.select is None:
-            raise ValueError("from_labels needs select (uniform, disagreement or entropy)")
-        return self
-
-    @field_validator("size")
-    @classmethod
-    def _multiple_of_16(cls, v: int) -> int:
-        if v % 16:
-            raise ValueError("size must be a multiple of 16 (the video encoder's block size)")
-        return v
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
 class ClipCounts(BaseModel):

@@ -18,9 +18,8 @@ from sqlalchemy import update
 from sqlmodel import Session, col, select
 
 from storage import db, jobs, paths
-from storage.datasets import check_arrays, get_dataset
-from storage.labels import BatchState, NotFound, batch_state, check_instructions, create_batch, draw_batch, gold_count
-from storage.models import Batch, BatchView, Clip, Comparison, Job, row_id, utcnow
+from storage.labels import BatchState, NotFound, batch_state
+from storage.models import Batch, BatchView, Clip, Comparison, Job, utcnow
 
 log = logging.getLogger(__name__)
 
@@ -248,83 +247,3 @@ def queue_render(s: Session, *, batch_id: int, workers: Optional[int] = None) ->
     s.add(view)
     s.commit()
     return job
-
-
-def create_labelling_batch(s: Session, *, dataset_id: int, n_pairs: int, scheme: str = "sparse",
-                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
-                           camera: str = "default", size: int = 256, fps: float = 20.0,
-                           fmt: str = "mp4", workers: Optional[int] = None,
-                           pairs: Optional[Sequence[tuple[int, int]]] = None,
-                           selection: Optional[dict] = None,
-                           instructions: Optional[str] = None,
-                           gold: Optional[Sequence[Optional[str]]] = None,
-                           min_viewing: bool = True) -> tuple[Batch, Job]:
-    """A batch for human labelling: `n_pairs` comparisons drawn by `scheme` (or the given `pairs`,
-    chosen as `selection` records), its clip look, its task statement (`instructions`, None for
-    the task's own), pending clips and a queued render job. `gold` gives each of the `pairs` its
-    known answer (left | right) or None; `min_viewing` accepts an answer only once both clips
-    have played through. Returns (batch, job)."""
-    instructions = check_instructions(instructions)
-    check_arrays(get_dataset(s, dataset_id))  # the clips are rendered from them: a missing or corrupt dataset gets no batch
-    if pairs is None:
-        batch = draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
-                           name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
-    else:
-        batch = create_batch(s, dataset_id=dataset_id, pairs=pairs, scheme=scheme, seed=seed,
-                             name=name or f"human-{scheme}-{n_pairs}-s{seed}",
-                             labels_per_pair=labels_per_pair, selection=selection, gold=gold)
-    batch.instructions = instructions
-    batch.min_viewing = min_viewing
-    batch_id = row_id(batch)
-    set_batch_view(s, batch_id=batch_id, camera=camera, size=size, fps=fps, fmt=fmt)
-    return batch, queue_render(s, batch_id=batch_id, workers=workers)
-
-
-def create_gold_batch(s: Session, *, dataset_id: int, n_pairs: int, gold_fraction: float,
-                      scheme: str = "sparse", seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
-                      camera: str = "default", size: int = 256, fps: float = 20.0, fmt: str = "mp4",
-                      instructions: Optional[str] = None, min_viewing: bool = True) -> tuple[Batch, Job]:
-    """A `pending` batch for human labelling with gold pairs: a trainer worker's `gold` job
-    (payload {"batch_id"}) draws its ordinary pairs by `scheme`, has the oracle teacher choose
-    the gold ones (`trainer.labelling.gold`), fills the batch and queues the render. Returns
-    (batch, gold job)."""
-    instructions = check_instructions(instructions)
-    gold_count(n_pairs, gold_fraction)
-    check_arrays(get_dataset(s, dataset_id))
-    batch = create_batch(s, dataset_id=dataset_id, pairs=[], scheme=scheme, seed=seed,
-                         name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair)
-    batch.status, batch.n_pairs, batch.gold_fraction = "pending", n_pairs, gold_fraction
-    batch.instructions, batch.min_viewing = instructions, min_viewing
-    return _queue_filling(s, batch, kind="gold", look=dict(camera=camera, size=size, fps=fps, fmt=fmt))
-
-
-def create_selection_batch(s: Session, *, dataset_id: int, n_pairs: int, selection: dict,
-                           seed: int = 0, name: Optional[str] = None, labels_per_pair: int = 1,
-                           camera: str = "default", size: int = 256, fps: float = 20.0,
-                           fmt: str = "mp4", instructions: Optional[str] = None,
-                           min_viewing: bool = True) -> tuple[Batch, Job]:
-    """A `pending` batch for human labelling whose pairs a trainer worker chooses (a queued
-    `select` job, payload {"batch_id"}), with its clip look and task statement; the worker fills
-    in the pairs and queues their render. Returns (batch, select job)."""
-    instructions = check_instructions(instructions)
-    check_arrays(get_dataset(s, dataset_id))
-    if n_pairs < 1:
-        raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
-    scheme = selection["scheme"]
-    batch = create_batch(s, dataset_id=dataset_id, pairs=[], scheme=scheme, seed=seed,
-                         name=name or f"human-{scheme}-{n_pairs}-s{seed}", labels_per_pair=labels_per_pair,
-                         selection=selection, n_pairs=n_pairs)
-    batch.instructions, batch.min_viewing = instructions, min_viewing
-    return _queue_filling(s, batch, kind="select", look=dict(camera=camera, size=size, fps=fps, fmt=fmt))
-
-
-def _queue_filling(s: Session, batch: Batch, *, kind: str, look: dict) -> tuple[Batch, Job]:
-    """A pending batch's clip look and the job (`kind`) that fills in its pairs."""
-    batch_id = row_id(batch)
-    set_batch_view(s, batch_id=batch_id, **look)
-    s.commit()
-    job = jobs.enqueue(s, kind=kind, payload={"batch_id": batch_id})
-    batch.select_job_id = job.id
-    s.add(batch)
-    s.commit()
-    return batch, job

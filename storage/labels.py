@@ -76,10 +76,24 @@ def _labeller_named(s: Session, name: str, **new: Any) -> tuple[Labeller, bool]:
     return s.exec(select(Labeller).where(Labeller.name == name)).one(), made == 1
 
 
+# Oracle teachers' names begin so (`TeacherConfig.labeller_name`), human annotators' never: the
+# two kinds cannot take each other's names.
+ORACLE_PREFIX = "oracle:"
+
+
+def check_oracle_name(s: Session, name: str) -> str:
+    """The name if an oracle teacher may write as it: no labeller of another kind holds it (a store
+    from before the rule may have a human one); ValueError otherwise."""
+    row = s.exec(select(Labeller).where(Labeller.name == name)).first()
+    if row is not None and row.kind != "oracle":
+        raise ValueError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
+    return name
+
+
 def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labeller:
     row, _ = _labeller_named(s, name, kind="oracle", teacher_json=json.dumps(teacher, sort_keys=True))
     if row.kind != "oracle":
-        raise ValueError(f"labeller {name!r} exists and is not an oracle")
+        raise ValueError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
     return row
 
 
@@ -93,10 +107,13 @@ ANNOTATOR_NAME_MAX = 64
 
 def check_annotator_name(name: str) -> str:
     """The name without surrounding spaces; ValueError unless it is 1-64 characters with no
-    control characters (the API and the CLI accept the same names)."""
+    control characters and does not begin with `ORACLE_PREFIX` (the API and the CLI accept the
+    same names)."""
     name = name.strip()
     if not name:
         raise ValueError("an annotator name must not be empty or only spaces")
+    if name.casefold().startswith(ORACLE_PREFIX):
+        raise ValueError(f"an annotator name must not begin with {ORACLE_PREFIX!r} (oracle teachers' names do)")
     if len(name) > ANNOTATOR_NAME_MAX:
         raise ValueError(f"an annotator name has at most {ANNOTATOR_NAME_MAX} characters, got {len(name)}")
     bad = next((c for c in name if unicodedata.category(c).startswith("C")), None)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from fastapi import BackgroundTasks, Query, Response, status
 from fastapi.responses import FileResponse
@@ -15,6 +15,7 @@ from server.deps import AdminDep, SessionDep, StoreRouter
 from storage import annotation, jobs
 from storage import clips as clipstore
 from storage import labels as store
+from storage.batchspec import make_batch
 from storage.datasets import list_datasets
 from storage.export import export
 
@@ -31,29 +32,11 @@ def datasets(s: SessionDep, _: AdminDep) -> list:
              responses={202: {"model": schemas.BatchPublic, "description": "Pending: a worker chooses the pairs."},
                         **schemas.errors(404)})
 def create_batch(s: SessionDep, _: AdminDep, body: schemas.BatchCreate, response: Response) -> schemas.BatchPublic:
-    """Draw the comparisons, record the clip look and queue the render job; with `select`, a
-    pending batch and a `select` job that chooses its pairs from the labels of `from_labels`."""
-    look: dict[str, Any] = dict(name=body.name, labels_per_pair=body.labels_per_pair, camera=body.camera, size=body.size,
-                fps=body.fps, fmt=body.fmt, instructions=body.instructions,
-                min_viewing=body.min_viewing)
-    if body.gold_fraction and body.select is not None:
-        raise ValueError("gold_fraction goes with scheme, not with select")
-    if body.gold_fraction:
-        batch, _job = clipstore.create_gold_batch(s, dataset_id=body.dataset_id, n_pairs=body.n_pairs,
-                                                  gold_fraction=body.gold_fraction, scheme=body.scheme,
-                                                  seed=body.seed, **look)
+    """Draw the comparisons, record the clip look and queue the render job; with `select` or a
+    `gold_fraction`, a pending batch and the `select` or `gold` job that fills in its pairs."""
+    batch, _job = make_batch(s, body)
+    if batch.status == "pending":
         response.status_code = status.HTTP_202_ACCEPTED
-        return views.batch_public(s, batch)
-    if body.select is None:
-        batch, _job = clipstore.create_labelling_batch(
-            s, dataset_id=body.dataset_id, n_pairs=body.n_pairs, scheme=body.scheme, seed=body.seed, **look)
-        return views.batch_public(s, batch)
-    selection = store.selection_record(s, dataset_id=body.dataset_id, scheme=body.select,
-                                       from_batches=body.from_labels, members=body.members,
-                                       diversity=body.diversity, seed=body.seed)
-    batch, _job = clipstore.create_selection_batch(s, dataset_id=body.dataset_id, n_pairs=body.n_pairs,
-                                                   selection=selection, seed=body.seed, **look)
-    response.status_code = status.HTTP_202_ACCEPTED
     return views.batch_public(s, batch)
 
 

@@ -24,11 +24,13 @@ def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempP
     old = os.environ.get("PAWS_DATA_DIR")
     os.environ["PAWS_DATA_DIR"] = str(d)
     try:
-        from cli.studio import create_human_batch
+        from storage.batchspec import BatchSpec
+        from trainer.labelling.batches import make_batch_here
         from trainer.labelling.clips import render_batch
 
         # Without minimum viewing, so that tests answer at once (its own tests turn it on).
-        batch, _job = create_human_batch(dataset_id, N_PAIRS, size=64, seed=3, min_viewing=False)
+        batch, _job = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=N_PAIRS, size=64, seed=3,
+                                                min_viewing=False))
         result = render_batch(batch.id, workers=1)
         assert result["rendered"] == 2 * N_PAIRS, result
     finally:

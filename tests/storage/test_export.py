@@ -251,14 +251,14 @@ def test_oracle_on_corrupt_arrays_creates_no_batch(dataset, corrupt, message):
 
 
 def test_labelling_batch_of_a_missing_dataset_folder_creates_nothing(dataset):
-    from storage.clips import create_labelling_batch
+    from storage.batchspec import BatchSpec, make_batch
     from storage.datasets import dataset_folder
     from storage.labels import list_batches
 
     with db.session() as s:
         shutil.rmtree(dataset_folder(get_dataset(s, dataset)))
         with pytest.raises(CorruptDataError, match="is missing"):
-            create_labelling_batch(s, dataset_id=dataset, n_pairs=4)
+            make_batch(s, BatchSpec(dataset_id=dataset, n_pairs=4))
         s.rollback()
         assert list_batches(s, dataset) == []
 

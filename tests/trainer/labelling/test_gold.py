@@ -34,10 +34,12 @@ def _simulate(batch_id: int, name: str, answer) -> None:
 
 @pytest.mark.slow
 def test_gold_pairs_separate_a_random_annotator_from_an_oracle_one(dataset, tmp_path):
-    from cli.studio import create_human_batch
+    from storage.batchspec import BatchSpec
     from storage.export import export
+    from trainer.labelling.batches import make_batch_here
 
-    batch, _job = create_human_batch(dataset, 50, scheme="uniform", seed=0, size=64, gold_fraction=0.2)
+    batch, _job = make_batch_here(BatchSpec(dataset_id=dataset, n_pairs=50, scheme="uniform", seed=0, size=64,
+                                            gold_fraction=0.2))
     with db.session() as s:
         comps = store.comparisons(s, batch.id)
         assert store.get_batch(s, batch.id).gold_fraction == pytest.approx(0.2)
@@ -94,13 +96,13 @@ def _train_on_the_good_one_only(dataset: int, batch_id: int, bad_accuracy: float
 
 
 def test_gold_fraction_is_validated(dataset):
-    from cli.studio import create_human_batch
+    from storage.batchspec import BatchSpec
 
-    for frac, why in ((0.6, "gold fraction must be in [0, 0.5]"), (-0.1, "gold fraction must be in"),
+    for frac, why in ((0.6, "less than or equal to 0.5"), (-0.1, "greater than or equal to 0"),
                       (0.01, "is not one gold pair")):
-        with pytest.raises(ValueError, match=why.replace("[", r"\[").replace("]", r"\]")):
-            create_human_batch(dataset, 20, scheme="uniform", size=64, gold_fraction=frac)
-    with pytest.raises(ValueError, match="goes with --scheme"):
-        create_human_batch(dataset, 20, size=64, gold_fraction=0.2, select="uniform")
+        with pytest.raises(ValueError, match=why):
+            BatchSpec(dataset_id=dataset, n_pairs=20, scheme="uniform", size=64, gold_fraction=frac)
+    with pytest.raises(ValueError, match="gold_fraction goes with scheme"):
+        BatchSpec(dataset_id=dataset, n_pairs=20, size=64, gold_fraction=0.2, select="uniform")
     with db.session() as s:
         assert store.list_batches(s, dataset) == []

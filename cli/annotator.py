@@ -1,0 +1,40 @@
+"""`paws annotator create | list | revoke`: human annotators, each with a token for the label page."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+from sqlmodel import select
+
+from cli.annotator_revoke import revoke_cmd
+from storage import db
+from storage.labels import create_annotator
+from storage.models import Labeller
+
+app = typer.Typer(help="Human annotators (each has a token for the label page).", no_args_is_help=True)
+
+
+@app.command("create")
+def annotator_create(name: Annotated[str, typer.Argument(help="A unique name (not beginning with oracle:, "
+                                                              "the oracle teachers' names).")]) -> None:
+    """Create an annotator; prints its token last (shown once)."""
+    with db.session() as s:
+        row, token = create_annotator(s, name)
+        typer.echo(f"annotator {row.name} (id {row.id}); label page: /label?token=<token>")
+    typer.echo(token)
+
+
+@app.command("list")
+def annotator_list() -> None:
+    """List human annotators."""
+    with db.session() as s:
+        rows = list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(Labeller.id)))
+    typer.echo("\n".join(f"{r.id:>4}  {r.name}" for r in rows) or "no annotators")
+
+
+app.command("revoke")(revoke_cmd)
+
+
+def register(root: typer.Typer) -> None:
+    root.add_typer(app, name="annotator")
