@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -37,17 +38,72 @@ OPTIONS_FILE = Path(__file__).with_name("algo_options.json")
 # algo -> its Config's fields; a field is {"fields": {...}} (a nested config), {"choices": [...]}
 # or {"type": "int" | "float" | "bool" | "str" | "any"}, with "nullable": true where None is allowed.
 OPTIONS: dict[str, dict[str, Any]] = json.loads(OPTIONS_FILE.read_text())
-# Top-level options with a lower bound of their own.
-AT_LEAST = {"steps": 1}
+
+
+@dataclass(frozen=True)
+class Bound:
+    """The values a numeric option may take: at least (or, `open_low`, above) `low`, at most (or,
+    `open_high`, below) `high`; None: no bound on that side."""
+
+    low: Optional[float] = None
+    high: Optional[float] = None
+    open_low: bool = False
+    open_high: bool = False
+
+    def holds(self, v: float) -> bool:
+        return ((self.low is None or (v > self.low if self.open_low else v >= self.low))
+                and (self.high is None or (v < self.high if self.open_high else v <= self.high)))
+
+    def __str__(self) -> str:
+        if self.high is None:
+            return f"{'>' if self.open_low else '>='} {self.low:g}"
+        if self.low is None:
+            return f"{'<' if self.open_high else '<='} {self.high:g}"
+        return f"in {'(' if self.open_low else '['}{self.low:g}, {self.high:g}{')' if self.open_high else ']'}"
+
+
+COUNT = Bound(1)  # steps, sizes, batch sizes, intervals: at least one
+NONNEGATIVE = Bound(0)
+POSITIVE = Bound(0, open_low=True)  # learning rates, temperatures, scales
+FRACTION = Bound(0, 1)
+SHARE = Bound(0, 1, open_high=True)  # dropout, held-out fraction: 1 would leave nothing
+RATE = Bound(0, 1, open_low=True)  # a target reached or a step taken: 0 would never get there
+
+# What each numeric option of the configs means, as a range: one entry a name (a dotted path for
+# the nested configs), the same meaning in every algorithm that has it. `check_options` refuses a
+# value outside it, so a run that could only fail in the worker is refused when it is queued. A
+# numeric option with no range of its own (the log-std limits) is in UNBOUNDED; a test checks
+# that every numeric option of `algo_options.json` is in one of the two.
+BOUNDS: dict[str, Bound] = {
+    "seed": Bound(0, 2**31 - 1), "steps": COUNT,
+    "data.dataset_id": NONNEGATIVE, "data.batch_id": COUNT, "data.max_pairs": COUNT,
+    "data.min_gold_accuracy": FRACTION, "data.val_fraction": SHARE,
+    "eval.every": COUNT, "eval.episodes": COUNT, "eval.horizon": COUNT, "eval.window": COUNT,
+    "policy.hidden": COUNT, "policy.depth": COUNT, "policy.dropout": SHARE, "policy.lr": POSITIVE,
+    "policy.batch_segments": COUNT, "policy.fixed_std": POSITIVE,
+    "runtime.threads": COUNT,
+    # PAWS: the advantage model, Eq. 3's stop and Eq. 9's target
+    "mlp_hidden": COUNT, "mlp_layers": COUNT, "transformer_width": COUNT, "transformer_layers": COUNT,
+    "transformer_heads": COUNT, "transformer_dropout": SHARE, "max_len": COUNT, "adv_lr": POSITIVE,
+    "adv_batch": COUNT, "adv_max_steps": COUNT, "adv_min_steps": NONNEGATIVE, "adv_check_every": COUNT,
+    "stop_accuracy": RATE, "target_neff": RATE, "gamma": FRACTION,
+    # CPL and CPL (KL)
+    "alpha": POSITIVE, "bias": FRACTION, "bc_steps": NONNEGATIVE, "pair_batch": COUNT,
+    "warmup_steps": NONNEGATIVE, "cpl_lr_scale": POSITIVE,
+    # PIQL and PT: the reward model and IQL
+    "hidden": COUNT, "lr": POSITIVE, "reward_steps": COUNT, "reward_patience": COUNT, "reward_batch": COUNT,
+    "reward_check_every": COUNT, "reward_lr": POSITIVE, "critic_steps": COUNT, "critic_batch": COUNT,
+    "expectile": Bound(0, 1, open_low=True, open_high=True), "temperature": POSITIVE, "max_weight": POSITIVE,
+    "polyak": RATE, "width": COUNT, "layers": COUNT, "heads": COUNT, "attn_dim": COUNT, "dropout": SHARE,
+}
+UNBOUNDED = frozenset({"policy.log_std_min", "policy.log_std_max"})
 
 
 def check_options(algo: str, options: dict[str, Any]) -> None:
     """Raise ValueError naming the first option the algorithm's typed Config would not take: an
-    unknown key, a value of the wrong type, a non-finite number, or an integer out of range."""
+    unknown key, a value of the wrong type, a non-finite number, an integer out of range, or a
+    value outside the option's range (`BOUNDS`)."""
     _check_fields(OPTIONS[check_algo(algo)], options, "")
-    for key, least in AT_LEAST.items():
-        if key in options and options[key] < least:
-            raise ValueError(f"option {key!r} must be >= {least}, got {options[key]!r}")
 
 
 def _check_fields(fields: dict[str, Any], options: Any, prefix: str) -> None:
@@ -69,6 +125,9 @@ def _check_fields(fields: dict[str, Any], options: Any, prefix: str) -> None:
                                  f"got {value!r}")
         else:
             _check_value(kind["type"], value, name)
+            bound = BOUNDS.get(name)
+            if bound is not None and kind["type"] in ("int", "float") and not bound.holds(value):
+                raise ValueError(f"option {name!r} must be {bound}, got {value!r}")
 
 
 def _fits(kind: str, value: Any) -> bool:

@@ -10,8 +10,9 @@ from pathlib import Path
 from typing import Annotated, Any, Optional
 
 from fastapi import HTTPException, Query, Request, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, Field, ValidationInfo, WithJsonSchema, field_validator
+from pydantic import BaseModel, Field, ValidationError, ValidationInfo, WithJsonSchema, field_validator, model_validator
 from sqlmodel import Session
 
 from server import schemas
@@ -34,6 +35,12 @@ class LabelSelection(schemas.Strict):
     labeller: Optional[str] = Field(None, min_length=1, max_length=100,
                                     description="Only this annotator's or teacher's labels.")
     human: bool = Field(False, description="Only human labels (all annotators).")
+
+    @model_validator(mode="after")
+    def _one_way_to_name_batches(self) -> LabelSelection:
+        if self.batch_id is not None and self.batch_ids is not None:
+            raise ValueError("give batch_id (one batch) or batch_ids (several), not both")
+        return self
 
 
 class TrainCreate(schemas.Strict):
@@ -131,9 +138,12 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
     """Validate the options, the dataset and the label selection, then queue the run for a
     trainer worker."""
     sel = body.labels
-    spec = RunSpec.make(dataset_id=body.dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
-                        batch_id=sel.batch_id, batch_ids=sel.batch_ids, labeller=sel.labeller,
-                        human=sel.human, options=body.options)
+    try:
+        spec = RunSpec.make(dataset_id=body.dataset_id, algo=body.algo, seed=body.seed, preset=body.preset,
+                            batch_id=sel.batch_id, batch_ids=sel.batch_ids, labeller=sel.labeller,
+                            human=sel.human, options=body.options)
+    except ValidationError as e:  # a rule of the stored spec the body's own checks do not know: one line
+        raise RequestValidationError([{**err, "loc": ("body", *err["loc"])} for err in e.errors()]) from None
     ds = runstore.check_selection(s, spec)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
                                   dataset_id=row_id(ds), config=spec.to_json())
