@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint bench repro active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -12,7 +12,7 @@ $(VENV)/.installed: pyproject.toml scripts/setup.sh
 demo: setup
 	$(BIN)/paws demo
 
-test: lint
+test: lint js
 	$(BIN)/python -m pytest -q
 
 test-quick: setup  # the inner loop: ruff, then the tests not marked slow (about two minutes)
@@ -22,6 +22,14 @@ test-quick: setup  # the inner loop: ruff, then the tests not marked slow (about
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+
+# the web pages' checks: ESLint and the node --test unit tests (Node 20+; npm ci when the lock changes)
+js: node_modules/.package-lock.json
+	npx --no-install eslint web tests/web eslint.config.js
+	node --test tests/web/
+
+node_modules/.package-lock.json: package.json package-lock.json
+	npm ci --no-audit --no-fund --prefer-offline
 
 bench: setup
 	$(BIN)/python bench/run_all.py

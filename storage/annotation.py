@@ -210,6 +210,9 @@ def post_label(s: db.Store, *, labeller_id: int, comparison_id: int, choice: str
 
 
 MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
+# On every batch, an answer (a skip too) this soon after its pair appeared is the second half of a
+# double press or of two quick key presses, not a judgement of that pair.
+MIN_SHOWN_MS = 300.0
 
 
 class TooSoon(ValueError):
@@ -228,13 +231,15 @@ def viewing_ms(*, min_viewing: bool, fps: Optional[float], segment_len: int) -> 
 
 def check_viewing(least: Optional[float], *, choice: str, response_ms: Optional[float]) -> None:
     """TooSoon for an answer (not a skip) given before both clips played once through, `least`
-    ms after the pair was shown (`viewing_ms`)."""
-    if least is None or choice == "skip":
-        return
-    if response_ms is None or response_ms < least:
+    ms after the pair was shown (`viewing_ms`), and for any answer given less than MIN_SHOWN_MS
+    after the pair was shown."""
+    if least is not None and choice != "skip" and (response_ms is None or response_ms < least):
         got = "no response time" if response_ms is None else f"a response time of {response_ms:.0f} ms"
         raise TooSoon(f"answer with {got}: this batch accepts an answer once both clips have played through "
-                      f"once, at least {least:.0f} ms after the pair was shown (a skip is always accepted)")
+                      f"once, at least {least:.0f} ms after the pair was shown (a skip is accepted sooner)")
+    if response_ms is not None and response_ms < MIN_SHOWN_MS:
+        raise TooSoon(f"answer {response_ms:.0f} ms after the pair was shown: an answer within "
+                      f"{MIN_SHOWN_MS:.0f} ms of its pair is taken for a double press and not stored")
 
 
 def undo_last(s: Session, *, batch_id: int, labeller_id: int, lease_s: float = 300.0) -> Optional[Leased]:

@@ -35,7 +35,7 @@ def test_the_server_refuses_an_answer_before_the_clips_could_play(client, admin_
                                         "response_ms": 1550.0}, headers=alice)
     assert r.status_code == 200 and r.json()["created"], r.text
     r = client.post("/api/label", json={"comparison_id": comps[1]["id"], "choice": "skip", "request_id": "skip000001",
-                                        "response_ms": 50.0}, headers=alice)
+                                        "response_ms": 400.0}, headers=alice)
     assert r.status_code == 200, r.text
 
 

@@ -3,8 +3,8 @@
 // The admin token comes from the link (?token=...), is kept in this browser and taken out of the
 // address bar. All requests go through api.js.
 import { makeApi, tokenFromLink } from "./api.js";
+import { smoothedMax } from "./smooth.js";
 
-const WINDOW = 8; // the paper's moving-average window (evaluation points)
 const POLL_MS = 3000;
 const params = new URLSearchParams(location.search);
 const api = makeApi({ token: tokenFromLink("paws.admin") || "" });
@@ -12,19 +12,6 @@ const api = makeApi({ token: tokenFromLink("paws.admin") || "" });
 const curves = new Map(); // run id -> {lastId, metrics: {key: [[step, value], ...]}}
 const selected = new Set((params.get("runs") || "").split(",").filter(Boolean).map(Number));
 let runs = [];
-
-// Max over the moving averages of WINDOW consecutive points (all points if fewer), and the last.
-export function smoothedMax(values, window = WINDOW) {
-  if (!values.length) return null;
-  const w = Math.min(window, values.length);
-  let best = -Infinity;
-  for (let i = 0; i + w <= values.length; i++) {
-    let sum = 0;
-    for (let j = i; j < i + w; j++) sum += values[j];
-    best = Math.max(best, sum / w);
-  }
-  return best;
-}
 
 function fmt(x, pct) {
   if (x === null || x === undefined || Number.isNaN(x)) return "–";

@@ -4,20 +4,24 @@
 import { ApiError } from "./api.js";
 
 export class Outbox {
-  constructor({ api, storageKey, onSent, onError, onStatus }) {
+  // `api.postLabel(item)` sends one; `storage` is a Web Storage (the page's localStorage);
+  // `retryMs` the first wait after a network error (it doubles up to 16 times that).
+  constructor({ api, storageKey, onSent, onError, onStatus, storage = globalThis.localStorage, retryMs = 500 }) {
     this.api = api;
     this.key = storageKey;
+    this.storage = storage;
     this.onSent = onSent;
     this.onError = onError;
     this.onStatus = onStatus;
-    this.items = JSON.parse(localStorage.getItem(this.key) || "[]");
+    this.items = JSON.parse(storage.getItem(this.key) || "[]");
     this.inFlight = null; // request_id being sent
     this.sending = false;
-    this.delay = 500;
+    this.retryMs = retryMs;
+    this.delay = retryMs;
     this.idleWaiters = [];
   }
 
-  save() { localStorage.setItem(this.key, JSON.stringify(this.items)); }
+  save() { this.storage.setItem(this.key, JSON.stringify(this.items)); }
   get size() { return this.items.length; }
   has(comparisonId) { return this.items.some((x) => x.comparison_id === comparisonId); }
 
@@ -51,7 +55,7 @@ export class Outbox {
       this.inFlight = item.request_id;
       try {
         const resp = await this.api.postLabel(item);
-        this.delay = 500;
+        this.delay = this.retryMs;
         this.items.shift();
         this.save();
         this.onSent?.(resp, item);
@@ -64,7 +68,7 @@ export class Outbox {
           this.inFlight = null;
           this.onStatus?.(this, e);
           await new Promise((r) => setTimeout(r, this.delay));
-          this.delay = Math.min(this.delay * 2, 8000);
+          this.delay = Math.min(this.delay * 2, 16 * this.retryMs);
         }
       }
       this.inFlight = null;
