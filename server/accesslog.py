@@ -1,16 +1,27 @@
 """Secrets out of the access log: a token that must travel in a URL (a first link to the label
-page, a client that cannot keep the session cookie) is logged as `token=***`."""
+page, a client that cannot keep the session cookie) is logged as `token=***`.
+
+A query parameter is masked when its name, percent-decoded as the server decodes it, holds
+`token` in any case: the server takes `?tok%65n=` as `?token=`, so the log must not print it in
+clear either."""
 
 from __future__ import annotations
 
 import logging
 import re
+from urllib.parse import unquote_plus
 
-_SECRET = re.compile(r"(?i)([?&][^=&\s\"]*token[^=&\s\"]*=)[^&\s\"]*")
+_PARAM = re.compile(r"([?&])([^=&\s\"]*)=([^&\s\"]*)")
+
+
+def _mask(m: re.Match) -> str:
+    if "token" in unquote_plus(m.group(2)).casefold():
+        return f"{m.group(1)}{m.group(2)}=***"
+    return m.group(0)
 
 
 def scrub(text: str) -> str:
-    return _SECRET.sub(r"\1***", text)
+    return _PARAM.sub(_mask, text)
 
 
 class ScrubSecrets(logging.Filter):

@@ -115,12 +115,26 @@ async def known_caller(settings: Settings, given: Optional[str]) -> Union[Labell
 CALLER_KEY = "paws_caller"
 
 
+# The methods on which a token may come in the URL (`?token=`): a first link to the label page,
+# and a `<video>` element of a client that cannot keep the session cookie, only ever GET. A request
+# that changes something carries its token in a header or the session cookie, so no proxy or
+# access log sees it in a URL; one that puts it in the URL anyway is told so (401).
+URL_TOKEN_METHODS = frozenset({"GET", "HEAD"})
+
+
 def request_token(request: Request) -> Optional[str]:
     """The token a request carries: in `Authorization: Bearer`, in `X-Paws-Token`, in the label
-    page's session cookie, or (for clients that cannot keep the cookie) in `?token=`."""
+    page's session cookie, or, on a GET, in `?token=` (by any spelling of its name that decodes
+    to it: `?tok%65n=` too, which `server.accesslog` masks the same)."""
     h = request.headers
-    return (header_token(h.get("authorization"), h.get("x-paws-token"))
-            or request.cookies.get(SESSION_COOKIE) or request.query_params.get("token"))
+    found = header_token(h.get("authorization"), h.get("x-paws-token")) or request.cookies.get(SESSION_COOKIE)
+    if found or request.method not in URL_TOKEN_METHODS:
+        return found
+    return request.query_params.get("token")
+
+
+URL_TOKEN_REFUSED = ("a token in the URL (?token=) is taken on GET requests only: send it in "
+                     "`Authorization: Bearer TOKEN` or `X-Paws-Token: TOKEN`")
 
 
 class TokenAuth(SecurityBase):
@@ -155,7 +169,8 @@ class AnnotatorAuth(TokenAuth):
             found = await known_caller(request.app.state.settings, given)
             who = found if isinstance(found, Labeller) else None
         if who is None:
-            raise _unauthorized("a valid annotator token is required")
+            url_only = not given and "token" in request.query_params
+            raise _unauthorized(URL_TOKEN_REFUSED if url_only else "a valid annotator token is required")
         return who
 
 
@@ -163,8 +178,8 @@ require_admin = AdminAuth("admin", "The admin token (PAWS_ADMIN_TOKEN) in `Autho
                                    "or `X-Paws-Token: TOKEN`.")
 require_annotator = AnnotatorAuth(
     "annotator", "An annotator's token in `Authorization: Bearer TOKEN` or `X-Paws-Token: TOKEN`, or the "
-                 "label page's session cookie (`POST /api/session`), or `?token=TOKEN` for clients that "
-                 "cannot keep the cookie.")
+                 "label page's session cookie (`POST /api/session`), or, on GET requests only, `?token=TOKEN` "
+                 "for clients that cannot keep the cookie (a `<video>` element's URL).")
 AdminDep = Annotated[None, Depends(require_admin)]
 AnnotatorDep = Annotated[Labeller, Depends(require_annotator)]
 

@@ -9,7 +9,7 @@ from starlette.requests import Request
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.deps import CALLER_KEY, SESSION_COOKIE, header_token, known_caller
+from server.deps import CALLER_KEY, SESSION_COOKIE, URL_TOKEN_REFUSED, header_token, known_caller
 from server.settings import Settings
 
 
@@ -30,7 +30,9 @@ class BodyGuard:
                  or request.cookies.get(SESSION_COOKIE))
         caller = await known_caller(self.settings, given)
         if caller is None:
-            return await _refuse(401, "a valid admin or annotator token is required", scope, receive, send)
+            url_only = not given and "token" in request.query_params
+            return await _refuse(401, URL_TOKEN_REFUSED if url_only else "a valid admin or annotator token is required",
+                                 scope, receive, send)
         scope[CALLER_KEY] = (given, caller)  # the route's dependency takes it from here
         limit = self.settings.max_body_bytes
         if length is not None and not chunked:

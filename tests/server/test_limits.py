@@ -98,11 +98,12 @@ def test_tokens_stay_out_of_the_access_log_and_a_session_cookie_carries_them(ser
 
 
 def test_a_token_is_looked_up_once_and_an_unknown_one_every_time(client, rendered, annotator, monkeypatch):
-    """A server process looks an annotator's token up in the store once (the next pair's), not
-    on every request; an unknown token is looked up each time, so an annotator made after it was
-    refused is known at once."""
+    """A server process looks an annotator's token up in the store once (the next pair's) and
+    trusts it for `TOKEN_CACHE_S`, not on every request; an unknown token is looked up each
+    time, so an annotator made after it was refused is known at once."""
     from server import deps
 
+    monkeypatch.setattr(deps, "TOKEN_CACHE_S", 600.0)  # however slowly this machine runs the requests
     lookups: list[str] = []
     look_up = deps.annotator_labeller
 
