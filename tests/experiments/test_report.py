@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import shutil
+import sys
+from pathlib import Path
+
 import pytest
 
+from experiments.active.run import main as active_main
 from experiments.report import mean_2se, run_command, write_block
+from experiments.repro.run import main as repro_main
 
 
 def test_the_block_replaces_only_the_text_between_its_markers(tmp_path):
@@ -57,3 +63,24 @@ def test_mean_and_two_standard_errors_leave_out_missing_values():
     m, se, n = mean_2se([1.0, 3.0, None, float("nan")])
     assert (m, n) == (2.0, 2) and se == pytest.approx(2.0)  # sd sqrt(2), 2 SE = 2 sqrt(2) / sqrt(2)
     assert mean_2se([5.0])[2] == 1 and mean_2se([])[2] == 0
+
+
+def test_the_reports_refuse_a_missing_page_or_missing_datasets_and_write_nothing(tmp_path, data_dir, monkeypatch, capsys):
+    """`make report` in a data folder without the reproduction's datasets, or with a page that is not
+    there: one clear error, exit status 2, and results.md and the plots are not rewritten."""
+    out = tmp_path / "repro"
+    out.mkdir()
+    for name in ("plan.json", "results.json", "stop_rule.json"):
+        shutil.copy(Path("experiments/repro") / name, out / name)
+    page = tmp_path / "reproduction.md"
+    cases = [(repro_main, ["--out", str(out), "--report-only", "--page", str(page)], "no such page"),
+             (repro_main, ["--out", str(out), "--report-only"], "does not hold"),
+             (active_main, ["--datasets", "1", "--work", str(tmp_path / "w"), "--out", str(out), "--report-only",
+                            "--page", str(page)], "no such page")]
+    for main, argv, said in cases:
+        monkeypatch.setattr(sys, "argv", ["x", *argv])
+        with pytest.raises(SystemExit) as e:
+            main()
+        assert e.value.code == 2 and said in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["plan.json", "results.json", "stop_rule.json"]
+    assert not page.exists()
