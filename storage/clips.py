@@ -201,6 +201,19 @@ def get_clip(s: Session, *, clip_id: int) -> Clip:
     return clip
 
 
+def shown_to_annotators(s: Session, clip: Clip) -> bool:
+    """Whether the clip is one annotators are shown: a pair of a batch with clips in its look (a
+    human batch) holds its segment. Every annotator may open every such batch, so its clips are
+    theirs to see; any other clip (another look, a segment of no such batch) is not served."""
+    q = (select(Comparison.id).join(Batch, col(Batch.id) == Comparison.batch_id)
+         .join(BatchView, col(BatchView.batch_id) == Batch.id)
+         .where(Batch.dataset_id == clip.dataset_id, BatchView.camera == clip.camera,
+                BatchView.size == clip.size, BatchView.fps == clip.fps, BatchView.fmt == clip.fmt,
+                (col(Comparison.seg_1) == clip.segment) | (col(Comparison.seg_2) == clip.segment))
+         .limit(1))
+    return s.exec(q).first() is not None
+
+
 def mark_rendered(s: Session, *, clip_id: int, path: str, frames: int, nbytes: int) -> None:
     s.execute(update(Clip).where(col(Clip.id) == clip_id).values(
         status="rendered", path=path, frames=frames, bytes=nbytes, error=None,

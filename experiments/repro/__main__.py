@@ -2,4 +2,5 @@
 
 from experiments.repro.run import main
 
-main()
+if __name__ == "__main__":  # not when a spawned worker process imports it as __mp_main__
+    main()
