@@ -1,12 +1,7 @@
-"""`paws label batch --select` and `paws run active-pipeline`: the real CLI as a subprocess, and the
-pipeline in process at tiny sizes."""
+"""`paws label batch --select` and `paws run active-pipeline`: the CLI in process (the `paws`
+fixture), and the pipeline at tiny sizes."""
 
 from __future__ import annotations
-
-import os
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -24,39 +19,26 @@ TINY_RUN = {"steps": 10, "mlp_hidden": 16, "adv_max_steps": 20, "adv_min_steps":
 TINY_MODEL = {"mlp_hidden": 16, "mlp_layers": 2, "adv_max_steps": 20, "adv_min_steps": 10, "adv_check_every": 10}
 
 
-def paws(*args: str, env_dir: Path, check: bool = True) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PAWS_DATA_DIR=str(env_dir), OMP_NUM_THREADS="1")
-    p = subprocess.run([sys.executable, "-m", "cli", *args], capture_output=True, text=True, env=env,
-                       timeout=600)
-    if check and p.returncode != 0:
-        raise AssertionError(f"paws {args} failed ({p.returncode}): {p.stderr[-2000:]}")
-    return p
-
-
 @pytest.fixture
 def folder(dataset: int, data_dir) -> dict:
     src = label_oracle(dataset, 10, TeacherConfig("expert"), seed=1).batch_id
     return {"dir": data_dir, "dataset": dataset, "src": src}
 
 
-def _error(folder: dict, *args: str) -> str:
-    p = paws(*args, env_dir=folder["dir"], check=False)
-    assert p.returncode == 2, (args, p.stdout, p.stderr)
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in p.stderr, p.stderr
-    return lines[0]
+def test_label_batch_select_bad_values(folder, paws):
+    def _error(_folder: dict, *args: str) -> str:
+        return paws(*args, check=False).error()
 
-
-@pytest.mark.slow  # a CLI subprocess each
-def test_label_batch_select_bad_values(folder):
     ds, src = str(folder["dataset"]), str(folder["src"])
     base = ("label", "batch", "--dataset", ds, "--pairs", "3")
-    assert "unknown selection scheme 'greedy'" in _error(folder, *base, "--select", "greedy", "--from-labels", src)
+    assert "--select 'greedy': Input should be 'uniform', 'disagreement' or 'entropy'" in \
+        _error(folder, *base, "--select", "greedy", "--from-labels", src)
     assert "name the batches whose labels" in _error(folder, *base, "--select", "disagreement")
-    assert "--from-labels takes batch ids" in _error(folder, *base, "--select", "entropy", "--from-labels", "x")
+    assert "--from-labels takes integers from 1" in _error(folder, *base, "--select", "entropy", "--from-labels", "x")
     assert "no batch with id 999" in _error(folder, *base, "--select", "entropy", "--from-labels", "999")
-    assert "--from-labels needs --select" in _error(folder, *base, "--from-labels", src)
-    assert "2 to 20 members" in _error(folder, *base, "--select", "entropy", "--from-labels", src, "--members", "1")
+    assert "from_labels needs select" in _error(folder, *base, "--from-labels", src)
+    assert "--members 1: Input should be greater than or equal to 2" in \
+        _error(folder, *base, "--select", "entropy", "--from-labels", src, "--members", "1")
     assert "unknown selection scheme 'greedy'" in _error(folder, "run", "active-pipeline", "--task",
                                                          "door-open-v3", "--select", "greedy", "--dataset", ds)
     assert "Invalid value for '--rounds'" in _error(folder, "run", "active-pipeline", "--task", "door-open-v3",
@@ -66,8 +48,7 @@ def test_label_batch_select_bad_values(folder):
         assert [b.id for b in store.list_batches(s, folder["dataset"])] == [folder["src"]]
 
 
-@pytest.mark.slow  # a CLI subprocess each
-def test_label_batch_select_makes_a_recorded_batch(folder):
+def test_label_batch_select_makes_a_recorded_batch(folder, paws):
     ds, src = str(folder["dataset"]), str(folder["src"])
     p = paws("label", "batch", "--dataset", ds, "--pairs", "3", "--select", "entropy", "--from-labels", src,
              "--members", "2", "--seed", "5", "--diversity", env_dir=folder["dir"])

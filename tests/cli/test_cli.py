@@ -1,8 +1,10 @@
-"""The real `paws` command line, run as a subprocess."""
+"""The `paws` command line: most tests in process (the `paws` fixture, tests/cli/conftest.py), the
+end-to-end ones as the real command in a subprocess (`paws_process`)."""
 
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -13,7 +15,7 @@ import pytest
 PAWS = [sys.executable, "-m", "cli"]
 
 
-def paws(*args, env_dir: Path, check=True, timeout=600):
+def paws_process(*args, env_dir: Path, check=True, timeout=600):
     env = dict(os.environ, PAWS_DATA_DIR=str(env_dir))
     p = subprocess.run(PAWS + list(args), capture_output=True, text=True, env=env, timeout=timeout)
     if check and p.returncode != 0:
@@ -21,8 +23,7 @@ def paws(*args, env_dir: Path, check=True, timeout=600):
     return p
 
 
-@pytest.mark.slow
-def test_help_explains_options(tmp_path):
+def test_help_explains_options(tmp_path, paws):
     out = paws("dataset", "create", "--help", env_dir=tmp_path).stdout
     for opt in ("--task", "--episodes-per-level", "--segments", "--seed", "--segment-len",
                 "--horizon", "--behaviour", "--checkpoint", "--workers"):
@@ -35,26 +36,26 @@ def test_help_explains_options(tmp_path):
 @pytest.mark.slow
 def test_create_list_show_label_export(tmp_path):
     d = tmp_path / "data"
-    p = paws("dataset", "create", "--task", "button-press-v3", "--episodes-per-level", "2",
+    p = paws_process("dataset", "create", "--task", "button-press-v3", "--episodes-per-level", "2",
              "--segments", "30", "--seed", "3", env_dir=d)
     ds_id = p.stdout.strip().splitlines()[-1]
     assert ds_id == "1"
     assert "level 3: success" in p.stdout
-    rows = json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)
+    rows = json.loads(paws_process("dataset", "list", "--json", env_dir=d).stdout)
     assert [r["id"] for r in rows] == [1] and rows[0]["segments"] == 30
-    shown = json.loads(paws("dataset", "show", "1", "--json", env_dir=d).stdout)
+    shown = json.loads(paws_process("dataset", "show", "1", "--json", env_dir=d).stdout)
     meta = shown["metadata"]
     assert meta["format_version"] == 1 and meta["segment_len"] == 64
     assert [lvl["level"] for lvl in meta["levels"]] == [0, 1, 2, 3]
     assert meta["env_spec"]["obs_dim"] == 35 and meta["counts"]["episodes"] == 8
     assert len(shown["content_digest"]) == 64
-    assert f"content digest {shown['content_digest']}" in paws("dataset", "show", "1", env_dir=d).stdout
-    lab = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
+    assert f"content digest {shown['content_digest']}" in paws_process("dataset", "show", "1", env_dir=d).stdout
+    lab = paws_process("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
     assert lab.stdout.strip().splitlines()[-1] == "1"
-    again = paws("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
+    again = paws_process("label", "oracle", "--dataset", "1", "--pairs", "10", "--teacher", "expert", env_dir=d)
     assert "0 new labels" in again.stdout
     out = tmp_path / "prefs.npz"
-    assert paws("export", "--dataset", "1", "--out", str(out), "--format", "cpl",
+    assert paws_process("export", "--dataset", "1", "--out", str(out), "--format", "cpl",
                 env_dir=d).stdout.strip().splitlines()[-1] == str(out)
     assert out.is_file()
 
@@ -62,10 +63,11 @@ def test_create_list_show_label_export(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (("dataset", "create", "--task", "door-close-v9"), "unknown task 'door-close-v9'; known tasks: button-press-v3"),
     (("dataset", "create", "--task", "door-open-v3", "--segment-len", "300"), "segment length must be in [1, horizon=250], got 300"),
-    (("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "0"), "episodes per level must be >= 1, got 0"),
+    (("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "0"),
+     "error: Invalid value for '--episodes-per-level': Input should be greater than or equal to 1"),
     (("dataset", "show", "42"), "no dataset with id 42"),
     (("behaviour", "train", "--task", "door-open-v3", "--confirm-episodes", "-1"),
-     "--confirm-episodes must be >= 0, got -1"),
+     "error: Invalid value for '--confirm-episodes'"),
     (("label", "oracle", "--dataset", "42", "--pairs", "3"), "no dataset with id 42"),
     (("label", "oracle", "--dataset", "1"), "exactly one of --pairs"),
     (("import", "/nonexistent/export"), "not a paws export folder"),
@@ -84,19 +86,60 @@ def test_create_list_show_label_export(tmp_path):
     (("annotator", "create", "x" * 5000), "error: an annotator name has at most 64 characters"),
     (("annotator", "create", "a\x07b"), "error: an annotator name must not contain control characters"),
     (("worker", "--kind", "nope"), "error: Invalid value for --kind: unknown job kind 'nope'; known: render, train"),
+    # the two kinds of labeller never share a name: annotators' never begin as oracle teachers' do
+    (("annotator", "create", "oracle:expert:sigma=0.3"), "error: an annotator name must not begin with 'oracle:'"),
+    (("annotator", "create", " Oracle:x"), "error: an annotator name must not begin with 'oracle:'"),
     # ids past 64 bits
     (("dataset", "show", "99999999999999999999999"), "error: Invalid value for 'dataset_id'"),
     (("label", "oracle", "--dataset", "1", "--batch", str(2**63)), "error: Invalid value for '--batch'"),
     (("label", "oracle", "--dataset", str(2**63), "--pairs", "2"), "error: Invalid value for '--dataset'"),
     (("label", "batch", "--dataset", str(2**63), "--pairs", "2"), "error: Invalid value for '--dataset'"),
     (("train", "--dataset", str(2**63)), "error: Invalid value for '--dataset'"),
+    # integers past what the store or numpy hold, counts below one (issue 41's OverflowError cases)
+    (("label", "oracle", "--dataset", "1", "--pairs", str(2**63)), "error: Invalid value for '--pairs'"),
+    (("export", "--dataset", str(2**64), "--out", "x"), "error: Invalid value for '--dataset'"),
+    (("export", "--dataset", "1", "--batch", str(2**64), "--out", "x"), "error: Invalid value for '--batch'"),
+    (("label", "oracle", "--dataset", "1", "--pairs", "2", "--seed", str(2**63)), "error: Invalid value for '--seed'"),
+    (("train", "--dataset", "1", "--seed", str(2**31)), "error: Invalid value for '--seed'"),
+    (("train", "--dataset", "1", "--threads", "0"), "error: Invalid value for '--threads'"),
+    (("dataset", "create", "--task", "door-open-v3", "--workers", "0"), "error: Invalid value for '--workers'"),
+    (("dataset", "create", "--task", "door-open-v3", "--segments", str(2**64)), "error: Invalid value for '--segments'"),
+    (("behaviour", "train", "--task", "door-open-v3", "--steps", "0"), "error: Invalid value for '--steps'"),
+    (("run", "oracle-pipeline", "--task", "door-open-v3", "--episodes-per-level", "0"),
+     "error: Invalid value for '--episodes-per-level'"),
+    (("sweep", "--tasks", "door-open-v3", "--seeds", "-1"), "error: --seeds takes integers from 0 to 2147483647, got '-1'"),
+    (("sweep", "--tasks", "door-open-v3", "--pairs", str(2**64)), "error: --pairs takes integers from 1 to 100000"),
+    (("worker", "--poll", "0"), "error: Invalid value for '--poll'"),
+    # a batch for the label page: the rules of storage.batchspec.BatchSpec, as POST /api/batches has them
+    (("label", "batch", "--dataset", "1", "--pairs", "0"), "error: Invalid value for '--pairs'"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--gold-fraction", "0.6"),
+     "error: --gold-fraction 0.6: Input should be less than or equal to 0.5"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--gold-fraction", "0.1"),
+     "error: gold fraction 0.1 of 4 pairs is not one gold pair"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--gold-fraction", "0.25", "--select", "uniform"),
+     "error: gold_fraction goes with scheme, not with select"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--size", "100"), "error: size must be a multiple of 16"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--format", "avi"), "error: --format 'avi': Input should be"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--from-labels", "2"), "error: from_labels needs select"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--select", "entropy", "--from-labels", "0"),
+     "error: --from-labels takes integers from 1"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--instructions", " "), "error: instructions must not be empty"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4"), "error: no dataset with id 1"),
+    # the server's address: one that cannot be listened on is refused before the server starts
+    (("serve", "--host", "256.1.1.1"), "error: --host '256.1.1.1': not an address or a known host name"),
 ])
-@pytest.mark.slow  # a CLI subprocess each
-def test_bad_input_clear_error(tmp_path, args, message):
-    p = paws(*args, env_dir=tmp_path, check=False)
-    assert p.returncode == 2, p.stderr
-    assert message in p.stderr
-    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+def test_bad_input_clear_error(data_dir, args, message, paws):
+    assert message in paws(*args, check=False).error()
+    assert not (data_dir / "x").exists()
+
+
+def test_serve_refuses_a_port_in_use(data_dir, paws):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert f"error: cannot listen on --host '127.0.0.1' --port {port}: Address already in use" in \
+            paws("serve", "--port", str(port), check=False).error()
 
 
 @pytest.mark.slow
@@ -113,17 +156,17 @@ def test_killed_create_registers_nothing(tmp_path):
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert json.loads(paws("dataset", "list", "--json", env_dir=tmp_path).stdout) == []
+    assert json.loads(paws_process("dataset", "list", "--json", env_dir=tmp_path).stdout) == []
     folders = tmp_path / "datasets"
     assert not folders.exists() or list(folders.iterdir()) == []
     # and the store still works: a later create registers normally
-    p = paws("dataset", "create", "--task", "drawer-open-v3", "--episodes-per-level", "1",
+    p = paws_process("dataset", "create", "--task", "drawer-open-v3", "--episodes-per-level", "1",
              "--segments", "5", env_dir=tmp_path)
     assert p.stdout.strip().splitlines()[-1] == "1"
 
 
 @pytest.mark.slow
-def test_sac_checkpoints_as_behaviour_levels(tmp_path):
+def test_sac_checkpoints_as_behaviour_levels(tmp_path, paws):
     """A tiny SAC run on a locomotion task, its actor checkpoints as levels, and the SAC teacher."""
     from trainer.behaviour.sac import train_sac
 
@@ -146,8 +189,7 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path):
     assert run.returncode == 2 and "other settings" in run.stderr  # hidden/batch differ from the CLI's defaults
 
 
-@pytest.mark.slow
-def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
+def test_missing_or_corrupt_dataset_folder(dataset, tmp_path, paws):
     import shutil
 
     from storage import db
@@ -168,8 +210,7 @@ def test_missing_or_corrupt_dataset_folder(dataset, tmp_path):
     assert [r["id"] for r in json.loads(paws("dataset", "list", "--json", env_dir=d).stdout)] == [dataset]
 
 
-@pytest.mark.slow  # a CLI subprocess each
-def test_train_checks_its_options_and_labels_before_creating_a_run(dataset):
+def test_train_checks_its_options_and_labels_before_creating_a_run(dataset, paws):
     from storage import db
     from storage import labels as store
     from storage import runs as runstore
@@ -204,8 +245,7 @@ def test_train_checks_its_options_and_labels_before_creating_a_run(dataset):
         assert store.count_labels(s, theirs) == {"left": 0, "right": 0, "equal": 0, "skip": 0}
 
 
-@pytest.mark.slow
-def test_label_batch_and_import_refuse_bad_input_and_create_nothing(dataset, tmp_path):
+def test_label_batch_and_import_refuse_bad_input_and_create_nothing(dataset, tmp_path, paws):
     import csv
     import shutil
 
@@ -214,7 +254,9 @@ def test_label_batch_and_import_refuse_bad_input_and_create_nothing(dataset, tmp
 
     d = Path(os.environ["PAWS_DATA_DIR"])
     p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "3", "--camera", "nope", env_dir=d, check=False)
-    assert p.returncode == 2 and "error: task door-open-v3 has no camera 'nope'; cameras: " in p.stderr, p.stderr
+    assert "error: --camera 'nope': Input should be 'default', 'free', 'corner'" in p.error()
+    p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "3", "--camera", "track", env_dir=d, check=False)
+    assert "error: task door-open-v3 has no camera 'track'; cameras: " in p.error()
     paws("label", "oracle", "--dataset", str(dataset), "--pairs", "3", env_dir=d)
     out = tmp_path / "exp"
     paws("export", "--dataset", str(dataset), "--out", str(out), env_dir=d)
@@ -238,3 +280,61 @@ def test_label_batch_and_import_refuse_bad_input_and_create_nothing(dataset, tmp
         from storage.labels import list_batches
 
         assert len(list_batches(s, dataset)) == 1  # the oracle's, nothing from the refused commands
+
+
+def test_export_minari_without_the_extra_names_it(dataset, tmp_path, paws, monkeypatch):
+    monkeypatch.setitem(sys.modules, "minari", None)  # `import minari` fails as where it is not installed
+    out = tmp_path / "m"
+    line = paws("export", "--dataset", str(dataset), "--out", str(out), "--format", "minari", check=False).error()
+    assert line == 'error: this needs minari, which is not installed: pip install "paws-studio[minari]"'
+    assert not out.exists()
+
+
+def test_train_on_a_corrupt_dataset_stores_no_run(dataset, paws):
+    from storage import db
+    from storage import runs as runstore
+    from storage.datasets import dataset_folder, get_dataset
+
+    with db.session() as s:
+        (dataset_folder(get_dataset(s, dataset)) / "segments.npz").write_bytes(b"garbage")
+    assert "cannot read array file" in paws("train", "--dataset", str(dataset), check=False).error()
+    with db.session() as s:
+        assert runstore.list_runs(s) == []
+
+
+def test_an_oracle_name_held_by_a_human_fails_before_any_batch(dataset, paws):
+    """A store from before annotators' names were kept apart may hold a human called as a teacher:
+    `label oracle` for that teacher says so and draws no batch."""
+    from storage import db
+    from storage import labels as store
+    from storage.datasets import dataset_folder, get_dataset, load_metadata
+    from storage.models import Labeller
+    from trainer.labelling.oracle import teacher_for
+    from trainer.labelling.teachers import TeacherConfig
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset)
+        name = teacher_for(load_metadata(ds), TeacherConfig("expert"), dataset_folder(ds)).labeller_name()
+        s.add(Labeller(name=name, kind="human", token_hash="x"))
+        s.commit()
+    line = paws("label", "oracle", "--dataset", str(dataset), "--pairs", "5", check=False).error()
+    assert line == f"error: labeller {name!r} exists and is a human labeller, not an oracle"
+    with db.session() as s:
+        assert store.list_batches(s, dataset) == []
+    paws("label", "oracle", "--dataset", str(dataset), "--pairs", "5", "--teacher", "return")  # another teacher works
+
+
+def test_label_batch_with_gold_pairs_chosen_here(dataset, paws):
+    from storage import db
+    from storage import jobs as jobstore
+    from storage import labels as store
+
+    p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "10", "--gold-fraction", "0.2", "--scheme",
+             "uniform", "--size", "64", "--instructions", "  Which arm opens the door?  ")
+    batch_id = int(p.stdout.strip().splitlines()[-1])
+    assert "render job" in p.stdout and "batch human-uniform-10-s0: 10 comparisons" in p.stdout
+    with db.session() as s:
+        b = store.get_batch(s, batch_id)
+        assert b.status == "ready" and b.instructions == "Which arm opens the door?" and b.min_viewing
+        assert sum(c.gold is not None for c in store.comparisons(s, batch_id)) == 2
+        assert [j.kind for j in jobstore.list_jobs(s)] == ["render"]
