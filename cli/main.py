@@ -14,12 +14,12 @@ import signal
 
 import typer
 
-from cli import annotator, behaviour, dataset, inspect, label, serve, sweep, train, transfer
+from cli import annotator, behaviour, compare, dataset, inspect, label, serve, sweep, train, transfer
 from cli.common import PawsGroup
 
 app = typer.Typer(cls=PawsGroup, help="PAWS Studio: preference data, labels and PAWS training.",
                   no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
-for group in (dataset, behaviour, label, transfer, train, sweep, annotator, serve):
+for group in (dataset, behaviour, label, transfer, train, sweep, compare, annotator, serve):
     group.register(app)
 app.add_typer(inspect.inspect_app, name="inspect")
 
