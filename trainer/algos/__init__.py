@@ -21,6 +21,7 @@ ALGOS: dict[str, tuple[str, dict]] = {
     "cpl": ("trainer.algos.cpl", {}),
     "cpl-kl": ("trainer.algos.cpl_kl", {}),
     "piql": ("trainer.algos.piql", {}),
+    "pt": ("trainer.algos.pt", {}),
 }
 
 

@@ -19,8 +19,9 @@ defaults.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional, Protocol
 
 import numpy as np
 import torch
@@ -95,14 +96,7 @@ class StepNet(nn.Module):
 
 def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
                  device: torch.device) -> tuple[StepNet, dict[str, float]]:
-    if len(data.train["label"]) == 0:
-        raise ValueError("no labelled pairs to learn the reward model from")
     model = StepNet(data.obs_dim + data.action_dim, cfg.hidden, 3).to(device)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    rng = seeds.rng(cfg.seed, seeds.PIQL_REWARD_BATCHES)
-    monitor = data.val if len(data.val["label"]) else data.train
-    best_loss, best_acc, best_step, stale = float("inf"), -1.0, 0, 0
-    best_state = copy.deepcopy(model.state_dict())
 
     def scores(b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         with autocast(cfg.runtime, device):
@@ -110,16 +104,36 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
             r2 = model(b["obs_2"], b["action_2"])
         return maths.segment_scores(r1.float()), maths.segment_scores(r2.float())
 
+    stats = fit_preference_model(model, scores, data, tracker, torch.optim.Adam(model.parameters(), lr=cfg.lr),
+                                 seeds.rng(cfg.seed, seeds.PIQL_REWARD_BATCHES), device, steps=cfg.reward_steps,
+                                 patience=cfg.reward_patience, batch=cfg.reward_batch,
+                                 check_every=cfg.reward_check_every)
+    return model, stats
+
+
+Scores = Callable[[dict[str, torch.Tensor]], tuple[torch.Tensor, torch.Tensor]]
+
+
+def fit_preference_model(model: nn.Module, scores: Scores, data: OfflineData, tracker: Tracker,
+                         opt: torch.optim.Optimizer, rng: np.random.Generator, device: torch.device, *,
+                         steps: int, patience: int, batch: int, check_every: int) -> dict[str, float]:
+    """Bradley-Terry on the training pairs (Eq. 2 over `scores`, the two segments' predicted
+    returns) until the held-out loss has not fallen for `patience` checks or `steps`; the best model
+    on the held-out pairs (the training pairs where none are held out) is loaded and left in eval mode."""
+    if len(data.train["label"]) == 0:
+        raise ValueError("no labelled pairs to learn the reward model from")
+    monitor = data.val if len(data.val["label"]) else data.train
+    best_loss, best_acc, best_step, stale = float("inf"), -1.0, 0, 0
+    best_state = copy.deepcopy(model.state_dict())
     step = 0
-    while step < cfg.reward_steps and stale < cfg.reward_patience:
+    while step < steps and stale < patience:
         step += 1
-        b = offline.pair_batch(data, data.train, offline.batch_indices(
-            len(data.train["label"]), cfg.reward_batch, rng), device)
+        b = offline.pair_batch(data, data.train, offline.batch_indices(len(data.train["label"]), batch, rng), device)
         loss = maths.bt_loss(*scores(b), b["label"])  # Eq. 2 with r in place of A
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        if step % cfg.reward_check_every == 0 or step == cfg.reward_steps:
+        if step % check_every == 0 or step == steps:
             with torch.no_grad():
                 model.eval()
                 mb = offline.pair_batch(data, monitor, np.arange(len(monitor["label"])), device)
@@ -137,11 +151,24 @@ def train_reward(cfg: Config, data: OfflineData, tracker: Tracker,
             tracker.check_cancel()
     model.load_state_dict(best_state)
     model.eval()
-    return model, {"train/reward_val_accuracy_best": best_acc, "train/reward_val_loss_best": best_loss,
-                   "train/reward_steps": step, "train/reward_best_step": best_step}
+    return {"train/reward_val_accuracy_best": best_acc, "train/reward_val_loss_best": best_loss,
+            "train/reward_steps": step, "train/reward_best_step": best_step}
 
 
-def train_critic(cfg: Config, data: OfflineData, rewards: np.ndarray, tracker: Tracker,
+class CriticConfig(Protocol):
+    """What the IQL critic reads of a config (P-IQL's, Preference Transformer's)."""
+
+    seed: int
+    hidden: int
+    lr: float
+    critic_steps: int
+    critic_batch: int
+    gamma: float
+    expectile: float
+    polyak: float
+
+
+def train_critic(cfg: CriticConfig, data: OfflineData, rewards: np.ndarray, tracker: Tracker,
                  device: torch.device) -> np.ndarray:
     """IQL on the segments' transitions; returns advantages Q(s, a) - V(s) for D: (K, T)."""
     k, t = data.obs.shape[:2]
@@ -184,7 +211,22 @@ def train_critic(cfg: Config, data: OfflineData, rewards: np.ndarray, tracker: T
     return adv.cpu().numpy()
 
 
-def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
+def reward_model_rewards(cfg: Config, data: OfflineData, tracker: Tracker,
+                         device: torch.device) -> tuple[np.ndarray, dict[str, float]]:
+    """P-IQL's relabelling: r_psi(s_t, a_t) for every step of D (K, T), and the reward model's stats."""
+    reward_model, stats = train_reward(cfg, data, tracker, device)
+    with torch.no_grad():
+        rewards = reward_model(torch.as_tensor(data.obs, device=device),
+                               torch.as_tensor(data.action, device=device)).cpu().numpy()  # (K, T)
+    return rewards, stats
+
+
+Relabel = Callable[[Any, OfflineData, Tracker, torch.device], tuple[np.ndarray, dict[str, float]]]
+
+
+def train(cfg: Config, tracker: Optional[Tracker] = None, relabel: Relabel = reward_model_rewards) -> Result:
+    """`relabel` learns the rewards of D's steps from the preferences (P-IQL's reward model by
+    default); IQL and the advantage-weighted policy follow."""
     tracker = tracker or Tracker()
     device = setup(cfg.runtime, cfg.seed)
     data = offline.load(cfg.data, cfg.seed)
@@ -194,14 +236,12 @@ def train(cfg: Config, tracker: Optional[Tracker] = None) -> Result:
         fitter.restore(ckpt)
         weights, stats = ckpt["weights"], ckpt["stats"]
     else:
-        reward_model, stats = train_reward(cfg, data, tracker, device)
-        with torch.no_grad():
-            rewards = reward_model(torch.as_tensor(data.obs, device=device),
-                                   torch.as_tensor(data.action, device=device)).cpu().numpy()  # (K, T)
-        adv = train_critic(cfg, data, rewards, tracker, device)
+        rewards, stats = relabel(cfg, data, tracker, device)
+        adv = train_critic(cfg, data, rewards.astype(np.float32), tracker, device)
         weights = np.minimum(np.exp(adv / cfg.temperature), cfg.max_weight).astype(np.float32)
         stats.update({"train/awr_weight_mean": float(weights.mean()),
-                      "train/awr_weight_clipped": float((weights >= cfg.max_weight).mean())})
+                      "train/awr_weight_clipped": float((weights >= cfg.max_weight).mean()),
+                      "labels/train_pairs": len(data.train["label"]), "labels/val_pairs": len(data.val["label"])})
         tracker.log(0, stats)
     fitter.extra = {"weights": weights, "stats": stats}
     fitter.checkpoint()

@@ -13,6 +13,8 @@ Equations are numbered as in the PAWS paper (Preference Learning with Advantage-
            n_eff is monotone in lambda and, at the dual's optimum, eps = KL(w~ || uniform).
 - CPL's biased BCE (Hejna et al. 2024): `biased_bce_with_logits`; CPL+KL's advantage relative to a
   reference policy: `kl_regularised_scores`.
+- Preference Transformer's preference attention (Kim et al. 2023): `preference_attention_scores`,
+  and its reward scaling before IQL: `scale_to_return_span`.
 - IQL's expectile loss (Kostrikov et al. 2022): `expectile_loss`.
 
 Labels follow the pair vocabulary (docs/concepts.md): `label` = P[segment 2 preferred].
@@ -230,6 +232,27 @@ def kl_regularised_scores(log_prob: torch.Tensor, ref_log_prob: torch.Tensor, al
     labels ask (the KL-regularised objective whose optimal advantage this is).
     """
     return alpha * (log_prob - ref_log_prob).sum(-1)
+
+
+def preference_attention_scores(query: torch.Tensor, key: torch.Tensor,
+                                reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Preference Transformer's segment score and step weights: (B, T, d), (B, T, d), (B, T) ->
+    A(tau) (B,), w (B, T).
+
+    z_i = sum_t softmax_t(q_i . k_t / sqrt d) r_t over every step t of the segment (bidirectional),
+    A(tau) = mean_i z_i = sum_t w_t r_t with w_t = mean_i softmax_t(...), so the weights sum to 1.
+    """
+    attn = torch.softmax(query @ key.transpose(-1, -2) / math.sqrt(query.shape[-1]), dim=-1)  # (B, T_i, T_t)
+    w = attn.mean(-2)  # (B, T)
+    return (w * reward).sum(-1), w
+
+
+def scale_to_return_span(rewards: np.ndarray) -> np.ndarray:
+    """Rewards (K, T) times T / (max - min of the segments' returns), so the returns over D span T;
+    unchanged where every segment's return is the same."""
+    r = np.asarray(rewards, dtype=np.float64)
+    span = float(np.ptp(r.sum(-1)))
+    return r * (r.shape[-1] / span) if span > 0 else r
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:

@@ -60,3 +60,67 @@ def test_cpl_kl_resumed_inside_its_cpl_phase_repeats_the_run(labelled, tmp_path)
     resumed = Tracker(tmp_path / "b")
     mod.train(cfg, resumed)
     assert resumed.curve("train/policy_loss") == pytest.approx(full.curve("train/policy_loss"), rel=1e-5)
+
+
+def pair_metrics(score, data, pairs) -> tuple[float, float]:
+    """Eq. 2's loss and Eq. 3's accuracy of `score(obs, action) -> (B,)` over all of `pairs`."""
+    import numpy as np
+    import torch
+
+    from trainer.learn import data as offline
+    from trainer.learn import maths
+
+    b = offline.pair_batch(data, pairs, np.arange(len(pairs["label"])), torch.device("cpu"))
+    with torch.no_grad():
+        s1, s2 = score(b["obs_1"], b["action_1"]), score(b["obs_2"], b["action_2"])
+    return maths.bt_loss(s1, s2, b["label"]).item(), maths.preference_accuracy(s1, s2, b["label"]).item()
+
+
+PT_TINY = {"width": 16, "attn_dim": 8, "heads": 2, "dropout": 0.0, "reward_lr": 1e-3, "reward_batch": 16,
+           "hidden": 32, "critic_batch": 64}
+
+
+def test_pt_preference_transformer_learns_the_labels(labelled):
+    import torch
+
+    from trainer.algos import pt
+    from trainer.learn import data as offline
+
+    cfg = build(pt.Config, merge(merge(TINY, PT_TINY), {"data": labelled, "reward_steps": 200,
+                                                         "reward_patience": 1000, "reward_check_every": 100}))
+    data = offline.load(cfg.data, cfg.seed)
+    torch.manual_seed(cfg.seed)
+    untrained = pt.PreferenceTransformer(data.obs_dim, data.action_dim, cfg).eval()
+    loss_before, acc_before = pair_metrics(untrained.score, data, data.train)
+    torch.manual_seed(cfg.seed)
+    model, stats = pt.train_preference_model(cfg, data, Tracker(), torch.device("cpu"))
+    loss_after, acc_after = pair_metrics(model.score, data, data.train)
+    assert stats["train/reward_steps"] == 200
+    assert loss_after < 0.5 * loss_before and acc_after >= max(0.9, acc_before)
+
+
+@pytest.mark.slow
+def test_pt_relabels_d_so_preferred_segments_earn_more_and_trains_a_policy(labelled, tmp_path):
+    import numpy as np
+    import torch
+
+    from trainer.algos import pt
+    from trainer.learn import data as offline
+
+    summary, tracker = run("pt", labelled, tmp_path / "run", steps=10, eval={"every": 10}, critic_steps=20,
+                           reward_steps=200, reward_patience=1000, reward_check_every=100, **PT_TINY)
+    assert summary["steps"] == 10 and np.isfinite(tracker.curve("train/policy_loss")).all()
+    assert summary["labels/train_pairs"] + summary["labels/val_pairs"] == 30
+    assert 0 < summary["train/awr_weight_mean"] and len(tracker.curve("eval/success_rate")) == 1
+    # the relabelled returns order the labelled pairs as the labels do
+    cfg = build(pt.Config, merge(merge(TINY, PT_TINY), {"data": labelled}))
+    data = offline.load(cfg.data, cfg.seed)
+    saved = torch.load(tmp_path / "run" / "checkpoints" / "preference_transformer.pt")
+    model = pt.PreferenceTransformer(data.obs_dim, data.action_dim, cfg)
+    model.load_state_dict(saved["state_dict"])
+    returns = pt.step_rewards(model.eval(), data, torch.device("cpu")).sum(-1)  # (K,)
+    assert np.ptp(returns) == pytest.approx(data.obs.shape[1])  # scaled to span T
+    two = data.train["label"] > 0.5
+    win = np.where(two, data.train["seg_2"], data.train["seg_1"])
+    lose = np.where(two, data.train["seg_1"], data.train["seg_2"])
+    assert (returns[win] > returns[lose]).mean() >= 0.75

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -39,3 +40,33 @@ def test_cpl_kl_policy_equal_to_its_reference_scores_zero():
     assert maths.segment_scores(0.1 * lp).abs().min().item() > 0
     loss = maths.biased_bce_with_logits(adv[:2], adv[2:], torch.tensor([1.0, 0.0]), bias=0.5)
     assert loss.item() == pytest.approx(math.log(2))
+
+
+def test_preference_attention_by_hand():
+    # d = 1, every query 1, keys 0 and ln 3: softmax = (1/4, 3/4) for each query, so
+    # w = (1/4, 3/4) and A = 4/4 + 3 * 8/4 = 7
+    q = torch.ones(1, 2, 1)
+    k = torch.tensor([[[0.0], [math.log(3.0)]]])
+    r = torch.tensor([[4.0, 8.0]])
+    score, w = maths.preference_attention_scores(q, k, r)
+    assert w.tolist() == [pytest.approx([0.25, 0.75])]
+    assert score.item() == pytest.approx(7.0)
+    # queries differ: q_1 = 0 attends uniformly (1/2, 1/2), q_2 = 1 as above; w is their mean
+    q2 = torch.tensor([[[0.0], [1.0]]])
+    score2, w2 = maths.preference_attention_scores(q2, k, r)
+    assert w2.tolist() == [pytest.approx([0.375, 0.625])]
+    assert score2.item() == pytest.approx(0.375 * 4 + 0.625 * 8)
+    # width 4 is scaled by 1/sqrt 4: q . k_2 = 4 ln 3, / 2 = ln 9 -> softmax (1/10, 9/10)
+    q4 = torch.ones(1, 2, 4)
+    k4 = torch.stack([torch.zeros(4), torch.full((4,), math.log(3.0))]).unsqueeze(0)
+    assert maths.preference_attention_scores(q4, k4, r)[1].tolist() == [pytest.approx([0.1, 0.9])]
+    # the Bradley-Terry loss on the two scores is Eq. 2: A = 7 against A = 7 - ln 3 -> P = 3/4
+    lab = torch.tensor([0.0])
+    assert maths.bt_loss(score, score - math.log(3.0), lab).item() == pytest.approx(-math.log(0.75))
+
+
+def test_scale_to_return_span_by_hand():
+    r = np.array([[2.0, 2.0], [0.0, 0.0], [1.0, 0.0]])  # returns 4, 0, 1: span 4, T = 2 -> x 1/2
+    np.testing.assert_allclose(maths.scale_to_return_span(r), [[1.0, 1.0], [0.0, 0.0], [0.5, 0.0]])
+    same = np.array([[1.0, 0.0], [0.0, 1.0]])  # equal returns: unchanged
+    np.testing.assert_allclose(maths.scale_to_return_span(same), same)
