@@ -5,6 +5,7 @@ both the server and the trainer, and no module takes part in a circle."""
 from __future__ import annotations
 
 import ast
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -109,9 +110,9 @@ def test_forbidden_arrows(importer: str, imported: str):
 
 def test_every_package_is_checked():
     """Every top-level folder holding Python code is in PACKAGES, so no arrow escapes the checks."""
-    skip = {".venv", ".git", "paws-data", "docs", "web", "scripts"}
-    found = {d.name for d in ROOT.iterdir()
-             if d.is_dir() and d.name not in skip and not d.name.startswith(".") and any(d.rglob("*.py"))}
+    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "*.py"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    found = {Path(f).parts[0] for f in files if len(Path(f).parts) > 1} - {"docs", "scripts"}
     assert found <= set(PACKAGES), sorted(found - set(PACKAGES))
 
 
