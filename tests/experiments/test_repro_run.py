@@ -1,0 +1,48 @@
+"""`python -m experiments.repro` end to end at a tiny size: it runs its matrix in spawned worker
+processes, a second start finds the finished run, and the report writes the page's block."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = {"steps": 10, "policy": {"hidden": 16, "batch_segments": 4}, "eval": {"every": 10, "episodes": 1, "horizon": 20},
+        "runtime": {"threads": 1}}
+ARGS = ["--tasks", "door-open-v3", "--algos", "bc", "--seeds", "0", "--few-label-algos", "--teachers",
+        "--ablation-task", "", "--no-stop-on-train", "--behaviour", "scripted", "--episodes-per-level", "2",
+        "--segments", "40", "--pairs", "10", "--few-pairs", "5", "--workers", "1"]
+
+
+def repro(tmp_path: Path, *extra: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path / "data"), OMP_NUM_THREADS="1")
+    p = subprocess.run([sys.executable, "-m", "experiments.repro", *ARGS, "--out", str(tmp_path / "out"), *extra],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return p
+
+
+@pytest.mark.slow  # a dataset and a training run in a subprocess
+def test_the_reproduction_runs_resumes_and_reports(tmp_path):
+    repro(tmp_path, "--option", json.dumps(TINY))
+    rows = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert [(r["key"], r["status"]) for r in rows] == [("door-open-v3/bc/n10/s0/default", "succeeded")]
+    assert (tmp_path / "out" / "success_vs_preferences.png").is_file()
+
+    again = repro(tmp_path, "--option", json.dumps(TINY))
+    assert "1 runs: 1 finished before, 0 to go" in again.stdout
+    assert json.loads((tmp_path / "out" / "results.json").read_text()) == rows
+
+    page = tmp_path / "reproduction.md"
+    page.write_text("# Reproduction\n")
+    repro(tmp_path, "--report-only", "--page", str(page))
+    text = page.read_text()
+    assert text.startswith("# Reproduction\n\n<!-- repro-results:begin -->\n1 of the 1 runs have finished")
+    assert text.endswith("| door-open-v3 | 0 |\n| mean of the tasks | 0 |\n<!-- repro-results:end -->\n")
+    assert (tmp_path / "out" / "results.md").read_text().startswith(
+        "Command: `python -m experiments.repro --tasks door-open-v3 --algos bc")
