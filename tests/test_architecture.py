@@ -18,7 +18,7 @@ FORBIDDEN = [
     ("storage", "server"), ("storage", "trainer"), ("storage", "cli"),
     ("server", "trainer"), ("server", "cli"),
     ("trainer", "server"), ("trainer", "cli"),
-    ("bench", "tests"), ("experiments", "tests"), ("experiments", "cli"),
+    ("bench", "tests"), ("bench", "cli"), ("experiments", "tests"), ("experiments", "cli"),
     ("devtools", "storage"), ("devtools", "server"), ("devtools", "trainer"), ("devtools", "cli"), ("devtools", "tests"),
 ]
 
