@@ -8,6 +8,8 @@ from typing import Annotated
 
 import typer
 
+from cli.common import CliError
+
 inspect_app = typer.Typer(help="Look into a run: where PAWS put its weight.", no_args_is_help=True)
 
 
@@ -25,13 +27,12 @@ def weights(
     The share of the weight (%) by segment start and by behaviour level, beside the data's own
     share, with the run's n_eff and success."""
     from storage.runs import RunNotFound
-    from trainer.learn.inspect import NoWeights, run_folder, weight_shares
+    from trainer.learn.inspect import run_folder, weight_shares
 
-    try:
+    try:  # a folder without PAWS weights is a ValueError (NoWeights), which PawsGroup reports
         found = [weight_shares(run_folder(r)) for r in runs]
-    except (NoWeights, RunNotFound) as e:
-        typer.echo(f"error: {e}", err=True)
-        raise typer.Exit(2) from None
+    except RunNotFound as e:
+        raise CliError(str(e)) from None
     if as_json:
         typer.echo(json.dumps([dataclasses.asdict(w) for w in found], indent=2))
         return
