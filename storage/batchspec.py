@@ -4,8 +4,9 @@ The API route, the CLI and the trainer's in-process callers all build a `BatchSp
 `make_batch`; the rules of a batch are the spec's validators (what a request may say) and
 `make_batch`'s checks against the store (the dataset and its arrays, the batches a selection learns
 from). A batch whose pairs need the trainer (gold pairs chosen by an oracle, pairs chosen from
-earlier labels) is either made `pending` with a job that a trainer worker runs (`gold`, `select`),
-or made whole from pairs its caller chose in process (`ChosenPairs`).
+earlier labels) is either made `pending` with a job that a trainer worker runs (`gold`, `select`;
+the worker stores its choice with `fill_pending_batch`), or made whole from pairs its caller chose
+in process (`ChosenPairs`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 from sqlmodel import Session
 
 from storage import jobs
-from storage.clips import queue_render, set_batch_view
+from storage.clips import batch_view, queue_render, set_batch_view
 from storage.datasets import check_arrays, get_dataset
 from storage.db import MAX_INTEGER
 from storage.labels import (
@@ -28,6 +29,7 @@ from storage.labels import (
     check_instructions,
     create_batch,
     draw_batch,
+    fill_batch,
     gold_count,
     selection_record,
 )
@@ -203,3 +205,17 @@ def _with_job(s: Session, batch: Batch, spec: BatchSpec, *, kind: str,
     s.add(batch)
     s.commit()
     return batch, job
+
+
+def fill_pending_batch(s: Session, *, batch_id: int, chosen: ChosenPairs) -> Optional[Job]:
+    """A trainer worker's `gold` or `select` job stores the pairs it chose for a pending batch that
+    `make_batch` made, and queues their clips' render where the batch has a clip look (a batch of
+    the active pipeline has none): the render job, or None. `storage.labels.fill_batch` refuses a
+    batch that is not pending or pairs that do not fit (PairsTaken where a selection's pairs
+    entered another batch meanwhile)."""
+    fill_batch(s, batch_id=batch_id, pairs=[(int(a), int(b)) for a, b in chosen.pairs], selection=chosen.selection,
+               gold=chosen.gold)
+    if batch_view(s, batch_id=batch_id) is None:
+        s.commit()
+        return None
+    return queue_render(s, batch_id=batch_id)

@@ -28,9 +28,9 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from storage import clips as clipstore
 from storage import db
 from storage import labels as store
+from storage.batchspec import ChosenPairs, fill_pending_batch
 from storage.datasets import get_dataset, segment_arrays
 from storage.pairs import fresh_pairs
 from trainer import seeds
@@ -217,17 +217,14 @@ def fill_pending(batch_id: int, progress: Progress = None, attempts: int = 3) ->
             choice = choose_pairs(batch.dataset_id, batch.n_pairs, record, progress=progress)
             try:
                 with db.session() as s:
-                    store.fill_batch(s, batch_id=batch_id, pairs=[(int(a), int(b)) for a, b in choice.pairs],
-                                     selection=choice.record)
+                    render = fill_pending_batch(s, batch_id=batch_id, chosen=ChosenPairs(
+                        [(int(a), int(b)) for a, b in choice.pairs], selection=choice.record))
                 break
             except store.PairsTaken:  # another selection stored some of them first: choose again
                 if attempt == attempts - 1:
                     raise
                 log.info("batch %s: chosen pairs were taken meanwhile; choosing again", batch_id)
-        render_job = None
-        with db.session() as s:
-            if clipstore.batch_view(s, batch_id=batch_id) is not None:
-                render_job = clipstore.queue_render(s, batch_id=batch_id).id
+        render_job = None if render is None else render.id
     except Exception as e:
         with db.session() as s:
             store.fail_batch(s, batch_id=batch_id, error=f"{type(e).__name__}: {e}")

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from storage import clips as clipstore
 from storage import db
 from storage import labels as store
+from storage.batchspec import ChosenPairs, fill_pending_batch
 from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
 from storage.pairs import pair_key, sample_pairs
 from trainer import seeds
@@ -86,8 +86,8 @@ def fill_gold_pending(batch_id: int) -> dict:
         pairs, answers = gold_batch_pairs(batch.dataset_id, batch.n_pairs, batch.scheme, batch.seed,
                                           batch.gold_fraction)
         with db.session() as s:
-            store.fill_batch(s, batch_id=batch_id, pairs=pairs, selection=None, gold=answers)
-            render_job = clipstore.queue_render(s, batch_id=batch_id).id
+            render = fill_pending_batch(s, batch_id=batch_id, chosen=ChosenPairs(pairs, gold=answers))
+            render_job = None if render is None else render.id
     except Exception as e:
         with db.session() as s:
             store.fail_batch(s, batch_id=batch_id, error=f"{type(e).__name__}: {e}")
