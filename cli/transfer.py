@@ -12,7 +12,7 @@ import typer
 from cli import options as opt
 from cli.common import CliError
 from storage import db
-from storage.export import FORMATS, export, import_export
+from storage.export import FORMATS, export, import_digests, import_export
 
 
 def export_cmd(
@@ -44,8 +44,11 @@ def import_cmd(path: Annotated[Path, typer.Argument(help="A `paws` export folder
     from storage.export_minari import find_minari_dataset, import_minari
 
     with db.session() as s:
-        row = import_minari(s, path) if find_minari_dataset(path) is not None else import_export(s, path)
+        minari = find_minari_dataset(path) is not None
+        row = import_minari(s, path) if minari else import_export(s, path)
         typer.echo(f"imported {path} as dataset {row.name}")
+        if not minari:
+            typer.echo(import_digests(row))
         typer.echo(str(row.id))
 
 

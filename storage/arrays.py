@@ -3,6 +3,7 @@ metadata.json beside them."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import zipfile
@@ -46,6 +47,19 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
             return {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as e:
         raise CorruptDataError(f"cannot read array file {path}: {e}") from e
+
+
+def arrays_digest(parts: dict[str, dict[str, np.ndarray]]) -> str:
+    """sha256 over named groups of arrays (groups in the order given; in each, every array's name,
+    dtype, shape and bytes, names sorted): equal exactly when the arrays are, whatever order or
+    compression their files were written with."""
+    h = hashlib.sha256()
+    for part, arrays in parts.items():
+        for name in sorted(arrays):
+            a = np.ascontiguousarray(arrays[name])
+            h.update(f"{part}/{name}:{a.dtype.str}:{a.shape};".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
 
 
 def gather_segments(

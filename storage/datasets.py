@@ -8,7 +8,6 @@ a killed writer never leaves a half dataset registered.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -26,6 +25,7 @@ from storage.arrays import (
     ROLLOUT_EPISODE_KEYS,
     ROLLOUT_STEP_KEYS,
     CorruptDataError,
+    arrays_digest,
     check_shapes,
     gather_segments,
     load_npz,
@@ -199,14 +199,8 @@ def content_digest(row: Dataset) -> str:
     """sha256 over the dataset's arrays (rollouts, then segments; each array's name, dtype, shape
     and bytes, names sorted): equal for two datasets exactly when their data are, whatever order
     or compression their files were written with."""
-    h = hashlib.sha256()
     rollouts = load_rollouts(row)
-    for part, arrays in (("rollouts", rollouts), ("segments", load_segments(row, rollouts))):
-        for name in sorted(arrays):
-            a = np.ascontiguousarray(arrays[name])
-            h.update(f"{part}/{name}:{a.dtype.str}:{a.shape};".encode())
-            h.update(a.tobytes())
-    return h.hexdigest()
+    return arrays_digest({"rollouts": rollouts, "segments": load_segments(row, rollouts)})
 
 
 def segment_arrays(row: Dataset, keys: tuple[str, ...] = ("obs", "action"),

@@ -3,18 +3,21 @@ folder. The formats themselves, their versions and the numpy-only reader `load_e
 `storage.export_format`.
 
 An imported dataset keeps its segments as episodes of length T (segment k = episode k, start 0),
-so exporting it again gives the same arrays and the same label table. An import is checked whole
+so exporting it again gives the same arrays and the same label table; its env spec (the horizon
+of the source's episodes too) is the source's. An import is checked whole
 before anything is written, and registers its dataset, batches and labels in one transaction.
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import os
 import shutil
 import tempfile
 import uuid
 from datetime import datetime
+from importlib import metadata
 from pathlib import Path
 from typing import Any, Optional
 
@@ -30,6 +33,7 @@ from storage.datasets import (
     ROLLOUT_EPISODE_KEYS,
     ROLLOUT_STEP_KEYS,
     TASK_STATEMENTS,
+    content_digest,
     dataset_folder,
     get_dataset,
     load_metadata,
@@ -44,8 +48,10 @@ from storage.export_format import (  # noqa: F401  (load_export and LoadedExport
     EXPORT_KIND,
     LABEL_COLUMNS,
     LoadedExport,
+    check_digests,
     check_label_table,
     check_segments,
+    export_digests,
     label_summary,
     load_export,
     read_label_table,
@@ -57,6 +63,7 @@ from storage.models import Dataset, row_id, utcnow
 from storage.quality import AGGREGATION_RULE, aggregate, gold_accuracy
 
 FORMATS = ("paws", "cpl")
+DISTRIBUTION = "paws-studio"
 
 
 def export_target(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[int]) -> tuple[Path, Dataset]:
@@ -74,10 +81,11 @@ def export_target(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[
 
 
 def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Optional[int] = None,
-           command: Optional[str] = None) -> Path:
+           command: Optional[str] = None, code_version: Optional[str] = None) -> Path:
     """Write the dataset's labelled comparisons (all, or one batch's) to `out`, a new path.
 
-    `command` is recorded in a `paws` export's metadata and card as the command that made it."""
+    `command` is recorded in a `paws` export's metadata and card as the command that made it,
+    `code_version` (default: the installed package's version) as the code that wrote it."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     out, ds = export_target(s, dataset_id=dataset_id, out=out, batch_id=batch_id)
@@ -90,7 +98,7 @@ def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Option
                  "labels_per_pair": b.labels_per_pair,
                  **({} if b.selection is None else {"selection": b.selection})} for b in batches]
         command = command or f"storage.export.export(dataset_id={dataset_id}, fmt='paws', batch_id={batch_id})"
-        _export_paws(ds, rows, out, batch_id, info, command)
+        _export_paws(ds, rows, out, batch_id, info, command, code_version or package_version())
     return out
 
 
@@ -138,8 +146,36 @@ def _export_cpl(ds: Dataset, rows: list[store.LabelRow], out: Path) -> None:
         os.replace(out.with_name(out.name + ".npz"), out)
 
 
+def package_version() -> str:
+    """`paws-studio <version>` of the installed distribution (`paws-studio unknown` without one)."""
+    try:
+        return f"{DISTRIBUTION} {metadata.version(DISTRIBUTION)}"
+    except metadata.PackageNotFoundError:
+        return f"{DISTRIBUTION} unknown"
+
+
+def portable_level(level: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """A level's metadata with no path of the machine that made it: a checkpoint inside the dataset
+    folder named relative to it, any other by the sha256 of its content (by its file name alone
+    when the file is gone)."""
+    out = dict(level)
+    for key, holder in (("checkpoint_source", out), ("checkpoint", out.get("behaviour"))):
+        if not isinstance(holder, dict) or not isinstance(holder.get(key), str) or not Path(holder[key]).is_absolute():
+            continue
+        if holder is not out:
+            holder = out["behaviour"] = dict(holder)
+        path = Path(holder[key])
+        if path.is_relative_to(folder):
+            holder[key] = str(path.relative_to(folder))
+        elif path.is_file():
+            holder[key] = f"sha256:{hashlib.sha256(path.read_bytes()).hexdigest()}"
+        else:
+            holder[key] = path.name
+    return out
+
+
 def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: Optional[int],
-                 batches: list[dict], command: str) -> None:
+                 batches: list[dict], command: str, code_version: str) -> None:
     meta = load_metadata(ds)
     segs = segment_arrays(ds, ROLLOUT_STEP_KEYS)
     # (episode, start) point into this store's rollouts; an export stands on its own without them.
@@ -160,10 +196,13 @@ def _export_paws(ds: Dataset, rows: list[store.LabelRow], out: Path, batch_id: O
             "format_version": EXPORT_FORMAT_VERSION, "kind": EXPORT_KIND, "task": ds.task,
             "statement": TASK_STATEMENTS.get(ds.task), "segment_len": ds.segment_len,
             "env_spec": meta["env_spec"], "fps": meta["fps"], "label_convention": LABEL_CONVENTION,
-            "levels": meta.get("levels", []),
+            "levels": [portable_level(lvl, dataset_folder(ds)) for lvl in meta.get("levels", [])],
             "counts": {"segments": ds.n_segments, "labels": len(rows), "pairs": summary.pop("pairs")},
             "batches": batches, **summary,
-            "source_dataset": {"name": ds.name, "id": ds.id, "batch_id": batch_id},
+            # the source's `paws dataset show` digest and code revision, and this export's own digests
+            "source_dataset": {"name": ds.name, "id": ds.id, "batch_id": batch_id,
+                               "content_digest": content_digest(ds), "git_revision": meta.get("git_revision")},
+            "digests": export_digests(tmp, segs), "code_version": code_version,
             "exported_at": utcnow().isoformat(), "command": command, "seed": ds.seed,
         }
         write_metadata(tmp, export_meta)
@@ -224,13 +263,16 @@ def import_export(s: Session, path: Path) -> Dataset:
     segs = load_npz(path / "segments.npz")
     k, t = check_segments(segs, meta, f"{path}/segments.npz")
     check_label_table(table, k, f"{path}/labels.csv")
+    checked = check_digests(path, meta, segs)
     batch_info = {b["name"]: b for b in meta.get("batches", [])}
     unknown = sorted({r["batch"] for r in table} - set(batch_info))
     if unknown:
         raise CorruptDataError(f"{path}/labels.csv names batches {unknown} that metadata.json does not list")
 
     name = f"{meta['task']}__import__{utcnow():%Y%m%d-%H%M%S}-{uuid.uuid4().hex[:6]}"
-    spec = dict(meta["env_spec"], horizon=t)  # an imported episode is one segment long
+    # Its episodes are its segments (T steps each, `counts`), but the env spec stays the source's:
+    # the horizon is the length of the source's episodes, which the card and `paws dataset show` report.
+    spec = dict(meta["env_spec"])
     rollouts = {key: segs[key] for key in ROLLOUT_STEP_KEYS + ROLLOUT_EPISODE_KEYS}
     ds_meta = {
         "format_version": FORMAT_VERSION, "name": name, "task": meta["task"], "env_spec": spec,
@@ -238,7 +280,8 @@ def import_export(s: Session, path: Path) -> Dataset:
         "label_convention": LABEL_CONVENTION, "levels": meta.get("levels", []),
         "counts": {"episodes": k, "segments": k, "steps": int(k * t)},
         "imported_from": {"path": str(path.resolve()), "source_dataset": meta.get("source_dataset"),
-                          "format_version": raw.get("format_version")},
+                          "format_version": raw.get("format_version"), "digests": meta.get("digests"),
+                          "digests_checked": checked, "code_version": meta.get("code_version")},
         "created_at": utcnow().isoformat(), "generator": "paws import",
     }
     stage = new_stage_dir()
@@ -253,6 +296,19 @@ def import_export(s: Session, path: Path) -> Dataset:
                                fill=lambda ds: _import_labels(s, ds, table, batch_info))
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def import_digests(row: Dataset) -> str:
+    """One line on an imported dataset's digests: its own (`paws dataset show`'s) and its source's
+    as the export recorded it, which differ because an import holds the source's segments only,
+    not its whole episodes; and whether the export's content matched its own digests."""
+    came = load_metadata(row).get("imported_from") or {}
+    source = (came.get("source_dataset") or {}).get("content_digest")
+    checked = ("the export's content matched its digests" if came.get("digests_checked")
+               else "the export records no digests (made before they were), so its content was not checked")
+    return (f"content digest {content_digest(row)} (this dataset); source dataset's "
+            f"{source or 'not recorded'} (its `paws dataset show`; an import holds its segments only, "
+            f"so the two differ); {checked}")
 
 
 def _import_labels(s: Session, ds: Dataset, table: list[dict[str, str]],

@@ -18,6 +18,7 @@ metadata to the current version, and a newer or unknown version is refused by na
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 import shutil
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from storage.arrays import (
     ROLLOUT_EPISODE_KEYS,
     ROLLOUT_STEP_KEYS,
     CorruptDataError,
+    arrays_digest,
     check_shapes,
     load_npz,
     read_metadata,
@@ -179,6 +181,32 @@ def check_segments(segs: dict[str, np.ndarray], meta: dict[str, Any], where: str
     return k, t
 
 
+# What `digests` in metadata.json covers: the file each digest is of.
+DIGEST_FILES = {"segments": "segments.npz", "labels": "labels.csv"}
+
+
+def export_digests(folder: Path, segs: dict[str, np.ndarray]) -> dict[str, str]:
+    """The digests a `paws` export records of its own content: sha256 over its segments' arrays
+    (`storage.arrays.arrays_digest`: the arrays, not the file's bytes) and over labels.csv."""
+    return {"segments": arrays_digest({"segments": segs}),
+            "labels": hashlib.sha256((Path(folder) / DIGEST_FILES["labels"]).read_bytes()).hexdigest()}
+
+
+def check_digests(folder: Path, meta: dict[str, Any], segs: dict[str, np.ndarray]) -> bool:
+    """Whether the export's content was checked against the digests its metadata records (False:
+    an export made before exports had them); CorruptDataError where one differs."""
+    recorded = meta.get("digests")
+    if not recorded:
+        return False
+    found = export_digests(folder, segs)
+    for key, file in DIGEST_FILES.items():
+        if recorded.get(key) != found[key]:
+            raise CorruptDataError(f"{folder}/{file}: content digest {found[key]} differs from the "
+                                   f"{recorded.get(key)!r} metadata.json records: the export was changed "
+                                   "or damaged after it was written")
+    return True
+
+
 # --- reading -----------------------------------------------------------------------------------
 
 @dataclass
@@ -204,6 +232,7 @@ def load_export(folder: Path | str) -> LoadedExport:
     segs = load_npz(folder / "segments.npz")
     k, _ = check_segments(segs, meta, f"{folder}/segments.npz")
     check_label_table(table, k, f"{folder}/labels.csv")
+    check_digests(folder, meta, segs)
     kept = [r for r in table if r["choice"] != "skip"]
     pairs: dict[str, np.ndarray] = {
         "seg_1": np.array([int(r["seg_1"]) for r in kept], dtype=np.int64),
