@@ -95,6 +95,8 @@ BOUNDS: dict[str, Bound] = {
     "reward_check_every": COUNT, "reward_lr": POSITIVE, "critic_steps": COUNT, "critic_batch": COUNT,
     "expectile": Bound(0, 1, open_low=True, open_high=True), "temperature": POSITIVE, "max_weight": POSITIVE,
     "polyak": RATE, "width": COUNT, "layers": COUNT, "heads": COUNT, "attn_dim": COUNT, "dropout": SHARE,
+    # DPPO
+    "lambd": NONNEGATIVE, "dist_temperature": POSITIVE,
 }
 UNBOUNDED = frozenset({"policy.log_std_min", "policy.log_std_max"})
 
