@@ -1,6 +1,6 @@
 """POST /api/comparisons -> one queued run per (algorithm, seed) -> a real trainer worker trains
 them -> GET /api/comparisons/{id} gives the table, checked against the reproduction's statistics
-on the same runs; validation that stores nothing; cancel."""
+on the same runs; validation that stores nothing; cancel; the comparison page and the dashboard's link to it."""
 
 from __future__ import annotations
 
@@ -113,9 +113,13 @@ def test_a_bad_request_is_refused_and_stores_nothing(api, body, code, says):
     assert c.get("/api/comparisons", headers=H).json() == [] and c.get("/api/runs", headers=H).json() == []
 
 
-def test_unknown_comparison_and_no_token(api):
+def test_unknown_comparison_no_token_and_the_pages(api):
     c, dataset, _ = api
     assert c.get("/api/comparisons/999", headers=H).status_code == 404
     assert c.post("/api/comparisons/999/cancel", headers=H).status_code == 404
     assert c.post("/api/comparisons", json={"dataset_id": dataset}).status_code == 401
     assert c.get("/api/comparisons/1").status_code == 401
+    page = c.get("/compare")
+    assert page.status_code == 200 and "compare.js" in page.text
+    assert c.get("/static/js/compare.js").status_code == 200
+    assert 'href="/compare"' in c.get("/dashboard").text

@@ -65,5 +65,10 @@ export function makeApi({ token, base = "" }) {
     train: (body) => call("POST", "/api/train", body),
     labelCounts: () => call("GET", "/api/label-counts"),
     batchStats: (batchId) => call("GET", `/api/batches/${batchId}/stats`),
+    // method comparisons (compare page)
+    comparisons: () => call("GET", "/api/comparisons"),
+    comparison: (id) => call("GET", `/api/comparisons/${id}`),
+    createComparison: (body) => call("POST", "/api/comparisons", body),
+    cancelComparison: (id) => call("POST", `/api/comparisons/${id}/cancel`),
   };
 }

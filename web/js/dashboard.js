@@ -3,6 +3,7 @@
 // The admin token comes from the link (?token=...), is kept in this browser and taken out of the
 // address bar. All requests go through api.js.
 import { makeApi, tokenFromLink } from "./api.js";
+import { cell } from "./dom.js";
 import { smoothedMax } from "./smooth.js";
 
 const POLL_MS = 3000;
@@ -16,14 +17,6 @@ let runs = [];
 function fmt(x, pct) {
   if (x === null || x === undefined || Number.isNaN(x)) return "–";
   return pct ? `${(100 * x).toFixed(0)} %` : x.toFixed(0);
-}
-
-function cell(tr, text, cls) {
-  const td = document.createElement("td");
-  td.textContent = text;
-  if (cls) td.className = cls;
-  tr.appendChild(td);
-  return td;
 }
 
 function points(runId, key) {
