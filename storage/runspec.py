@@ -18,7 +18,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validat
 from storage.db import MAX_INTEGER
 
 # The names `trainer.algos.ALGOS` implements (a test checks they agree).
-ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "cpl-kl", "piql", "pt")
+ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "cpl-kl", "piql", "pt", "dppo")
 PRESET_NAMES = ("cpu", "paper")
 
 

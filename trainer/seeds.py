@@ -15,6 +15,7 @@ ADVANTAGE_BATCHES = 3  # PAWS's advantage-model minibatches
 PIQL_REWARD_BATCHES = 5
 PIQL_CRITIC_BATCHES = 6  # also Preference Transformer's IQL critic
 PT_PREFERENCE_BATCHES = 7  # Preference Transformer's preference-model minibatches
+DPPO_PREDICTOR_BATCHES = 8  # DPPO's preference-predictor minibatches
 PREFERENCE_SPLIT = 17  # training / held-out split of the labelled pairs
 EVAL_EPISODES = 99  # the evaluation episodes' reset seeds
 SELECTION_CANDIDATES = 23  # an active selection's candidate pairs (and uniform's choice among them)

@@ -22,6 +22,7 @@ ALGOS: dict[str, tuple[str, dict]] = {
     "cpl-kl": ("trainer.algos.cpl_kl", {}),
     "piql": ("trainer.algos.piql", {}),
     "pt": ("trainer.algos.pt", {}),
+    "dppo": ("trainer.algos.dppo", {}),
 }
 
 

@@ -48,30 +48,36 @@ from trainer.learn.policy import Result, autocast
 
 
 @dataclass
-class Config(piql.Config):
-    """P-IQL's fields (data, policy, eval, runtime, seed; reward_steps, reward_patience,
-    reward_batch, reward_check_every for the preference model's held-out plateau; hidden, lr,
-    critic_steps, critic_batch, gamma, expectile, temperature, max_weight, polyak for IQL) with Table
-    9's Pref. Transformer column, and the transformer's sizes from PT's code."""
+class TransformerFields:
+    """The preference transformer's sizes and optimiser, from PT's code (DPPO's code, built on it,
+    has the same)."""
 
-    temperature: float = 1 / 3
-    """AWR temperature: weights exp((Q - V) / temperature) (Table 9: 3.0 in IQL's convention, where
-    weights are exp(3.0 (Q - V)); the same weights)."""
     width: int = 64
     """Transformer width (PT's code: 256)."""
     layers: int = 1
-    """Causal transformer layers (PT's README: 1)."""
+    """Transformer layers (PT's README: 1)."""
     heads: int = 4
     """Attention heads (PT's README: 4)."""
-    attn_dim: int = 64
-    """Width of the preference attention layer's queries and keys (PT's code: 256)."""
     dropout: float = 0.1
     """Transformer dropout (PT's code: 0.1)."""
     max_len: int = 64
     """Longest segment (learned timestep embeddings)."""
     reward_lr: float = 1e-4
-    """The preference transformer's AdamW learning rate (PT's code: 1e-4); `lr` is the critics'
-    (Table 9: 3e-4)."""
+    """The preference model's AdamW learning rate (PT's code: 1e-4)."""
+
+
+@dataclass
+class Config(piql.Config, TransformerFields):
+    """P-IQL's fields (data, policy, eval, runtime, seed; reward_steps, reward_patience,
+    reward_batch, reward_check_every for the preference model's held-out plateau; hidden, lr,
+    critic_steps, critic_batch, gamma, expectile, temperature, max_weight, polyak for IQL; `lr` is
+    the critics') with Table 9's Pref. Transformer column, and the transformer's from PT's code."""
+
+    temperature: float = 1 / 3
+    """AWR temperature: weights exp((Q - V) / temperature) (Table 9: 3.0 in IQL's convention, where
+    weights are exp(3.0 (Q - V)); the same weights)."""
+    attn_dim: int = 64
+    """Width of the preference attention layer's queries and keys (PT's code: 256)."""
 
 
 PRESETS: dict[str, dict] = {"cpu": {}, "paper": {"width": 256, "attn_dim": 256, "reward_batch": 256,

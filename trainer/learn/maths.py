@@ -15,6 +15,7 @@ Equations are numbered as in the PAWS paper (Preference Learning with Advantage-
   reference policy: `kl_regularised_scores`.
 - Preference Transformer's preference attention (Kim et al. 2023): `preference_attention_scores`,
   and its reward scaling before IQL: `scale_to_return_span`.
+- DPPO's policy loss (An et al. 2023): `dppo_distances`, `dppo_loss`.
 - IQL's expectile loss (Kostrikov et al. 2022): `expectile_loss`.
 
 Labels follow the pair vocabulary (docs/concepts.md): `label` = P[segment 2 preferred].
@@ -253,6 +254,25 @@ def scale_to_return_span(rewards: np.ndarray) -> np.ndarray:
     r = np.asarray(rewards, dtype=np.float64)
     span = float(np.ptp(r.sum(-1)))
     return r * (r.shape[-1] / span) if span > 0 else r
+
+
+def dppo_distances(policy_action: torch.Tensor, action: torch.Tensor, temperature: float,
+                   action_range: float = 2.0) -> torch.Tensor:
+    """DPPO's policy-segment distance: mean_t ||(pi(s_t) - a_t) / action_range||_2 / temperature,
+    (B, T, D_act) twice -> (B,); actions in [-1, 1] have range 2."""
+    return torch.linalg.vector_norm((policy_action - action) / action_range, dim=-1).mean(-1) / temperature
+
+
+def dppo_loss(distances: torch.Tensor, scores: torch.Tensor, lambd: float) -> torch.Tensor:
+    """DPPO's contrastive policy loss over every pair (i, j) of a batch with score_i > score_j:
+    -log [exp(-d_i) / (exp(-d_i) + exp(-lambda d_j))] = softplus(d_i - lambda d_j), mean over pairs:
+    the policy is drawn to the better-scored segment of each pair and pushed from the worse one.
+    (B,), (B,) -> scalar; a batch without such a pair gives 0."""
+    better = scores[:, None] > scores[None, :]  # (B, B): i scored above j
+    if not bool(better.any()):
+        return distances.sum() * 0.0
+    logits = distances[:, None] - lambd * distances[None, :]  # (B, B): d_i - lambda d_j
+    return F.softplus(logits[better]).mean()
 
 
 def expectile_loss(diff: torch.Tensor, expectile: float) -> torch.Tensor:

@@ -124,3 +124,20 @@ def test_pt_relabels_d_so_preferred_segments_earn_more_and_trains_a_policy(label
     win = np.where(two, data.train["seg_2"], data.train["seg_1"])
     lose = np.where(two, data.train["seg_1"], data.train["seg_2"])
     assert (returns[win] > returns[lose]).mean() >= 0.75
+
+
+DPPO_TINY = {"width": 16, "heads": 2, "dropout": 0.0, "reward_lr": 1e-3, "reward_batch": 16, "reward_steps": 200,
+             "reward_patience": 1000, "reward_check_every": 100}
+
+
+def test_dppo_policy_moves_to_the_preferred_segments(labelled):
+    """The policy trained on the predictor's scores alone (no reward, no critic) ends closer to the
+    preferred segment of most labelled pairs than it started, and its loss falls."""
+    over = {**DPPO_TINY, "policy": {"hidden": 32, "batch_segments": 16, "dropout": 0.0, "lr": 1e-3}}
+    start, _ = run("dppo", labelled, steps=1, eval={"every": 1}, **over)
+    trained, tracker = run("dppo", labelled, steps=300, eval={"every": 100}, **over)
+    assert trained["train/reward_steps"] == 200
+    assert trained["train/dppo_closer_to_preferred"] >= 0.75
+    assert trained["train/dppo_closer_to_preferred"] > start["train/dppo_closer_to_preferred"] + 0.15
+    losses = tracker.curve("train/policy_loss")
+    assert losses[-1] < losses[0]

@@ -70,3 +70,26 @@ def test_scale_to_return_span_by_hand():
     np.testing.assert_allclose(maths.scale_to_return_span(r), [[1.0, 1.0], [0.0, 0.0], [0.5, 0.0]])
     same = np.array([[1.0, 0.0], [0.0, 1.0]])  # equal returns: unchanged
     np.testing.assert_allclose(maths.scale_to_return_span(same), same)
+
+
+def test_dppo_distances_by_hand():
+    # (pi - a) / 2 = (0.6, 0.8): norm 1, / temperature 0.1 = 10; a second step at distance 0
+    pred = torch.tensor([[[0.2, 0.6], [0.5, 0.5]]])
+    act = torch.tensor([[[-1.0, -1.0], [0.5, 0.5]]])
+    assert maths.dppo_distances(pred, act, temperature=0.1).tolist() == pytest.approx([5.0])  # mean of 10, 0
+    # the gradient at distance 0 is 0, not nan (DPPO's safe_norm)
+    x = torch.zeros(1, 1, 2, requires_grad=True)
+    maths.dppo_distances(x, torch.zeros(1, 1, 2), 0.1).sum().backward()
+    assert x.grad.tolist() == [[[0.0, 0.0]]]
+
+
+def test_dppo_loss_by_hand():
+    d = torch.tensor([1.0, 2.0, 0.0])
+    s = torch.tensor([3.0, 1.0, 2.0])  # order 0 > 2 > 1
+    # pairs (0, 2): softplus(1 - 0); (0, 1): softplus(1 - 2); (2, 1): softplus(0 - 2)
+    want = (math.log(1 + math.e) + math.log(1 + math.exp(-1)) + math.log(1 + math.exp(-2))) / 3
+    assert maths.dppo_loss(d, s, lambd=1.0).item() == pytest.approx(want)
+    # lambda 0.5 halves the push from the worse segment: (0, 1) is softplus(1 - 0.5 * 2) = ln 2
+    assert maths.dppo_loss(d[:2], s[:2], lambd=0.5).item() == pytest.approx(math.log(2))
+    # equal scores make no pair
+    assert maths.dppo_loss(d, torch.ones(3), lambd=1.0).item() == 0.0
