@@ -80,6 +80,8 @@ def test_reload_never_shows_a_pair_whose_answer_waits_in_the_outbox(label_page):
     page.reload()
     after = wait_pair(page)
     assert after != cur
+    # the header counts the answer waiting in this browser (it does not stay "loading…")
+    page.wait_for_function("document.getElementById('progress-text').textContent.startsWith('your answers: 1 of 6')")
     page.unroute("**/api/label")
     wait_saved(page)
     assert stored(label_page["batch_id"], label_page["dataset_id"]) == {int(cur): ["left"]}
