@@ -95,7 +95,8 @@ def test_a_revoked_token_is_refused_by_every_server_process(two_servers):
     # the process that revoked it refuses it at once; the other within its cache's lifetime
     gone = httpx.get(f"{a}/api/label/batches", headers={"Authorization": f"Bearer {made[0]['token']}"}, timeout=30)
     assert gone.status_code == 401
-    assert _refused_within([a, b], made[0]["token"], TOKEN_CACHE_S + 5) <= TOKEN_CACHE_S + 5
+    took = _refused_within([a, b], made[0]["token"], TOKEN_CACHE_S + 5)
+    print(f"revoked by the route: both processes refuse it after {took:.2f} s")
     # a body with the revoked token in the session cookie is refused too
     cookie = httpx.post(f"{b}/api/session", cookies={"paws_annotator": made[0]["token"]}, timeout=30)
     assert cookie.status_code == 401
@@ -104,7 +105,8 @@ def test_a_revoked_token_is_refused_by_every_server_process(two_servers):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "token revoked" in out.stdout
-    _refused_within([a, b], made[1]["token"], TOKEN_CACHE_S + 5)
+    took = _refused_within([a, b], made[1]["token"], TOKEN_CACHE_S + 5)
+    print(f"revoked by the CLI: both processes refuse it after {took:.2f} s")
 
     listed = {x["name"]: x for x in httpx.get(f"{b}/api/annotators", headers=admin, timeout=30).json()}
     assert listed["ann"]["has_token"] is False and listed["cli"]["has_token"] is False
