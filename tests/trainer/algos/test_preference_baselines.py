@@ -141,3 +141,36 @@ def test_dppo_policy_moves_to_the_preferred_segments(labelled):
     assert trained["train/dppo_closer_to_preferred"] > start["train/dppo_closer_to_preferred"] + 0.15
     losses = tracker.curve("train/policy_loss")
     assert losses[-1] < losses[0]
+
+
+@pytest.mark.parametrize("algo, over, first_phase_checks", [
+    ("pt", {**PT_TINY, "reward_steps": 20, "reward_check_every": 10, "critic_steps": 10}, 3),
+    ("dppo", {**DPPO_TINY, "reward_steps": 20, "reward_check_every": 10}, 2),
+])
+def test_pt_and_dppo_resumed_after_their_first_phase_repeat_the_run(labelled, tmp_path, algo, over,
+                                                                    first_phase_checks):
+    """The relabelled weights (PT) or the segments' scores (DPPO) travel in the checkpoint: a run
+    stopped after its first policy interval and resumed repeats the policy losses of one that was not."""
+    from trainer.learn.metrics import Cancelled
+
+    over = {**over, "steps": 20, "eval": {"every": 10}}
+    _, full = run(algo, labelled, tmp_path / "a", **over)
+    mod, fixed = algo_module(algo)
+    cfg = build(mod.Config, merge(merge(TINY, fixed), {"data": labelled, **over}))
+    calls = {"n": 0}
+
+    def stop_once() -> bool:
+        calls["n"] += 1
+        # the preference model's checks (and PT's critic's), then the first policy interval
+        return calls["n"] == first_phase_checks + 1
+
+    with pytest.raises(Cancelled):
+        mod.train(cfg, Tracker(tmp_path / "b", should_stop=stop_once))
+    import torch
+
+    assert torch.load(tmp_path / "b" / "checkpoints" / "last.pt", weights_only=False)["step"] == 10
+    resumed = Tracker(tmp_path / "b")
+    mod.train(cfg, resumed)
+    assert [s for s, _ in resumed.history["train/policy_loss"]] == [10, 20]
+    assert resumed.curve("train/policy_loss") == pytest.approx(full.curve("train/policy_loss"), rel=1e-5)
+    assert resumed.curve("train/reward_val_loss") == pytest.approx(full.curve("train/reward_val_loss"))
