@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import accesslog, schemas
 from server.guard import BodyGuard
-from server.routers import annotators, batches, clips, comparisons, label, pages, runs, session
+from server.routers import annotators, batches, clips, comparisons, label, pages, runs, session, videos
 from server.settings import Settings
 from storage import db, paths
 from storage.annotation import Conflict
@@ -129,6 +129,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(runs.pages)
     app.include_router(comparisons.router, responses=api_errors)
     app.include_router(comparisons.pages)
+    app.include_router(videos.router, responses=api_errors)
     app.include_router(session.router, responses=api_errors)
     app.add_middleware(BodyGuard, settings=settings)
     accesslog.install()

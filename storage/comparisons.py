@@ -99,11 +99,13 @@ def run_specs(*, dataset_id: int, labels: dict[str, Any], algos: Sequence[str], 
     return specs
 
 
-def queue_comparison(s: Session, specs: Sequence[runspec.RunSpec], *,
-                     request: dict[str, Any]) -> tuple[MethodComparison, list[Run]]:
+def queue_comparison(s: Session, specs: Sequence[runspec.RunSpec], *, request: dict[str, Any],
+                     videos: int = 0) -> tuple[MethodComparison, list[Run]]:
     """The comparison of `specs` (`run_specs`; one dataset and label selection), its runs queued
-    for the trainer workers as `POST /api/train` queues one. `request` is stored as what was
-    asked. NotFound / ValueError (nothing stored) when the selection names what is not there."""
+    for the trainer workers as `POST /api/train` queues one; each run that succeeds gets a video
+    job for `videos` episodes of its policy (`storage.videos`; 0: none). `request` is stored as
+    what was asked. NotFound / ValueError (nothing stored) when the selection names what is not
+    there."""
     if not specs:
         raise ValueError("a comparison needs at least one run")
     ds = runstore.check_selection(s, specs[0])
@@ -119,7 +121,8 @@ def queue_comparison(s: Session, specs: Sequence[runspec.RunSpec], *,
         out.append(run)
     s.commit()  # the comparison and its runs, then their jobs (a run without one yet is queued)
     for run in out:
-        run.job_id = row_id(jobs.enqueue(s, kind="train", payload={"run_id": row_id(run)}))
+        payload = {"run_id": row_id(run), **({"videos": videos} if videos else {})}
+        run.job_id = row_id(jobs.enqueue(s, kind="train", payload=payload))
         s.add(run)
     s.commit()
     return row, out

@@ -16,6 +16,7 @@ from server import schemas
 from server.deps import AdminDep, SessionDep, StoreRouter
 from server.routers.runs import LabelSelection
 from storage import comparisons as cmp
+from storage import videos as videostore
 from storage.models import MethodComparison, row_id
 from storage.runspec import ALGO_NAMES, AlgoName, PresetName
 
@@ -47,6 +48,9 @@ class MethodComparisonCreate(schemas.Strict):
     algo_options: dict[AlgoName, dict[str, Any]] = Field(
         default_factory=dict, description="Overrides for one algorithm's runs, on top of `options`, e.g. "
                                           "{\"paws\": {\"adv_max_steps\": 500}}.")
+    videos: int = Field(videostore.DEFAULT_EPISODES, ge=0, le=videostore.MAX_EPISODES,
+                        description="Evaluation episodes of each succeeded run's policy a worker films "
+                                    "(GET /api/runs/{id}/videos); 0: none.")
 
 
 class MethodComparisonQueued(BaseModel):
@@ -135,8 +139,8 @@ def create(body: MethodComparisonCreate, s: SessionDep, _: AdminDep) -> MethodCo
     specs = cmp.run_specs(dataset_id=body.dataset_id, labels=labels, algos=algos, seeds=seeds,
                           preset=body.preset, options=body.options, algo_options=body.algo_options)
     request = {"labels": labels, "algos": algos, "seeds": seeds, "preset": body.preset,
-               "options": body.options, "algo_options": body.algo_options}
-    row, runs = cmp.queue_comparison(s, specs, request=request)
+               "options": body.options, "algo_options": body.algo_options, "videos": body.videos}
+    row, runs = cmp.queue_comparison(s, specs, request=request, videos=body.videos)
     return MethodComparisonQueued(id=row_id(row), run_ids=[row_id(r) for r in runs])
 
 

@@ -1,6 +1,7 @@
 """POST /api/comparisons -> one queued run per (algorithm, seed) -> a real trainer worker trains
 them -> GET /api/comparisons/{id} gives the table, checked against the reproduction's statistics
-on the same runs; validation that stores nothing; cancel; the comparison page and the dashboard's link to it."""
+on the same runs -> the worker films each run's policy (GET /api/runs/{id}/videos); validation
+that stores nothing; cancel; the comparison page and the dashboard's link to it."""
 
 from __future__ import annotations
 
@@ -73,6 +74,22 @@ def test_a_comparison_runs_through_a_worker_and_its_table_is_the_reproductions(a
     assert lead["return_lead_mean"] == pytest.approx(m) and lead["return_lead_2se"] == pytest.approx(se)
     assert [x["id"] for x in c.get(f"/api/comparisons?dataset_id={dataset}", headers=H).json()] == [cid]
 
+    # each succeeded run's policy is filmed by the worker's video job: two evaluation episodes
+    assert c.get(f"/api/runs/{run_ids[0]}/videos", headers=H).json() == []
+    assert run_worker(kinds=["video"], once=True, poll_s=0.1) == 4
+    for rid, run in runs.items():
+        videos = c.get(f"/api/runs/{rid}/videos", headers=H).json()
+        assert [v["episode"] for v in videos] == [0, 1] and all(v["frames"] == 6 for v in videos)
+        # episode 0 is the run's one evaluation episode, played again by the same final policy
+        assert videos[0]["return"] == pytest.approx(run["summary"]["eval/return/last"], rel=1e-5)
+        assert videos[0]["success"] == (run["summary"]["eval/success_rate/last"] == 1.0)
+        clip = c.get(videos[1]["url"], headers=H)
+        assert clip.status_code == 200 and clip.headers["content-type"] == "video/mp4" and len(clip.content) > 500
+    assert c.get(f"/api/runs/{run_ids[0]}/videos/5", headers=H).status_code == 404
+    assert c.get(f"/api/runs/{run_ids[0]}/videos/0").status_code == 401
+    again = c.post(f"/api/runs/{run_ids[0]}/videos", headers=H, json={"episodes": 1})
+    assert again.status_code == 202 and again.json()["job_id"] > 0
+
 
 def test_default_algorithms_and_seeds_and_cancel(api):
     from storage.comparisons import default_algos
@@ -84,6 +101,12 @@ def test_default_algorithms_and_seeds_and_cancel(api):
     got = c.get(f"/api/comparisons/{cid}", headers=H).json()
     assert got["algos"] == default_algos() and got["algos"][0] == "paws" and "bc" in got["algos"]
     assert got["seeds"] == [0, 1, 2, 3, 4] and len(r.json()["run_ids"]) == 5 * len(got["algos"])
+    queued = r.json()["run_ids"][0]
+    refused = c.post(f"/api/runs/{queued}/videos", headers=H)
+    assert refused.status_code == 409 and "only a succeeded run" in refused.json()["detail"]
+    assert c.post("/api/runs/999/videos", headers=H).status_code == 404
+    assert c.get("/api/runs/999/videos", headers=H).status_code == 404
+    assert c.get(f"/api/runs/{queued}/videos", headers=H).json() == []
     done = c.post(f"/api/comparisons/{cid}/cancel", headers=H).json()
     assert done["status"] == "cancelled" and done["runs"]["cancelled"] == len(r.json()["run_ids"])
     assert {c.get(f"/api/runs/{i}", headers=H).json()["status"] for i in r.json()["run_ids"]} == {"cancelled"}

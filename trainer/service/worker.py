@@ -36,6 +36,7 @@ from storage import db
 from storage import jobs as jobstore
 from storage import labels as labelstore
 from storage import runs as runstore
+from storage import videos as videostore
 from storage.jobs import Job
 from trainer.labelling.active import fill_pending
 from trainer.labelling.clips import render_batch
@@ -43,6 +44,7 @@ from trainer.labelling.gold import fill_gold_pending
 from trainer.learn.metrics import Cancelled
 from trainer.service import train_job
 from trainer.service.heartbeat import beating
+from trainer.service.videos import render_run_videos
 
 log = logging.getLogger(__name__)
 
@@ -103,6 +105,17 @@ def train_handler(job: Job, ctx: JobContext) -> None:
         raise Cancelled()
     if state == "failed":
         raise RuntimeError(row.error or "run failed")
+    if job.payload.get("videos"):  # a comparison's run: its policy filmed next (`storage.videos`)
+        with db.session() as s:
+            videostore.queue_videos(s, row, int(job.payload["videos"]))
+
+
+def video_handler(job: Job, ctx: JobContext) -> None:
+    """payload: {"run_id": int, "episodes": int}: film a succeeded run's policy (`trainer.service.videos`)."""
+    videos = render_run_videos(int(job.payload["run_id"]), int(job.payload["episodes"]), should_stop=ctx.cancelled,
+                               progress=lambda done, total: ctx.heartbeat(done / total, f"{done}/{total} episodes"))
+    ctx.result = {"run_id": int(job.payload["run_id"]), "videos": len(videos),
+                  "succeeded": sum(v["success"] for v in videos)}
 
 
 def select_handler(job: Job, ctx: JobContext) -> None:
@@ -122,6 +135,7 @@ HANDLERS: dict[str, Handler] = {
     "train": train_handler,
     "select": select_handler,
     "gold": gold_handler,
+    "video": video_handler,
 }
 
 
