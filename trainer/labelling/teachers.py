@@ -21,6 +21,7 @@ with `mistake_rate` > 0 a decided answer is flipped with that probability.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -72,7 +73,7 @@ class TeacherConfig:
         """A stable name: the same teacher always writes as the same labeller."""
         parts = [f"oracle:{self.name}"]
         if self.name in ("expert", "advantage"):
-            parts.append(f"ckpt={self.checkpoint}" if self.checkpoint else f"sigma={self.sigma:g}")
+            parts.append(f"ckpt={self.checkpoint_name()}" if self.checkpoint else f"sigma={self.sigma:g}")
         if self.beta is not None:
             parts.append(f"beta={self.beta:g}")
         if self.mistake_rate:
@@ -82,6 +83,18 @@ class TeacherConfig:
         if self.tie_rtol != 1e-6:
             parts.append(f"tie={self.tie_rtol:g}")
         return ":".join(parts)
+
+    def checkpoint_name(self) -> Optional[str]:
+        """The checkpoint as the labeller's name gives it, the same in any checkout: a relative path
+        as it is (a dataset's `levels/...`), an absolute one as the sha256 of the file's content, so
+        the same data labelled on another machine writes as the same labeller (its path alone
+        where the file cannot be read)."""
+        if not self.checkpoint or not Path(self.checkpoint).is_absolute():
+            return self.checkpoint
+        try:
+            return "sha256:" + hashlib.sha256(Path(self.checkpoint).read_bytes()).hexdigest()[:16]
+        except OSError:
+            return self.checkpoint
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
