@@ -195,18 +195,32 @@ def test_accessibility_label_page_and_dashboard(label_page, assert_accessible):
     dash = label_page["open"]((390, 844), "/dashboard?token=adm")
     dash.wait_for_function("document.body.dataset.ready === '1'", timeout=30_000)
     assert dash.evaluate("document.scrollingElement.scrollWidth") <= 390
+    # no runs and no gold answered: the charts say so, no empty gold plot
+    assert dash.evaluate("document.getElementById('chart-success').layout.annotations[0].text") == "no training runs yet"
+    assert not dash.is_visible("#chart-quality")
     assert_accessible(dash)
     assert httpx.get(f"{label_page['base']}/favicon.ico").status_code == 200
     assert label_page["errors"] == []
 
 
-def test_dashboard_shows_labeller_quality(label_page, assert_accessible):
+def test_dashboard_shows_labeller_quality_and_runs(label_page, assert_accessible):
     from sqlalchemy import text
 
     from storage import db
     from storage import labels as store
+    from storage import runs as runstore
 
     with db.session() as s:
+        # a finished run with points, then a newer one cancelled before its first evaluation
+        done = runstore.create_run(s, task="door-open-v3", algo="paws", seed=0, dataset_id=label_page["dataset_id"],
+                                   config={"algo": "paws"}, total_steps=200)
+        runstore.mark_running(s, done.id)
+        for step, sr in ((100, 0.2), (200, 0.4)):
+            runstore.add_metrics(s, done.id, step, {"eval/success_rate": sr, "eval/return": 1000 * sr})
+        runstore.finish_run(s, done.id, "succeeded")
+        cancelled = runstore.create_run(s, task="door-open-v3", algo="bc", seed=0, dataset_id=label_page["dataset_id"],
+                                        config={"algo": "bc"}, total_steps=200)
+        runstore.finish_run(s, cancelled.id, "cancelled")
         comps = store.comparisons(s, label_page["batch_id"])
         s.execute(text("UPDATE comparison SET gold = 'right' WHERE batch_id = :b"), {"b": label_page["batch_id"]})
         s.commit()
@@ -219,4 +233,8 @@ def test_dashboard_shows_labeller_quality(label_page, assert_accessible):
     rows = dash.inner_text("#quality tbody")
     assert "careful\thuman\t6\t100 % (61 %–100 %), 6/6" in rows and "careless\thuman\t6\t0 % (0 %–39 %), 0/6" in rows
     assert dash.evaluate("document.getElementById('chart-quality').data[0].y") == [1, 0]
+    boxes = dash.eval_on_selector_all("#runs tbody input", "bs => bs.map(b => [b.getAttribute('aria-label'), b.checked])")
+    assert boxes == [[f"show run {cancelled.id} (bc, seed 0) in the charts", False],
+                     [f"show run {done.id} (paws, seed 0) in the charts", True]]  # the newest run with points
+    assert dash.evaluate("document.getElementById('chart-success').data.map(t => t.x.length)") == [2]
     assert_accessible(dash)

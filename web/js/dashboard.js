@@ -2,7 +2,7 @@
 // runs overlaid (plotly.js), the smoothed maximum and last value, label counts per batch/annotator.
 // The admin token comes from the link (?token=...), is kept in this browser and taken out of the
 // address bar. All requests go through api.js.
-import { makeApi, tokenFromLink } from "./api.js";
+import { ApiError, makeApi, tokenFromLink } from "./api.js";
 import { cell } from "./dom.js";
 import { smoothedMax } from "./smooth.js";
 
@@ -30,6 +30,7 @@ function renderRuns() {
     const tr = document.createElement("tr");
     const box = document.createElement("input");
     box.type = "checkbox";
+    box.setAttribute("aria-label", `show run ${r.id} (${r.algo}, seed ${r.seed}) in the charts`);
     box.checked = selected.has(r.id);
     box.addEventListener("change", () => {
       box.checked ? selected.add(r.id) : selected.delete(r.id);
@@ -51,7 +52,16 @@ function renderRuns() {
     if (r.status === "queued" || r.status === "running") {
       const b = document.createElement("button");
       b.textContent = "cancel";
-      b.addEventListener("click", async () => { await api.cancelRun(r.id); refresh(); });
+      b.addEventListener("click", async () => {
+        if (!confirm(`Cancel run ${r.id} (${r.algo}, seed ${r.seed})? A cancelled run cannot be resumed.`)) return;
+        try {
+          await api.cancelRun(r.id);
+        } catch (e) {
+          document.getElementById("error").textContent = `could not cancel run ${r.id}: ${e.message}`;
+          return;
+        }
+        refresh();
+      });
       actions.appendChild(b);
     }
     body.appendChild(tr);
@@ -68,10 +78,15 @@ function renderCharts() {
       return { x: pts.map((p) => p[0]), y: pts.map((p) => p[1]), mode: "lines+markers",
                name: `${r.id} ${r.algo} s${r.seed}` };
     });
+    // No point to draw: say so instead of empty axes.
+    const none = !traces.some((t) => t.x.length);
+    const why = !runs.length ? "no training runs yet" : !traces.length ? "tick a run to see its curve"
+      : "no evaluation points yet for the ticked runs";
     Plotly.react(div, traces, {
       title: { text: title }, margin: { t: 40, r: 10, l: 50, b: 90 },
-      xaxis: { title: { text: "policy step" } },
-      yaxis: pct ? { range: [0, 1], tickformat: ".0%" } : {},
+      xaxis: { title: { text: "policy step" }, visible: !none },
+      yaxis: { ...(pct ? { range: [0, 1], tickformat: ".0%" } : {}), visible: !none },
+      annotations: none ? [{ text: why, showarrow: false, xref: "paper", yref: "paper", x: 0.5, y: 0.5 }] : [],
       legend: { orientation: "h", y: -0.3 },  // below the axis title, not on it
     }, { responsive: true, displaylogo: false });
   }
@@ -126,7 +141,9 @@ function renderQuality(stats) {
       }
     }
   }
-  Plotly.react("chart-quality", [{
+  // Without a gold pair answered there is nothing to plot: no empty chart.
+  document.getElementById("chart-quality").hidden = !gold.x.length;
+  if (gold.x.length) Plotly.react("chart-quality", [{
     type: "scatter", mode: "markers", x: gold.x, y: gold.y, name: "gold accuracy",
     error_y: { type: "data", symmetric: false, array: gold.hi, arrayminus: gold.lo },
   }], {
@@ -151,13 +168,31 @@ async function pull(runId) {
   curves.set(runId, c);
 }
 
+// The first view ticks the newest run that has evaluation points (a queued, cancelled or just
+// started run newer than it would leave both charts empty).
+function tickDefault() {
+  if (ticked || !runs.length) return;
+  ticked = true;
+  if (selected.size) return; // the link named its runs
+  const drawn = runs.find((r) => points(r.id, "eval/success_rate").length || points(r.id, "eval/return").length);
+  if (drawn) selected.add(drawn.id);
+}
+
+let ticked = false;
+let busy = false; // a poll is out: the next waits for it rather than overlapping it
+let again = false;
+let timer = null;
+
 async function refresh() {
+  if (busy) { again = true; return; }
+  busy = true;
+  again = false;
   try {
     runs = await api.runs();
-    if (!selected.size && runs.length) selected.add(runs[0].id);
     // Finished runs are pulled once; running ones every poll, only their new points.
     await Promise.all(runs.filter((r) => selected.has(r.id) || r.status === "running"
                                          || !curves.has(r.id)).map((r) => pull(r.id)));
+    tickDefault();
     renderRuns();
     renderCharts();
     const counts = await api.labelCounts();
@@ -166,9 +201,19 @@ async function refresh() {
     document.getElementById("error").textContent = "";
     document.body.dataset.ready = "1";
   } catch (e) {
-    document.getElementById("error").textContent = `could not load runs: ${e.message}`;
+    if (e instanceof ApiError && e.status === 401) { // polling on would only be refused again
+      clearInterval(timer);
+      document.getElementById("error").textContent = "The dashboard needs the server's admin token: open it " +
+        "once as /dashboard?token=ADMIN_TOKEN (PAWS_ADMIN_TOKEN, or the token `paws demo` printed); " +
+        "this browser keeps it.";
+    } else {
+      document.getElementById("error").textContent = `could not load runs: ${e.message}`;
+    }
+  } finally {
+    busy = false;
+    if (again) refresh();
   }
 }
 
 refresh();
-setInterval(refresh, POLL_MS);
+timer = setInterval(refresh, POLL_MS);
