@@ -9,6 +9,7 @@ from sqlmodel import select
 
 from cli.annotator_revoke import revoke_cmd
 from storage import db
+from storage.annotation import has_token
 from storage.labels import create_annotator
 from storage.models import Labeller
 
@@ -27,10 +28,11 @@ def annotator_create(name: Annotated[str, typer.Argument(help="A unique name (no
 
 @app.command("list")
 def annotator_list() -> None:
-    """List human annotators."""
+    """List human annotators (those that cannot sign in marked `no token`: revoked, or imported)."""
     with db.session() as s:
         rows = list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(Labeller.id)))
-    typer.echo("\n".join(f"{r.id:>4}  {r.name}" for r in rows) or "no annotators")
+    typer.echo("\n".join(f"{r.id:>4}  {r.name}" + ("" if has_token(r) else "  (no token)") for r in rows)
+               or "no annotators")
 
 
 app.command("revoke")(revoke_cmd)

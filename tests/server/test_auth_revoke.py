@@ -17,6 +17,7 @@ import typer
 from sqlmodel import select
 from typer.testing import CliRunner
 
+from cli.annotator import app as annotator_app
 from cli.annotator_revoke import revoke_cmd
 from server.deps import TOKEN_CACHE_S
 from storage import annotation, db
@@ -151,12 +152,20 @@ def test_revoking_keeps_labels_frees_held_pairs_and_refuses_oracles(dataset):
 
 
 def test_the_revoke_command_says_what_it_did_and_refuses_unknown_names(data_dir):
-    app = typer.Typer()
-    app.command()(revoke_cmd)
     with db.session() as s:
         store.create_annotator(s, "eve")
-    done = CliRunner().invoke(app, ["eve"])
+        store.create_annotator(s, "fay")
+    done = CliRunner().invoke(annotator_app, ["revoke", "eve"])
     assert done.exit_code == 0 and "annotator eve" in done.output and "token revoked" in done.output
     with db.session() as s:
         assert s.exec(select(Labeller).where(Labeller.name == "eve")).one().token_hash is None
-    assert isinstance(CliRunner().invoke(app, ["nobody"]).exception, store.NotFound)
+    listed = CliRunner().invoke(annotator_app, ["list"]).output.splitlines()
+    assert [line.split(None, 1)[1] for line in listed] == ["eve  (no token)", "fay"]
+    assert isinstance(CliRunner().invoke(annotator_app, ["revoke", "nobody"]).exception, store.NotFound)
+    assert CliRunner().invoke(typer_app_of(revoke_cmd), ["fay"]).exit_code == 0
+
+
+def typer_app_of(command) -> typer.Typer:
+    app = typer.Typer()
+    app.command()(command)
+    return app
