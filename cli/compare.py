@@ -91,10 +91,12 @@ def compare_cmd(
         help="Config override KEY=VALUE for every run, e.g. eval.every=500 (repeat).")] = None,
     algo_option: Annotated[Optional[list[str]], typer.Option(
         help="Config override ALGO:KEY=VALUE for one algorithm's runs, e.g. paws:adv_max_steps=500 (repeat).")] = None,
+    videos: Annotated[int, typer.Option(help="Evaluation episodes of each succeeded run's policy a worker films "
+                                              "(GET /api/runs/{id}/videos); 0: none.", min=0, max=10)] = 2,
     wait: Annotated[bool, typer.Option(help="Wait for the runs and print the table (--no-wait: print the id "
                                             "and return).")] = True,
-    work: Annotated[bool, typer.Option(help="While waiting, this process also trains the queue's train jobs, "
-                                            "as `paws worker --kind train` does, until the queue is empty.")] = False,
+    work: Annotated[bool, typer.Option(help="While waiting, this process also runs the queue's train and video "
+                                            "jobs (as `paws worker --kind train --kind video`) until it is empty.")] = False,
     show: Annotated[Optional[int], typer.Option(help="Show (and with --wait, wait for) this comparison instead "
                                                      "of making one.", min=1, max=MAX_INTEGER)] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the comparison as JSON.")] = False,
@@ -108,7 +110,7 @@ def compare_cmd(
         if dataset is None:
             raise ValueError("--dataset is needed to make a comparison (or --show ID to see one)")
         comparison_id = _create(dataset, batch, labeller, human, min_gold_accuracy, algos, seeds, preset,
-                                train_options(steps, None, None, option), algo_option)
+                                train_options(steps, None, None, option), algo_option, videos)
         typer.echo(f"comparison {comparison_id} queued", err=True)
     else:
         comparison_id = show
@@ -116,7 +118,7 @@ def compare_cmd(
     if wait and work:
         from trainer.service.worker import run_worker
 
-        run_worker(kinds=["train"], once=True, poll_s=poll)
+        run_worker(kinds=["train", "video"], once=True, poll_s=poll)
     d = _wait(comparison_id, poll) if wait else _describe(comparison_id)
     typer.echo(json.dumps(d, indent=2) if as_json else table_text(d))
     typer.echo(str(comparison_id))
@@ -124,7 +126,7 @@ def compare_cmd(
 
 def _create(dataset: int, batch: Optional[list[int]], labeller: Optional[str], human: bool,
             min_gold_accuracy: Optional[float], algos: Optional[list[str]], seeds: int, preset: str,
-            options: dict[str, Any], algo_option: Optional[list[str]]) -> int:
+            options: dict[str, Any], algo_option: Optional[list[str]], videos: int) -> int:
     names = [a for item in algos or [] for a in item.split(",") if a] or cmp.default_algos()
     per_algo: dict[str, dict[str, Any]] = {}
     for item in algo_option or []:
@@ -148,9 +150,9 @@ def _create(dataset: int, batch: Optional[list[int]], labeller: Optional[str], h
     specs = cmp.run_specs(dataset_id=dataset, labels=labels, algos=names, seeds=seed_list, preset=preset,
                           options=options, algo_options=per_algo)
     request = {"labels": labels, "algos": names, "seeds": seed_list, "preset": preset, "options": options,
-               "algo_options": per_algo}
+               "algo_options": per_algo, "videos": videos}
     with db.session() as s:
-        row, _ = cmp.queue_comparison(s, specs, request=request)
+        row, _ = cmp.queue_comparison(s, specs, request=request, videos=videos)
         return row_id(row)
 
 

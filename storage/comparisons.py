@@ -244,6 +244,7 @@ def describe(s: Session, row: MethodComparison) -> dict[str, Any]:
         "id": row.id, "dataset_id": row.dataset_id, "task": row.task, "labels": spec["labels"],
         "algos": algos, "seeds": spec["seeds"], "preset": spec["preset"], "options": spec["options"],
         "algo_options": spec.get("algo_options") or {},
+        "videos": int(spec.get("videos") or 0),
         "status": status_of(row, runs), "runs": run_counts(runs),
         "run_list": [{"id": r.id, "algo": r.algo, "seed": r.seed, "status": r.status, "step": r.step,
                       "total_steps": r.total_steps, "error": r.error,

@@ -109,6 +109,7 @@ class MethodComparisonPublic(BaseModel):
     preset: str
     options: dict[str, Any]
     algo_options: dict[str, dict[str, Any]]
+    videos: int = Field(description="Episodes filmed of each succeeded run's policy.")
     status: str = Field(description="queued, running, done or cancelled.")
     runs: RunCounts
     run_list: list[ComparisonRun]

@@ -46,6 +46,11 @@ def test_compare_trains_every_run_and_prints_the_table(dataset):
     assert paws_row.split()[1] == "2" and f"{100 * t['success_mean']:.1f}" in paws_row
     assert f"{t['return_mean']:.1f}" in paws_row
     assert any(line.startswith("bc ") and line.rstrip().endswith("/2") for line in p.stdout.splitlines())
+    from storage import runs as runstore
+    from storage.videos import list_videos
+
+    with db.session() as s:  # --work ran the video jobs too: each run's policy filmed
+        assert [len(list_videos(runstore.get_run(s, r["id"]))) for r in d["run_list"]] == [2] * 4
     shown = paws("compare", "--show", str(cid), "--json")
     assert json.loads(shown.stdout[:shown.stdout.rindex("}") + 1])["table"] == d["table"]
 

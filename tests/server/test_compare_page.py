@@ -1,7 +1,8 @@
 """The comparison page in a real browser (Debian's Chromium, headless, driven by Playwright) on a
 real uvicorn server: from the dashboard's link to the page, a comparison of two algorithms over
 two seeds started on an oracle batch's row at tiny step counts, a real trainer worker trains the
-runs, and the page's table fills in with the store's numbers; the page passes the axe check."""
+runs, the page's table fills in with the store's numbers, and two runs' policy videos play side
+by side; the page passes the axe check."""
 
 from __future__ import annotations
 
@@ -68,6 +69,18 @@ def test_start_a_comparison_from_a_batch_row_and_see_its_table(rendered, serve_a
         assert page.evaluate("document.getElementById('chart-bars').data[0].error_y.array.length") == 2
         assert "4 done, 0 running, 0 queued, 0 failed (of 4)" in page.inner_text("#progress-text")
         assert page.is_hidden("#cancel")
+        # the worker films each run's policy; the page plays two runs' episodes side by side
+        assert run_worker(kinds=["video"], once=True, poll_s=0.1) == 4
+        page.wait_for_function("document.body.dataset.videos === '4'", timeout=30_000)
+        a, b = page.input_value("#video-a"), page.input_value("#video-b")
+        algos = {r["id"]: r["algo"] for r in d["run_list"]}
+        assert (algos[int(a)], algos[int(b)]) == ("paws", "bc")
+        page.wait_for_function("[...document.querySelectorAll('.videos video')]"
+                               ".every(v => v.readyState >= 2 && v.videoWidth === 128)", timeout=30_000)
+        page.evaluate("document.querySelector('#videos-a video').play()")
+        page.wait_for_function("document.querySelector('#videos-a video').currentTime > 0", timeout=15_000)
+        caption = page.inner_text("#videos-a figcaption")
+        assert caption.startswith("episode 0: ") and "return" in caption
         assert_accessible(page)
         browser.close()
     assert errors == []

@@ -48,6 +48,18 @@ export function makeApi({ token, base = "" }) {
     throw new ApiError(resp.status, String(error.detail), error.errors);
   }
 
+  // A file the admin token guards (a policy video), as an object URL a <video> can play.
+  async function objectUrl(path) {
+    let resp;
+    try {
+      resp = await fetch(base + path, { headers: { Authorization: `Bearer ${token}` }, cache: "no-store" });
+    } catch (e) {
+      throw new NetworkError(`server unreachable (${e.message || e})`);
+    }
+    if (!resp.ok) throw new ApiError(resp.status, `${path}: ${resp.status} ${resp.statusText}`);
+    return URL.createObjectURL(await resp.blob());
+  }
+
   return {
     batches: () => call("GET", "/api/label/batches"),
     next: (batchId, n) => call("GET", `/api/label/next?batch=${batchId}&n=${n}`),
@@ -70,5 +82,7 @@ export function makeApi({ token, base = "" }) {
     comparison: (id) => call("GET", `/api/comparisons/${id}`),
     createComparison: (body) => call("POST", "/api/comparisons", body),
     cancelComparison: (id) => call("POST", `/api/comparisons/${id}/cancel`),
+    runVideos: (runId) => call("GET", `/api/runs/${runId}/videos`),
+    videoUrl: (video) => objectUrl(video.url),
   };
 }

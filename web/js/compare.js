@@ -1,7 +1,7 @@
 // Method comparisons: start one on a batch's labels (every chosen algorithm over the same seeds),
 // follow its runs (done / queued / failed), read its table (success and return as mean ± 2 SE over
 // seeds, PAWS's lead paired by seed), a bar chart with error bars and the runs' success curves
-// overlaid. `?id=N` shows comparison N. The admin token comes from the link (?token=...) or this
+// overlaid, and two runs' policy videos side by side. `?id=N` shows comparison N. The admin token comes from the link (?token=...) or this
 // browser, as on the dashboard. All requests go through api.js.
 import { makeApi, tokenFromLink } from "./api.js";
 import { cell, fillRows } from "./dom.js";
@@ -174,6 +174,69 @@ async function renderCurves(c) {
   document.body.dataset.curves = String(traces.length);
 }
 
+// Policy videos: two runs side by side, each with its filmed evaluation episodes.
+const videos = new Map(); // run id -> its listed videos, once there are some
+const sides = { a: null, b: null }; // run id each side shows
+
+function fillSelect(side, runs, fallback) {
+  const select = document.getElementById(`video-${side}`);
+  const want = Number(select.value) || fallback;
+  select.replaceChildren(...runs.map((r) => {
+    const o = document.createElement("option");
+    o.value = String(r.id);
+    o.textContent = `${r.id}: ${r.algo}, seed ${r.seed}`;
+    return o;
+  }));
+  if (runs.some((r) => r.id === want)) select.value = String(want);
+}
+
+async function showVideos(side) {
+  const runId = Number(document.getElementById(`video-${side}`).value) || null;
+  if (!runId) return true;
+  if (!videos.has(runId)) {
+    const listed = await api.runVideos(runId);
+    if (!listed.length) return false; // not filmed yet: asked again at the next poll
+    videos.set(runId, listed);
+  }
+  if (sides[side] === runId) return true;
+  sides[side] = runId;
+  const box = document.getElementById(`videos-${side}`);
+  box.replaceChildren();
+  for (const v of videos.get(runId)) {
+    const figure = document.createElement("figure");
+    const video = document.createElement("video");
+    Object.assign(video, { controls: true, muted: true, loop: true, playsInline: true, width: 192 });
+    video.setAttribute("aria-label", `run ${runId}, episode ${v.episode}`);
+    video.src = await api.videoUrl(v);
+    const caption = document.createElement("figcaption");
+    const mark = document.createElement("span");
+    mark.className = v.success ? "ok" : "miss";
+    mark.textContent = v.success ? "success" : "no success";
+    caption.append(`episode ${v.episode}: `, mark, `, return ${v.return.toFixed(1)}`);
+    figure.append(video, caption);
+    box.appendChild(figure);
+  }
+  document.body.dataset.videos = String(document.querySelectorAll(".videos video").length);
+  return true;
+}
+
+// Both sides filled, once the runs have succeeded: the first run of the first two algorithms.
+async function renderVideos(c) {
+  const done = c.run_list.filter((r) => r.status === "succeeded");
+  const first = (algo) => done.find((r) => r.algo === algo)?.id;
+  fillSelect("a", done, first(c.algos[0]));
+  fillSelect("b", done, first(c.algos[1] ?? c.algos[0]));
+  const shownA = await showVideos("a");
+  const shownB = await showVideos("b");
+  return shownA && shownB;
+}
+
+for (const side of ["a", "b"]) {
+  document.getElementById(`video-${side}`).addEventListener("change", () => {
+    showVideos(side).catch((e) => showError(e, "could not load the videos"));
+  });
+}
+
 let timer = null;
 
 async function refresh() {
@@ -182,8 +245,10 @@ async function refresh() {
       const c = await api.comparison(shown);
       renderDetail(c);
       await renderCurves(c);
+      const filmed = c.videos === 0 || await renderVideos(c);
       document.body.dataset.status = c.status;
-      if (c.status === "done" || c.status === "cancelled") clearInterval(timer);
+      // Videos are filmed after their runs: the page keeps asking until both sides have theirs.
+      if ((c.status === "done" && filmed) || c.status === "cancelled") clearInterval(timer);
     }
     renderBatches(await api.labelCounts());
     renderList(await api.comparisons());
