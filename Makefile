@@ -52,6 +52,7 @@ report: setup
 		--report-only --page docs/results/reproduction.md > /dev/null
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
 		--out experiments/active --report-only --page docs/results/active-selection.md > /dev/null
+	$(BIN)/python -m experiments.level_table --page docs/results/behaviour-levels.md > /dev/null
 
 calibrate: setup
 	$(BIN)/paws calibrate --write
