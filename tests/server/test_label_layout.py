@@ -6,6 +6,7 @@ after a bad token, an unknown batch and an undo while offline."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import httpx
@@ -116,6 +117,10 @@ def test_a_bare_link_opens_the_batch_you_were_on(label_page):
     cur = wait_pair(page)
     page.goto(f"{label_page['base']}/label")  # the token stays in this browser
     assert wait_pair(page) == cur and page.inner_text("#batch-info") == f"batch {first}"
+    page.goto(f"{label_page['base']}/label?batch={r.json()['id']}")  # no worker renders its clips
+    page.wait_for_function("document.body.dataset.state === 'rendering'", timeout=30_000)
+    assert re.fullmatch(r"Clips are still being rendered \(\d+ of [1-4] rendered\); pairs appear here as soon "
+                        r"as they are ready…", page.inner_text("#message")), page.inner_text("#message")
 
 
 def test_keyboard_focus_stays_on_the_answer_row(label_page):
