@@ -61,6 +61,8 @@ def error_message(e: BaseException) -> Optional[str]:
         if top in EXTRAS:
             return f"this needs {top}, which is not installed: pip install \"paws-studio[{EXTRAS[top]}]\""
         return None
+    if isinstance(e, FileNotFoundError):
+        return f"no such file: {e.filename}" if e.filename else str(e)
     if isinstance(e, OverflowError):
         return f"a number is too large ({e}); integers are at most {MAX_INTEGER}"
     if isinstance(e, USER_ERRORS):

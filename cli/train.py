@@ -4,6 +4,7 @@ pipelines from a task to a trained, evaluated policy)."""
 from __future__ import annotations
 
 import json
+import re
 import sys
 from typing import Annotated, Optional
 
@@ -17,6 +18,7 @@ from storage.datasets import check_arrays, get_dataset
 from storage.runspec import RunSpec
 
 run_app = typer.Typer(help="Headless pipelines.", no_args_is_help=True)
+DEVICE = re.compile(r"auto|cpu|cuda(:[0-9]+)?")  # what trainer.learn.policy.setup accepts
 
 
 def train_options(steps: Optional[int], device: Optional[str], threads: Optional[int],
@@ -39,6 +41,8 @@ def train_options(steps: Optional[int], device: Optional[str], threads: Optional
         node[leaf] = value
     if steps is not None:
         opts["steps"] = steps
+    if device is not None and not DEVICE.fullmatch(device):
+        raise CliError(f"--device takes auto, cpu, cuda or cuda:N, got {device!r}")
     if device is not None or threads is not None:
         rt = opts.setdefault("runtime", {})
         if device is not None:
@@ -77,6 +81,11 @@ def train_cmd(
                         options=train_options(steps, device, threads, option)).to_json()
     with db.session() as s:
         check_arrays(get_dataset(s, dataset))  # a missing or corrupt dataset gets no run
+    if device is not None and device.startswith("cuda"):
+        import torch
+
+        if not torch.cuda.is_available():
+            raise CliError(f"--device {device}: no CUDA device is present")
     run_id = create_local_run(spec)  # checks the label selection before anything is trained
 
     bar = tqdm(total=None, desc=f"train {algo}", unit="step", file=sys.stderr, dynamic_ncols=True)

@@ -110,6 +110,8 @@ def test_create_list_show_label_export(tmp_path):
     (("sweep", "--tasks", "door-open-v3", "--seeds", "-1"), "error: --seeds takes integers from 0 to 2147483647, got '-1'"),
     (("sweep", "--tasks", "door-open-v3", "--pairs", str(2**64)), "error: --pairs takes integers from 1 to 100000"),
     (("worker", "--poll", "0"), "error: Invalid value for '--poll'"),
+    (("sweep", "--tasks", "door-open-v3", "--pairs", ""), "error: --pairs names none; give at least one"),
+    (("train", "--dataset", "1", "--device", "tpu"), "error: --device takes auto, cpu, cuda or cuda:N, got 'tpu'"),
     # a batch for the label page: the rules of storage.batchspec.BatchSpec, as POST /api/batches has them
     (("label", "batch", "--dataset", "1", "--pairs", "0"), "error: Invalid value for '--pairs'"),
     (("label", "batch", "--dataset", "1", "--pairs", "4", "--gold-fraction", "0.6"),
@@ -131,6 +133,15 @@ def test_create_list_show_label_export(tmp_path):
 def test_bad_input_clear_error(data_dir, args, message, paws):
     assert message in paws(*args, check=False).error()
     assert not (data_dir / "x").exists()
+
+
+def test_a_checkpoint_that_is_not_one_is_named(data_dir, tmp_path, paws):
+    fake = tmp_path / "actor.pt"
+    fake.write_bytes(b"not a checkpoint")
+    line = paws("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "1", "--segments", "4",
+                "--checkpoint", str(fake), check=False).error()
+    assert line.startswith("error: no such file: ") and str(tmp_path) in line
+    assert paws("dataset", "list", "--json").stdout.strip() == "[]"
 
 
 def test_serve_refuses_a_port_in_use(data_dir, paws):
