@@ -22,6 +22,7 @@ from server import accesslog, schemas
 from server.guard import BodyGuard
 from server.routers import annotators, batches, clips, comparisons, label, pages, runs, session, videos
 from server.settings import Settings
+from server.unavailable import StoreFaults
 from storage import db, paths
 from storage.annotation import Conflict
 from storage.arrays import CorruptDataError
@@ -132,6 +133,7 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(videos.router, responses=api_errors)
     app.include_router(session.router, responses=api_errors)
     app.add_middleware(BodyGuard, settings=settings)
+    app.add_middleware(StoreFaults)  # outside the guard: a store down is 503, a full disk 507
     accesslog.install()
     app.mount("/static", StaticFiles(directory=app.state.web_dir), name="static")
 

@@ -97,7 +97,10 @@ def _create(url: URL) -> Engine:
         # server processes on one store want PostgreSQL's max_connections above 50 each (plus
         # the workers'); its default is 100 (docker-compose.yml sets 200).
         # Timestamps are stored as UTC wall time, as on SQLite, whatever the server's time zone.
-        return create_engine(url, pool_size=10, max_overflow=40, connect_args={"options": "-c timezone=UTC"})
+        # A pooled connection is pinged as it is handed out: after the database restarted, the
+        # first ping fails, every older connection is dropped, and the request gets a new one.
+        return create_engine(url, pool_size=10, max_overflow=40, pool_pre_ping=True,
+                             connect_args={"options": "-c timezone=UTC", "connect_timeout": 10})
     if url.database and url.database != ":memory:":
         Path(url.database).parent.mkdir(parents=True, exist_ok=True)
     # The server runs sync routes on a threadpool of 40; a pool smaller than that makes requests
@@ -504,6 +507,8 @@ def plain(target: Union[Path, str, None] = None, *, waits: bool = True) -> Itera
             if not waits:
                 conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
     finally:
+        if getattr(conn, "broken", False):  # PostgreSQL dropped it (a crash, a restart): not back to the pool
+            raw.invalidate()
         raw.close()
 
 
