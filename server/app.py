@@ -20,7 +20,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import accesslog, schemas
 from server.guard import BodyGuard
-from server.routers import annotators, batches, clips, comparisons, label, pages, runs, session, videos
+from server.routers import annotators, batches, browse, clips, comparisons, label, pages, runs, session, videos
 from server.settings import Settings
 from server.unavailable import StoreFaults
 from storage import db, paths
@@ -131,6 +131,8 @@ def create_app(settings: Optional[Settings] = None) -> FastAPI:
     app.include_router(comparisons.router, responses=api_errors)
     app.include_router(comparisons.pages)
     app.include_router(videos.router, responses=api_errors)
+    app.include_router(browse.router, responses=api_errors)
+    app.include_router(browse.pages)
     app.include_router(session.router, responses=api_errors)
     app.add_middleware(BodyGuard, settings=settings)
     app.add_middleware(StoreFaults)  # outside the guard: a store down is 503, a full disk 507

@@ -84,5 +84,7 @@ export function makeApi({ token, base = "" }) {
     cancelComparison: (id) => call("POST", `/api/comparisons/${id}/cancel`),
     runVideos: (runId) => call("GET", `/api/runs/${runId}/videos`),
     videoUrl: (video) => objectUrl(video.url),
+    browseDataset: (datasetId, query) =>
+      call("GET", `/api/datasets/${datasetId}/browse?${new URLSearchParams(query)}`),
   };
 }

@@ -69,7 +69,10 @@ function renderBatches(counts) {
     byBatch.set(c.batch_id, b);
   }
   fillRows(document.querySelector("#batches tbody"), [...byBatch.values()], (tr, b) => {
-    cell(tr, b.dataset_id, "num");
+    const data = document.createElement("a");
+    data.href = `/datasets/${b.dataset_id}`;
+    data.textContent = `dataset ${b.dataset_id}`;
+    cell(tr, "").appendChild(data);
     cell(tr, `${b.batch_id} ${b.batch}`);
     cell(tr, b.labels, "num");
     const button = document.createElement("button");
@@ -178,9 +181,11 @@ async function renderCurves(c) {
 const videos = new Map(); // run id -> its listed videos, once there are some
 const sides = { a: null, b: null }; // run id each side shows
 
+const chosen = { a: false, b: false }; // whether the user picked the side's run
+
 function fillSelect(side, runs, fallback) {
   const select = document.getElementById(`video-${side}`);
-  const want = Number(select.value) || fallback;
+  const want = chosen[side] ? Number(select.value) : fallback;
   select.replaceChildren(...runs.map((r) => {
     const o = document.createElement("option");
     o.value = String(r.id);
@@ -233,6 +238,7 @@ async function renderVideos(c) {
 
 for (const side of ["a", "b"]) {
   document.getElementById(`video-${side}`).addEventListener("change", () => {
+    chosen[side] = true;
     showVideos(side).catch((e) => showError(e, "could not load the videos"));
   });
 }
