@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parent.parent
 ADMIN = "faults-admin"
 
 
-def setup(url: str, data: Path, pairs: int, annotators: int) -> tuple[int, list[str]]:
+def setup(url: str, pairs: int, annotators: int) -> tuple[int, list[str]]:
     """A dataset row (no arrays: next-pair and label never read them), a human batch of `pairs`
     pairs whose clips are rows marked rendered, and the annotators' tokens."""
     from storage import db
@@ -50,7 +50,6 @@ def setup(url: str, data: Path, pairs: int, annotators: int) -> tuple[int, list[
     from storage.clips import set_batch_view
     from storage.models import Clip, Dataset, row_id
 
-    os.environ["PAWS_DATA_DIR"] = str(data)
     with db.session(url) as s:
         ds = Dataset(name="faults", task="door-open-v3", path="datasets/faults", segment_len=16, horizon=100,
                      n_episodes=1, n_segments=2 * pairs, seed=0)
@@ -198,7 +197,7 @@ def crash_while_labelling(annotators: int = 16, pairs: int = 3000, warm: int = 4
 def _crash(work: Path, annotators: int, pairs: int, warm: int, down: float, after: float) -> dict[str, Any]:
     with Cluster(durable=True) as cluster:
         url = cluster.url(cluster.create_database())
-        batch, tokens = setup(url, work / "paws-data", pairs, annotators)
+        batch, tokens = setup(url, pairs, annotators)
         proc, base = serve(url, work / "paws-data", work / "serve.log")
         try:
             clients = Annotators(base, batch, tokens).start()

@@ -18,6 +18,7 @@ from pydantic import ValidationError
 from tqdm import tqdm
 from typer.core import TyperGroup
 
+from server.unavailable import fault
 from storage.arrays import CorruptDataError
 from storage.datasets import DatasetNotFound
 from storage.db import MAX_INTEGER
@@ -69,6 +70,10 @@ def error_message(e: BaseException) -> Optional[str]:
         return str(e)
     if isinstance(e, typer.TyperException):  # a usage error click found: unknown command, bad value
         return e.format_message() if hasattr(e, "format_message") else str(e)
+    found = fault(e)  # a full disk, or the store not reachable: as the server says it
+    if found is not None:
+        name = getattr(e, "filename", None)
+        return found[1] + (f" ({name})" if name else "")
     return None
 
 

@@ -1,0 +1,146 @@
+"""A full disk: the data folder (the SQLite store with it) on a tmpfs of 8 MiB that the test mounts
+(as root; elsewhere the tests skip, saying why) and then fills with a file until a write gets
+ENOSPC. Label answers end with 507, `paws import` and `paws export` with one `error:` line; none
+leaves a dataset, an export or a staged folder behind, the store passes SQLite's integrity check,
+and once the file is removed the same requests and commands succeed, each label stored once."""
+
+from __future__ import annotations
+
+import errno
+import os
+import subprocess
+import uuid
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+from typer.testing import CliRunner
+
+from bench.faults_pg import setup
+from cli.main import app as paws_app
+from server.app import create_app
+from server.settings import Settings
+from storage import db, paths
+
+FIXTURE = Path(__file__).resolve().parents[1] / "storage" / "fixtures" / "export-v1"
+ADMIN = "full-disk-admin"
+
+
+@pytest.fixture
+def small_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """An 8 MiB tmpfs as the data folder's file system; the data folder is its `paws-data`."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)], capture_output=True, text=True)
+    if done.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    data = mnt / "paws-data"
+    monkeypatch.setenv("PAWS_DATA_DIR", str(data))
+    try:
+        yield data
+    finally:
+        db.dispose(data / "paws.sqlite")
+        subprocess.run(["umount", "-l", str(mnt)], check=True)
+
+
+def fill(folder: Path) -> Path:
+    """A file that takes every free block of the file system under `folder`."""
+    filler = folder.parent / "filler"
+    with open(filler, "wb", buffering=0) as f:
+        for size in (1 << 16, 1 << 12, 1):
+            try:
+                while True:
+                    f.write(b"\0" * size)
+            except OSError as e:
+                assert e.errno == errno.ENOSPC, e
+    return filler
+
+
+def integrity(data: Path) -> str:
+    with db.plain(data / "paws.sqlite") as p:
+        return p.scalar("PRAGMA integrity_check")
+
+
+@pytest.mark.faults
+def test_labels_on_a_full_disk_are_507_and_go_in_once_space_is_freed(small_disk: Path):
+    url = db.database_url(small_disk / "paws.sqlite")
+    batch, (token,) = setup(url, pairs=400, annotators=1)
+    acked: dict[str, int] = {}
+    statuses: list[int] = []
+    with TestClient(create_app(Settings(admin_token=ADMIN, data_dir=small_disk))) as c:
+        c.headers["Authorization"] = f"Bearer {token}"
+
+        def answer() -> tuple[int, dict]:
+            nxt = c.get(f"/api/label/next?batch={batch}&n=1")
+            statuses.append(nxt.status_code)
+            if nxt.status_code != 200:
+                return nxt.status_code, {}
+            body = {"comparison_id": nxt.json()["comparisons"][0]["id"], "choice": "left",
+                    "request_id": uuid.uuid4().hex}
+            return post(body), body
+
+        def post(body: dict) -> int:
+            r = c.post("/api/label", json=body)
+            statuses.append(r.status_code)
+            if r.status_code == 200:
+                acked[body["request_id"]] = r.json()["id"]
+            else:
+                assert r.json()["detail"].startswith("no space left"), r.text
+            return r.status_code
+
+        for _ in range(5):
+            assert answer()[0] == 200
+        filler = fill(small_disk)
+        # SQLite may still have room in its own files (a WAL it reuses): answers go on until it has none.
+        for _ in range(400):
+            code, pending = answer()
+            if code != 200:
+                break
+        assert code == 507 and set(statuses) <= {200, 507}, statuses
+        filler.unlink()
+        if pending:  # the answer that got 507, sent again as a client would
+            assert post(pending) == 200
+        for _ in range(5):
+            assert answer()[0] == 200
+    with db.plain(url) as p:
+        rows = p.rows("SELECT request_id, id FROM label")
+    assert sorted(rows) == sorted(acked.items()) and len(acked) >= 10
+    assert integrity(small_disk) == "ok"
+
+
+def paws(*args: str) -> tuple[int, str]:
+    r = CliRunner().invoke(paws_app, list(args))
+    return r.exit_code, r.stderr
+
+
+@pytest.mark.faults
+def test_import_and_export_on_a_full_disk_leave_nothing_half_written(small_disk: Path):
+    paths.configure(small_disk)
+    db.engine()  # the store made while there is room
+    out = small_disk.parent / "out"
+
+    def leftovers() -> list[str]:
+        found = [p for p in (small_disk / "tmp").glob("*")] if (small_disk / "tmp").is_dir() else []
+        found += [p for p in (small_disk / "datasets").glob("*")] if (small_disk / "datasets").is_dir() else []
+        return sorted(str(p.relative_to(small_disk.parent)) for p in found + list(small_disk.parent.glob(".out*")))
+
+    filler = fill(small_disk)
+    code, err = paws("import", str(FIXTURE))
+    assert code == 2 and err.startswith("error: no space left") and "Traceback" not in err, err
+    assert leftovers() == [] and integrity(small_disk) == "ok"
+    with db.plain() as p:
+        assert p.scalar("SELECT count(*) FROM dataset") == 0
+    filler.unlink()
+    code, err = paws("import", str(FIXTURE))
+    assert code == 0, err
+
+    filler = fill(small_disk)
+    code, err = paws("export", "--dataset", "1", "--out", str(out))
+    assert code == 2 and err.startswith("error: no space left") and "Traceback" not in err, err
+    assert not out.exists() and [p for p in leftovers() if not p.startswith("paws-data/datasets/")] == []
+    filler.unlink()
+    code, err = paws("export", "--dataset", "1", "--out", str(out))
+    assert code == 0 and (out / "metadata.json").is_file(), err
+    assert integrity(small_disk) == "ok"
