@@ -121,7 +121,7 @@ def shoot(base: str, batch_id: int, admin: str, out: Path) -> list[Path]:
             page.goto(f"{base}/label?batch={batch_id}&token={token}")
             page.wait_for_function("document.body.dataset.ready === '1'", timeout=60_000)
             # both clips have played through once (the answer buttons are enabled then)
-            page.wait_for_function("!document.querySelector('#btn-left').disabled", timeout=60_000)
+            page.wait_for_function("document.body.dataset.viewed === '1'", timeout=60_000)
             files.append(out / f"label-{name}.png")
             page.screenshot(path=str(files[-1]), full_page=True)
             page.close()
