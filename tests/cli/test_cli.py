@@ -349,3 +349,16 @@ def test_label_batch_with_gold_pairs_chosen_here(dataset, paws):
         assert b.status == "ready" and b.instructions == "Which arm opens the door?" and b.min_viewing
         assert sum(c.gold is not None for c in store.comparisons(s, batch_id)) == 2
         assert [j.kind for j in jobstore.list_jobs(s)] == ["render"]
+
+
+def test_label_batch_wait_renders_here_and_takes_the_job_off_the_queue(dataset, paws):
+    from storage import db
+    from storage import jobs as jobstore
+    from storage.clips import clip_counts
+
+    p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "2", "--size", "64", "--wait")
+    batch_id = int(p.stdout.strip().splitlines()[-1])
+    assert "rendered 4 clips, 0 failed" in p.stdout
+    with db.session() as s:
+        assert clip_counts(s, batch_id=batch_id) == {"pending": 0, "rendered": 4, "failed": 0}
+        assert [(j.kind, j.status) for j in jobstore.list_jobs(s)] == [("render", "cancelled")]
