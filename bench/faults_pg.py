@@ -82,20 +82,27 @@ def start_again(cluster: Cluster) -> None:
     pg_ctl(cluster, "-l", str(cluster.root / "server.log"), "-o", " ".join(opts), "-w", "-t", "60", "start")
 
 
-def serve(url: str, data: Path, log: Path) -> tuple[subprocess.Popen, str]:
+def serve(url: str, data: Path, log: Path, workers: int = 2, prelude: str = "") -> tuple[subprocess.Popen, str]:
+    """`paws serve --workers N` on the store at `url`, started; `prelude`: Python run in the
+    server's process before the command (a benchmark's setting)."""
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     env = dict(os.environ, PAWS_ADMIN_TOKEN=ADMIN, PAWS_DATA_DIR=str(data), PAWS_DATABASE_URL=url)
-    proc = subprocess.Popen([sys.executable, "-m", "cli", "serve", "--port", str(port), "--workers", "2"],
+    command = ["-c", f"{prelude}\nfrom cli.main import main\nmain()"] if prelude else ["-m", "cli"]
+    proc = subprocess.Popen([sys.executable, *command, "serve", "--port", str(port), "--workers", str(workers)],
                             env=env, cwd=ROOT, stdout=log.open("w"), stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 120
-    while log.read_text().count("Application startup complete") < 2:
+    while log.read_text().count("Application startup complete") < workers:
         if proc.poll() is not None or time.monotonic() > deadline:
             proc.kill()
             raise RuntimeError(f"paws serve did not start:\n{log.read_text()[-3000:]}")
         time.sleep(0.2)
     return proc, f"http://127.0.0.1:{port}"
+
+
+class Abandoned(Exception):
+    """A request given up unanswered (`Annotators.abandon`)."""
 
 
 class Annotators:
@@ -104,6 +111,8 @@ class Annotators:
     def __init__(self, base: str, batch: int, tokens: list[str], timeout: float = 30.0):
         self.base, self.batch, self.tokens, self.timeout = base, batch, tokens, timeout
         self.stop = threading.Event()
+        self.abandon = threading.Event()  # set: a request not answered yet is given up (its server was killed)
+        self.sent: set[str] = set()  # the request ids of every answer sent
         self.lock = threading.Lock()
         self.acks: list[dict[str, Any]] = []  # one per acknowledged label: comparison, request id, label id, when
         self.statuses: Counter = Counter()  # every answer's status (and "transport" for none)
@@ -126,6 +135,8 @@ class Annotators:
         at most two minutes)."""
         deadline = time.monotonic() + 120
         while True:
+            if self.abandon.is_set():
+                raise Abandoned(f"{method} {path}")
             try:
                 r = c.request(method, path, json=body)
             except httpx.TimeoutException as e:  # a hang: counted, and sent again
@@ -153,6 +164,12 @@ class Annotators:
             time.sleep(0.5)
 
     def _run(self, token: str) -> None:
+        try:
+            self._label(token)
+        except Abandoned:
+            pass
+
+    def _label(self, token: str) -> None:
         with httpx.Client(base_url=self.base, timeout=self.timeout,
                           headers={"Authorization": f"Bearer {token}"}) as c:
             while not self.stop.is_set():
@@ -161,6 +178,8 @@ class Annotators:
                     return
                 cid = nxt["comparisons"][0]["id"]
                 rid = uuid.uuid4().hex
+                with self.lock:
+                    self.sent.add(rid)
                 got = self._call(c, "POST", "/api/label", {"comparison_id": cid, "choice": "left", "request_id": rid})
                 with self.lock:
                     self.acks.append({"comparison": cid, "request_id": rid, "id": got.json()["id"],

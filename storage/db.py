@@ -51,6 +51,11 @@ log = logging.getLogger(__name__)
 MAX_INTEGER = 2**63 - 1
 
 BUSY_TIMEOUT_MS = 30_000  # how long a SQLite connection waits for a lock another holds
+# FULL: a SQLite commit syncs the write-ahead log before it returns, so an acknowledged label is
+# on the disk when the machine loses power right after. NORMAL (SQLite's usual choice with WAL)
+# syncs only at checkpoints: every commit survives a crash of the process, but the last ones may
+# be lost with the power. What FULL costs: docs/deployment.md, Faults (`bench/faults_durability.py`).
+SQLITE_SYNCHRONOUS = "FULL"
 
 MIGRATIONS = Path(__file__).resolve().parent / "migrations"
 BACKENDS = ("sqlite", "postgresql")
@@ -115,7 +120,7 @@ def _create(url: URL) -> Engine:
         cur = dbapi_conn.cursor()
         _wal(cur)
         cur.execute("PRAGMA foreign_keys=ON")
-        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.execute(f"PRAGMA synchronous={SQLITE_SYNCHRONOUS}")
         cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
         cur.close()
 
