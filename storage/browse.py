@@ -4,7 +4,8 @@ and start, the labels each has received and its rendered clip, filtered by level
 or not. Reads the segments file, the rollouts' levels and the store.
 
 A segment's labels count every answer to a pair it is in: `won` (it was chosen), `lost`, `equal`
-and `skip`.
+and `skip`. For a finished PAWS run, each segment's weight (mean 1 over D) comes from the numpy copy
+its video job writes (`storage.videos.WEIGHTS`).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import numpy as np
 from sqlalchemy import select as sa_select
 from sqlmodel import Session, col
 
+from storage import runs as runstore
+from storage import videos as videostore
 from storage.arrays import CorruptDataError
 from storage.datasets import dataset_folder, get_dataset, load_metadata, load_segments
 from storage.models import Batch, Clip, Comparison, Label, row_id
@@ -59,13 +62,27 @@ def rendered_clips(s: Session, dataset_id: int) -> dict[int, int]:
     return {int(seg): int(cid) for seg, cid in s.execute(q)}
 
 
+def run_weights(s: Session, dataset_id: int, run_id: int) -> np.ndarray:
+    """A PAWS run's per-segment weights (K,), mean 1 over D, as its video job wrote them; ValueError
+    for a run of another dataset or without them."""
+    run = runstore.get_run(s, run_id)
+    if run.dataset_id != dataset_id:
+        raise ValueError(f"run {run_id} is a run on dataset {run.dataset_id}, not {dataset_id}")
+    path = runstore.run_folder(run) / videostore.FOLDER / videostore.WEIGHTS
+    if not path.is_file():
+        raise ValueError(f"run {run_id} has no segment weights (a PAWS run has them once its videos are made)")
+    return np.load(path, allow_pickle=False)
+
+
 def browse(s: Session, dataset_id: int, *, level: Optional[int] = None, labelled: Optional[bool] = None,
-           limit: int = 50, offset: int = 0) -> dict[str, Any]:
+           limit: int = 50, offset: int = 0, run_id: Optional[int] = None) -> dict[str, Any]:
     """The dataset's levels and a page of its segments (in index order), filtered by `level` and by
-    `labelled` (True: with at least one label other than a skip; False: without)."""
+    `labelled` (True: with at least one label other than a skip; False: without); with `run_id`, a
+    PAWS run's weight of each segment (`run_weights`)."""
     if not 1 <= limit <= MAX_LIMIT:
         raise ValueError(f"limit must be from 1 to {MAX_LIMIT}, got {limit}")
     row = get_dataset(s, dataset_id)
+    weights = None if run_id is None else run_weights(s, dataset_id, run_id)
     meta = load_metadata(row)
     episode, start, levels = _segment_levels(s, dataset_id)
     tally = label_tally(s, dataset_id)
@@ -83,6 +100,8 @@ def browse(s: Session, dataset_id: int, *, level: Optional[int] = None, labelled
         if (level is None or int(levels[i]) == level) and (labelled is None or answered == labelled):
             chosen.append(i)
     page = [{"segment": i, "level": int(levels[i]), "episode": int(episode[i]), "start": int(start[i]),
-             "labels": tally.get(i, empty), "clip_id": clips.get(i)} for i in chosen[offset:offset + limit]]
+             "labels": tally.get(i, empty), "clip_id": clips.get(i),
+             "weight": None if weights is None or i >= len(weights) else float(weights[i])}
+            for i in chosen[offset:offset + limit]]
     return {"dataset_id": row_id(row), "task": row.task, "segment_len": row.segment_len,
             "segments_total": len(episode), "matching": len(chosen), "levels": out_levels, "segments": page}

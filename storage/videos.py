@@ -3,8 +3,9 @@
 
 They live in the run's folder, `runs/<name>/videos/`: one `episode_<i>.mp4` per episode and
 `videos.json`, the list `[{"episode", "success", "return", "file", "frames"}]`, written last, so a
-listed video is complete. A run of a comparison gets its videos queued when it succeeds (the train
-job's payload `videos`: how many episodes); any succeeded run can have them queued by hand.
+listed video is complete; for a PAWS run also its per-segment weights (`WEIGHTS`). A run of a
+comparison gets its videos queued when it succeeds (the train job's payload `videos`: how many
+episodes); any succeeded run can have them queued by hand.
 """
 
 from __future__ import annotations
@@ -23,6 +24,11 @@ FOLDER = "videos"
 INDEX = "videos.json"
 DEFAULT_EPISODES = 2
 MAX_EPISODES = 10
+
+
+# A PAWS run's per-segment weights (K,), mean 1 over D, as numpy (its checkpoint needs torch): the
+# video job writes them beside the videos, for the dataset browser (`storage.browse`).
+WEIGHTS = "segment_weights.npy"
 
 
 class VideoNotFound(LookupError):

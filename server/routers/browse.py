@@ -8,12 +8,13 @@ from typing import Annotated, Optional
 
 from fastapi import HTTPException, Path, Query, Request, status
 from fastapi.responses import FileResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 from server import schemas
 from server.deps import AdminDep, SessionDep, StoreRouter
 from storage import browse as browsestore
 from storage import clips as clipstore
+from storage import runs as runstore
 from storage.db import MAX_INTEGER
 
 router = StoreRouter(prefix="/api", tags=["datasets"])
@@ -44,6 +45,7 @@ class SegmentPublic(BaseModel):
     labels: LabelTally
     clip_id: Optional[int]
     clip_url: Optional[str]
+    weight: Optional[float] = Field(description="With run_id: the PAWS run's weight of the segment (mean 1 over D).")
 
 
 class BrowsePublic(BaseModel):
@@ -61,10 +63,16 @@ def browse(dataset_id: schemas.IdPath, s: SessionDep, _: AdminDep,
            level: Annotated[Optional[int], Query(ge=0, le=MAX_INTEGER)] = None,
            labelled: Optional[bool] = None,
            limit: Annotated[int, Query(ge=1, le=browsestore.MAX_LIMIT)] = 50,
-           offset: Annotated[int, Query(ge=0, le=MAX_INTEGER)] = 0) -> BrowsePublic:
+           offset: Annotated[int, Query(ge=0, le=MAX_INTEGER)] = 0,
+           run_id: Optional[schemas.IdQuery] = None) -> BrowsePublic:
     """The dataset's levels (measured when it was made) and a page of its segments, filtered by
-    level and by labelled (true: with an answer other than a skip) or not."""
-    out = browsestore.browse(s, dataset_id, level=level, labelled=labelled, limit=limit, offset=offset)
+    level and by labelled (true: with an answer other than a skip) or not; with `run_id`, a finished
+    PAWS run's weight of each segment (422 for a run without them, 404 for no such run)."""
+    try:
+        out = browsestore.browse(s, dataset_id, level=level, labelled=labelled, limit=limit, offset=offset,
+                                 run_id=run_id)
+    except runstore.RunNotFound as e:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from e
     for seg in out["segments"]:
         seg["clip_url"] = None if seg["clip_id"] is None else f"/api/datasets/{dataset_id}/segments/{seg['segment']}/clip"
     return BrowsePublic.model_validate(out)

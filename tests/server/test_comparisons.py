@@ -87,6 +87,22 @@ def test_a_comparison_runs_through_a_worker_and_its_table_is_the_reproductions(a
         assert clip.status_code == 200 and clip.headers["content-type"] == "video/mp4" and len(clip.content) > 500
     assert c.get(f"/api/runs/{run_ids[0]}/videos/5", headers=H).status_code == 404
     assert c.get(f"/api/runs/{run_ids[0]}/videos/0").status_code == 401
+    # the video job also leaves each PAWS run's segment weights for the dataset browser
+    from storage import db
+    from storage.runs import get_run as store_run
+    from storage.runs import run_folder
+    from trainer.learn.inspect import run_weights
+
+    paws_id = next(rid for rid, run in runs.items() if run["algo"] == "paws")
+    bc_id = next(rid for rid, run in runs.items() if run["algo"] == "bc")
+    seen = c.get(f"/api/datasets/{dataset}/browse?run_id={paws_id}&limit=500", headers=H).json()["segments"]
+    with db.session() as s:
+        _, expected, _ = run_weights(run_folder(store_run(s, paws_id)))
+    assert [x["weight"] for x in seen] == pytest.approx(list(expected))
+    assert sum(x["weight"] for x in seen) / len(seen) == pytest.approx(1.0, rel=1e-3)
+    no_weights = c.get(f"/api/datasets/{dataset}/browse?run_id={bc_id}", headers=H)
+    assert no_weights.status_code == 422 and "no segment weights" in no_weights.json()["detail"]
+    assert c.get(f"/api/datasets/{dataset}/browse?run_id=999", headers=H).status_code == 404
     again = c.post(f"/api/runs/{run_ids[0]}/videos", headers=H, json={"episodes": 1})
     assert again.status_code == 202 and again.json()["job_id"] > 0
 

@@ -5,7 +5,8 @@ with the labelling clips' off-screen renderer (`trainer.sim.render`) into the ru
 An episode is played as evaluation plays it: the final policy acting deterministically (its mean
 action) from the reset seeds of the run's first evaluation episodes, for the run's evaluation
 horizon; it succeeds if `info["success"]` is true at any step, and its return is the sum of its
-rewards. Every step is a frame.
+rewards. Every step is a frame. A PAWS run's per-segment weights are written beside them as numpy,
+for the dataset browser (the server reads no torch checkpoint).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from storage import runs as runstore
 from storage import videos as videostore
 from trainer import seeds
 from trainer.learn.evaluation import EvalConfig
+from trainer.learn.inspect import NoWeights, run_weights
 from trainer.learn.metrics import Cancelled
 from trainer.learn.policy import GaussianPolicy, PolicyConfig
 from trainer.sim.render import ClipSpec, ClipWriter, SegmentRenderer
@@ -42,6 +44,21 @@ def load_policy(folder: Any) -> GaussianPolicy:
     policy = GaussianPolicy(int(saved["obs_dim"]), int(saved["action_dim"]), PolicyConfig(**saved["policy_config"]))
     policy.load_state_dict(saved["state_dict"])
     return policy.eval()
+
+
+def write_segment_weights(folder: Any, out: Any) -> bool:
+    """A PAWS run's per-segment weights (mean 1 over D) as numpy beside its videos, where the
+    server reads them without torch; False for a run without PAWS weights."""
+    try:
+        _, weights, _ = run_weights(folder)
+    except NoWeights:
+        return False
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / (videostore.WEIGHTS + ".part")
+    with open(tmp, "wb") as f:
+        np.save(f, np.asarray(weights, dtype=np.float64))
+    tmp.replace(out / videostore.WEIGHTS)
+    return True
 
 
 def render_run_videos(run_id: int, episodes: int = videostore.DEFAULT_EPISODES, *, size: int = SIZE,
@@ -90,6 +107,7 @@ def render_run_videos(run_id: int, episodes: int = videostore.DEFAULT_EPISODES, 
                 progress(episode + 1, episodes)
     finally:
         renderer.close()
+    write_segment_weights(folder, out)
     videostore.write_index(out, listed)
     log.info("run %s: %d policy videos, %d succeeded", run_id, len(listed), sum(v["success"] for v in listed))
     return listed

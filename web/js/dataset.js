@@ -1,6 +1,7 @@
 // The dataset browser (/datasets/{id}): the behaviour levels as measured when the dataset was made,
 // and its segments with level, episode, start, the labels each has received and its clip where one
-// is rendered, filtered by level and by labelled or not. All requests go through api.js.
+// is rendered, filtered by level and by labelled or not; with a finished PAWS run chosen, each
+// segment's weight in it. All requests go through api.js.
 import { makeApi, tokenFromLink } from "./api.js";
 import { cell, fillRows } from "./dom.js";
 
@@ -14,7 +15,9 @@ function pct(x) { return x === null || x === undefined ? "–" : `${(100 * x).to
 function filters() {
   const level = document.getElementById("level").value;
   const labelled = document.getElementById("labelled").value;
-  return { ...(level === "" ? {} : { level: Number(level) }), ...(labelled === "" ? {} : { labelled }) };
+  const run = document.getElementById("run").value;
+  return { ...(level === "" ? {} : { level: Number(level) }), ...(labelled === "" ? {} : { labelled }),
+           ...(run === "" ? {} : { run_id: Number(run) }) };
 }
 
 function renderLevels(levels) {
@@ -57,6 +60,7 @@ function renderSegments() {
     cell(tr, seg.start, "num");
     const l = seg.labels;
     cell(tr, `${l.won} / ${l.lost} / ${l.equal} / ${l.skip}`, "num");
+    cell(tr, seg.weight === null ? "–" : seg.weight.toFixed(2), "num");
     clipCell(cell(tr, ""), seg).catch((e) => { document.getElementById("error").textContent = e.message; });
   });
 }
@@ -78,6 +82,19 @@ async function load(more) {
   }
 }
 
-for (const id of ["level", "labelled"]) document.getElementById(id).addEventListener("change", () => load(false));
+// The finished PAWS runs on this dataset, whose segment weights the table can show.
+async function fillRuns() {
+  const runs = (await api.runs()).filter((r) => r.dataset_id === datasetId && r.status === "succeeded"
+                                                && r.algo.startsWith("paws"));
+  const select = document.getElementById("run");
+  for (const r of runs) {
+    const o = document.createElement("option");
+    o.value = String(r.id);
+    o.textContent = `run ${r.id}: ${r.algo}, seed ${r.seed}`;
+    select.appendChild(o);
+  }
+}
+
+for (const id of ["level", "labelled", "run"]) document.getElementById(id).addEventListener("change", () => load(false));
 document.getElementById("more").addEventListener("click", () => load(true));
-load(false);
+fillRuns().then(() => load(false), (e) => { document.getElementById("error").textContent = e.message; });
