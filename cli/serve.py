@@ -125,7 +125,8 @@ def _wait_healthy(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> No
 
 
 def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
-    """Queue the demo's human batch (once), start the server and a worker, print the URL."""
+    """Queue the demo's human batch (once), start the server and a worker (clips, then the runs and
+    videos of a comparison started on the compare page), print the URLs."""
     from trainer.labelling.batches import make_batch_here
     from trainer.service.worker import run_worker
     from trainer.sim.render import choose_backend, configure_gl
@@ -160,7 +161,9 @@ def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
         typer.echo(f"admin token: {env['PAWS_ADMIN_TOKEN']}")
         typer.echo("label pairs in your browser (Ctrl-C stops the server and the worker):")
         typer.echo(f"{base}/label?batch={batch_id}&token={token}")
-        run_worker(["render"], stop=stop)  # renders the batch's clips, first pairs first
+        typer.echo(f"then compare the methods on your labels: {base}/compare?token={env['PAWS_ADMIN_TOKEN']}")
+        # renders the batch's clips, first pairs first; then trains and films what the compare page queues
+        run_worker(["render", "train", "video"], stop=stop)
     except KeyboardInterrupt:
         typer.echo("stopping")
     finally:
