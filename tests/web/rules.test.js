@@ -21,12 +21,18 @@ test("minimum viewing holds every answer but can't tell", () => {
   assert.equal(answerCheck({ ...at, shown: false, choice: "skip" }), "none");
 });
 
-test("progress counted while an answer was on its way is not current", () => {
-  const quiet = { sentBefore: 2, sentAfter: 2, inFlightBefore: null, inFlightAfter: null };
+test("progress counted while an answer was on its way does not replace an earlier count", () => {
+  const quiet = { sentBefore: 2, sentAfter: 2, inFlightBefore: null, inFlightAfter: null, havePrevious: true };
   assert.equal(progressIsCurrent(quiet), true);
   assert.equal(progressIsCurrent({ ...quiet, sentAfter: 3 }), false);
   assert.equal(progressIsCurrent({ ...quiet, inFlightBefore: "r1" }), false);
   assert.equal(progressIsCurrent({ ...quiet, inFlightAfter: "r1" }), false);
+});
+
+test("with no count yet, one is shown unless an answer's own count came meanwhile", () => {
+  const first = { sentBefore: 0, sentAfter: 0, inFlightBefore: "r1", inFlightAfter: "r1", havePrevious: false };
+  assert.equal(progressIsCurrent(first), true);
+  assert.equal(progressIsCurrent({ ...first, sentAfter: 1 }), false);
 });
 
 test("answers in the outbox count as yours, never beyond your share", () => {

@@ -147,8 +147,8 @@ function renderQuality(stats) {
     type: "scatter", mode: "markers", x: gold.x, y: gold.y, name: "gold accuracy",
     error_y: { type: "data", symmetric: false, array: gold.hi, arrayminus: gold.lo },
   }], {
-    title: { text: "gold accuracy per labeller (95 % Wilson interval)" },
-    margin: { t: 40, r: 10, l: 50, b: 90 }, yaxis: { range: [0, 1.05], tickformat: ".0%" },
+    title: { text: "gold accuracy per labeller<br>(95 % Wilson interval)" }, // two lines: a phone's width
+    margin: { t: 60, r: 10, l: 50, b: 90 }, yaxis: { range: [0, 1.05], tickformat: ".0%" },
   }, { responsive: true, displaylogo: false });
   document.body.dataset.quality = String(body.children.length);
 }

@@ -110,8 +110,8 @@ function render() {
     b.setAttribute("aria-disabled", String(off));
     b.classList.toggle("pressed", s.pressed === b.id);
   }
-  if (s.refocus && shown && document.activeElement === document.body) {
-    $(s.refocus).focus();
+  if (s.refocus && shown) { // (only where the focus fell to the page when the stage hid)
+    if (document.activeElement === document.body) $(s.refocus).focus();
     s.refocus = null;
   }
 
@@ -176,7 +176,8 @@ async function refill() {
   try {
     const before = { sentBefore: state.sent, inFlightBefore: outbox.inFlight };
     const resp = await api.next(state.batchId, 3);
-    if (progressIsCurrent({ ...before, sentAfter: state.sent, inFlightAfter: outbox.inFlight })) {
+    if (progressIsCurrent({ ...before, sentAfter: state.sent, inFlightAfter: outbox.inFlight,
+                            havePrevious: !!state.progress })) {
       state.progress = resp.progress;
     }
     const known = new Set([state.current?.id, ...state.queue.map((c) => c.id)]);

@@ -14,11 +14,13 @@ export function answerCheck({ shown, shownForMs, viewed, choice }) {
   return "take";
 }
 
-// Whether progress the server counted while a pairs request was out is current: not when an
-// answer arrived meanwhile, nor when one was on its way at either end (the count may or may not
-// hold it). Answers waiting in the outbox are not on the server, so they do not spoil it.
-export function progressIsCurrent({ sentBefore, sentAfter, inFlightBefore, inFlightAfter }) {
-  return sentBefore === sentAfter && !inFlightBefore && !inFlightAfter;
+// Whether progress the server counted while a pairs request was out is worth showing: not when an
+// answer arrived meanwhile (the answer's own count is newer), and, over an earlier count, not when
+// one was on its way at either end (the count may or may not hold it). With no count yet it is
+// shown anyway: at most one answer off, until that answer's own count comes. Answers waiting in
+// the outbox are not on the server, so they do not spoil it.
+export function progressIsCurrent({ sentBefore, sentAfter, inFlightBefore, inFlightAfter, havePrevious }) {
+  return sentBefore === sentAfter && (!havePrevious || (!inFlightBefore && !inFlightAfter));
 }
 
 export function plural(n, word) { return `${n} ${word}${n === 1 ? "" : "s"}`; }
