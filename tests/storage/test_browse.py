@@ -12,6 +12,8 @@ from storage import labels as store
 from storage.datasets import dataset_folder, get_dataset, load_metadata, load_segments
 from storage.models import Clip, row_id
 
+pytestmark = pytest.mark.backends  # each test runs on SQLite and on PostgreSQL
+
 
 def _labelled(s, dataset_id: int) -> list[int]:
     batch = store.create_batch(s, dataset_id=dataset_id, pairs=[(0, 1), (0, 2), (3, 4), (5, 6)], scheme="sparse",
