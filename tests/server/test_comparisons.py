@@ -107,6 +107,7 @@ def test_a_comparison_runs_through_a_worker_and_its_table_is_the_reproductions(a
     assert again.status_code == 202 and again.json()["job_id"] > 0
 
 
+@pytest.mark.backends
 def test_default_algorithms_and_seeds_and_cancel(api):
     from storage.comparisons import default_algos
 
