@@ -258,6 +258,7 @@ function answer(choice) {
     comparison_id: comp.id, choice, request_id: crypto.randomUUID().replaceAll("-", ""),
     shown_at: state.shownAt.toISOString(), response_ms: Math.round(shownForMs),
   });
+  state.unsent = outbox.size; // (a push while the outbox retries reports no status of its own)
   state.pressed = `btn-${choice}`;
   setTimeout(() => { state.pressed = null; render(); }, 150);
   state.answered.add(comp.id);
