@@ -70,10 +70,13 @@ def error_message(e: BaseException) -> Optional[str]:
         return str(e)
     if isinstance(e, typer.TyperException):  # a usage error click found: unknown command, bad value
         return e.format_message() if hasattr(e, "format_message") else str(e)
-    found = fault(e)  # a full disk, or the store not reachable: as the server says it
-    if found is not None:
+    found = fault(e)  # a full disk (507), or the store not reachable (503): as the server tells them apart
+    if found is not None and found[0] == 507:
         name = getattr(e, "filename", None)
         return found[1] + (f" ({name})" if name else "")
+    if found is not None:
+        why = str(getattr(e, "orig", None) or e).strip().splitlines()
+        return f"the label store cannot be reached ({why[0] if why else type(e).__name__}); run it again once it is back"
     return None
 
 
