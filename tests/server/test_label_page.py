@@ -238,3 +238,31 @@ def test_dashboard_shows_labeller_quality_and_runs(label_page, assert_accessible
                      [f"show run {done.id} (paws, seed 0) in the charts", True]]  # the newest run with points
     assert dash.evaluate("document.getElementById('chart-success').data.map(t => t.x.length)") == [2]
     assert_accessible(dash)
+
+
+def test_dashboard_asks_before_cancelling_and_says_how_to_give_the_token(label_page):
+    from storage import db
+    from storage import runs as runstore
+
+    with db.session() as s:
+        run = runstore.create_run(s, task="door-open-v3", algo="bc", seed=1, dataset_id=label_page["dataset_id"],
+                                  config={"algo": "bc"}, total_steps=200)
+    dash = label_page["open"]((1366, 900), "/dashboard?token=adm")
+    dash.wait_for_function("document.body.dataset.ready === '1'", timeout=30_000)
+    answers = iter([False, True])  # no, then yes
+    asked: list[str] = []
+    dash.on("dialog", lambda d: (asked.append(d.message), d.accept() if next(answers) else d.dismiss()))
+    dash.click("#runs tbody button")
+    dash.wait_for_timeout(500)
+    assert "queued" in dash.inner_text("#runs tbody")
+    dash.click("#runs tbody button")
+    dash.wait_for_function("document.querySelector('#runs tbody').innerText.includes('cancelled')", timeout=15_000)
+    assert asked == [f"Cancel run {run.id} (bc, seed 1)? A cancelled run cannot be resumed."] * 2
+    dash.close()  # (its polls would count below)
+    # a browser that never had the admin token: one refused poll, then a hint and no more polls
+    bare = label_page["open"]((1366, 900), "/dashboard")
+    bare.wait_for_function("document.getElementById('error').textContent.includes('?token=')", timeout=30_000)
+    before = sum("GET /api/runs HTTP" in x for x in label_page["log"].lines)
+    bare.wait_for_timeout(7_000)  # more than two poll periods
+    assert sum("GET /api/runs HTTP" in x for x in label_page["log"].lines) == before
+    assert label_page["errors"] == []
