@@ -210,7 +210,7 @@ async function showVideos(side) {
   for (const v of videos.get(runId)) {
     const figure = document.createElement("figure");
     const video = document.createElement("video");
-    Object.assign(video, { controls: true, muted: true, loop: true, playsInline: true, width: 192 });
+    Object.assign(video, { controls: true, muted: true, loop: true, playsInline: true, preload: "auto", width: 192 });
     video.setAttribute("aria-label", `run ${runId}, episode ${v.episode}`);
     video.src = await api.videoUrl(v);
     const caption = document.createElement("figcaption");

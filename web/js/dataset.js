@@ -46,7 +46,7 @@ async function clipCell(td, seg) {
     return;
   }
   const video = document.createElement("video");
-  Object.assign(video, { controls: true, muted: true, loop: true, playsInline: true, width: 128 });
+  Object.assign(video, { controls: true, muted: true, loop: true, playsInline: true, preload: "auto", width: 128 });
   video.setAttribute("aria-label", `segment ${seg.segment}`);
   td.appendChild(video);
   video.src = await api.videoUrl({ url: seg.clip_url });
