@@ -231,7 +231,12 @@ def test_dashboard_shows_labeller_quality_and_runs(label_page, assert_accessible
     dash = label_page["open"]((1366, 900), "/dashboard?token=adm")
     dash.wait_for_function("document.body.dataset.quality === '2'", timeout=30_000)
     rows = dash.inner_text("#quality tbody")
-    assert "careful\thuman\t6\t100 % (61 %–100 %), 6/6" in rows and "careless\thuman\t6\t0 % (0 %–39 %), 0/6" in rows
+    assert "careful\t100 % (61 %–100 %), 6/6\t6\thuman" in rows and "careless\t0 % (0 %–39 %), 0/6\t6\thuman" in rows
+    phone = label_page["open"]((390, 844), "/dashboard?token=adm")  # gold accuracy without scrolling sideways
+    phone.wait_for_function("document.body.dataset.quality === '2'", timeout=30_000)
+    cell = phone.eval_on_selector("#quality tbody td:nth-child(3)", "e => e.getBoundingClientRect().right")
+    assert cell <= 390, cell
+    phone.close()
     assert dash.evaluate("document.getElementById('chart-quality').data[0].y") == [1, 0]
     boxes = dash.eval_on_selector_all("#runs tbody input", "bs => bs.map(b => [b.getAttribute('aria-label'), b.checked])")
     assert boxes == [[f"show run {cancelled.id} (bc, seed 0) in the charts", False],
