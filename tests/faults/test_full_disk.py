@@ -144,3 +144,24 @@ def test_import_and_export_on_a_full_disk_leave_nothing_half_written(small_disk:
     code, err = paws("export", "--dataset", "1", "--out", str(out))
     assert code == 0 and (out / "metadata.json").is_file(), err
     assert integrity(small_disk) == "ok"
+
+
+@pytest.mark.faults
+@pytest.mark.slow
+def test_dataset_create_on_a_full_disk_registers_nothing(small_disk: Path):
+    paths.configure(small_disk)
+    db.engine()
+    args = ("dataset", "create", "--task", "door-open-v3", "--episodes-per-level", "1", "--segments", "20",
+            "--segment-len", "16", "--horizon", "40", "--behaviour", "scripted", "--workers", "1")
+    filler = fill(small_disk)
+    code, err = paws(*args)  # (a progress bar on stderr first)
+    assert code == 2 and err.strip().splitlines()[-1].startswith("error: no space left") and "Traceback" not in err, err
+    assert not any((small_disk / "tmp").glob("*")) and not any((small_disk / "datasets").glob("*"))
+    with db.plain() as p:
+        assert p.scalar("SELECT count(*) FROM dataset") == 0
+    assert integrity(small_disk) == "ok"
+    filler.unlink()
+    code, err = paws(*args)
+    assert code == 0, err
+    with db.plain() as p:
+        assert p.scalar("SELECT count(*) FROM dataset") == 1
