@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Annotated
 
 import typer
-from sqlmodel import select
+from sqlmodel import col, select
 
 from cli.annotator_revoke import revoke_cmd
 from storage import db
@@ -30,7 +30,7 @@ def annotator_create(name: Annotated[str, typer.Argument(help="A unique name (no
 def annotator_list() -> None:
     """List human annotators (those that cannot sign in marked `no token`: revoked, or imported)."""
     with db.session() as s:
-        rows = list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(Labeller.id)))
+        rows = list(s.exec(select(Labeller).where(Labeller.kind == "human").order_by(col(Labeller.id))))
     typer.echo("\n".join(f"{r.id:>4}  {r.name}" + ("" if has_token(r) else "  (no token)") for r in rows)
                or "no annotators")
 

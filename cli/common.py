@@ -85,10 +85,11 @@ class PawsGroup(TyperGroup):
     status 2 (in `paws` itself and under `typer.testing.CliRunner` alike)."""
 
     def main(self, args: Optional[Sequence[str]] = None, prog_name: Optional[str] = None,
-             complete_var: Optional[str] = None, standalone_mode: bool = True, **extra: Any) -> Any:
+             complete_var: Optional[str] = None, standalone_mode: bool = True,
+             windows_expand_args: bool = True, **extra: Any) -> Any:
         try:
             rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var, standalone_mode=False,
-                              **extra)
+                              windows_expand_args=windows_expand_args, **extra)
             code = rv if isinstance(rv, int) else 0
             if code == 130:  # Ctrl-C inside a command click ran
                 typer.echo("interrupted", err=True)

@@ -193,13 +193,17 @@ def split_metrics(model: nn.Module, data: OfflineData, pairs: dict[str, np.ndarr
     if n == 0:
         return float("nan"), float("nan")
     model.eval()
-    s1, s2, lab = [], [], []
+    parts_1: list[torch.Tensor] = []
+    parts_2: list[torch.Tensor] = []
+    parts_lab: list[torch.Tensor] = []
     for start in range(0, n, 256):
         b = offline.pair_batch(data, pairs, np.arange(start, min(n, start + 256)), device)
         x1, x2 = pair_scores(model, b, cfg, device)
-        s1.append(x1), s2.append(x2), lab.append(b["label"])
+        parts_1.append(x1)
+        parts_2.append(x2)
+        parts_lab.append(b["label"])
     model.train()
-    s1, s2, lab = torch.cat(s1), torch.cat(s2), torch.cat(lab)
+    s1, s2, lab = torch.cat(parts_1), torch.cat(parts_2), torch.cat(parts_lab)
     return maths.bt_loss(s1, s2, lab).item(), maths.preference_accuracy(s1, s2, lab).item()
 
 

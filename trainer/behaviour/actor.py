@@ -64,7 +64,7 @@ def squashed_log_prob(mean: torch.Tensor, log_std: torch.Tensor, action: torch.T
     return _gaussian_log_prob(u, mean, log_std) - _tanh_log_det(u)
 
 
-def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
+def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
     """Write through a temporary file and one rename, so a reader never sees half a file."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     write(tmp)

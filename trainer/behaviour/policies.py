@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any, Protocol
 
@@ -49,10 +50,13 @@ class ScriptedExpert:
 
     def __init__(self, task: str):
         import metaworld.policies as mwp
+        from metaworld.policies.policy import Policy as MetaWorldPolicy
 
+        # every value of the map is a concrete subclass; mypy joins them into their abstract base
+        policy_cls: Callable[[], MetaWorldPolicy] = mwp.ENV_POLICY_MAP[task]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self.policy = mwp.ENV_POLICY_MAP[task]()
+            self.policy = policy_cls()
 
     def action(self, full_obs: np.ndarray) -> np.ndarray:
         # A copy: some of MetaWorld's policies (door-open's among them) edit the observation in place.

@@ -157,7 +157,12 @@ def _map(fn: Callable, jobs: list, workers: int | None,
         if workers > 1:
             pool = stack.enter_context(ProcessPoolExecutor(workers - 1, mp_context=mp.get_context("spawn")))
             threads = [threading.Thread(target=elsewhere, args=(pool,), daemon=True) for _ in range(workers - 1)]
-            stack.callback(lambda: [t.join() for t in threads])
+
+            def join_threads() -> None:
+                for t in threads:
+                    t.join()
+
+            stack.callback(join_threads)
             stack.callback(stop.set)  # first (callbacks run last in, first out): no new jobs
             for t in threads:
                 t.start()

@@ -210,6 +210,8 @@ def collect_demos(task: str, seed: int, episodes: int, horizon: int, buffer: Rep
     for i in range(episodes):
         obs, done, ret, succ = env.reset(seed=DEMO_SEED_BASE + 1000 * seed + i), False, 0.0, False
         while not done:
+            if env.full_obs is None:
+                raise RuntimeError(f"{task}: the environment has no full observation after reset")
             a = expert.action(env.full_obs)
             nxt, r, done, info = env.step(a)
             buffer.add(obs, a, r, nxt)
@@ -253,8 +255,8 @@ class SAC:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, foreach=True)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, foreach=True)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=cfg.lr, foreach=True)
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.target.parameters())
+        self._critic_params: list[torch.Tensor] = list(self.critic.parameters())
+        self._target_params: list[torch.Tensor] = list(self.target.parameters())
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, noise: np.ndarray) -> np.ndarray:
@@ -347,9 +349,11 @@ class Trainer:
         atomic_write(d / "learner.pt", lambda p: torch.save(torch_state, p))
 
         def buffers(p: Path) -> None:
+            # Any values: mypy would otherwise match the arrays against savez's allow_pickle
+            arrays: dict[str, Any] = {**{f"online_{k}": v for k, v in self.online.state().items()},
+                                      **{f"demo_{k}": v for k, v in self.demos.state().items()}}
             with open(p, "wb") as f:
-                np.savez(f, **{f"online_{k}": v for k, v in self.online.state().items()},
-                         **{f"demo_{k}": v for k, v in self.demos.state().items()})
+                np.savez(f, **arrays)
 
         atomic_write(d / "buffers.npz", buffers)
         # written last: it names the step the other two files belong to

@@ -12,6 +12,7 @@ from storage import clips as clipstore
 from storage import db, paths
 from storage.datasets import get_dataset, segment_arrays
 from storage.labels import get_batch
+from storage.models import row_id
 from trainer.sim.render import STATE_KEYS, ClipResult, ClipSpec, ClipTask, render_clips
 
 log = logging.getLogger(__name__)
@@ -38,8 +39,9 @@ def render_batch(batch_id: int, workers: Optional[int] = None, retry_failed: boo
         return summary
     segs = segment_arrays(ds, STATE_KEYS, indices=np.array([c.segment for c in todo]))
     root = paths.clips_dir()
-    tasks = [ClipTask(c.id, root / clipstore.clip_relpath(ds.id, c.segment, view.camera, view.size,
-                                                          view.fps, view.fmt),
+    dataset_id = row_id(ds)
+    tasks = [ClipTask(row_id(c), root / clipstore.clip_relpath(dataset_id, c.segment, view.camera, view.size,
+                                                               view.fps, view.fmt),
                       segs["layout"][i], {k: segs[k][i] for k in STATE_KEYS})
              for i, c in enumerate(todo)]
     rel = {t.clip_id: str(t.path.relative_to(root)) for t in tasks}

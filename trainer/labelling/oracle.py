@@ -15,6 +15,7 @@ import numpy as np
 from storage import db
 from storage import labels as store
 from storage.datasets import check_arrays, dataset_folder, get_dataset, load_metadata, segment_arrays
+from storage.models import row_id
 from trainer import seeds
 from trainer.labelling.teachers import TeacherConfig, decide, exact_ties, segment_scores
 
@@ -42,10 +43,10 @@ def batch_for(dataset_id: int, n_pairs: int, scheme: str, seed: int) -> int:
         ds = get_dataset(s, dataset_id)  # a clear error for an unknown dataset
         found = store.find_batch(s, dataset_id=dataset_id, scheme=scheme, n_pairs=n_pairs, seed=seed)
         if found is not None:
-            return found.id
+            return row_id(found)
         check_arrays(ds)  # a corrupt dataset gets no batch
-        return store.draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
-                                name=f"{scheme}-{n_pairs}-s{seed}").id
+        return row_id(store.draw_batch(s, dataset_id=dataset_id, n_pairs=n_pairs, scheme=scheme, seed=seed,
+                                       name=f"{scheme}-{n_pairs}-s{seed}"))
 
 
 def teacher_for(metadata: dict, teacher: TeacherConfig, folder: Optional[Path] = None) -> TeacherConfig:
@@ -74,8 +75,8 @@ def label_batch(batch_id: int, teacher: TeacherConfig, seed: int = 0) -> OracleR
     ties = int(exact_ties(s1, s2, teacher.tie_rtol).sum())
     with db.session() as s:
         who = store.get_or_create_oracle(s, teacher.labeller_name(), teacher.to_dict())
-        new = store.write_labels(s, labeller_id=who.id, labels=[
-            store.LabelIn(comparison_id=c.id, choice=ch) for c, ch in zip(comps, choices)])
+        new = store.write_labels(s, labeller_id=row_id(who), labels=[
+            store.LabelIn(comparison_id=row_id(c), choice=ch) for c, ch in zip(comps, choices)])
         counts = store.count_labels(s, batch_id)
         return OracleResult(batch_id, who.name, len(comps), new, counts, ties)
 

@@ -146,8 +146,9 @@ def segment_scores(cfg: TeacherConfig, task: str, segments: dict[str, np.ndarray
     """Scores for segments given as (K, T, ...) arrays with obs, obs_full, action, reward."""
     if cfg.name == "return":
         return summed_reward(segments["reward"])
-    if cfg.checkpoint:
-        policy = SACPolicy(cfg.checkpoint_path())
+    checkpoint = cfg.checkpoint_path()  # set exactly when cfg.checkpoint is
+    if checkpoint:
+        policy = SACPolicy(checkpoint)
         per_step = policy.log_prob(segments["obs"], segments["action"])  # (K, T)
         if cfg.name == "advantage":
             per_step = per_step - policy.expected_log_prob(segments["obs"])

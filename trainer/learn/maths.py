@@ -24,6 +24,7 @@ Labels follow the pair vocabulary (docs/concepts.md): `label` = P[segment 2 pref
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,7 +100,7 @@ def kl_to_uniform(w: np.ndarray) -> float:
     return float((nz * np.log(nz)).sum() + math.log(len(w)))
 
 
-def _golden_min(f, lo: float, hi: float, tol: float = 1e-10, max_iter: int = 200) -> float:
+def _golden_min(f: Callable[[float], float], lo: float, hi: float, tol: float = 1e-10, max_iter: int = 200) -> float:
     """Minimiser of a unimodal f on [lo, hi] by golden-section search."""
     r = (math.sqrt(5.0) - 1.0) / 2.0
     a, b = lo, hi

@@ -43,7 +43,7 @@ class Tracker:
         self._t0 = time.monotonic()
         if self.folder is not None:
             (self.folder / "checkpoints").mkdir(parents=True, exist_ok=True)
-            self._read_history()
+            self._read_history(self.folder)
 
     # --- metrics -------------------------------------------------------------------------
     def log(self, step: int, values: dict[str, float]) -> None:
@@ -117,8 +117,8 @@ class Tracker:
                 by_step.setdefault(s, {})[k] = v
         return [{"step": s, **vals} for s, vals in sorted(by_step.items())]
 
-    def _read_history(self) -> None:
-        path = self.folder / "metrics.jsonl"
+    def _read_history(self, folder: Path) -> None:
+        path = folder / "metrics.jsonl"
         if not path.is_file():
             return
         for line in path.read_text().splitlines():

@@ -92,7 +92,7 @@ def native_bf16() -> bool:
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
-def autocast(rt: RuntimeConfig, device: torch.device):
+def autocast(rt: RuntimeConfig, device: torch.device) -> contextlib.AbstractContextManager[Any]:
     if device.type == "cpu" and (native_bf16() if rt.bf16 is None else rt.bf16):
         return torch.autocast("cpu", dtype=torch.bfloat16)
     if device.type == "cuda":

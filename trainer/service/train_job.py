@@ -67,13 +67,14 @@ def create_local_run(spec: dict[str, Any]) -> int:
     with db.session() as s:
         ds = runstore.check_selection(s, RunSpec.model_validate(spec))
         row = runstore.create_run(s, task=ds.task, algo=spec["algo"], seed=spec["seed"],
-                                  dataset_id=ds.id, config=spec, git_revision=git_revision(),
+                                  dataset_id=row_id(ds), config=spec, git_revision=git_revision(),
                                   total_steps=cfg.steps)
-        job = jobstore.hold(s, kind="train", payload={"run_id": row.id},
+        run_id = row_id(row)
+        job = jobstore.hold(s, kind="train", payload={"run_id": run_id},
                             worker_id=jobstore.new_worker_id("train"))
         row.job_id = job.id
         s.add(row)
-        return row.id
+        return run_id
 
 
 def take_over(run_id: int) -> bool:
@@ -157,7 +158,7 @@ def _schema_fields(cls: type) -> dict[str, Any]:
 
 def _schema_field(tp: Any) -> dict[str, Any]:
     """The same reading of a type as `trainer.learn.config.build`'s coercion."""
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return {"fields": _schema_fields(tp)}
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin is typing.Union or origin is types.UnionType:

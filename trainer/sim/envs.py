@@ -22,9 +22,13 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import mujoco  # no stubs: its types read as Any
+    from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
 METAWORLD_TASKS: tuple[str, ...] = (
     "button-press-v3",
@@ -202,11 +206,11 @@ class MetaWorldTaskEnv:
         return np.asarray(self.raw._get_curr_obs_combined_no_goal(), dtype=np.float64)
 
     @property
-    def model(self):
+    def model(self) -> mujoco.MjModel:
         return self.raw.model
 
     @property
-    def data(self):
+    def data(self) -> mujoco.MjData:
         return self.raw.data
 
     def close(self) -> None:
@@ -222,6 +226,7 @@ class LocomotionEnv:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1, got {horizon}")
         import gymnasium as gym
+        from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
 
         self.task = task
         self.horizon = horizon
@@ -229,11 +234,17 @@ class LocomotionEnv:
         if task != "HalfCheetah-v5":
             kwargs.setdefault("terminate_when_unhealthy", False)
         # No TimeLimit wrapper: the horizon is ours.
-        self.gym_env = gym.make(task, max_episode_steps=None, **kwargs).unwrapped
+        env = gym.make(task, max_episode_steps=None, **kwargs).unwrapped
+        if not isinstance(env, MujocoEnv):
+            raise TypeError(f"{task} is not a MuJoCo environment (got {type(env).__name__})")
+        obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+        if obs_shape is None or act_shape is None:
+            raise TypeError(f"{task} has an observation or action space without a shape")
+        self.gym_env: MujocoEnv = env
         self._seed = int(seed)
         self._seeded = False
-        self.observation_dim = int(self.gym_env.observation_space.shape[0])
-        self.action_dim = int(self.gym_env.action_space.shape[0])
+        self.observation_dim = int(obs_shape[0])
+        self.action_dim = int(act_shape[0])
         self.t = 0
         self.full_obs: np.ndarray | None = None
 
@@ -248,10 +259,10 @@ class LocomotionEnv:
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         action = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
-        obs, reward, _, _, info = self.gym_env.step(action)
+        obs, reward, _, _, gym_info = self.gym_env.step(action)
         self.t += 1
         self.full_obs = obs
-        info = dict(info)
+        info: dict[str, Any] = dict(gym_info)
         info["success"] = False  # locomotion has no success notion; returns are the measure
         return np.asarray(obs, dtype=np.float64).copy(), float(reward), self.t >= self.horizon, info
 
@@ -270,18 +281,19 @@ class LocomotionEnv:
         self.gym_env.set_state(state.qpos, state.qvel)
 
     @property
-    def model(self):
+    def model(self) -> mujoco.MjModel:
         return self.gym_env.model
 
     @property
-    def data(self):
+    def data(self) -> mujoco.MjData:
         return self.gym_env.data
 
     def close(self) -> None:
         self.gym_env.close()
 
 
-def make_env(task: str, seed: int = 0, horizon: int = DEFAULT_HORIZON, **kwargs: Any):
+def make_env(task: str, seed: int = 0, horizon: int = DEFAULT_HORIZON,
+             **kwargs: Any) -> MetaWorldTaskEnv | LocomotionEnv:
     """The one way to build a task's environment; raises UnknownTaskError naming the known tasks."""
     check_task(task)
     if task in METAWORLD_TASKS:

@@ -114,7 +114,7 @@ def choose_backend(preferred: Optional[str] = None) -> str:
     """The preferred backend (MUJOCO_GL, default egl) if it works, else the other; else an error."""
     first = (preferred or os.environ.get("MUJOCO_GL") or "egl").lower()
     order = [first] + [b for b in BACKENDS if b != first]
-    errors = []
+    errors: list[tuple[str, str]] = []
     for b in order:
         ok, info = probe_backend(b)
         if ok:
@@ -265,6 +265,8 @@ class ClipWriter:
                          options={"movflags": "+faststart"} if self.fmt == "mp4" else {}) as container:
                 stream = container.add_stream(codec, rate=Fraction(self.fps).limit_denominator(1000),
                                               options=options)
+                if not isinstance(stream, av.VideoStream):
+                    raise TypeError(f"codec {codec} gives a {type(stream).__name__}, not a video stream")
                 stream.height, stream.width = self.size
                 stream.pix_fmt = "yuv420p"
                 stream.codec_context.thread_count = 1
