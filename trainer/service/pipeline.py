@@ -10,6 +10,7 @@ from storage import db
 from storage import labels as store
 from storage import runs as runstore
 from storage.datasets import get_dataset
+from storage.models import row_id
 from storage.runspec import RunSpec
 from trainer.behaviour.datasets import create_dataset
 from trainer.labelling.active import select_batch
@@ -50,9 +51,9 @@ def oracle_pipeline(task: str, pairs: int, *, algo: str = "paws", seed: int = 0,
     segments = segments or max(4 * pairs, 200)
     if 2 * pairs > segments:
         raise ValueError(f"{pairs} sparse pairs need at least {2 * pairs} segments, got {segments}")
-    ds = create_dataset(task, episodes_per_level, segments, seed=seed)
-    lab = label_oracle(ds.id, pairs, TeacherConfig("expert"), seed=seed)
-    spec = RunSpec.make(dataset_id=ds.id, algo=algo, seed=seed, preset=preset,
+    dataset_id = row_id(create_dataset(task, episodes_per_level, segments, seed=seed))
+    lab = label_oracle(dataset_id, pairs, TeacherConfig("expert"), seed=seed)
+    spec = RunSpec.make(dataset_id=dataset_id, algo=algo, seed=seed, preset=preset,
                         batch_id=lab.batch_id, options=options)
     run_id, _ = train_in_process(spec.to_json(), echo=echo)
     return run_summary(run_id)
@@ -93,14 +94,14 @@ def active_pipeline(task: str, rounds: int, per_round: int, select: str = "disag
         segments = segments or max(4 * rounds * per_round, 200)
         if 2 * per_round > segments:
             raise ValueError(f"{per_round} sparse pairs need at least {2 * per_round} segments, got {segments}")
-        dataset_id = create_dataset(task, episodes_per_level, segments, seed=seed).id
+        dataset_id = row_id(create_dataset(task, episodes_per_level, segments, seed=seed))
     else:
         with db.session() as s:
             if get_dataset(s, dataset_id).task != task:
                 raise ValueError(f"dataset {dataset_id} is not of task {task}")
     teacher = TeacherConfig("expert")
     first = label_oracle(dataset_id, per_round, teacher, seed=seed)
-    done = [{"round": 1, "batch_id": first.batch_id, "scheme": "sparse", "pairs": first.comparisons,
+    done: list[dict[str, Any]] = [{"round": 1, "batch_id": first.batch_id, "scheme": "sparse", "pairs": first.comparisons,
              "counts": first.counts}]
     for r in range(2, rounds + 1):
         round_seed = seed * 1000 + r  # each round its own candidates, recorded on its batch
@@ -110,7 +111,7 @@ def active_pipeline(task: str, rounds: int, per_round: int, select: str = "disag
             batch = store.create_batch(s, dataset_id=dataset_id, pairs=[(int(a), int(b)) for a, b in choice.pairs],
                                        scheme=select, seed=round_seed, selection=choice.record,
                                        name=f"{select}-r{r}-{per_round}-s{seed}")
-            batch_id = batch.id
+            batch_id = row_id(batch)
         lab = label_batch(batch_id, teacher, seed)
         done.append({"round": r, "batch_id": batch_id, "scheme": select, "pairs": lab.comparisons,
                      "counts": lab.counts, "score_chosen_mean": choice.record["score_chosen_mean"],

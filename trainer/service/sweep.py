@@ -52,6 +52,7 @@ from storage import jobs as jobstore
 from storage import labels as store
 from storage import runs as runstore
 from storage.datasets import dataset_folder, get_dataset, list_datasets
+from storage.models import row_id
 from storage.runspec import RunSpec
 from trainer.behaviour.datasets import create_dataset
 from trainer.labelling.oracle import label_oracle
@@ -160,8 +161,8 @@ def copy_batch(batch_id: int, teacher: str) -> int:
     with db.session() as s:
         src = store.get_batch(s, batch_id)
         pairs = [(c.seg_1, c.seg_2) for c in store.comparisons(s, batch_id)]
-        return store.create_batch(s, dataset_id=src.dataset_id, pairs=pairs, scheme=src.scheme,
-                                  seed=src.seed, name=f"{src.name}-{teacher}").id
+        return row_id(store.create_batch(s, dataset_id=src.dataset_id, pairs=pairs, scheme=src.scheme,
+                                         seed=src.seed, name=f"{src.name}-{teacher}"))
 
 
 def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
@@ -205,14 +206,14 @@ def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
             labelled.add(batch_key)
             plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}
             plan.save()
-        run_id = plan.data["runs"].get(key.id)
+        run_id: Optional[int] = plan.data["runs"].get(key.id)
         spec = RunSpec.make(dataset_id=ds_id, algo=key.algo, seed=key.seed, preset=settings.preset,
                             batch_id=plan.data["batches"][batch_key]["batch_id"],
                             options=settings.run_options(key))
         stale = run_id is None or run_id not in have_runs
-        if not stale and have_runs[run_id] == "queued":
+        if run_id is not None and not stale and have_runs[run_id] == "queued":
             stale = replace_if_changed(run_id, spec.to_json())
-        if stale or (retry_failed and have_runs[run_id] in ("failed", "cancelled")):
+        if run_id is None or stale or (retry_failed and have_runs[run_id] in ("failed", "cancelled")):
             run_id = create_local_run(spec.to_json())
             plan.data["runs"][key.id] = run_id
             plan.save()

@@ -38,6 +38,7 @@ from storage import labels as labelstore
 from storage import runs as runstore
 from storage import videos as videostore
 from storage.jobs import Job
+from storage.models import row_id
 from trainer.labelling.active import fill_pending
 from trainer.labelling.clips import render_batch
 from trainer.labelling.gold import fill_gold_pending
@@ -142,7 +143,8 @@ HANDLERS: dict[str, Handler] = {
 def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
     """Run one claimed job to its end state; returns that state, or "lost" for a job that stopped
     being this worker's while it ran (left as its new owner has it)."""
-    ctx = JobContext(job.id, worker_id)
+    job_id = row_id(job)
+    ctx = JobContext(job_id, worker_id)
     handler = HANDLERS.get(job.kind)
     try:
         with beating(ctx.heartbeat, heartbeat_s):
@@ -151,22 +153,22 @@ def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
             handler(job, ctx)
     except Cancelled:
         with db.session() as s:
-            jobstore.mark_cancelled(s, job_id=job.id, worker_id=worker_id)
+            jobstore.mark_cancelled(s, job_id=job_id, worker_id=worker_id)
         return "cancelled"
     except train_job.JobLost as e:  # its new owner ends it
         log.warning("job %s: %s", job.id, e)
         return "lost"
     except KeyboardInterrupt:
         with db.session() as s:  # leave it for the next worker rather than failing it
-            jobstore.release(s, job_id=job.id, worker_id=worker_id)
+            jobstore.release(s, job_id=job_id, worker_id=worker_id)
         raise
     except Exception as e:  # noqa: BLE001 - recorded on the job
         log.error("job %s failed:\n%s", job.id, traceback.format_exc())
         with db.session() as s:
-            jobstore.fail(s, job_id=job.id, worker_id=worker_id, error=f"{type(e).__name__}: {e}")
+            jobstore.fail(s, job_id=job_id, worker_id=worker_id, error=f"{type(e).__name__}: {e}")
         return "failed"
     with db.session() as s:
-        jobstore.finish(s, job_id=job.id, worker_id=worker_id, result=ctx.result)
+        jobstore.finish(s, job_id=job_id, worker_id=worker_id, result=ctx.result)
     return "succeeded"
 
 
