@@ -44,7 +44,8 @@ export function makeApi({ token, base = "" }) {
     if (resp.ok) return resp.json();
     let error = { detail: resp.statusText, errors: [] };
     try { error = { ...error, ...(await resp.json()) }; } catch { /* not JSON (a proxy's page) */ }
-    if (resp.status >= 500) throw new NetworkError(`server error ${resp.status}: ${error.detail}`);
+    // (503: the server answers but its label store does not; the page says so)
+    if (resp.status >= 500) throw Object.assign(new NetworkError(`server error ${resp.status}: ${error.detail}`), { status: resp.status });
     throw new ApiError(resp.status, String(error.detail), error.errors);
   }
 

@@ -38,6 +38,7 @@ const state = {
   empty: null, // with nothing on screen: the server's state (finished, rendering, waiting, unavailable)
   message: null, // {text, kind}
   offline: false,
+  storeDown: false, // offline because the server answered 503: it is up, its label store is not
   retryDelay: 2000, // ms before the next try while the server cannot be reached
   retryTimer: null, // the one waiting retry of `refill`
   refilling: false,
@@ -144,15 +145,17 @@ function offlineText() {
   const n = state.unsent;
   const kept = n ? `Your ${plural(n, "answer")} ${n === 1 ? "is" : "are"} kept in this browser and ` +
     "sent when it is back." : "Nothing of yours is waiting to be sent.";
+  const where = state.storeDown ? "The label store is unavailable, retrying" : "The server cannot be reached";
   return state.current
-    ? `The server cannot be reached. You can go on with the ${plural(state.queue.length + 1, "pair")} already ` +
+    ? `${where}. You can go on with the ${plural(state.queue.length + 1, "pair")} already ` +
       `loaded. ${kept}`
-    : `The server cannot be reached and no more pairs are loaded here. ${kept} ` +
+    : `${where} and no more pairs are loaded here. ${kept} ` +
       `Trying again every ${Math.round(state.retryDelay / 1000)} s at most.`;
 }
 
-function setOffline(value) {
+function setOffline(value, error = null) {
   state.offline = value;
+  state.storeDown = Boolean(value && error?.status === 503);
   if (!value) state.retryDelay = 2000;
 }
 
@@ -197,7 +200,7 @@ async function refill() {
     if (e instanceof NetworkError) {
       retryLater(state.retryDelay);
       state.retryDelay = Math.min(2 * state.retryDelay, 16000);
-      setOffline(true);
+      setOffline(true, e);
     } else {
       state.message = { text: `Cannot load pairs: ${e.message}`, kind: "error" };
     }
@@ -300,7 +303,7 @@ async function undo() {
     state.undoing = false;
     await present(withVideos(resp.undone));
   } catch (e) {
-    if (e instanceof NetworkError) setOffline(true);
+    if (e instanceof NetworkError) setOffline(true, e);
     state.message = { text: e instanceof NetworkError ? OFFLINE_UNDO : `Undo failed: ${e.message}`, kind: "error" };
   } finally {
     state.undoing = false;
@@ -389,7 +392,7 @@ async function main() {
     onError: (e) => { state.message = { text: `An answer was refused: ${e.message}`, kind: "error" }; },
     onStatus: (box, err) => {
       state.unsent = box.size;
-      if (err) setOffline(true);
+      if (err) setOffline(true, err);
       render();
     },
   });
