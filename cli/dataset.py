@@ -13,6 +13,7 @@ from cli.common import CliError, emit, progress
 from storage import db
 from storage import labels as store
 from storage.datasets import content_digest, describe, get_dataset, list_datasets, load_metadata
+from storage.models import row_id
 
 app = typer.Typer(help="Create and inspect behaviour datasets.", no_args_is_help=True)
 
@@ -78,7 +79,7 @@ def dataset_show(
         d = describe(row, with_metadata=True)
         d["content_digest"] = content_digest(row)
         d["batches"] = [{"id": b.id, "name": b.name, "scheme": b.scheme, "pairs": b.n_pairs,
-                         "labels": store.count_labels(s, b.id)}
+                         "labels": store.count_labels(s, row_id(b))}
                         for b in store.list_batches(s, dataset_id)]
     m = d["metadata"]
     lines = [f"dataset {d['id']}: {d['name']}", f"  task {d['task']}, horizon {d['horizon']}, "

@@ -15,6 +15,7 @@ from storage import jobs as jobstore
 from storage import labels as store
 from storage.batchspec import BatchSpec
 from storage.datasets import dataset_folder, get_dataset, load_metadata
+from storage.models import row_id
 
 app = typer.Typer(help="Create comparisons and labels.", no_args_is_help=True)
 
@@ -109,8 +110,8 @@ def label_batch_cmd(
     batch, job = make_batch_here(spec)
     if wait:
         with db.session() as s:  # this process does the job's work: take it off the queue
-            jobstore.request_cancel(s, job_id=job.id)
-        r = render_now(batch.id)
+            jobstore.request_cancel(s, job_id=row_id(job))
+        r = render_now(row_id(batch))
         typer.echo(f"rendered {r['rendered']} clips, {r['failed']} failed")
     else:
         typer.echo(f"render job {job.id} queued; `paws worker` renders it")

@@ -13,7 +13,7 @@ import threading
 import time
 import urllib.request
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import typer
 
@@ -24,8 +24,9 @@ from storage import db, paths
 from storage import jobs as jobstore
 from storage import labels as store
 from storage.batchspec import BatchSpec
-from storage.datasets import list_datasets
+from storage.datasets import get_dataset, list_datasets
 from storage.labels import create_annotator, labeller_by_token, new_token
+from storage.models import row_id
 
 
 def check_listen(host: str, port: int) -> None:
@@ -54,7 +55,7 @@ def serve_cmd(
     from server.app import serve
     from server.settings import Settings
 
-    given = {k: v for k, v in (("host", host), ("port", port)) if v is not None}
+    given: dict[str, Any] = {k: v for k, v in (("host", host), ("port", port)) if v is not None}
     settings = Settings(**given)  # validates: the port must be 1-65535
     check_listen(settings.host, settings.port)
     if not settings.admin_token:
@@ -134,10 +135,10 @@ def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
     configure_gl(choose_backend())
     with db.session() as s:
         batches = [b for b in store.list_batches(s, dataset_id)
-                   if b.name == "demo-human" and clipstore.batch_view(s, batch_id=b.id)]
-        ds_segments = s.get(store.Dataset, dataset_id).n_segments
+                   if b.name == "demo-human" and clipstore.batch_view(s, batch_id=row_id(b))]
+        ds_segments = get_dataset(s, dataset_id).n_segments
     if batches:
-        batch_id = batches[0].id
+        batch_id = row_id(batches[0])
         with db.session() as s:  # a previous demo may have stopped mid-render
             if clipstore.clip_counts(s, batch_id=batch_id)["pending"]:
 
@@ -145,7 +146,7 @@ def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
     else:
         batch, _ = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=min(human_pairs, ds_segments // 2),
                                              seed=1, name="demo-human"))
-        batch_id = batch.id
+        batch_id = row_id(batch)
     token = _demo_annotator()
     port = _free_port(host, port)
     env = dict(os.environ, PAWS_HOST=host, PAWS_PORT=str(port),
@@ -202,12 +203,13 @@ def demo_cmd(
         with bar:
             row = create_dataset(task, episodes_per_level, segments, seed=0, progress=tick)
         typer.echo(f"created dataset {row.id} ({row.name})")
-    r = label_oracle(row.id, min(pairs, row.n_segments // 2), TeacherConfig("expert"), seed=0)
+    dataset_id = row_id(row)
+    r = label_oracle(dataset_id, min(pairs, row.n_segments // 2), TeacherConfig("expert"), seed=0)
     typer.echo(f"batch {r.batch_id}: {r.comparisons} comparisons labelled by {r.labeller}: {r.counts}")
     if not serve:
         typer.echo(str(r.batch_id))
         return
-    run_demo(row.id, human_pairs, host, port)
+    run_demo(dataset_id, human_pairs, host, port)
 
 
 

@@ -58,10 +58,11 @@ def sweep_cmd(
         check_task(t)
     seed_list = integers(seeds, "--seeds", 0, SEED_MAX)
     pair_list = integers(pairs, "--pairs", 1, MAX_PAIRS)
-    for option, given in (("--tasks", task_names), ("--algos", names(algos)), ("--seeds", seed_list),
-                          ("--pairs", pair_list)):
+    # (not `option`: that is the --option list, read again below)
+    for flag, given in (("--tasks", task_names), ("--algos", names(algos)), ("--seeds", seed_list),
+                        ("--pairs", pair_list)):
         if not given:
-            raise CliError(f"{option} names none; give at least one")
+            raise CliError(f"{flag} names none; give at least one")
     per_algo: dict[str, list[str]] = {}
     for item in algo_option or []:
         algo, sep, rest = item.partition(":")
