@@ -8,3 +8,4 @@ import pytest
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "faults: a fault injected under load (crash, full disk, power cut)")
+    config.addinivalue_line("markers", "disk_mib(n): the size of the small file system a full-disk test mounts")

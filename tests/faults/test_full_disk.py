@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import os
+import shutil
 import subprocess
 import uuid
 from pathlib import Path
@@ -27,13 +28,16 @@ ADMIN = "full-disk-admin"
 
 
 @pytest.fixture
-def small_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    """An 8 MiB tmpfs as the data folder's file system; the data folder is its `paws-data`."""
+def small_disk(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest):
+    """A tmpfs (8 MiB, or the `disk_mib` mark's size) as the data folder's file system; the data
+    folder is its `paws-data`."""
     if os.geteuid() != 0:
         pytest.skip("mounting a tmpfs needs root")
+    mark = request.node.get_closest_marker("disk_mib")
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(mnt)], capture_output=True, text=True)
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={mark.args[0] if mark else 8}m", "tmpfs", str(mnt)],
+                          capture_output=True, text=True)
     if done.returncode:
         pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
     data = mnt / "paws-data"
@@ -165,3 +169,40 @@ def test_dataset_create_on_a_full_disk_registers_nothing(small_disk: Path):
     assert code == 0, err
     with db.plain() as p:
         assert p.scalar("SELECT count(*) FROM dataset") == 1
+
+
+@pytest.mark.faults
+@pytest.mark.slow
+@pytest.mark.render
+@pytest.mark.disk_mib(64)
+def test_clip_rendering_on_a_full_disk_leaves_no_partial_clip(small_disk: Path, _session_dataset):
+    from storage import clips as clipstore
+    from storage.batchspec import BatchSpec
+    from trainer.labelling.batches import make_batch_here
+    from trainer.labelling.clips import render_batch
+
+    shutil.copytree(_session_dataset[0], small_disk)
+    paths.configure(small_disk)
+    batch, _job = make_batch_here(BatchSpec(dataset_id=_session_dataset[1], n_pairs=3, size=64, seed=5,
+                                            min_viewing=False))
+    filler = fill(small_disk)
+    try:
+        result = render_batch(batch.id, workers=1)
+        print(result)
+        assert result["rendered"] == 0 and result["failed"] == 6, result
+    except Exception as e:  # noqa: BLE001 - the store's own file full too: the render stops with it
+        print(repr(e))
+        assert "full" in str(e) or getattr(e, "errno", None) == errno.ENOSPC, e
+    with db.session() as s:
+        rows = clipstore.batch_clips(s, batch_id=batch.id)
+    assert not [r for r in rows if r.status == "rendered"], rows
+    clips = list((small_disk / "clips").rglob("*")) if (small_disk / "clips").is_dir() else []
+    assert not [c for c in clips if c.is_file()], clips
+    filler.unlink()
+    again = render_batch(batch.id, workers=1, retry_failed=True)
+    assert again["rendered"] + again["failed"] <= 6 and again["failed"] == 0, again
+    with db.session() as s:
+        rows = clipstore.batch_clips(s, batch_id=batch.id)
+    assert [r.status for r in rows] == ["rendered"] * 6
+    assert all((small_disk / "clips" / r.path).stat().st_size == r.bytes for r in rows)
+    assert integrity(small_disk) == "ok"
