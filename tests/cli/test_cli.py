@@ -362,3 +362,12 @@ def test_label_batch_wait_renders_here_and_takes_the_job_off_the_queue(dataset, 
     with db.session() as s:
         assert clip_counts(s, batch_id=batch_id) == {"pending": 0, "rendered": 4, "failed": 0}
         assert [(j.kind, j.status) for j in jobstore.list_jobs(s)] == [("render", "cancelled")]
+
+
+def test_sweep_reads_its_option_overrides_past_the_empty_list_checks(data_dir, paws):
+    """--option survives the checks that every list names something: the command gets as far as
+    comparing pairs with segments (a later check) instead of failing on the overrides."""
+    r = paws("sweep", "--tasks", "door-open-v3", "--pairs", "600", "--segments", "1000", "--option", "policy.steps=10",
+             check=False)
+    assert r.returncode == 2 and r.stderr.strip().splitlines()[-1] == \
+        "error: 600 sparse pairs need at least 1200 segments, got 1000"
