@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import tempfile
-from pathlib import Path
 from typing import Annotated, Literal, Optional
 
 from fastapi import BackgroundTasks, Query, Response, status
@@ -17,7 +15,7 @@ from storage import clips as clipstore
 from storage import labels as store
 from storage.batchspec import make_batch
 from storage.datasets import list_datasets
-from storage.export import export
+from storage.export import export_download
 
 router = StoreRouter(prefix="/api", tags=["batches"])
 ExportFormat = Literal["paws", "cpl"]
@@ -82,16 +80,8 @@ def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: Ba
     if export_format and fmt and export_format != fmt:
         raise ValueError(f"format={export_format} and fmt={fmt} disagree: give one of them")
     fmt = export_format or fmt or "paws"
-    batch = store.get_batch(s, batch_id)
-    tmp = Path(tempfile.mkdtemp(prefix="paws-export-"))
-    try:
-        out = export(s, dataset_id=batch.dataset_id, out=tmp / f"batch{batch_id}", fmt=fmt, batch_id=batch_id)
-        if fmt == "paws":
-            out = Path(shutil.make_archive(str(out), "zip", root_dir=out))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    tasks.add_task(shutil.rmtree, tmp, ignore_errors=True)  # once the file is sent
+    out = export_download(s, batch_id=batch_id, fmt=fmt)
+    tasks.add_task(shutil.rmtree, out.parent, ignore_errors=True)  # once the file is sent
     if fmt == "paws":
         return FileResponse(out, media_type="application/zip", filename=f"batch{batch_id}-paws.zip")
     return FileResponse(out, media_type="application/octet-stream", filename=f"batch{batch_id}-cpl.npz")

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import io
+import json
 import uuid
+import zipfile
 
 import numpy as np
 
@@ -23,6 +25,8 @@ def test_export_takes_format_and_its_alias_fmt(client, rendered, admin_h, annota
     for query in ("", "?format=paws", "?fmt=paws"):
         r = client.get(url + query, headers=admin_h)
         assert r.status_code == 200 and r.content[:2] == b"PK", query
+    with zipfile.ZipFile(io.BytesIO(r.content)) as z:  # made by storage.export.export_download
+        assert json.loads(z.read("metadata.json"))["command"] == f"GET /api/batches/{b}/export?format=paws"
     assert client.get(url + "?format=xml", headers=admin_h).status_code == 422
     r = client.get(url + "?format=cpl&fmt=paws", headers=admin_h)
     assert r.status_code == 422 and "disagree" in r.json()["detail"]
