@@ -11,6 +11,7 @@ in process (`ChosenPairs`).
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Optional
@@ -49,6 +50,12 @@ MAX_LABELS_PER_PAIR = 20
 MAX_FROM_LABELS = 1000
 CLIP_SIZES = (64, 1024)  # width = height in pixels, a multiple of 16
 CLIP_FPS = (1.0, 120.0)
+NAME_MAX = 100
+
+
+def _digest(text: str) -> str:
+    """Six hex digits that tell two texts apart in a batch name."""
+    return hashlib.sha256(text.encode()).hexdigest()[:6]
 
 
 class BatchSpec(BaseModel):
@@ -63,7 +70,7 @@ class BatchSpec(BaseModel):
     scheme: Scheme = Field("sparse", description="sparse: each segment once; uniform: independent pairs.")
     seed: int = Field(0, ge=0, le=MAX_INTEGER)
     labels_per_pair: int = Field(1, ge=1, le=MAX_LABELS_PER_PAIR, description=">1 for agreement studies.")
-    name: Optional[str] = Field(None, min_length=1, max_length=100)
+    name: Optional[str] = Field(None, min_length=1, max_length=NAME_MAX)
     camera: Camera = "default"
     size: int = Field(256, ge=CLIP_SIZES[0], le=CLIP_SIZES[1], description="Clip width = height in pixels.")
     fps: float = Field(20.0, ge=CLIP_FPS[0], le=CLIP_FPS[1], description="Playback frames per second.")
@@ -121,7 +128,43 @@ class BatchSpec(BaseModel):
         return self.select is not None or self.n_gold > 0
 
     def batch_name(self) -> str:
-        return self.name or f"human-{self.select or self.scheme}-{self.n_pairs}-s{self.seed}"
+        """The name given, or one that tells batches of different settings apart: how the pairs are
+        drawn, how many and the seed (`human-sparse-20-s1`), then each setting that differs from
+        its default (`-x3` labels per pair, `-gold20` percent gold, `-nominview`, the clip look,
+        `-select` for a uniform selection, its members, diversity and batches, `-i` and a digest
+        of the task statement). Too long for a name, the tail becomes a digest of all of it."""
+        if self.name:
+            return self.name
+        parts = [f"human-{self.select or self.scheme}-{self.n_pairs}-s{self.seed}"]
+        if self.labels_per_pair != 1:
+            parts.append(f"x{self.labels_per_pair}")
+        if self.gold_fraction:
+            parts.append(f"gold{self.gold_fraction * 100:g}")
+        if not self.min_viewing:
+            parts.append("nominview")
+        if self.camera != "default":
+            parts.append(self.camera)
+        if self.size != 256:
+            parts.append(f"{self.size}px")
+        if self.fps != 20.0:
+            parts.append(f"{self.fps:g}fps")
+        if self.fmt != "mp4":
+            parts.append(self.fmt)
+        if self.select is not None:
+            if self.select == "uniform":  # fresh pairs chosen at random, not the uniform scheme's draw
+                parts.append("select")
+            if self.members != 5:
+                parts.append(f"m{self.members}")
+            if self.diversity:
+                parts.append("div")
+            if self.from_labels:
+                parts.append("from" + "+".join(str(b) for b in self.from_labels))
+        if self.instructions is not None:
+            parts.append("i" + _digest(self.instructions))
+        name = "-".join(parts)
+        if len(name) <= NAME_MAX:
+            return name
+        return f"{name[:NAME_MAX - 7]}-{_digest(name)}"
 
     def look(self) -> dict[str, Any]:
         return {"camera": self.camera, "size": self.size, "fps": self.fps, "fmt": self.fmt}

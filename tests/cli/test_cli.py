@@ -343,7 +343,7 @@ def test_label_batch_with_gold_pairs_chosen_here(dataset, paws):
     p = paws("label", "batch", "--dataset", str(dataset), "--pairs", "10", "--gold-fraction", "0.2", "--scheme",
              "uniform", "--size", "64", "--instructions", "  Which arm opens the door?  ")
     batch_id = int(p.stdout.strip().splitlines()[-1])
-    assert "render job" in p.stdout and "batch human-uniform-10-s0: 10 comparisons" in p.stdout
+    assert "render job" in p.stdout and "batch human-uniform-10-s0-gold20-64px-i" in p.stdout
     with db.session() as s:
         b = store.get_batch(s, batch_id)
         assert b.status == "ready" and b.instructions == "Which arm opens the door?" and b.min_viewing

@@ -40,9 +40,39 @@ def test_the_spec_refuses_what_no_batch_can_be(fields, message):
 def test_the_spec_keeps_its_values_tidy():
     spec = BatchSpec(dataset_id=1, n_pairs=10, gold_fraction=0.2, instructions="  Open the door.  ")
     assert spec.instructions == "Open the door." and spec.n_gold == 2 and spec.needs_trainer
-    assert spec.batch_name() == "human-sparse-10-s0"
-    assert BatchSpec(dataset_id=1, n_pairs=3, select="entropy", from_labels=[1]).batch_name() == "human-entropy-3-s0"
+    assert spec.batch_name().startswith("human-sparse-10-s0-gold20-i")
+    assert BatchSpec(dataset_id=1, n_pairs=3, select="entropy", from_labels=[1]).batch_name() == "human-entropy-3-s0-from1"
     assert not BatchSpec(dataset_id=1, n_pairs=3).needs_trainer
+
+
+SETTINGS = [{}, {"seed": 1}, {"n_pairs": 21}, {"scheme": "uniform"}, {"labels_per_pair": 3}, {"gold_fraction": 0.2},
+            {"gold_fraction": 0.25}, {"min_viewing": False}, {"camera": "corner2"}, {"size": 128}, {"fps": 10},
+            {"fps": 10.5}, {"fmt": "webm"}, {"instructions": "Open the door."}, {"instructions": "Close the door."},
+            {"select": "uniform"}, {"select": "entropy"}, {"select": "entropy", "members": 3},
+            {"select": "entropy", "diversity": True}, {"select": "entropy", "from_labels": [1]},
+            {"select": "entropy", "from_labels": [1, 2]}, {"select": "entropy", "from_labels": [12]},
+            {"min_viewing": False, "labels_per_pair": 3},
+            {"select": "entropy", "from_labels": list(range(1, 400))},
+            {"select": "entropy", "from_labels": list(range(1, 401))}]
+
+
+def test_default_names_tell_different_settings_apart():
+    names = [BatchSpec(**{"dataset_id": 1, "n_pairs": 20, **fields}).batch_name() for fields in SETTINGS]
+    assert len(set(names)) == len(names), names
+    assert names[0] == "human-sparse-20-s0" and names[1] == "human-sparse-20-s1"  # the defaults read as before
+    assert "human-sparse-20-s0-x3-nominview" in names and all(len(n) <= 100 for n in names)
+    # the same settings, the same name; a name given is kept as it is
+    assert BatchSpec(dataset_id=1, n_pairs=20, min_viewing=False).batch_name() == "human-sparse-20-s0-nominview"
+    assert BatchSpec(dataset_id=1, n_pairs=20, min_viewing=False, name="mine").batch_name() == "mine"
+
+
+def test_make_batch_stores_the_distinct_default_names(dataset):
+    with db.session() as s:
+        one, _ = make_batch(s, BatchSpec(dataset_id=dataset, n_pairs=5, seed=1))
+        other, _ = make_batch(s, BatchSpec(dataset_id=dataset, n_pairs=5, seed=1, min_viewing=False, size=64))
+        named, _ = make_batch(s, BatchSpec(dataset_id=dataset, n_pairs=5, seed=1, name="human-sparse-5-s1"))
+        assert (one.name, other.name, named.name) == (
+            "human-sparse-5-s1", "human-sparse-5-s1-nominview-64px", "human-sparse-5-s1")
 
 
 def test_drawn_pairs_make_a_ready_batch_with_its_look_and_a_render_job(dataset):
