@@ -210,7 +210,10 @@ class ResponseTimes(BaseModel):
 class LabellerQuality(BaseModel):
     name: str
     kind: str
-    labels: int
+    answers: int = Field(description="Every answer, skips included: labels + skips.")
+    labels: int = Field(description="The answers that are not skips (left, right, equal), as /api/label-counts "
+                                    "counts them.")
+    skips: int
     gold_answered: int = Field(description="Gold pairs answered (not skipped).")
     gold_correct: int
     gold_accuracy: Optional[float] = Field(description="gold_correct / gold_answered; null with no gold pair answered.")

@@ -90,7 +90,8 @@ def _kappa(a: list[str], b: list[str]) -> Optional[float]:
 
 
 def labeller_quality(rows: Sequence[LabelRow]) -> list[dict[str, Any]]:
-    """One entry per labeller of `rows` (one batch's, usually), sorted by name: labels, gold
+    """One entry per labeller of `rows` (one batch's, usually), sorted by name: answers, labels
+    (the answers that are not skips, as `storage.runs.label_counts` counts them) and skips, gold
     answered / correct / accuracy with its 95 % Wilson interval, Cohen's kappa with the other
     labellers over the pairs both answered (each pair and other labeller is one rating pair; skips
     left out), response-time quantiles (ms) and the shares of skips and equals."""
@@ -112,15 +113,17 @@ def labeller_quality(rows: Sequence[LabelRow]) -> list[dict[str, Any]]:
                 if other != who and choice != "skip":
                     a.append(r.choice)
                     b.append(choice)
+        skips = sum(r.choice == "skip" for r in mine)
         ms = np.array([r.response_ms for r in mine if r.response_ms is not None], dtype=float)
         p10, p50, p90 = (float(v) for v in np.quantile(ms, [0.1, 0.5, 0.9])) if len(ms) else (None, None, None)
         out.append({
-            "name": who, "kind": mine[0].labeller_kind, "labels": len(mine),
+            "name": who, "kind": mine[0].labeller_kind, "answers": len(mine), "labels": len(mine) - skips,
+            "skips": skips,
             "gold_answered": len(gold), "gold_correct": correct,
             "gold_accuracy": correct / len(gold) if gold else None, "gold_ci": [low, high],
             "kappa": _kappa(a, b), "kappa_pairs": len(a),
             "response_ms": {"p10": p10, "p50": p50, "p90": p90, "n": int(len(ms))},
-            "skip_share": sum(r.choice == "skip" for r in mine) / len(mine),
+            "skip_share": skips / len(mine),
             "equal_share": sum(r.choice == "equal" for r in mine) / len(mine),
         })
     return out

@@ -112,7 +112,7 @@ class LabelCount(BaseModel):
     dataset_id: int
     labeller: str
     kind: str
-    labels: int
+    labels: int = Field(description="The answers that are not skips (left, right, equal).")
     skips: int
 
 

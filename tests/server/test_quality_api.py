@@ -42,3 +42,24 @@ def test_stats_carry_labeller_quality_and_gold_stays_hidden(client, admin_h, ann
     assert q["bob"]["kappa_pairs"] == 5 and 0 < q["bob"]["kappa"] < 1
     assert q["bob"]["skip_share"] == 1 / 6 and q["bob"]["equal_share"] == 1 / 6
     assert q["carol"]["response_ms"] == {"p10": 750.0, "p50": 1750.0, "p90": 2750.0, "n": 6}
+
+
+def test_the_quality_and_label_count_apis_count_labels_and_skips_alike(client, admin_h, rendered):
+    """The dashboard's two tables: a labeller's labels (skips not counted) and skips are the same
+    numbers in /api/label-counts and in the batch's quality stats."""
+    batch_id = rendered["batch_id"]
+    with db.session() as s:
+        comps = store.comparisons(s, batch_id)
+        for name, choices in (("dora", ["left", "skip", "skip", "equal", "right"]), ("erin", ["skip", "right"])):
+            who, _ = store.create_annotator(s, name)
+            store.write_labels(s, labeller_id=who.id, labels=[
+                store.LabelIn(comparison_id=c.id, choice=ch, response_ms=900.0) for c, ch in zip(comps, choices)])
+    counts = {c["labeller"]: c for c in client.get("/api/label-counts", headers=admin_h).json()
+              if c["batch_id"] == batch_id}
+    quality = {q["name"]: q for q in client.get(f"/api/batches/{batch_id}/stats", headers=admin_h).json()["quality"]}
+    assert set(counts) == set(quality) >= {"dora", "erin"}
+    for who, q in quality.items():
+        assert (q["labels"], q["skips"]) == (counts[who]["labels"], counts[who]["skips"]), who
+        assert q["answers"] == q["labels"] + q["skips"] and q["skip_share"] == q["skips"] / q["answers"]
+    assert (quality["dora"]["labels"], quality["dora"]["skips"]) == (3, 2)
+    assert (quality["erin"]["labels"], quality["erin"]["skips"]) == (1, 1)

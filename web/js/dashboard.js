@@ -126,12 +126,12 @@ function renderQuality(stats) {
       // gold accuracy next to the name: on a phone's width it needs no sideways scrolling
       cell(tr, q.gold_accuracy === null ? "no gold answered"
         : `${pct(q.gold_accuracy)} (${pct(q.gold_ci[0])}–${pct(q.gold_ci[1])}), ${q.gold_correct}/${q.gold_answered}`, "num");
-      cell(tr, q.labels, "num");
+      cell(tr, q.labels, "num"); // skips apart, as in the labels table above
       cell(tr, q.kind);
       cell(tr, q.kappa === null ? "–" : `${q.kappa.toFixed(2)} (${q.kappa_pairs})`, "num");
       const t = q.response_ms;
       cell(tr, `${secs(t.p10)} / ${secs(t.p50)} / ${secs(t.p90)}`, "num");
-      cell(tr, pct(q.skip_share), "num");
+      cell(tr, `${q.skips} (${pct(q.skip_share)})`, "num");
       cell(tr, pct(q.equal_share), "num");
       body.appendChild(tr);
       if (q.gold_accuracy !== null) {
