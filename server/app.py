@@ -28,6 +28,7 @@ from storage.annotation import Conflict
 from storage.arrays import CorruptDataError
 from storage.clips import ClipNotFound
 from storage.datasets import DatasetNotFound
+from storage.errors import InputError
 from storage.jobs import JobNotFound
 from storage.labels import NotFound, new_token
 
@@ -76,7 +77,7 @@ def _error_handlers(app: FastAPI) -> None:
     app.add_exception_handler(Conflict, handler(409))
     app.add_exception_handler(CorruptDataError, handler(500))
     app.add_exception_handler(FileExistsError, handler(409))
-    app.add_exception_handler(ValueError, handler(422))
+    app.add_exception_handler(InputError, handler(422))  # any other ValueError is a bug: 500
     app.add_exception_handler(RequestValidationError, _invalid_request)
     app.add_exception_handler(StarletteHTTPException, _http_error)
 

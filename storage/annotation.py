@@ -38,6 +38,7 @@ from sqlmodel import Session, col, select
 from storage import db
 from storage import labels as store
 from storage.clips import ready_comparisons
+from storage.errors import InputError
 from storage.models import Batch, Comparison, Label, Labeller, Lease, RetractedRequest
 from storage.quality import labeller_quality
 
@@ -215,7 +216,7 @@ MAX_PLAYBACK_RATE = 2.0  # the label page's fastest speed
 MIN_SHOWN_MS = 300.0
 
 
-class TooSoon(ValueError):
+class TooSoon(InputError):
     """An answer came before both clips could have played once through."""
 
 
@@ -366,7 +367,7 @@ def annotator_labeller(s: db.Store, *, token: str) -> Optional[Labeller]:
                     created_at=cast(datetime, p.timestamp(row[5])))
 
 
-class NotAnAnnotator(ValueError):
+class NotAnAnnotator(InputError):
     """The labeller named is an oracle teacher, which has no token to revoke."""
 
 

@@ -21,6 +21,7 @@ from storage import runs as runstore
 from storage import videos as videostore
 from storage.arrays import CorruptDataError
 from storage.datasets import dataset_folder, get_dataset, load_metadata, load_segments
+from storage.errors import InputError
 from storage.models import Batch, Clip, Comparison, Label, row_id
 
 MAX_LIMIT = 500
@@ -67,10 +68,10 @@ def run_weights(s: Session, dataset_id: int, run_id: int) -> np.ndarray:
     for a run of another dataset or without them."""
     run = runstore.get_run(s, run_id)
     if run.dataset_id != dataset_id:
-        raise ValueError(f"run {run_id} is a run on dataset {run.dataset_id}, not {dataset_id}")
+        raise InputError(f"run {run_id} is a run on dataset {run.dataset_id}, not {dataset_id}")
     path = runstore.run_folder(run) / videostore.FOLDER / videostore.WEIGHTS
     if not path.is_file():
-        raise ValueError(f"run {run_id} has no segment weights (a PAWS run has them once its videos are made)")
+        raise InputError(f"run {run_id} has no segment weights (a PAWS run has them once its videos are made)")
     return np.load(path, allow_pickle=False)
 
 
@@ -80,7 +81,7 @@ def browse(s: Session, dataset_id: int, *, level: Optional[int] = None, labelled
     `labelled` (True: with at least one label other than a skip; False: without); with `run_id`, a
     PAWS run's weight of each segment (`run_weights`)."""
     if not 1 <= limit <= MAX_LIMIT:
-        raise ValueError(f"limit must be from 1 to {MAX_LIMIT}, got {limit}")
+        raise InputError(f"limit must be from 1 to {MAX_LIMIT}, got {limit}")
     row = get_dataset(s, dataset_id)
     weights = None if run_id is None else run_weights(s, dataset_id, run_id)
     meta = load_metadata(row)

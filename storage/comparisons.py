@@ -24,6 +24,7 @@ from sqlmodel import Session, col, select
 
 from storage import jobs, runspec
 from storage import runs as runstore
+from storage.errors import InputError
 from storage.models import MethodComparison, MethodComparisonRun, Run, row_id, utcnow
 
 BASELINE = "paws"  # the algorithm whose lead over each other one the table gives
@@ -66,33 +67,33 @@ def merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 def run_specs(*, dataset_id: int, labels: dict[str, Any], algos: Sequence[str], seeds: Sequence[int],
               preset: str = "cpu", options: Optional[dict[str, Any]] = None,
               algo_options: Optional[dict[str, dict[str, Any]]] = None) -> list[runspec.RunSpec]:
-    """The runs a comparison asks for, one per (algorithm, seed), each validated (ValueError, or
-    pydantic's ValidationError, a ValueError too, naming what is wrong) before any is queued.
+    """The runs a comparison asks for, one per (algorithm, seed), each validated (InputError, or
+    pydantic's ValidationError for a rule of the spec itself, naming what is wrong) before any is queued.
     `options` go to every run, `algo_options[algo]` on top of them to that algorithm's."""
     options, algo_options = options or {}, algo_options or {}
     if not algos:
-        raise ValueError("a comparison needs at least one algorithm")
+        raise InputError("a comparison needs at least one algorithm")
     if not seeds:
-        raise ValueError("a comparison needs at least one seed")
+        raise InputError("a comparison needs at least one seed")
     for name, values in (("algorithm", algos), ("seed", seeds)):
         twice = sorted({str(v) for v in values if list(values).count(v) > 1})
         if twice:
-            raise ValueError(f"{name} named twice: {', '.join(twice)}")
+            raise InputError(f"{name} named twice: {', '.join(twice)}")
     for algo in algos:
         runspec.check_algo(algo)
     if stray := sorted(set(algo_options) - set(algos)):
-        raise ValueError(f"algo_options for an algorithm the comparison does not run: {', '.join(stray)}")
+        raise InputError(f"algo_options for an algorithm the comparison does not run: {', '.join(stray)}")
     if "seed" in options or any("seed" in o for o in algo_options.values()):
-        raise ValueError("option 'seed' is not for a comparison: its seeds are `seeds`")
+        raise InputError("option 'seed' is not for a comparison: its seeds are `seeds`")
     if len(algos) * len(seeds) > MAX_RUNS:
-        raise ValueError(f"{len(algos)} algorithms x {len(seeds)} seeds is over {MAX_RUNS} runs")
+        raise InputError(f"{len(algos)} algorithms x {len(seeds)} seeds is over {MAX_RUNS} runs")
     specs = []
     for algo in algos:
         opts = merged(options, algo_options.get(algo, {}))
         try:
             runspec.check_options(algo, opts)
-        except ValueError as e:
-            raise ValueError(f"{algo}: {e}") from None
+        except InputError as e:
+            raise InputError(f"{algo}: {e}") from None
         for seed in seeds:
             specs.append(runspec.RunSpec.make(dataset_id=dataset_id, algo=algo, seed=seed, preset=preset,
                                               options=opts, **labels))
@@ -107,7 +108,7 @@ def queue_comparison(s: Session, specs: Sequence[runspec.RunSpec], *, request: d
     what was asked. NotFound / ValueError (nothing stored) when the selection names what is not
     there."""
     if not specs:
-        raise ValueError("a comparison needs at least one run")
+        raise InputError("a comparison needs at least one run")
     ds = runstore.check_selection(s, specs[0])
     row = MethodComparison(dataset_id=row_id(ds), task=ds.task, spec_json=json.dumps(request, sort_keys=True),
                            created_at=utcnow())

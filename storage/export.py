@@ -42,6 +42,7 @@ from storage.datasets import (
     segment_arrays,
     write_metadata,
 )
+from storage.errors import InputError
 from storage.export_format import (  # noqa: F401  (load_export and LoadedExport: the public reader, here too)
     CPL_ACTION_LIMIT,
     EXPORT_FORMAT_VERSION,
@@ -76,7 +77,7 @@ def export_target(s: Session, *, dataset_id: int, out: Path, batch_id: Optional[
     if batch_id is not None:
         batch = store.get_batch(s, batch_id)
         if batch.dataset_id != dataset_id:
-            raise ValueError(f"batch {batch_id} belongs to dataset {batch.dataset_id}, not {dataset_id}")
+            raise InputError(f"batch {batch_id} belongs to dataset {batch.dataset_id}, not {dataset_id}")
     return out, ds
 
 
@@ -87,7 +88,7 @@ def export(s: Session, *, dataset_id: int, out: Path, fmt: str, batch_id: Option
     `command` is recorded in a `paws` export's metadata and card as the command that made it,
     `code_version` (default: the installed package's version) as the code that wrote it."""
     if fmt not in FORMATS:
-        raise ValueError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
+        raise InputError(f"unknown export format {fmt!r}; expected one of {', '.join(FORMATS)}")
     out, ds = export_target(s, dataset_id=dataset_id, out=out, batch_id=batch_id)
     rows = store.label_rows(s, dataset_id=dataset_id, batch_id=batch_id)
     if fmt == "cpl":
@@ -124,7 +125,7 @@ def _export_cpl(ds: Dataset, rows: list[store.LabelRow], out: Path) -> None:
     """CPL's preference layout: the two segments of every answered pair side by side, float32."""
     prefs = store.preference_arrays(rows)
     if len(prefs["label"]) == 0:
-        raise ValueError(f"dataset {ds.id} has no labels to export")
+        raise InputError(f"dataset {ds.id} has no labels to export")
     used = np.unique(np.concatenate([prefs["seg_1"], prefs["seg_2"]]))
     segs = segment_arrays(ds, ("obs", "action", "reward"), indices=used)
     where = {int(k): i for i, k in enumerate(used)}

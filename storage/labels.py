@@ -21,6 +21,7 @@ from sqlmodel import Session, col, func, select
 
 from storage import db
 from storage.datasets import TASK_STATEMENTS
+from storage.errors import InputError
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, row_id, utcnow
 from storage.pairs import SCHEMES, SELECTIONS, pair_key, sample_pairs
 
@@ -39,7 +40,7 @@ class PairsTaken(ValueError):
 def choice_to_label(choice: str) -> Optional[float]:
     """left -> 0.0, right -> 1.0, equal -> 0.5, skip -> None (not a label)."""
     if choice not in _CHOICE_TO_LABEL:
-        raise ValueError(f"unknown choice {choice!r}; expected one of {', '.join(CHOICES)}")
+        raise InputError(f"unknown choice {choice!r}; expected one of {', '.join(CHOICES)}")
     return _CHOICE_TO_LABEL[choice]
 
 
@@ -59,7 +60,7 @@ def hash_token(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
-class NameTaken(ValueError):
+class NameTaken(InputError):
     """A labeller of this name exists already."""
 
 
@@ -86,14 +87,14 @@ def check_oracle_name(s: Session, name: str) -> str:
     from before the rule may have a human one); ValueError otherwise."""
     row = s.exec(select(Labeller).where(Labeller.name == name)).first()
     if row is not None and row.kind != "oracle":
-        raise ValueError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
+        raise InputError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
     return name
 
 
 def get_or_create_oracle(s: Session, name: str, teacher: dict[str, Any]) -> Labeller:
     row, _ = _labeller_named(s, name, kind="oracle", teacher_json=json.dumps(teacher, sort_keys=True))
     if row.kind != "oracle":
-        raise ValueError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
+        raise InputError(f"labeller {name!r} exists and is a {row.kind} labeller, not an oracle")
     return row
 
 
@@ -111,14 +112,14 @@ def check_annotator_name(name: str) -> str:
     same names)."""
     name = name.strip()
     if not name:
-        raise ValueError("an annotator name must not be empty or only spaces")
+        raise InputError("an annotator name must not be empty or only spaces")
     if name.casefold().startswith(ORACLE_PREFIX):
-        raise ValueError(f"an annotator name must not begin with {ORACLE_PREFIX!r} (oracle teachers' names do)")
+        raise InputError(f"an annotator name must not begin with {ORACLE_PREFIX!r} (oracle teachers' names do)")
     if len(name) > ANNOTATOR_NAME_MAX:
-        raise ValueError(f"an annotator name has at most {ANNOTATOR_NAME_MAX} characters, got {len(name)}")
+        raise InputError(f"an annotator name has at most {ANNOTATOR_NAME_MAX} characters, got {len(name)}")
     bad = next((c for c in name if unicodedata.category(c).startswith("C")), None)
     if bad is not None:
-        raise ValueError(f"an annotator name must not contain control characters, got {bad!r}")
+        raise InputError(f"an annotator name must not contain control characters, got {bad!r}")
     return name
 
 
@@ -130,10 +131,10 @@ def gold_count(n_pairs: int, gold_fraction: float) -> int:
     """How many of a batch's `n_pairs` are gold pairs; ValueError unless 0 <= fraction <= 0.5 and,
     when above 0, it makes at least one gold pair and leaves at least one ordinary pair."""
     if not 0.0 <= gold_fraction <= GOLD_FRACTION_MAX:
-        raise ValueError(f"gold fraction must be in [0, {GOLD_FRACTION_MAX}], got {gold_fraction}")
+        raise InputError(f"gold fraction must be in [0, {GOLD_FRACTION_MAX}], got {gold_fraction}")
     n = round(gold_fraction * n_pairs)
     if gold_fraction > 0 and n == 0:
-        raise ValueError(f"gold fraction {gold_fraction} of {n_pairs} pairs is not one gold pair")
+        raise InputError(f"gold fraction {gold_fraction} of {n_pairs} pairs is not one gold pair")
     return n
 
 
@@ -145,12 +146,12 @@ def check_instructions(text: Optional[str]) -> Optional[str]:
         return None
     text = text.strip()
     if not text:
-        raise ValueError("instructions must not be empty or only spaces (leave them out for the task's statement)")
+        raise InputError("instructions must not be empty or only spaces (leave them out for the task's statement)")
     if len(text) > INSTRUCTIONS_MAX:
-        raise ValueError(f"instructions have at most {INSTRUCTIONS_MAX} characters, got {len(text)}")
+        raise InputError(f"instructions have at most {INSTRUCTIONS_MAX} characters, got {len(text)}")
     bad = next((c for c in text if c != "\n" and unicodedata.category(c).startswith("C")), None)
     if bad is not None:
-        raise ValueError(f"instructions must not contain control characters, got {bad!r}")
+        raise InputError(f"instructions must not contain control characters, got {bad!r}")
     return text
 
 
@@ -188,17 +189,17 @@ def get_or_create_labeller(s: Session, name: str, kind: str) -> Labeller:
 def _check_pairs(ds: Dataset, pairs: Sequence[tuple[int, int]]) -> None:
     for i, (a, b) in enumerate(pairs):
         if not (0 <= a < ds.n_segments and 0 <= b < ds.n_segments):
-            raise ValueError(f"pair {i}: segments ({a}, {b}) outside dataset {ds.id}'s "
+            raise InputError(f"pair {i}: segments ({a}, {b}) outside dataset {ds.id}'s "
                              f"{ds.n_segments} segments (0 to {ds.n_segments - 1})")
 
 
 def _add_comparisons(s: Session, batch: Batch, pairs: Sequence[tuple[int, int]],
                      gold: Optional[Sequence[Optional[str]]] = None) -> None:
     if gold is not None and len(gold) != len(pairs):
-        raise ValueError(f"{len(gold)} gold answers for {len(pairs)} pairs")
+        raise InputError(f"{len(gold)} gold answers for {len(pairs)} pairs")
     bad = next((g for g in gold or [] if g not in (None, "left", "right")), None)
     if bad is not None:
-        raise ValueError(f"a gold answer is left or right, got {bad!r}")
+        raise InputError(f"a gold answer is left or right, got {bad!r}")
     s.add_all(Comparison(batch_id=row_id(batch), position=i, seg_1=int(a), seg_2=int(b),
                          gold=None if gold is None else gold[i])
               for i, (a, b) in enumerate(pairs))
@@ -214,9 +215,9 @@ def create_batch(s: Session, *, dataset_id: int, pairs: Sequence[tuple[int, int]
     batch is `pending` until `fill_batch` gives it its `n_pairs` comparisons."""
     known = SCHEMES + tuple(x for x in SELECTIONS if x not in SCHEMES)
     if scheme not in known:
-        raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(known)}")
+        raise InputError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(known)}")
     if labels_per_pair < 1:
-        raise ValueError(f"labels_per_pair must be >= 1, got {labels_per_pair}")
+        raise InputError(f"labels_per_pair must be >= 1, got {labels_per_pair}")
     ds = s.get(Dataset, dataset_id)
     if ds is None:
         raise NotFound(f"no dataset with id {dataset_id}")
@@ -306,7 +307,7 @@ def used_pairs(s: Session, *, dataset_id: int) -> set[tuple[int, int]]:
 
 def check_selection_scheme(scheme: str) -> str:
     if scheme not in SELECTIONS:
-        raise ValueError(f"unknown selection scheme {scheme!r}; expected one of {', '.join(SELECTIONS)}")
+        raise InputError(f"unknown selection scheme {scheme!r}; expected one of {', '.join(SELECTIONS)}")
     return scheme
 
 
@@ -324,16 +325,16 @@ def selection_record(s: Session, *, dataset_id: int, scheme: str, from_batches: 
     ValueError for anything else wrong."""
     check_selection_scheme(scheme)
     if not 2 <= members <= MAX_MEMBERS:
-        raise ValueError(f"an ensemble has 2 to {MAX_MEMBERS} members, got {members}")
+        raise InputError(f"an ensemble has 2 to {MAX_MEMBERS} members, got {members}")
     ds = s.get(Dataset, dataset_id)
     if ds is None:
         raise NotFound(f"no dataset with id {dataset_id}")
     batch_ids = list(dict.fromkeys(int(b) for b in from_batches))
     if scheme != "uniform" and not batch_ids:
-        raise ValueError(f"selection {scheme!r} learns from labels: name the batches whose labels to use")
+        raise InputError(f"selection {scheme!r} learns from labels: name the batches whose labels to use")
     for b in batch_ids:
         if get_batch(s, b).dataset_id != dataset_id:
-            raise ValueError(f"batch {b} is not a batch of dataset {dataset_id}")
+            raise InputError(f"batch {b} is not a batch of dataset {dataset_id}")
     label_ids = []
     if batch_ids:
         q = (select(Label.id).join(Comparison, col(Label.comparison_id) == Comparison.id)
@@ -341,7 +342,7 @@ def selection_record(s: Session, *, dataset_id: int, scheme: str, from_batches: 
              .order_by(col(Label.id)))
         label_ids = [i for i in s.exec(q) if i is not None]
     if scheme != "uniform" and not label_ids:
-        raise ValueError(f"batch(es) {', '.join(map(str, batch_ids))} have no labels yet "
+        raise InputError(f"batch(es) {', '.join(map(str, batch_ids))} have no labels yet "
                          "(skips apart) to learn from")
     return {"scheme": scheme, "members": members, "from_batches": batch_ids, "label_ids": label_ids,
             "n_labels": len(label_ids), "diversity": bool(diversity), "seed": seed}

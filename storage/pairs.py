@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from storage.errors import InputError
+
 SCHEMES = ("sparse", "uniform")
 SELECTIONS = ("uniform", "disagreement", "entropy")
 
@@ -25,9 +27,9 @@ SELECTIONS = ("uniform", "disagreement", "entropy")
 def sparse_pairs(n_segments: int, n_pairs: int, rng: np.random.Generator) -> np.ndarray:
     """(n_pairs, 2) segment indices, every index at most once."""
     if n_pairs < 1:
-        raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
+        raise InputError(f"number of pairs must be >= 1, got {n_pairs}")
     if 2 * n_pairs > n_segments:
-        raise ValueError(
+        raise InputError(
             f"sparse pairing needs 2 x {n_pairs} = {2 * n_pairs} segments; the dataset has {n_segments}"
         )
     chosen = rng.choice(n_segments, size=2 * n_pairs, replace=False)
@@ -37,9 +39,9 @@ def sparse_pairs(n_segments: int, n_pairs: int, rng: np.random.Generator) -> np.
 def uniform_pairs(n_segments: int, n_pairs: int, rng: np.random.Generator) -> np.ndarray:
     """(n_pairs, 2) segment indices, the two of a pair always different."""
     if n_pairs < 1:
-        raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
+        raise InputError(f"number of pairs must be >= 1, got {n_pairs}")
     if n_segments < 2:
-        raise ValueError(f"uniform pairing needs at least 2 segments; the dataset has {n_segments}")
+        raise InputError(f"uniform pairing needs at least 2 segments; the dataset has {n_segments}")
     a = rng.integers(0, n_segments, size=n_pairs)
     b = (a + rng.integers(1, n_segments, size=n_pairs)) % n_segments  # never equal to a
     return np.stack([a, b], axis=1).astype(np.int64)
@@ -51,7 +53,7 @@ def sample_pairs(scheme: str, n_segments: int, n_pairs: int, seed: int) -> np.nd
         return sparse_pairs(n_segments, n_pairs, rng)
     if scheme == "uniform":
         return uniform_pairs(n_segments, n_pairs, rng)
-    raise ValueError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
+    raise InputError(f"unknown pairing scheme {scheme!r}; expected one of {', '.join(SCHEMES)}")
 
 
 def pair_key(a: int, b: int) -> tuple[int, int]:
@@ -67,9 +69,9 @@ def fresh_pairs(n_segments: int, n_pairs: int, exclude: set[tuple[int, int]],
     Where the dataset has few possible pairs (at most 4 x n_pairs plus the excluded ones) every
     pair is enumerated, so none is missed; otherwise pairs are drawn uniformly."""
     if n_pairs < 1:
-        raise ValueError(f"number of pairs must be >= 1, got {n_pairs}")
+        raise InputError(f"number of pairs must be >= 1, got {n_pairs}")
     if n_segments < 2:
-        raise ValueError(f"pairing needs at least 2 segments; the dataset has {n_segments}")
+        raise InputError(f"pairing needs at least 2 segments; the dataset has {n_segments}")
     total = n_segments * (n_segments - 1) // 2
     if total <= 4 * n_pairs + len(exclude):
         a, b = np.triu_indices(n_segments, 1)

@@ -24,6 +24,7 @@ from sqlmodel import Session, col, func, select
 from storage import jobs, paths
 from storage import labels as labelstore
 from storage.datasets import get_dataset
+from storage.errors import InputError
 from storage.models import Batch, Comparison, Dataset, Label, Labeller, Metric, Run, row_id, utcnow
 from storage.quality import labeller_filter
 from storage.runspec import RunSpec
@@ -45,7 +46,7 @@ def check_selection(s: Session, spec: RunSpec) -> Dataset:
     ds = get_dataset(s, data.dataset_id)
     for batch_id in ([data.batch_id] if data.batch_id is not None else []) + (data.batch_ids or []):
         if labelstore.get_batch(s, batch_id).dataset_id != ds.id:
-            raise ValueError(f"batch {batch_id} is not a batch of dataset {ds.id}")
+            raise InputError(f"batch {batch_id} is not a batch of dataset {ds.id}")
     if data.labeller is not None and s.exec(
             select(Labeller).where(Labeller.name == data.labeller)).first() is None:
         raise labelstore.NotFound(f"no labeller named {data.labeller!r}")
@@ -66,7 +67,7 @@ def labeller_record(s: Session, spec: RunSpec) -> Optional[dict[str, Any]]:
     kept, record = labeller_filter(rows, data.min_gold_accuracy)
     if not kept:
         measured = ", ".join(f"{who} {'not measured' if a is None else f'{a:.2f}'}" for who, a in record["dropped"].items())
-        raise ValueError(f"no labeller reaches gold accuracy {data.min_gold_accuracy} on the selected labels"
+        raise InputError(f"no labeller reaches gold accuracy {data.min_gold_accuracy} on the selected labels"
                          f" ({measured or 'no labels'})")
     return record
 

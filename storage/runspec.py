@@ -16,6 +16,7 @@ from typing import Annotated, Any, Optional
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from storage.db import MAX_INTEGER
+from storage.errors import InputError
 
 # The names `trainer.algos.ALGOS` implements (a test checks they agree).
 ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "cpl-kl", "piql", "pt", "dppo")
@@ -24,13 +25,13 @@ PRESET_NAMES = ("cpu", "paper")
 
 def check_algo(name: str) -> str:
     if name not in ALGO_NAMES:
-        raise ValueError(f"unknown algorithm {name!r}; known: {', '.join(ALGO_NAMES)}")
+        raise InputError(f"unknown algorithm {name!r}; known: {', '.join(ALGO_NAMES)}")
     return name
 
 
 def check_preset(name: str) -> str:
     if name not in PRESET_NAMES:
-        raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
+        raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESET_NAMES)}")
     return name
 
 
@@ -110,26 +111,26 @@ def check_options(algo: str, options: dict[str, Any]) -> None:
 
 def _check_fields(fields: dict[str, Any], options: Any, prefix: str) -> None:
     if not isinstance(options, dict):
-        raise ValueError(f"option {prefix.rstrip('.')!r} must be a mapping, got {options!r}")
+        raise InputError(f"option {prefix.rstrip('.')!r} must be a mapping, got {options!r}")
     for key, value in options.items():
         name = prefix + str(key)
         kind = fields.get(key)
         if kind is None:
-            raise ValueError(f"unknown option {name!r}; known: {', '.join(fields)}")
+            raise InputError(f"unknown option {name!r}; known: {', '.join(fields)}")
         if "fields" in kind:
             _check_fields(kind["fields"], value, name + ".")
         elif value is None:
             if not kind.get("nullable"):
-                raise ValueError(f"option {name!r} must not be null")
+                raise InputError(f"option {name!r} must not be null")
         elif "choices" in kind:
             if value not in kind["choices"]:
-                raise ValueError(f"option {name!r} must be one of {', '.join(map(str, kind['choices']))}, "
+                raise InputError(f"option {name!r} must be one of {', '.join(map(str, kind['choices']))}, "
                                  f"got {value!r}")
         else:
             _check_value(kind["type"], value, name)
             bound = BOUNDS.get(name)
             if bound is not None and kind["type"] in ("int", "float") and not bound.holds(value):
-                raise ValueError(f"option {name!r} must be {bound}, got {value!r}")
+                raise InputError(f"option {name!r} must be {bound}, got {value!r}")
 
 
 def _fits(kind: str, value: Any) -> bool:
@@ -150,7 +151,7 @@ _EXPECTED = {"bool": "true or false", "str": "a string", "int": "an integer of a
 
 def _check_value(kind: str, value: Any, name: str) -> None:
     if not _fits(kind, value):
-        raise ValueError(f"option {name!r} must be {_EXPECTED[kind]}, got {value!r}")
+        raise InputError(f"option {name!r} must be {_EXPECTED[kind]}, got {value!r}")
 
 
 AlgoName = Annotated[str, AfterValidator(check_algo)]

@@ -18,6 +18,7 @@ from sqlmodel import Session
 
 from storage import jobs
 from storage import runs as runstore
+from storage.errors import InputError
 from storage.models import Job, Run, row_id
 
 FOLDER = "videos"
@@ -35,7 +36,7 @@ class VideoNotFound(LookupError):
     pass
 
 
-class NotFinished(ValueError):
+class NotFinished(InputError):
     """The run has no policy to film (it has not succeeded)."""
 
 
@@ -71,5 +72,5 @@ def queue_videos(s: Session, run: Run, episodes: int = DEFAULT_EPISODES) -> Job:
     if run.status != "succeeded":
         raise NotFinished(f"run {run.id} is {run.status}: only a succeeded run has a policy to film")
     if not 1 <= episodes <= MAX_EPISODES:
-        raise ValueError(f"episodes must be from 1 to {MAX_EPISODES}, got {episodes}")
+        raise InputError(f"episodes must be from 1 to {MAX_EPISODES}, got {episodes}")
     return jobs.enqueue(s, kind="video", payload={"run_id": row_id(run), "episodes": episodes})

@@ -15,6 +15,7 @@ from storage import clips as clipstore
 from storage import labels as store
 from storage.batchspec import make_batch
 from storage.datasets import list_datasets
+from storage.errors import InputError
 from storage.export import export_download
 
 router = StoreRouter(prefix="/api", tags=["batches"])
@@ -78,7 +79,7 @@ def export_batch(batch_id: schemas.IdPath, s: SessionDep, _: AdminDep, tasks: Ba
     """The batch's labelled dataset: `?format=paws` (a zipped folder, the default) or `cpl` (.npz);
     `fmt` is an alias of `format` (both given, they must agree)."""
     if export_format and fmt and export_format != fmt:
-        raise ValueError(f"format={export_format} and fmt={fmt} disagree: give one of them")
+        raise InputError(f"format={export_format} and fmt={fmt} disagree: give one of them")
     fmt = export_format or fmt or "paws"
     out = export_download(s, batch_id=batch_id, fmt=fmt)
     tasks.add_task(shutil.rmtree, out.parent, ignore_errors=True)  # once the file is sent

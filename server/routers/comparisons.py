@@ -9,12 +9,12 @@ from typing import Annotated, Any, Optional
 
 from fastapi import HTTPException, Request, status
 from fastapi.responses import FileResponse
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, ValidationError
 from sqlmodel import Session
 
 from server import schemas
 from server.deps import AdminDep, SessionDep, StoreRouter
-from server.routers.runs import LabelSelection
+from server.routers.runs import LabelSelection, body_error
 from storage import comparisons as cmp
 from storage import videos as videostore
 from storage.models import MethodComparison, row_id
@@ -137,8 +137,11 @@ def create(body: MethodComparisonCreate, s: SessionDep, _: AdminDep) -> MethodCo
     labels = body.labels.model_dump(exclude_none=True, exclude_defaults=True)
     algos = list(body.algos) if body.algos is not None else cmp.default_algos()
     seeds = list(body.seeds) if body.seeds is not None else list(range(cmp.DEFAULT_SEEDS))
-    specs = cmp.run_specs(dataset_id=body.dataset_id, labels=labels, algos=algos, seeds=seeds,
-                          preset=body.preset, options=body.options, algo_options=body.algo_options)
+    try:
+        specs = cmp.run_specs(dataset_id=body.dataset_id, labels=labels, algos=algos, seeds=seeds,
+                              preset=body.preset, options=body.options, algo_options=body.algo_options)
+    except ValidationError as e:  # a rule of a run's spec the body's own checks do not know
+        raise body_error(e) from None
     request = {"labels": labels, "algos": algos, "seeds": seeds, "preset": body.preset,
                "options": body.options, "algo_options": body.algo_options, "videos": body.videos}
     row, runs = cmp.queue_comparison(s, specs, request=request, videos=body.videos)

@@ -132,6 +132,11 @@ def _run(s: Session, run_id: int) -> runstore.Run:
         raise HTTPException(status.HTTP_404_NOT_FOUND, str(e)) from e
 
 
+
+def body_error(e: ValidationError) -> RequestValidationError:
+    """A pydantic error of a spec made from the body, as the 422 of the body itself."""
+    return RequestValidationError([{**err, "loc": ("body", *err["loc"])} for err in e.errors()])
+
 @router.post("/train", response_model=RunQueued, status_code=status.HTTP_202_ACCEPTED,
              responses=schemas.errors(404))
 def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
@@ -143,7 +148,7 @@ def train(body: TrainCreate, s: SessionDep, _: AdminDep) -> RunQueued:
                             batch_id=sel.batch_id, batch_ids=sel.batch_ids, labeller=sel.labeller,
                             human=sel.human, options=body.options)
     except ValidationError as e:  # a rule of the stored spec the body's own checks do not know: one line
-        raise RequestValidationError([{**err, "loc": ("body", *err["loc"])} for err in e.errors()]) from None
+        raise body_error(e) from None
     ds = runstore.check_selection(s, spec)
     row = runstore.queue_training(s, task=ds.task, algo=body.algo, seed=body.seed,
                                   dataset_id=row_id(ds), config=spec.to_json())
