@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 import urllib.request
 from pathlib import Path
@@ -125,55 +125,114 @@ def _wait_healthy(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> No
     raise RuntimeError(f"the server did not answer at {url} within {timeout:.0f} s")
 
 
-def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
-    """Queue the demo's human batch (once), start the server and a worker (clips, then the runs and
-    videos of a comparison started on the compare page), print the URLs."""
+DEMO_BATCH = "demo-human"
+PROGRESS_EVERY_S = 3.0
+
+
+def demo_batch(dataset_id: int, human_pairs: int) -> tuple[int, list[str]]:
+    """The demo's human batch and what to say about it: the newest `demo-human` batch (its
+    render queued again where a previous demo stopped mid-render), or a new one where there is none
+    or every pair of the newest is labelled (`demo-human-2`, ... with the next seed)."""
     from trainer.labelling.batches import make_batch_here
-    from trainer.service.worker import run_worker
-    from trainer.sim.render import choose_backend, configure_gl
 
-    configure_gl(choose_backend())
     with db.session() as s:
-        batches = [b for b in store.list_batches(s, dataset_id)
-                   if b.name == "demo-human" and clipstore.batch_view(s, batch_id=row_id(b))]
+        mine = [b for b in store.list_batches(s, dataset_id)
+                if (b.name == DEMO_BATCH or b.name.startswith(DEMO_BATCH + "-"))
+                and clipstore.batch_view(s, batch_id=row_id(b))]
         ds_segments = get_dataset(s, dataset_id).n_segments
-    if batches:
-        batch_id = row_id(batches[0])
-        with db.session() as s:  # a previous demo may have stopped mid-render
-            if clipstore.clip_counts(s, batch_id=batch_id)["pending"]:
-
-                jobstore.enqueue(s, kind="render", payload={"batch_id": batch_id, "workers": None})
-    else:
+    said: list[str] = []
+    if mine:
+        last = max(mine, key=row_id)
+        batch_id = row_id(last)
+        if last.done_pairs < last.n_pairs:
+            with db.session() as s:  # a previous demo may have stopped mid-render
+                if clipstore.clip_counts(s, batch_id=batch_id)["pending"]:
+                    jobstore.enqueue(s, kind="render", payload={"batch_id": batch_id, "workers": None})
+            return batch_id, [f"batch {batch_id} ({last.name}): {last.done_pairs} of {last.n_pairs} pairs labelled"]
+        said.append(f"batch {batch_id} ({last.name}) is finished: all {last.n_pairs} pairs are labelled")
+    seed = len(mine) + 1
+    name = DEMO_BATCH if not mine else f"{DEMO_BATCH}-{seed}"
+    try:
         batch, _ = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=min(human_pairs, ds_segments // 2),
-                                             seed=1, name="demo-human"))
-        batch_id = row_id(batch)
+                                             seed=seed, name=name))
+    except ValueError as e:
+        raise CliError(f"{' '.join(said)}; no new batch could be drawn ({e}): make one with "
+                       f"`paws label batch --dataset {dataset_id} --pairs N --seed S`") from None
+    batch_id = row_id(batch)
+    said.append(f"{'made a new batch' if mine else 'made batch'} {batch_id} ({name}) of {batch.n_pairs} pairs "
+                "for you to label")
+    return batch_id, said
+
+
+def render_progress(batch_id: int) -> tuple[str, bool]:
+    """One line on the batch's clips (rendered / total, failed ones) and whether none is pending."""
+    with db.session() as s:
+        c = clipstore.clip_counts(s, batch_id=batch_id)
+    total = sum(c.values())
+    failed = f", {c['failed']} failed (see the worker log)" if c["failed"] else ""
+    if not c["pending"]:
+        return f"clips rendered: {c['rendered']}/{total}{failed}: all done", True
+    return f"clips rendered: {c['rendered']}/{total}{failed}", False
+
+
+def _stop(proc: subprocess.Popen, sig: int) -> None:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
+    """Make or reuse the demo's human batch, start the server and a worker (clips, then the runs
+    and videos of a comparison started on the compare page) as processes of their own, print the
+    links, the render's progress every few seconds and, at Ctrl-C, one line."""
+    batch_id, said = demo_batch(dataset_id, human_pairs)
+    for line in said:
+        typer.echo(line)
     token = _demo_annotator()
     port = _free_port(host, port)
-    env = dict(os.environ, PAWS_HOST=host, PAWS_PORT=str(port),
-               PAWS_ADMIN_TOKEN=os.environ.get("PAWS_ADMIN_TOKEN") or new_token(),
+    admin = os.environ.get("PAWS_ADMIN_TOKEN") or new_token()
+    env = dict(os.environ, PAWS_HOST=host, PAWS_PORT=str(port), PAWS_ADMIN_TOKEN=admin,
                PAWS_DATA_DIR=str(paths.data_dir()))
     base = f"http://{host}:{port}"
+    root = Path(__file__).resolve().parents[1]
+    log_file = paths.data_dir() / "demo-worker.log"
+    # Sessions of their own: Ctrl-C reaches this process only (not the server, the worker or its
+    # render processes, whose tracebacks it printed), and this process stops them.
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "server.app:create_app", "--factory",
                                "--host", host, "--port", str(port), "--log-level", "warning"],
-                              env=env, cwd=Path(__file__).resolve().parents[1])
-    stop = threading.Event()
+                              env=env, cwd=root, start_new_session=True)
+    with log_file.open("ab") as log:
+        worker = subprocess.Popen([sys.executable, "-m", "cli.main", "worker", "--kind", "render", "--kind", "train",
+                                   "--kind", "video"], env=env, cwd=root, stdout=log, stderr=subprocess.STDOUT,
+                                  start_new_session=True)
     try:
         _wait_healthy(base, server)
-        typer.echo(f"admin token: {env['PAWS_ADMIN_TOKEN']}")
+        typer.echo(f"admin token: {admin}")
         typer.echo("label pairs in your browser (Ctrl-C stops the server and the worker):")
         typer.echo(f"{base}/label?batch={batch_id}&token={token}")
-        typer.echo(f"then compare the methods on your labels: {base}/compare?token={env['PAWS_ADMIN_TOKEN']}")
-        # renders the batch's clips, first pairs first; then trains and films what the compare page queues
-        run_worker(["render", "train", "video"], stop=stop)
+        typer.echo(f"follow the labels and the runs on the dashboard: {base}/dashboard?token={admin}")
+        typer.echo(f"then compare the methods on your labels: {base}/compare?token={admin}")
+        typer.echo(f"worker log: {log_file}")
+        done = False
+        while True:
+            if not done:
+                line, done = render_progress(batch_id)
+                typer.echo(line)
+            for name, proc in (("server", server), ("worker", worker)):
+                if proc.poll() is not None:
+                    raise CliError(f"the {name} exited with status {proc.returncode}"
+                                   + (f" (see {log_file})" if proc is worker else ""))
+            time.sleep(PROGRESS_EVERY_S)
     except KeyboardInterrupt:
-        typer.echo("stopping")
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while stopping: no traceback
+        typer.echo("stopped: the server and the worker are shut down")
     finally:
-        stop.set()
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        _stop(worker, signal.SIGINT)
+        _stop(server, signal.SIGTERM)
 
 
 def demo_cmd(
@@ -188,7 +247,18 @@ def demo_cmd(
 ) -> None:
     """The main job: a small dataset, an oracle batch and a batch for you to label in the browser.
 
-    The URL of the label page is printed; Ctrl-C stops the server and the worker."""
+    The links of the label page and the dashboard are printed, then the clips' render progress;
+    run again once every pair is labelled, it makes a new batch. Ctrl-C stops the server and the
+    worker."""
+    try:
+        _demo(task, episodes_per_level, segments, pairs, human_pairs, serve, host, port)
+    except KeyboardInterrupt:
+        typer.echo("stopped")
+        raise typer.Exit(130) from None
+
+
+def _demo(task: str, episodes_per_level: int, segments: int, pairs: int, human_pairs: int, serve: bool,
+          host: str, port: int) -> None:
     from trainer.behaviour.datasets import create_dataset
     from trainer.labelling.oracle import label_oracle
     from trainer.labelling.teachers import TeacherConfig
@@ -210,7 +280,6 @@ def demo_cmd(
         typer.echo(str(r.batch_id))
         return
     run_demo(dataset_id, human_pairs, host, port)
-
 
 
 def register(root: typer.Typer) -> None:
