@@ -3,14 +3,60 @@
 
 from __future__ import annotations
 
+import functools
 import logging
+import os
 import shutil
 from pathlib import Path
+from typing import Optional
 
 import pytest
 
 ADMIN = "test-admin-token"
 N_PAIRS = 6
+
+
+@functools.cache
+def find_chromium() -> tuple[Optional[str], str]:
+    """The Chromium the browser tests drive: `PAWS_CHROMIUM`, else Playwright's own (`playwright
+    install chromium`), else Debian's /usr/bin/chromium. Returns (path or None, where it looked)."""
+    if os.environ.get("PAWS_CHROMIUM"):
+        path = os.environ["PAWS_CHROMIUM"]
+        return (path if Path(path).is_file() else None), f"PAWS_CHROMIUM={path}"
+    looked = []
+    try:
+        from playwright.sync_api import sync_playwright
+
+        with sync_playwright() as p:
+            own = p.chromium.executable_path
+        if Path(own).is_file():
+            return own, own
+        looked.append(own)
+    except Exception as e:  # noqa: BLE001  (no Playwright, or no driver: the next place)
+        looked.append(f"Playwright ({e})")
+    debian = "/usr/bin/chromium"
+    looked.append(debian)
+    return (debian if Path(debian).is_file() else None), ", ".join(looked)
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """A `browser` test without a Chromium is skipped, and fails where PAWS_REQUIRE_BROWSER=1 (CI)."""
+    if item.get_closest_marker("browser") is None:
+        return
+    path, looked = find_chromium()
+    if path is None:
+        why = f"no Chromium for the browser tests (looked at {looked}); set PAWS_CHROMIUM"
+        if os.environ.get("PAWS_REQUIRE_BROWSER") == "1":
+            pytest.fail(why + " (PAWS_REQUIRE_BROWSER=1)", pytrace=False)
+        pytest.skip(why)
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The path of the Chromium to launch (`find_chromium`); a browser test has one by now."""
+    path, looked = find_chromium()
+    assert path is not None, f"no Chromium (looked at {looked})"
+    return path
 
 
 @pytest.fixture(scope="session")
@@ -136,7 +182,7 @@ def annotator(client, admin_h):
 
 
 @pytest.fixture
-def label_page(rendered, serve_app, access_log):
+def label_page(rendered, serve_app, access_log, chromium):
     """A real uvicorn server on the rendered batch with one annotator `page` and a headless
     Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, errors}."""
     from playwright.sync_api import sync_playwright
@@ -150,7 +196,7 @@ def label_page(rendered, serve_app, access_log):
         labeller_id = who.id
     errors: list[str] = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
+        browser = p.chromium.launch(executable_path=chromium, headless=True,
                                     args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                                           "--disable-component-update", "--disable-sync", "--no-first-run"])
 

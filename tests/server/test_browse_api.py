@@ -4,14 +4,11 @@ page `/datasets/{id}` filters to the labelled segments and plays a clip, and pas
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from tests.server.conftest import ADMIN
 
 H = {"Authorization": f"Bearer {ADMIN}"}
-CHROMIUM = "/usr/bin/chromium"
 
 
 def _label_first_pair(batch_id: int) -> tuple[int, int]:
@@ -59,7 +56,6 @@ def test_browse_filters_and_clips(client, rendered):
 
 @pytest.mark.browser
 @pytest.mark.slow
-@pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium")
 def test_the_dataset_page_filters_and_plays_a_clip(label_page, assert_accessible):
     d = label_page["dataset_id"]
     won, lost = _label_first_pair(label_page["batch_id"])

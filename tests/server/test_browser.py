@@ -4,16 +4,12 @@ the dashboard shows runs from the store and updates live."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-CHROMIUM = "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow,
-              pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium")]
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 @pytest.fixture
@@ -37,7 +33,7 @@ def _wait_pair(page, previous: str | None = None) -> str:
     return page.evaluate("document.body.dataset.comparison")
 
 
-def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path):
+def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path, chromium):
     from playwright.sync_api import sync_playwright
 
     from storage import db
@@ -46,7 +42,7 @@ def test_label_pairs_with_keyboard_and_buttons(live_server, tmp_path):
     url = f"{live_server['base']}/label?batch={live_server['batch_id']}&token={live_server['token']}"
     expected: dict[int, str] = {}
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        browser = p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
         page = browser.new_page(viewport={"width": 1366, "height": 768})
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
@@ -100,7 +96,7 @@ def _trace_points(page, div: str) -> list[int]:
     return page.evaluate(f"(document.getElementById('{div}').data || []).map(t => t.x.length)")
 
 
-def test_dashboard_overlays_runs_and_updates_live(live_server):
+def test_dashboard_overlays_runs_and_updates_live(live_server, chromium):
     from playwright.sync_api import sync_playwright
 
     from storage import db
@@ -119,7 +115,7 @@ def test_dashboard_overlays_runs_and_updates_live(live_server):
             ids.append(r.id)
     url = f"{live_server['base']}/dashboard?token=adm&runs={ids[0]},{ids[1]}"
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        browser = p.chromium.launch(executable_path=chromium, headless=True, args=ARGS)
         page = browser.new_page(viewport={"width": 1366, "height": 900})
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))

@@ -7,16 +7,12 @@ by side; the page passes the axe check."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
 
 from tests.server.test_comparisons import TINY, TINY_PAWS
 
-CHROMIUM = "/usr/bin/chromium"
-
-pytestmark = [pytest.mark.browser, pytest.mark.slow,
-              pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="needs Debian's chromium")]
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def test_start_a_comparison_from_a_batch_row_and_see_its_table(label_page, assert_accessible):

@@ -7,7 +7,6 @@ after a bad token, an unknown batch and an undo while offline."""
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import httpx
 import pytest
@@ -16,8 +15,7 @@ from sqlalchemy import text
 from storage import db
 from tests.server.test_label_page import _box, stored, wait_pair, wait_saved
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow,
-              pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")]
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 ROW = ("#btn-left", "#btn-equal", "#btn-skip", "#btn-right", "#btn-undo")
 

@@ -4,12 +4,9 @@ progress, the phone layout, offline behaviour, the finished state and accessibil
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow,
-              pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")]
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def wait_pair(page, previous: str | None = None) -> str:

@@ -4,8 +4,6 @@ its answer buttons off until both clips have played and says why."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 from sqlalchemy import text
 
@@ -41,7 +39,6 @@ def test_the_server_refuses_an_answer_before_the_clips_could_play(client, admin_
 
 @pytest.mark.browser
 @pytest.mark.slow
-@pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")
 def test_the_page_unlocks_answers_once_both_clips_played(label_page, assert_accessible):
     from storage.labels import label_rows
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -52,7 +51,6 @@ def test_cli_batch_instructions(rendered):
 
 @pytest.mark.browser
 @pytest.mark.slow
-@pytest.mark.skipif(not Path("/usr/bin/chromium").exists(), reason="needs Debian's chromium")
 def test_the_label_page_shows_the_statement(label_page):
     from storage import db
     from storage.labels import get_batch
