@@ -157,6 +157,9 @@ def test_offline_one_backing_off_retry_and_an_honest_message(label_page):
     assert "Keep going" not in offline and "3 answers" in offline and "kept in this browser" in offline
     assert not page.is_visible("#left-slot") and not page.is_visible("#btn-play")
     page.unroute("**/api/label**")
+    # back online, the browser says so: the answers go at once, however long the backoff has grown
+    # (waiting on the page's state, not on how quickly a busy machine runs its timers)
+    page.evaluate("window.dispatchEvent(new Event('online'))")
     wait_saved(page)
     assert len(stored(label_page["batch_id"], label_page["dataset_id"])) == 3
 

@@ -127,3 +127,21 @@ test("the retry wait doubles and stops at 16 times the first", async () => {
   assert.deepEqual(waits, [5, 10, 20, 40, 80, 80]);
   assert.equal(box.delay, 5); // back to the first wait after a success
 });
+
+test("back online, the waiting label is sent at once, not after its backoff", async () => {
+  const api = server({ failures: 1 });
+  const storage = new MemoryStorage();
+  const seen = { sent: [] };
+  const box = new Outbox({
+    api, storage, storageKey: "paws.outbox.1", retryMs: 60_000,
+    onSent: (resp, item) => seen.sent.push(item.comparison_id),
+  });
+  box.push(label(1));
+  while (api.requests.length < 1) await new Promise((r) => setTimeout(r, 1));
+  await new Promise((r) => setTimeout(r, 5)); // now waiting a minute before the next try
+  const t0 = Date.now();
+  box.retryNow();
+  await box.idle();
+  assert.deepEqual(seen.sent, [1]);
+  assert.ok(Date.now() - t0 < 5_000);
+});

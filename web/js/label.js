@@ -381,6 +381,7 @@ async function main() {
   state.batch = batches.find((b) => b.id === state.batchId) || null;
   if (!state.batch) return stop(`There is no batch ${state.batchId} to label here; open the link you were given again.`);
   localStorage.setItem(BATCH_KEY, String(state.batchId));
+  window.addEventListener("online", () => outbox?.retryNow());
   outbox = new Outbox({
     api, storageKey: `paws.outbox.${state.batchId}.${state.token.slice(0, 8)}`,
     onSent: (resp) => {

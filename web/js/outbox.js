@@ -18,7 +18,14 @@ export class Outbox {
     this.sending = false;
     this.retryMs = retryMs;
     this.delay = retryMs;
+    this.wake = null; // ends the wait before the next try
     this.idleWaiters = [];
+  }
+
+  // Try again now, not after the backoff (the browser says it is back online).
+  retryNow() {
+    this.delay = this.retryMs;
+    this.wake?.();
   }
 
   save() { this.storage.setItem(this.key, JSON.stringify(this.items)); }
@@ -67,8 +74,13 @@ export class Outbox {
         } else {
           this.inFlight = null;
           this.onStatus?.(this, e);
-          await new Promise((r) => setTimeout(r, this.delay));
+          const wait = this.delay;
           this.delay = Math.min(this.delay * 2, 16 * this.retryMs);
+          await new Promise((r) => {
+            const timer = setTimeout(r, wait);
+            this.wake = () => { clearTimeout(timer); r(); };
+          });
+          this.wake = null;
         }
       }
       this.inFlight = null;
