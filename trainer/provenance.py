@@ -11,10 +11,10 @@ from __future__ import annotations
 import subprocess
 import tomllib
 from functools import lru_cache
-from importlib import metadata
 from pathlib import Path
 
-DISTRIBUTION = "paws-studio"
+from storage.export import DISTRIBUTION, package_version  # the installed version, as exports record it
+
 ROOT = Path(__file__).resolve().parent.parent  # the checkout's root, or site-packages when installed
 
 
@@ -26,14 +26,6 @@ def is_own_checkout(root: Path = ROOT) -> bool:
     except (OSError, tomllib.TOMLDecodeError):
         return False
     return (root / ".git").exists() and project.get("name") == DISTRIBUTION
-
-
-def package_version() -> str:
-    """`paws-studio <version>` of the installed distribution, `paws-studio unknown` without one."""
-    try:
-        return f"{DISTRIBUTION} {metadata.version(DISTRIBUTION)}"
-    except metadata.PackageNotFoundError:
-        return f"{DISTRIBUTION} unknown"
 
 
 def checkout_revision(root: Path = ROOT) -> str:

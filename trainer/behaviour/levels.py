@@ -203,11 +203,10 @@ def _missing(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ..
             f"checkpoints (last: {curve or 'none'}); train longer or checkpoint more often")
 
 
-def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str) -> dict[str, Any]:
-    cfg = json.loads((folder / "config.json").read_text())
-
+def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: dict[str, Any],
+                 index: list[dict[str, Any]]) -> dict[str, Any]:
+    """The manifest of `levels`, selected from the run's checkpoint `index` under its config `cfg`."""
     key = score_key(cfg["task"])
-    index = json.loads((folder / "checkpoints.json").read_text())
     last = max((e["step"] for e in index), default=0)
 
     def level(i: int, e: dict[str, Any]) -> dict[str, Any]:
@@ -284,7 +283,7 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
                                 closest)
     else:
         levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]), closest=closest)
-    manifest = manifest_for(folder, levels, command)
+    manifest = manifest_for(folder, levels, command, cfg, index)
     write_json(folder / MANIFEST, manifest)
     return manifest
 
