@@ -8,7 +8,9 @@ message`), a number too large, or an optional extra that is not installed."""
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, Optional
@@ -80,9 +82,34 @@ def error_message(e: BaseException) -> Optional[str]:
     return None
 
 
+def finite_floats(command: Any) -> None:
+    """Make `command` and its subcommands refuse nan and inf for every float option, which the
+    option parser lets through (nan compares false with every bound): one error line naming it."""
+    if command.callback is not None:
+        command.callback = _refusing_nonfinite(command.callback)
+    for sub in getattr(command, "commands", {}).values():
+        finite_floats(sub)
+
+
+def _refusing_nonfinite(callback: Callable[..., Any]) -> Callable[..., Any]:
+    @functools.wraps(callback)
+    def call(*args: Any, **kw: Any) -> Any:
+        for name, value in kw.items():
+            for v in value if isinstance(value, (list, tuple)) else (value,):
+                if isinstance(v, float) and not math.isfinite(v):
+                    raise CliError(f"--{name.replace('_', '-')} {v}: not a finite number")
+        return callback(*args, **kw)
+    return call
+
+
 class PawsGroup(TyperGroup):
     """The `paws` command group: runs a command and turns every user error into one line and exit
-    status 2 (in `paws` itself and under `typer.testing.CliRunner` alike)."""
+    status 2 (in `paws` itself and under `typer.testing.CliRunner` alike). No float option takes
+    nan or inf (`finite_floats`)."""
+
+    def __init__(self, *args: Any, **kw: Any) -> None:
+        super().__init__(*args, **kw)
+        finite_floats(self)
 
     def main(self, args: Optional[Sequence[str]] = None, prog_name: Optional[str] = None,
              complete_var: Optional[str] = None, standalone_mode: bool = True,

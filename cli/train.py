@@ -4,7 +4,6 @@ pipelines from a task to a trained, evaluated policy)."""
 from __future__ import annotations
 
 import json
-import re
 import sys
 from typing import Annotated, Optional
 
@@ -15,10 +14,9 @@ from cli import options as opt
 from cli.common import CliError, check_run
 from storage import db
 from storage.datasets import check_arrays, get_dataset
-from storage.runspec import RunSpec
+from storage.runspec import DEVICE, RunSpec
 
 run_app = typer.Typer(help="Headless pipelines.", no_args_is_help=True)
-DEVICE = re.compile(r"auto|cpu|cuda(:[0-9]+)?")  # what trainer.learn.policy.setup accepts
 
 
 def train_options(steps: Optional[int], device: Optional[str], threads: Optional[int],

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Optional
@@ -101,6 +102,11 @@ BOUNDS: dict[str, Bound] = {
 }
 UNBOUNDED = frozenset({"policy.log_std_min", "policy.log_std_max"})
 
+# What a string option may spell, where not every string is a value (`trainer.learn.policy.setup`
+# takes these devices).
+DEVICE = re.compile(r"auto|cpu|cuda(:[0-9]+)?")
+PATTERNS: dict[str, tuple[re.Pattern[str], str]] = {"runtime.device": (DEVICE, "auto, cpu, cuda or cuda:N")}
+
 
 def check_options(algo: str, options: dict[str, Any]) -> None:
     """Raise ValueError naming the first option the algorithm's typed Config would not take: an
@@ -131,6 +137,9 @@ def _check_fields(fields: dict[str, Any], options: Any, prefix: str) -> None:
             bound = BOUNDS.get(name)
             if bound is not None and kind["type"] in ("int", "float") and not bound.holds(value):
                 raise InputError(f"option {name!r} must be {bound}, got {value!r}")
+            pattern = PATTERNS.get(name)
+            if pattern is not None and not pattern[0].fullmatch(value):
+                raise InputError(f"option {name!r} takes {pattern[1]}, got {value!r}")
 
 
 def _fits(kind: str, value: Any) -> bool:

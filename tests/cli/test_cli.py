@@ -112,6 +112,8 @@ def test_create_list_show_label_export(tmp_path):
     (("worker", "--poll", "0"), "error: Invalid value for '--poll'"),
     (("sweep", "--tasks", "door-open-v3", "--pairs", ""), "error: --pairs names none; give at least one"),
     (("train", "--dataset", "1", "--device", "tpu"), "error: --device takes auto, cpu, cuda or cuda:N, got 'tpu'"),
+    (("train", "--dataset", "1", "--option", "runtime.device=tpu"),
+     "error: option 'runtime.device' takes auto, cpu, cuda or cuda:N, got 'tpu'"),
     # a batch for the label page: the rules of storage.batchspec.BatchSpec, as POST /api/batches has them
     (("label", "batch", "--dataset", "1", "--pairs", "0"), "error: Invalid value for '--pairs'"),
     (("label", "batch", "--dataset", "1", "--pairs", "4", "--gold-fraction", "0.6"),
@@ -127,6 +129,12 @@ def test_create_list_show_label_export(tmp_path):
      "error: --from-labels takes integers from 1"),
     (("label", "batch", "--dataset", "1", "--pairs", "4", "--instructions", " "), "error: instructions must not be empty"),
     (("label", "batch", "--dataset", "1", "--pairs", "4"), "error: no dataset with id 1"),
+    # nan and inf pass every bound the option parser checks; every float option refuses them
+    (("label", "oracle", "--dataset", "1", "--pairs", "3", "--sigma", "nan"), "error: --sigma nan: not a finite number"),
+    (("label", "oracle", "--dataset", "1", "--pairs", "3", "--beta", "inf"), "error: --beta inf: not a finite number"),
+    (("label", "oracle", "--dataset", "1", "--pairs", "3", "--mistake-rate", "nan"),
+     "error: Invalid value for '--mistake-rate'"),
+    (("label", "batch", "--dataset", "1", "--pairs", "4", "--fps", "-inf"), "error: --fps -inf: not a finite number"),
     # the server's address: one that cannot be listened on is refused before the server starts
     (("serve", "--host", "256.1.1.1"), "error: --host '256.1.1.1': not an address or a known host name"),
 ])

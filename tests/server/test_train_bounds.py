@@ -25,6 +25,7 @@ def api(dataset, tmp_path):
     ({"eval": {"every": -1}}, "body.options: option 'eval.every' must be >= 1, got -1"),
     ({"policy": {"lr": -1}}, "body.options: option 'policy.lr' must be > 0, got -1"),
     ({"steps": 0}, "body.options: option 'steps' must be >= 1, got 0"),
+    ({"runtime": {"device": "tpu"}}, "body.options: option 'runtime.device' takes auto, cpu, cuda or cuda:N, got 'tpu'"),
 ])
 def test_out_of_range_options_are_refused_at_the_door(api, dataset, options, detail):
     r = api.post("/api/train", json={"dataset_id": dataset, "algo": "bc", "options": options}, headers=H)

@@ -68,6 +68,18 @@ def test_values_at_the_edges_of_their_ranges_are_taken(algo, options):
     check_options(algo, options)
 
 
+@pytest.mark.parametrize("device, taken", [("auto", True), ("cpu", True), ("cuda", True), ("cuda:1", True),
+                                            ("tpu", False), ("cuda:", False), ("CPU", False), ("", False)])
+def test_a_device_is_one_the_trainer_can_use(device, taken):
+    options = {"runtime": {"device": device}}
+    if taken:
+        check_options("paws", options)
+        return
+    with pytest.raises(ValueError) as e:
+        RunSpec.make(dataset_id=1, algo="paws", seed=0, options=options)
+    assert f"option 'runtime.device' takes auto, cpu, cuda or cuda:N, got {device!r}" in str(e.value)
+
+
 def test_a_bound_says_its_range():
     assert [str(b) for b in (Bound(1), Bound(0, open_low=True), Bound(0, 1), Bound(0, 1, open_high=True),
                              Bound(high=3))] == [">= 1", "> 0", "in [0, 1]", "in [0, 1)", "<= 3"]

@@ -22,6 +22,7 @@ with `mistake_rate` > 0 a decided answer is flipped with that probability.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -58,14 +59,14 @@ class TeacherConfig:
     def __post_init__(self) -> None:
         if self.name not in TEACHERS:
             raise ValueError(f"unknown teacher {self.name!r}; known teachers: {', '.join(TEACHERS)}")
-        if self.sigma <= 0:
-            raise ValueError(f"sigma must be > 0, got {self.sigma}")
-        if self.beta is not None and self.beta <= 0:
-            raise ValueError(f"beta must be > 0, got {self.beta}")
+        if not (math.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"sigma must be a finite number > 0, got {self.sigma}")
+        if self.beta is not None and not (math.isfinite(self.beta) and self.beta > 0):
+            raise ValueError(f"beta must be a finite number > 0, got {self.beta}")
         if not 0.0 <= self.mistake_rate <= 1.0:
             raise ValueError(f"mistake rate must be in [0, 1], got {self.mistake_rate}")
-        if self.equal_threshold < 0:
-            raise ValueError(f"equal threshold must be >= 0, got {self.equal_threshold}")
+        if not (math.isfinite(self.equal_threshold) and self.equal_threshold >= 0):
+            raise ValueError(f"equal threshold must be a finite number >= 0, got {self.equal_threshold}")
         if not 0.0 <= self.tie_rtol < 1.0:
             raise ValueError(f"tie tolerance must be in [0, 1), got {self.tie_rtol}")
 
