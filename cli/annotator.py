@@ -7,9 +7,8 @@ from typing import Annotated
 import typer
 from sqlmodel import col, select
 
-from cli.annotator_revoke import revoke_cmd
 from storage import db
-from storage.annotation import has_token
+from storage.annotation import TOKEN_CACHE_S, has_token, revoke_annotator
 from storage.labels import create_annotator
 from storage.models import Labeller
 
@@ -35,7 +34,14 @@ def annotator_list() -> None:
                or "no annotators")
 
 
-app.command("revoke")(revoke_cmd)
+@app.command("revoke")
+def revoke_cmd(name: Annotated[str, typer.Argument(help="The annotator's name.")]) -> None:
+    """Revoke an annotator's token: every server process refuses it within a few seconds; the
+    pairs it holds go back to the queue, its labels stay."""
+    with db.session() as s:
+        row = revoke_annotator(s, name=name)
+        typer.echo(f"annotator {row.name} (id {row.id}): token revoked; every server process refuses it "
+                   f"within {TOKEN_CACHE_S:g} s")
 
 
 def register(root: typer.Typer) -> None:

@@ -22,7 +22,7 @@ from starlette.concurrency import run_in_threadpool
 
 from server.settings import Settings
 from storage import db
-from storage.annotation import annotator_labeller
+from storage.annotation import TOKEN_CACHE_S, annotator_labeller
 from storage.models import Labeller
 
 
@@ -57,12 +57,10 @@ ADMIN = "admin"
 
 # Annotators by token, per store, as found in it, each with when it was found (monotonic time).
 # A lookup and the thread it needs were a tenth of a next-pair request, so each process looks a
-# token up once and trusts what it found for TOKEN_CACHE_S, not on every request. A token can be
-# revoked (`storage.annotation.revoke_annotator`) by any process or by the CLI, so no process
-# trusts a found token longer than that: every process refuses a revoked token within
-# TOKEN_CACHE_S (the process that revokes it at once, `forget_annotator`). Tokens that were not
-# found are not remembered (an annotator created meanwhile is known at once).
-TOKEN_CACHE_S = 2.0
+# token up once and trusts what it found for TOKEN_CACHE_S (`storage.annotation`), not on every
+# request, and no longer: every process refuses a revoked token within TOKEN_CACHE_S (the process
+# that revokes it at once, `forget_annotator`). Tokens that were not found are not remembered (an
+# annotator created meanwhile is known at once).
 _ANNOTATORS: dict[tuple[str, str], tuple[Labeller, float]] = {}
 _ANNOTATORS_MAX = 100_000
 

@@ -367,6 +367,12 @@ def annotator_labeller(s: db.Store, *, token: str) -> Optional[Labeller]:
                     created_at=cast(datetime, p.timestamp(row[5])))
 
 
+# How long a server process may trust a token it has looked up (`server.deps.known_annotator`). A
+# token can be revoked (`revoke_annotator`) by any process or by the CLI, so this is also how long
+# a revoked token may go on working in a process that did not revoke it.
+TOKEN_CACHE_S = 2.0
+
+
 class NotAnAnnotator(InputError):
     """The labeller named is an oracle teacher, which has no token to revoke."""
 

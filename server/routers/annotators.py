@@ -7,7 +7,7 @@ from pydantic import Field
 from sqlmodel import col, select
 
 from server import schemas
-from server.deps import TOKEN_CACHE_S, AdminDep, SessionDep, StoreRouter, forget_annotator
+from server.deps import AdminDep, SessionDep, StoreRouter, forget_annotator
 from storage import annotation
 from storage import labels as store
 from storage.models import Labeller, row_id
@@ -46,7 +46,7 @@ def list_all(s: SessionDep, _: AdminDep) -> list[AnnotatorAccess]:
 
 @router.delete("/{annotator_id}/token", response_model=AnnotatorAccess, responses=schemas.errors(404, 409),
                description=f"Revoke the annotator's token: this server process refuses it at once, every "
-                           f"other within {TOKEN_CACHE_S:g} s. The pairs it holds unanswered go back to the "
+                           f"other within {annotation.TOKEN_CACHE_S:g} s. The pairs it holds unanswered go back to the "
                            "queue; its labels stay. Revoking again changes nothing.")
 def revoke(annotator_id: schemas.IdPath, s: SessionDep, _: AdminDep) -> AnnotatorAccess:
     try:

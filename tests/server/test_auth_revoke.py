@@ -18,10 +18,10 @@ from sqlmodel import select
 from typer.testing import CliRunner
 
 from cli.annotator import app as annotator_app
-from cli.annotator_revoke import revoke_cmd
-from server.deps import TOKEN_CACHE_S
+from cli.annotator import revoke_cmd
 from storage import annotation, db
 from storage import labels as store
+from storage.annotation import TOKEN_CACHE_S
 from storage.clips import set_batch_view
 from storage.models import Clip, Label, Labeller, Lease
 
