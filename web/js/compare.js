@@ -1,14 +1,18 @@
 // Method comparisons: start one on a batch's labels (every chosen algorithm over the same seeds),
 // follow its runs (done / queued / failed), read its table (success and return as mean ± 2 SE over
 // seeds, PAWS's lead paired by seed), a bar chart with error bars and the runs' success curves
-// overlaid, and two runs' policy videos side by side. `?id=N` shows comparison N. The admin token comes from the link (?token=...) or this
-// browser, as on the dashboard. All requests go through api.js.
+// overlaid, and two runs' policy videos side by side. `?id=N` shows comparison N; `?batch=N` (the
+// dashboard's link) marks batch N's row and puts it in view. The admin token comes from the link
+// (?token=...) or this browser, as on the dashboard. All requests go through api.js.
 import { makeApi, tokenFromLink } from "./api.js";
 import { cell, fillRows } from "./dom.js";
 
 const POLL_MS = 3000;
 const api = makeApi({ token: tokenFromLink("paws.admin") || "" });
-const shown = Number(new URLSearchParams(location.search).get("id")) || null;
+const params = new URLSearchParams(location.search);
+const shown = Number(params.get("id")) || null;
+const chosenBatch = Number(params.get("batch")) || null;
+let chosenShown = false; // the chosen batch's row is put in view once, not on every poll
 const curves = new Map(); // run id -> {lastId, points: [[step, value], ...], ended}
 const COLOURS = ["#1565c0", "#c62828", "#2e7d32", "#6a1b9a", "#ef6c00", "#00838f", "#4e342e", "#ad1457"];
 
@@ -81,7 +85,14 @@ function renderBatches(counts) {
     button.dataset.batch = String(b.batch_id);
     button.addEventListener("click", () => start(b.dataset_id, b.batch_id));
     cell(tr, "").appendChild(button);
+    if (b.batch_id === chosenBatch) tr.classList.add("chosen");
   });
+  const chosen = document.querySelector("#batches tr.chosen button");
+  if (chosen && !chosenShown) {
+    chosenShown = true;
+    chosen.scrollIntoView({ block: "center" });
+    chosen.focus();
+  }
 }
 
 function renderList(list) {

@@ -92,9 +92,11 @@ function renderCharts() {
   }
 }
 
+// One row per batch and labeller; a batch's first row links to comparing methods on its labels.
 function renderLabels(counts) {
   const body = document.querySelector("#labels tbody");
   body.replaceChildren();
+  const linked = new Set();
   for (const c of counts) {
     const tr = document.createElement("tr");
     cell(tr, c.dataset_id, "num");
@@ -103,6 +105,15 @@ function renderLabels(counts) {
     cell(tr, c.kind);
     cell(tr, c.labels, "num");
     cell(tr, c.skips, "num");
+    const compare = cell(tr, "");
+    if (!linked.has(c.batch_id)) {
+      linked.add(c.batch_id);
+      const a = document.createElement("a");
+      a.href = `/compare?batch=${c.batch_id}`;
+      a.textContent = "compare methods";
+      a.setAttribute("aria-label", `compare methods on batch ${c.batch_id}'s labels`);
+      compare.appendChild(a);
+    }
     body.appendChild(tr);
   }
 }
