@@ -74,6 +74,9 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
 
     Only checkpoints after `min_step` count: `write_manifest` passes the run's `learning_starts`,
     since an actor saved before any learning is its random initialisation, not a stage of training.
+    The one exception: where no later checkpoint is in the bottom band (Hopper's first learned
+    checkpoint has a third of the run's best return), the last actor saved before learning started
+    is L0, marked `untrained`.
 
     L1-L2: the earliest checkpoint of its band that comes after the level before (greedy, so the
     earliest such sequence; it leaves the most room for the later levels); L0: the latest
@@ -81,11 +84,19 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     L0s have returns well above a random policy's, e.g. door-open 462 at 30k steps; an actor a few
     thousand steps in acts almost at random); L3: the best checkpoint in the top band after L2
     (highest success, then return, then the earliest)."""
-    entries = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes
-                      and e["step"] > min_step), key=lambda e: e["step"])
+    counted = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes),
+                     key=lambda e: e["step"])
+    entries = [e for e in counted if e["step"] > min_step]
     if key == "return_share" and entries:
         best = max(e["mean_return"] for e in entries)
-        entries = [{**e, "return_share": max(e["mean_return"], 0.0) / best if best > 0 else 0.0} for e in entries]
+        counted = [{**e, "return_share": max(e["mean_return"], 0.0) / best if best > 0 else 0.0} for e in counted]
+        entries = [e for e in counted if e["step"] > min_step]
+    if entries and not any(_in_band(e, bands[0], key) for e in entries):
+        # a run that is past the bottom band at its first learned checkpoint: the actor it had
+        # before learning started is L0 (the manifest says so)
+        floor = [e for e in counted if e["step"] <= min_step and _in_band(e, bands[0], key)]
+        if floor:
+            entries = [{**floor[-1], "untrained": True}, *entries]
     chosen: list[dict[str, Any]] = []
     for b, band in enumerate(bands):
         after = chosen[-1]["step"] if chosen else None
@@ -221,6 +232,10 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: 
     exceptions = [{"level": i, "why": f"no checkpoint's {key.replace('_', ' ')} in [{BANDS[i][0]:.2f}, {BANDS[i][1]:.2f}] "
                                       f"after L{i - 1} within {last} steps; the nearest, {e[key]:.3f}, is shipped"}
                   for i, e in enumerate(levels) if e.get("outside_band")]
+    exceptions += [{"level": i, "why": f"no checkpoint after learning started (step {cfg.get('learning_starts', 0)}) "
+                                       f"has a {key.replace('_', ' ')} in [{BANDS[i][0]:.2f}, {BANDS[i][1]:.2f}]; "
+                                       f"L{i} is the actor saved before learning started"}
+                   for i, e in enumerate(levels) if e.get("untrained")]
     target = RETURN_TARGETS.get(cfg["task"])
     notes = {}
     if target is not None and levels[3]["mean_return"] < target:

@@ -246,6 +246,28 @@ def test_locomotion_levels_are_bands_of_the_share_of_the_best_return():
     assert not levels_found("Hopper-v5", confirmed=lambda: confirmed, return_target=950.0)(index)
 
 
+def test_a_run_past_the_bottom_band_at_its_first_learned_checkpoint_takes_the_untrained_actor(tmp_path):
+    # Hopper-like: the actor before learning falls (-30), the first learned checkpoint already has a
+    # third of the best return, so no learned checkpoint is in the bottom band
+    index = _returns([(2, -30.0), (4, 350.0), (6, 340.0), (8, 700.0), (10, 1000.0)])
+    with pytest.raises(LevelsNotFound):
+        select_levels(index[1:], key="return_share", min_step=2000)
+    levels = select_levels(index, key="return_share", min_step=2000)
+    assert [e["step"] for e in levels] == [2000, 4000, 8000, 10000]
+    assert [bool(e.get("untrained")) for e in levels] == [True, False, False, False]
+    assert levels_found("Hopper-v5", min_step=2000)(index)
+    # where a learned checkpoint is in the bottom band, the untrained actor is not taken
+    learned = index[:1] + _returns([(3, 100.0)]) + index[1:]
+    assert select_levels(learned, key="return_share", min_step=2000)[0]["step"] == 3000
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "Hopper-v5", "seed": 0, "learning_starts": 2000}))
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    manifest = write_manifest(run, "paws behaviour train --task Hopper-v5", confirm_episodes=0)
+    assert [e["level"] for e in manifest["exceptions"]] == [0]
+    assert "saved before learning started" in manifest["exceptions"][0]["why"]
+
+
 def test_metaworld_stop_rule_waits_for_a_candidate_that_passed_its_confirmation():
     index = [_entry(s * 1000, p) for s, p in CURVE[:9]]  # 0.96 at 45k is the only top-band read after L2
     assert levels_found("door-open-v3")(index)
