@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint js bench repro active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro table1 active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -41,6 +41,17 @@ ACTIVE_DIR ?= $(REPRO_DIR)-active
 repro: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro
 
+# Table 1 over the paper's ten MetaWorld tasks: every algorithm at the package's defaults (PAWS:
+# Eq. 3 on every preference), 3 seeds, 500 preferences; its own data folder and results
+# (experiments/table1). TABLE1_TASKS=... runs fewer (tasks added later join the same plan).
+TABLE1_DIR ?= paws-table1
+TABLE1_TASKS ?= button-press-v3 door-open-v3 drawer-open-v3 faucet-close-v3 lever-pull-v3 peg-insert-side-v3 \
+	plate-slide-v3 push-back-v3 sweep-into-v3 window-close-v3
+TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state bc cpl piql --seeds 0 1 2 \
+	--teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1
+table1: setup
+	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
+
 active-eval: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
 		--out experiments/active
@@ -53,6 +64,8 @@ report: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
 		--out experiments/active --report-only --page docs/results/active-selection.md > /dev/null
 	$(BIN)/python -m experiments.level_table --page docs/results/behaviour-levels.md > /dev/null
+	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
+		$(TABLE1_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
 
 calibrate: setup
 	$(BIN)/paws calibrate --write

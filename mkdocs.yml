@@ -66,6 +66,7 @@ nav:
   - Python reference: reference.md
   - Results:
       - Reproduction: results/reproduction.md
+      - Table 1, ten tasks: results/ten-tasks.md
       - Active selection: results/active-selection.md
       - Behaviour levels: results/behaviour-levels.md
       - Performance: results/performance.md

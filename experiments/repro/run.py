@@ -68,12 +68,23 @@ PAWS_FAMILY = ("paws", "paws-state")
 STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
                   "held-out rule (the runs named `default`: PAWS's default when the matrix was planned, until the "
                   "pre-registered rule below picked Eq. 3), paired by task and seed; success %, the means over the pairs:")
-# The paper's Table 1 (success %, mean over 10 seeds) at (50, 500) preferences.
-PAPER = {
-    "door-open-v3": {"bc": (48, 52), "piql": (52, 83), "cpl": (36, 71), "paws": (65, 98)},
-    "drawer-open-v3": {"bc": (54, 60), "piql": (58, 71), "cpl": (53, 79), "paws": (40, 75)},
-    "sweep-into-v3": {"bc": (30, 58), "piql": (35, 66), "cpl": (26, 66), "paws": (36, 74)},
+# The paper's Table 1 (success %, mean over 10 seeds), every task and method at 50 and 500 preferences:
+# (50, 500) of each of PAPER_METHODS in turn (PAWS-MLP is `paws`, PAWS (Trans.) `paws-transformer`).
+PAPER_METHODS = ("bc", "piql", "cpl", "cpl-kl", "pt", "dppo", "paws-transformer", "paws")
+PAPER_ROWS = {
+    "button-press-v3": (69, 67, 72, 77, 70, 87, 67, 86, 71, 77, 15, 15, 80, 84, 82, 82),
+    "door-open-v3": (48, 52, 52, 83, 36, 71, 44, 77, 62, 87, 15, 15, 70, 96, 65, 98),
+    "drawer-open-v3": (54, 60, 58, 71, 53, 79, 56, 78, 45, 71,  9, 13, 44, 74, 40, 75),
+    "faucet-close-v3": (51, 66, 59, 80, 53, 64, 48, 63, 59, 85, 22, 32, 67, 87, 68, 87),
+    "lever-pull-v3": (36, 44, 31, 38, 28, 46, 29, 47, 34, 47,  6,  4, 28, 58, 30, 55),
+    "peg-insert-side-v3": (33, 48, 31, 78, 32, 68, 27, 67, 33, 80,  1,  1, 24, 81, 23, 82),
+    "plate-slide-v3": (47, 50, 50, 74, 42, 65, 42, 65, 55, 78, 17, 10, 48, 74, 49, 78),
+    "push-back-v3": (25, 37, 23, 43, 25, 45, 18, 43, 25, 48,  4,  3, 26, 56, 24, 53),
+    "sweep-into-v3": (30, 58, 35, 66, 26, 66, 31, 64, 31, 66,  9,  9, 35, 74, 36, 74),
+    "window-close-v3": (69, 91, 78, 97, 64, 85, 59, 83, 86, 96, 29, 35, 94, 98, 91, 99),
 }
+PAPER = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPER_METHODS)}
+         for task, row in PAPER_ROWS.items()}
 
 
 def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
@@ -86,17 +97,18 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
     keys: list[RunKey] = []
     for seed in args.seeds:
         for task in args.tasks:
-            keys += [RunKey(task, algo, args.pairs, seed, "default", held_out(algo)) for algo in args.algos]
+            keys += [RunKey(task, algo, args.pairs, seed, "default", base_options(algo, args)) for algo in args.algos]
         if "paws" in args.algos and args.stop_on_train:  # Eq. 3 as written: to alpha on D_pref
             keys += [RunKey(task, "paws", args.pairs, seed, "stop=train", STOP_ON_TRAIN)
                      for task in args.tasks]
         for teacher in args.teachers if seed in args.teacher_seeds else ():  # the same pairs answered
             for task in args.tasks:  # by another oracle, a diagnosis (BC reads no labels)
-                keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}", held_out(algo))
+                keys += [RunKey(task, algo, args.pairs, seed, f"oracle={teacher}", base_options(algo, args))
                          for algo in args.algos if algo != "bc"]
     for seed in args.seeds:
         for task in args.tasks:
-            keys += [RunKey(task, algo, args.few_pairs, seed, "default", held_out(algo)) for algo in args.few_label_algos
+            keys += [RunKey(task, algo, args.few_pairs, seed, "default", base_options(algo, args))
+                     for algo in args.few_label_algos
                      if not label_free_twin(algo, args)]
         if "paws" in args.few_label_algos and args.stop_on_train:  # where the held-out split is 5 pairs
             keys += [RunKey(task, "paws", args.few_pairs, seed, "stop=train", STOP_ON_TRAIN)
@@ -117,6 +129,13 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
 def held_out(algo: str) -> dict:
     """A run's options for the held-out stopping rule: named for the PAWS family, nothing otherwise."""
     return dict(HELD_OUT) if algo in PAWS_FAMILY else {}
+
+
+def base_options(algo: str, args: argparse.Namespace) -> dict:
+    """The options of `algo`'s default runs: with `--package-defaults` none (every algorithm as the
+    package has it, PAWS stopped by Eq. 3 on every preference); else the held-out rule named for the
+    PAWS family (`held_out`), so the first reproduction's runs do not depend on PAWS's defaults."""
+    return {} if getattr(args, "package_defaults", False) else held_out(algo)
 
 
 def neff_variant(neff: float, rule: str) -> str:
@@ -789,6 +808,9 @@ def main() -> None:
     ap.add_argument("--neff", nargs="+", type=float, default=list(NEFF_GRID))
     ap.add_argument("--no-stop-on-train", dest="stop_on_train", action="store_false",
                     help="leave out the PAWS arm with Eq. 3 on the training preferences")
+    ap.add_argument("--package-defaults", action="store_true",
+                    help="every algorithm at the package's defaults (PAWS: Eq. 3 on every preference), no "
+                         "stopping-rule arm (implies --no-stop-on-train); for a new --out")
     ap.add_argument("--behaviour", default="checkpoints", choices=["checkpoints", "scripted"])
     ap.add_argument("--episodes-per-level", type=int, default=250)
     ap.add_argument("--segments", type=int, default=10000)
@@ -806,6 +828,8 @@ def main() -> None:
     from trainer.algos import ALGOS
     from trainer.service.sweep import ray_available
 
+    if args.package_defaults:
+        args.stop_on_train = False
     if args.page and not args.report_only:
         ap.error("--page goes with --report-only")
     if args.page and not args.page.is_file():
@@ -834,8 +858,8 @@ def main() -> None:
 
     settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
                         segments=args.segments, preset=args.preset, options=json.loads(args.option))
-    try:
-        plan.check_settings(settings.record())
+    try:  # a plan of runs at the package's defaults is only resumed as one
+        plan.check_settings({**settings.record(), **({"package_defaults": True} if args.package_defaults else {})})
     except ValueError as e:
         ap.error(f"{e} (another --out)")
     drop_label_free_twins(args, plan)

@@ -64,6 +64,13 @@ def test_without_the_eq3_arm_no_run_stops_on_the_training_pairs():
     assert not [k for k in keys if k.variant == "stop=train"] and len(keys) == 152 - 30
 
 
+def test_at_the_package_defaults_no_run_names_a_stopping_rule():
+    keys = repro.matrix(args(stop_on_train=False, package_defaults=True, teachers=[], few_label_algos=[],
+                             ablation_task="", seeds=[0, 1, 2], algos=["paws", "paws-state", "bc", "cpl", "piql"]))
+    assert len(keys) == 3 * 3 * 5 and {k.variant for k in keys} == {"default"}
+    assert all(k.options == {} for k in keys)  # PAWS as it stands: Eq. 3 on every preference
+
+
 def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
     done = [{"algo": "paws", "variant": "default", "wall_s": 2000.0}, {"algo": "paws", "variant": "default",
                                                                       "wall_s": 1600.0},

@@ -88,7 +88,7 @@ def test_the_stop_rule_table_pairs_runs_of_one_task_seed_and_dataset():
 
 
 def test_a_task_the_paper_did_not_run_gets_no_paper_numbers():
-    tasks = ["door-open-v3", "button-press-v3"]
+    tasks = ["door-open-v3", "basketball-v3"]
     rows = [row(t, a, s, 0.5) for t in tasks for a in ALGOS for s in (0, 1)]
     table = main_table(rows, tasks, ALGOS, 500)
     assert table[2].endswith("| 98 / 52 |") and table[3].endswith("| - |")
