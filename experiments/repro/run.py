@@ -87,6 +87,24 @@ PAPER = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPE
          for task, row in PAPER_ROWS.items()}
 
 
+# The paper's Table 5 (mean episode return, MetaWorld): (50, 500) of each of PAPER_RETURN_METHODS in turn.
+PAPER_RETURN_METHODS = ("piql", "cpl", "cpl-kl", "paws-transformer", "paws")
+PAPER_RETURN_ROWS = {
+    "button-press-v3": (1423, 1593, 1443, 1598, 1416, 1581, 1356, 1568, 1583, 1722),
+    "door-open-v3": (870, 1593, 970, 1598, 762, 1581, 822, 1568, 1294, 1819),
+    "drawer-open-v3": (1508, 1562, 1463, 1626, 1472, 1646, 1481, 1617, 1104, 1634),
+    "faucet-close-v3": (1516, 1692, 1599, 1900, 1516, 1662, 1449, 1661, 1696, 1997),
+    "lever-pull-v3": (366, 426, 343, 406, 347, 450, 338, 467, 350, 462),
+    "peg-insert-side-v3": (882, 1281, 670, 1511, 836, 1426, 814, 1463, 505, 1545),
+    "plate-slide-v3": (1049, 1156, 1095, 1582, 950, 1395, 955, 1344, 1070, 1548),
+    "push-back-v3": (312, 484, 270, 607, 261, 629, 203, 584, 363, 872),
+    "sweep-into-v3": (410, 1001, 475, 1117, 325, 1142, 439, 1128, 463, 1326),
+    "window-close-v3": (1095, 1371, 1198, 1530, 1015, 1371, 982, 1358, 1373, 1572),
+}
+PAPER_RETURNS = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPER_RETURN_METHODS)}
+                 for task, row in PAPER_RETURN_ROWS.items()}
+
+
 def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
     """Every run, in the order they start: the main comparison seed by seed across tasks first, so
     a reproduction cut off early still has whole seeds of it; then the variants. The n_eff
@@ -496,6 +514,43 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
     return out
 
 
+def returns_table(rows: list[dict], tasks: list[str], algos: list[str], sizes: list[int],
+                  stand: dict[str, str] | None = None) -> list[str]:
+    """The paper's Table 5: each task's mean episode return (max of the 8-point moving average) per
+    algorithm and preference count, mean ± 2 SE over the seeds that ran (the runs that `stand`
+    names, else the default ones), with the seeds' count and the paper's returns beside."""
+    by: dict[tuple, list[float]] = {}
+    for r in rows:
+        x = (r.get("summary") or {}).get("eval/return/max_smoothed")
+        if r["status"] == "succeeded" and x is not None and r["variant"] == variant_of(r["algo"], stand):
+            by.setdefault((r["task"], r["algo"], r["pairs"]), []).append(x)
+    ref = [a for a in PAPER_RETURN_METHODS if a in algos]
+    out = ["| task | preferences | " + " | ".join(NAMES.get(a, a) for a in algos)
+           + (f" | paper {' / '.join(NAMES.get(a, a) for a in ref)} |" if ref else " |"),
+           "| --- | ---: |" + " ---: |" * len(algos) + (" --- |" if ref else "")]
+    for task in tasks:
+        for size in sizes:
+            if not any((task, a, size) in by for a in algos):
+                continue
+            cells = []
+            for a in algos:
+                m, se, n = mean_2se(by.get((task, a, size), []))
+                cells.append("-" if n == 0 else f"{m:.0f}" + ("" if math.isnan(se) else f" ± {se:.0f}") + f" ({n})")
+            paper = PAPER_RETURNS.get(task) if size in (50, 500) else None
+            tail = [" / ".join(str(paper[a][size == 500]) for a in ref) if paper else "-"] if ref else []
+            out.append(f"| {task} | {size} | " + " | ".join([*cells, *tail]) + " |")
+    return out if len(out) > 2 else []
+
+
+def returns_section(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """The returns table (`returns_table`) at both sizes with its sentence, or nothing."""
+    table = returns_table(rows, args.tasks, args.algos, sorted({args.pairs, args.few_pairs}, reverse=True),
+                          standing(rows, args))
+    return ["", "Mean episode return (the paper's Table 5; max of the 8-point moving average, mean ± 2 SE over "
+            "the seeds that ran, their count in brackets; the paper has no BC or PAWS-state column):", "",
+            *table] if table else []
+
+
 def one_decimal(x: float | None) -> str:
     return "-" if x is None or math.isnan(x) else f"{round(x, 1):g}"
 
@@ -670,6 +725,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     if stops := stops_table(rows, args.tasks):
         out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
                 "its accuracy on the training and the held-out preferences) and the policy's success:", "", *stops]
+    out += returns_section(rows, args)
     out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
@@ -750,6 +806,7 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args))
     if args.page:
         write_block(args.page, "repro-results", page_summary(shown, args))
+        write_block(args.page, "repro-returns", "\n".join(returns_section(shown, args)) or "No run has finished yet.")
     return md
 
 

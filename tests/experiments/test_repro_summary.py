@@ -207,3 +207,18 @@ def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
                     for r in main + ablation]
     text = "\n".join(paired_sections(default_rule, args))
     assert "The n_eff ablation (the paper's Fig. 3b" in text and "| 0.3 | 60 ± 31 | 3 | +5.0 ± 30.0 | 1 of 2 |" in text
+
+
+def test_the_returns_table_is_per_task_and_size_with_the_papers_table_5_beside():
+    from experiments.repro.run import returns_table
+
+    rows = [dict(row("door-open-v3", a, s, 0.5), summary={"eval/return/max_smoothed": 1000.0 + 100 * s})
+            for a in ("paws", "bc") for s in (0, 1)]
+    rows += [dict(row("door-open-v3", "paws", 0, 0.5), pairs=50, summary={"eval/return/max_smoothed": 700.0})]
+    table = returns_table(rows, ["door-open-v3", "drawer-open-v3"], ["paws", "bc"], [500, 50])
+    assert table[0] == "| task | preferences | PAWS-MLP | BC | paper PAWS-MLP |"
+    # two seeds: mean 1050, 2 SE = 2 * 70.7 / sqrt(2) = 100; one seed: no spread; the paper's (50, 500)
+    assert table[2] == "| door-open-v3 | 500 | 1050 ± 100 (2) | 1050 ± 100 (2) | 1819 |"
+    assert table[3] == "| door-open-v3 | 50 | 700 (1) | - | 1294 |"
+    assert len(table) == 4  # drawer-open has no run
+    assert returns_table([], ["door-open-v3"], ["paws"], [500]) == []
