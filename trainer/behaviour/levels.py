@@ -288,8 +288,9 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
 
         def measured(entry: dict[str, Any]) -> dict[str, Any]:
             m = measure(entry)
-            report(f"confirmed step {entry['step']}: success {m['success_rate']:.3f} over {m['episodes']} "
-                   f"episodes (checkpoint evaluation {entry['success_rate']:.2f} over {entry['episodes']})")
+            report(f"confirmed step {entry['step']}: success {m['success_rate']:.3f}, return {m['mean_return']:.1f} "
+                   f"over {m['episodes']} episodes (checkpoint evaluation {entry['success_rate']:.2f}, "
+                   f"{entry['mean_return']:.1f} over {entry['episodes']})")
             return m
 
         kept = {s: c for s, c in load_confirmations(folder).items() if c["episodes"] == confirm_episodes}
