@@ -74,9 +74,9 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
 
     Only checkpoints after `min_step` count: `write_manifest` passes the run's `learning_starts`,
     since an actor saved before any learning is its random initialisation, not a stage of training.
-    The one exception: where no later checkpoint is in the bottom band (Hopper's first learned
-    checkpoint has a third of the run's best return), the last actor saved before learning started
-    is L0, marked `untrained`.
+    The one exception, on locomotion (`return_share`): where no later checkpoint is in the bottom
+    band (Hopper's first learned checkpoint has a third of the run's best return), the last actor
+    saved before learning started is L0, marked `untrained`.
 
     L1-L2: the earliest checkpoint of its band that comes after the level before (greedy, so the
     earliest such sequence; it leaves the most room for the later levels); L0: the latest
@@ -91,8 +91,8 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
         best = max(e["mean_return"] for e in entries)
         counted = [{**e, "return_share": max(e["mean_return"], 0.0) / best if best > 0 else 0.0} for e in counted]
         entries = [e for e in counted if e["step"] > min_step]
-    if entries and not any(_in_band(e, bands[0], key) for e in entries):
-        # a run that is past the bottom band at its first learned checkpoint: the actor it had
+    if key == "return_share" and entries and not any(_in_band(e, bands[0], key) for e in entries):
+        # a locomotion run past the bottom band at its first learned checkpoint: the actor it had
         # before learning started is L0 (the manifest says so)
         floor = [e for e in counted if e["step"] <= min_step and _in_band(e, bands[0], key)]
         if floor:
