@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint js bench repro table1 active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro table1 table2 active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -52,6 +52,17 @@ TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state
 table1: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
 
+# Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
+# PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and
+# results (experiments/table2). TABLE2_TASKS=... runs the tasks whose levels are shipped (the rest join later).
+TABLE2_DIR ?= paws-table2
+TABLE2_TASKS ?= HalfCheetah-v5 Hopper-v5 Walker2d-v5
+TABLE2_ARGS = --package-defaults --tasks $(TABLE2_TASKS) --algos paws paws-state bc cpl piql --seeds 0 1 2 \
+	--algo-option 'paws={"target_neff": 0.3}' --algo-option 'paws-state={"target_neff": 0.3}' \
+	--teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table2
+table2: setup
+	PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro $(TABLE2_ARGS)
+
 active-eval: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \
 		--out experiments/active
@@ -66,6 +77,8 @@ report: setup
 	$(BIN)/python -m experiments.level_table --page docs/results/behaviour-levels.md > /dev/null
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
 		$(TABLE1_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
+	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \
+		$(TABLE2_ARGS) --report-only --page docs/results/locomotion.md > /dev/null; fi
 
 calibrate: setup
 	$(BIN)/paws calibrate --write

@@ -67,6 +67,7 @@ nav:
   - Results:
       - Reproduction: results/reproduction.md
       - Table 1, ten tasks: results/ten-tasks.md
+      - Table 2, locomotion: results/locomotion.md
       - Active selection: results/active-selection.md
       - Behaviour levels: results/behaviour-levels.md
       - Performance: results/performance.md

@@ -17,6 +17,13 @@ What it runs (the defaults; Table 1, Table 3 and Fig. 3 of the paper at CPU size
 One dataset per task (`--behaviour checkpoints`: the shipped SAC checkpoints, the paper's kind of
 data), oracle labels from the best level's log-probability, one sparse batch per seed and size.
 
+What it reports, by the tasks' domain: MetaWorld tasks their success (Table 1, the means over the
+tasks and PAWS's paired leads against the issue's goals); locomotion tasks (HalfCheetah-v5,
+Hopper-v5, Walker2d-v5) their return (Table 2: each task on its own, PAWS-MLP's lead over each
+other algorithm paired by seed, and whether it is ahead of every other on each task). Per
+algorithm overrides (`--algo-option paws='{"target_neff": 0.3}'`, the paper's on locomotion) go
+over `--option` and are recorded in the plan.
+
 Resuming: `plan.json` in `--out` records the dataset, batch and run id of every run as soon as
 they exist, and `results.json` gets a row after every finished run. Started again with the same
 arguments, the script skips finished runs, continues unfinished ones from their last checkpoint
@@ -37,7 +44,9 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from experiments.report import data_digest, mean_2se, run_command, write_block
 
@@ -52,6 +61,7 @@ from trainer.service.sweep import (
     run_in_processes,
     run_on_ray,
 )
+from trainer.sim.envs import LOCOMOTION_TASKS
 
 MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
 NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
@@ -103,6 +113,70 @@ PAPER_RETURN_ROWS = {
 }
 PAPER_RETURNS = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPER_RETURN_METHODS)}
                  for task, row in PAPER_RETURN_ROWS.items()}
+
+# The paper's Table 2 (average episode return, locomotion): (50, 500) of each of PAPER_METHODS in turn.
+PAPER_TABLE2_ROWS = {
+    "HalfCheetah-v5": (1019, 1085, 1029, 1031, 998, 950, 998, 948, 945, 968, -90, -97, 1063, 1483, 810, 1630),
+    "Hopper-v5": (456, 401, 397, 571, 391, 398, 451, 405, 500, 552, 40, 74, 484, 563, 512, 637),
+    "Walker2d-v5": (167, 266, 116, 947, 119, 446, 123, 476, 150, 726, 35, 32, 208, 997, 235, 1023),
+}
+PAPER_TABLE2 = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPER_METHODS)}
+                for task, row in PAPER_TABLE2_ROWS.items()}
+
+# What a task's tables report: MetaWorld's success, locomotion's return (it has no success).
+SUCCESS = "eval/success_rate/max_smoothed"
+RETURN = "eval/return/max_smoothed"
+LOCOMOTION = frozenset(LOCOMOTION_TASKS)
+
+
+def metric_of(task: str) -> str:
+    """The summary key a task's tables report: return on locomotion, success on MetaWorld."""
+    return RETURN if task in LOCOMOTION else SUCCESS
+
+
+def by_domain(args: argparse.Namespace) -> tuple[argparse.Namespace | None, argparse.Namespace | None]:
+    """`args` for the MetaWorld tasks and for the locomotion tasks (None where it has none): each
+    domain's tables are over its own tasks. Without locomotion tasks the first is `args` itself."""
+    loco = [t for t in args.tasks if t in LOCOMOTION]
+    if not loco:
+        return args, None
+    mw = [t for t in args.tasks if t not in LOCOMOTION]
+    return (argparse.Namespace(**{**vars(args), "tasks": mw}) if mw else None,
+            argparse.Namespace(**{**vars(args), "tasks": loco}))
+
+
+def of_tasks(rows: list[dict], tasks: list[str]) -> list[dict]:
+    return [r for r in rows if r["task"] in tasks]
+
+
+def parse_algo_options(values: list[str], known: Sequence[str]) -> dict[str, dict]:
+    """`--algo-option ALGO=JSON` values as `Settings.algo_options`: each JSON object is that
+    algorithm's config overrides (over `--option`), checked against its options
+    (`storage.runspec.check_options`); one algorithm named twice merges the two, the later winning."""
+    from storage.runspec import check_options
+    from trainer.learn.config import merge
+
+    out: dict[str, dict] = {}
+    for value in values:
+        algo, sep, text = value.partition("=")
+        algo = algo.strip()
+        if not sep or not algo:
+            raise ValueError(f"--algo-option {value!r}: give ALGO=JSON, e.g. paws='{{\"target_neff\": 0.3}}'")
+        if algo not in known:
+            raise ValueError(f"--algo-option {value!r}: unknown algorithm {algo!r}; known: {', '.join(known)}")
+        try:
+            opts = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"--algo-option {value!r}: not JSON ({e})") from None
+        if not isinstance(opts, dict):
+            raise ValueError(f"--algo-option {value!r}: the options must be a JSON object")
+        merged = merge(out.get(algo, {}), opts)
+        try:
+            check_options(algo, merged)
+        except ValueError as e:
+            raise ValueError(f"--algo-option {value!r}: {e}") from None
+        out[algo] = merged
+    return out
 
 
 def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
@@ -261,10 +335,10 @@ def missing_datasets(plan: Plan) -> list[str]:
 GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
 
 
-def paired_runs(rows: list[dict], pairs: int) -> dict[tuple, tuple[float, str | None]]:
-    """(task, algo, variant, seed) -> (success, data digest) of the succeeded runs at `pairs`."""
+def paired_runs(rows: list[dict], pairs: int, metric: str = SUCCESS) -> dict[tuple, tuple[float, str | None]]:
+    """(task, algo, variant, seed) -> (`metric`, data digest) of the succeeded runs at `pairs`."""
     return {(r["task"], r["algo"], r["variant"], r["seed"]):
-            ((r.get("summary") or {}).get("eval/success_rate/max_smoothed"), r.get("data_digest"))
+            ((r.get("summary") or {}).get(metric), r.get("data_digest"))
             for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs}
 
 
@@ -551,16 +625,174 @@ def returns_section(rows: list[dict], args: argparse.Namespace) -> list[str]:
             *table] if table else []
 
 
+# --- locomotion: returns (the paper's Table 2) ----------------------------------------------------
+
+def ret(m: float, se: float) -> str:
+    """A return cell: mean, and ± 2 SE where there is one."""
+    if m is None or math.isnan(m):
+        return "-"
+    return f"{m:.0f}" + ("" if math.isnan(se) else f" ± {se:.0f}")
+
+
+def signed(m: float, se: float) -> str:
+    return f"{m:+.0f}" + ("" if math.isnan(se) else f" ± {se:.0f}")
+
+
+REF_ALGOS = ("paws", "bc", "cpl", "piql")
+
+
+def return_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+                 stand: dict[str, str] | None = None) -> list[str]:
+    """Table 2: each task's return (max of the 8-point moving average) per algorithm, mean ± 2 SE
+    over that task's whole seeds (the seeds done for every algorithm on it; tasks of different
+    scales are not averaged, so each row stands on its own seeds), the paper's Table 2 beside.
+    Each algorithm's cells are of the runs that `stand` names (else its default ones)."""
+    by = paired_runs(rows, pairs, RETURN)
+    ref_algos = [a for a in REF_ALGOS if a in algos] if pairs in (50, 500) else []
+    out = ["| task | seeds | " + " | ".join(NAMES.get(a, a) for a in algos)
+           + (f" | paper {' / '.join(NAMES[a] for a in ref_algos)} |" if ref_algos else " |"),
+           "|---|---|" + "---:|" * len(algos) + ("---|" if ref_algos else "")]
+    for task in tasks:
+        seeds = complete_seeds(rows, [task], algos, pairs, stand)
+        if not seeds:
+            continue
+        cells = []
+        for a in algos:
+            xs = [x for s in seeds if (x := by[(task, a, variant_of(a, stand), s)][0]) is not None]
+            m, se, _ = mean_2se(xs)
+            cells.append(ret(m, se))
+        paper = PAPER_TABLE2.get(task)
+        ref = [" / ".join(str(paper[a][pairs == 500]) for a in ref_algos) if paper else "-"] if ref_algos else []
+        out.append(f"| {task} | {', '.join(map(str, seeds))} | " + " | ".join([*cells, *ref]) + " |")
+    return out if len(out) > 2 else []
+
+
+def return_leads(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+                 stand: dict[str, str] | None = None) -> tuple[dict[str, dict[str, list[float]]], list[str]]:
+    """PAWS-MLP's return minus each other algorithm's, per task, paired by seed: task -> other ->
+    the differences over the seeds where both ran on one dataset (digest), and the names of the
+    pairs left out because their two runs trained on different data."""
+    by = paired_runs(rows, pairs, RETURN)
+    pv = variant_of("paws", stand)
+    leads: dict[str, dict[str, list[float]]] = {}
+    left_out = []
+    for task in tasks:
+        for other in (a for a in algos if a != "paws"):
+            diffs = []
+            for s in sorted({k[3] for k in by if k[0] == task}):
+                a, b = by.get((task, "paws", pv, s)), by.get((task, other, variant_of(other, stand), s))
+                if a is None or b is None or a[0] is None or b[0] is None:
+                    continue
+                if a[1] != b[1]:
+                    left_out.append(f"{task} {other} seed {s}")
+                    continue
+                diffs.append(a[0] - b[0])
+            if diffs:
+                leads.setdefault(task, {})[other] = diffs
+    return leads, left_out
+
+
+def return_lead_lines(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+                      stand: dict[str, str] | None = None) -> list[str]:
+    """PAWS-MLP's lead in return over each other algorithm per task (`return_leads`): mean ± 2 SE
+    of the paired differences over the seeds, on how many seeds PAWS is ahead, and the paper's
+    lead (Table 2) beside."""
+    if "paws" not in algos:
+        return []
+    leads, left_out = return_leads(rows, tasks, algos, pairs, stand)
+    out = ["| task | PAWS-MLP minus | lead (return, mean ± 2 SE over seeds) | seeds ahead | paper |",
+           "| --- | --- | ---: | ---: | ---: |"]
+    for task in tasks:
+        paper = PAPER_TABLE2.get(task, {}) if pairs in (50, 500) else {}
+        for other, diffs in leads.get(task, {}).items():
+            m, se, n = mean_2se(diffs)
+            ref = f"{paper['paws'][pairs == 500] - paper[other][pairs == 500]:+d}" if other in paper else "-"
+            out.append(f"| {task} | {NAMES.get(other, other)} | {signed(m, se)} | {sum(d > 0 for d in diffs)} of {n} "
+                       f"| {ref} |")
+    return out + left_out_line(left_out) if len(out) > 2 else []
+
+
+def return_goal_lines(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
+                      stand: dict[str, str] | None = None) -> list[str]:
+    """The goal on locomotion, per task: whether PAWS-MLP's return is ≥ every other algorithm's
+    (every paired lead's mean ≥ 0; `-` while one has no paired seed), which it is behind, and where
+    each lead's ± 2 SE interval lies against 0."""
+    if "paws" not in algos:
+        return []
+    leads, _ = return_leads(rows, tasks, algos, pairs, stand)
+    others = [a for a in algos if a != "paws"]
+    out = ["| task | PAWS-MLP ≥ every other | behind | leads' intervals |", "| --- | --- | --- | --- |"]
+    for task in tasks:
+        if task not in leads:
+            continue
+        stats = {a: mean_2se(d) for a, d in leads[task].items()}
+        missing = [NAMES.get(a, a) for a in others if a not in stats]
+        behind = [f"{NAMES.get(a, a)} ({signed(m, se)})" for a, (m, se, _) in stats.items() if m < 0]
+        met = (f"- ({', '.join(missing)}: no paired seed yet)" if missing else "no" if behind else "yes")
+        sides: dict[str, int] = {}
+        for m, se, _ in stats.values():
+            side = ("on one seed" if math.isnan(se) else "above 0" if m - se >= 0 else "below 0" if m + se < 0
+                    else "across 0")
+            sides[side] = sides.get(side, 0) + 1
+        where = ", ".join(f"{n} {side}" for side, n in sorted(sides.items()))
+        out.append(f"| {task} | {met} | {', '.join(behind) or '-'} | {where} |")
+    return out if len(out) > 2 else []
+
+
+def return_summary(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """The locomotion tasks' part of the page's block: Table 2, PAWS's paired leads and the goal."""
+    stand = standing(rows, args)
+    out = []
+    if table := return_table(rows, args.tasks, args.algos, args.pairs, stand):
+        out += ["", f"Table 2 at {args.pairs} preferences{paws_said(stand)}: mean episode return (max of the 8-point "
+                "moving average), mean ± 2 SE over each task's seeds done for every algorithm, the paper's "
+                "Table 2 beside:", "", *table]
+    if leads := return_lead_lines(rows, args.tasks, args.algos, args.pairs, stand):
+        out += ["", f"PAWS-MLP's lead in return at {args.pairs} preferences, per task and paired by seed (PAWS minus "
+                "the other on one seed's data and labels, then mean ± 2 SE over the seeds; the tasks' returns are "
+                "of different scales, so there is no mean over tasks), the paper's lead beside:", "", *leads]
+    if goal := return_goal_lines(rows, args.tasks, args.algos, args.pairs, stand):
+        out += ["", "The goal on locomotion, as in the paper's Table 2: PAWS-MLP's return ≥ every other method's on "
+                "each task (by the paired leads' means):", "", *goal]
+    return out
+
+
+def return_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """results.md's locomotion part: Table 2 and the goal (`return_summary`), every run's return
+    and every seed's."""
+    stand = standing(rows, args)
+    g, last = groups(rows, RETURN), groups(rows, "eval/return/last")
+    summary = return_summary(rows, args)
+    out = [*summary[1:], *([""] if summary else []),
+           "Every locomotion run, return (max of the 8-point moving average of the mean episode return; last: the "
+           "last evaluation; mean ± 2 SE over seeds; paper = Table 2):", "",
+           "| task | algorithm | preferences | variant | return | last | seeds | paper |",
+           "| --- | --- | ---: | --- | ---: | ---: | ---: | ---: |"]
+    for (task, algo, pairs, variant), v in sorted(g.items()):
+        xs = [x for x in v if x is not None]
+        m, se, n = mean_2se(xs)
+        lm, lse, _ = mean_2se([x for x in last.get((task, algo, pairs, variant), []) if x is not None])
+        paper = PAPER_TABLE2.get(task, {}).get(algo)
+        ref = ("-" if paper is None or variant != variant_of(algo, stand) or pairs not in (50, 500)
+               else str(paper[pairs == 500]))
+        out.append(f"| {task} | {algo} | {pairs} | {variant} | {ret(m, se)} | {ret(lm, lse)} | {n} | {ref} |")
+    if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand, RETURN):
+        out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(stand)} (return, max of the 8-point "
+                "moving average):", "", *by_seed]
+    return out
+
+
 def one_decimal(x: float | None) -> str:
     return "-" if x is None or math.isnan(x) else f"{round(x, 1):g}"
 
 
 def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
-               stand: dict[str, str] | None = None) -> list[str]:
+               stand: dict[str, str] | None = None, metric: str = SUCCESS) -> list[str]:
     """Every seed's run at `pairs` preferences (those that `stand` names, else the default ones), one row
     per task and algorithm: the runs the main table's means are over, and those of seeds not yet
-    whole ('-' where a run is missing)."""
-    by = paired_runs(rows, pairs)
+    whole ('-' where a run is missing); success in %, return as it is."""
+    by = paired_runs(rows, pairs, metric)
+    scale = 100 if metric == SUCCESS else 1
     seeds = sorted({s for (t, a, v, s) in by if v == variant_of(a, stand) and t in tasks and a in algos})
     if not seeds:
         return []
@@ -568,7 +800,7 @@ def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
            "| --- | --- |" + " ---: |" * len(seeds)]
     for task in tasks:
         for a in algos:
-            cells = [one_decimal(100 * x[0] if (x := by.get((task, a, variant_of(a, stand), s))) and x[0] is not None
+            cells = [one_decimal(scale * x[0] if (x := by.get((task, a, variant_of(a, stand), s))) and x[0] is not None
                                  else None) for s in seeds]
             out.append(f"| {task} | {NAMES.get(a, a)} | " + " | ".join(cells) + " |")
     return out
@@ -625,18 +857,37 @@ def seeds_text(seeds: list[int]) -> str:
         else ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
 
 
+def results_md(args: argparse.Namespace) -> str:
+    """Where the run's results.md is, as a page names it (its --out where that is relative)."""
+    out = getattr(args, "out", None)
+    return "experiments/repro/results.md" if out is None else (
+        f"{Path(out).as_posix()}/results.md" if not Path(out).is_absolute() else "results.md")
+
+
 def page_summary(rows: list[dict], args: argparse.Namespace) -> str:
-    """The results page's block: how far the matrix is, the main table and the goals."""
+    """The results page's block: how far the matrix is, and each domain's main table and goals
+    (MetaWorld: success, `success_summary`; locomotion: return, `return_summary`)."""
     finished = sum("twin_of" not in r for r in rows)
+    mw, loco = by_domain(args)
+    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`{results_md(args)}`, which also has "
+           "every variant and partial seed)."]
+    if mw is not None:
+        out += success_summary(of_tasks(rows, mw.tasks) if loco else rows, mw)
+    if loco is not None:
+        out += return_summary(of_tasks(rows, loco.tasks), loco)
+    return "\n".join(out) + "\n"
+
+
+def success_summary(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """The MetaWorld tasks' part of the page's block: the main table over whole seeds and the goals."""
     stand = standing(rows, args)
     seeds = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
-    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`experiments/repro/results.md`, which also has "
-           "every variant and partial seed)."]
+    out = []
     if seeds:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
                 f"{seeds_text(seeds)}, the seeds done for every task and algorithm{paws_said(stand)}:", "",
                 *main_table(rows, args.tasks, args.algos, args.pairs, stand)]
-    return "\n".join([*out, *paired_sections(rows, args)]) + "\n"
+    return [*out, *paired_sections(rows, args)]
 
 
 def paws_said(stand: dict[str, str]) -> str:
@@ -682,13 +933,44 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
 
 
 def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
+    """results.md: the command, each domain's tables (MetaWorld: success, `success_sections`;
+    locomotion: return, `return_sections`), the datasets and the runs that did not succeed."""
+    mw, loco = by_domain(args)
+    out = [f"Command: `{run_command('experiments.repro', sys.argv[1:])}`; {sum('twin_of' not in r for r in rows)} runs finished.", ""]
+    if mw is not None:
+        out += success_sections(of_tasks(rows, mw.tasks) if loco else rows, mw)
+    if loco is not None:
+        out += ([""] if mw is not None else []) + return_sections(of_tasks(rows, loco.tasks), loco)
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
+    superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
+    if superseded.is_file():
+        old = json.loads(superseded.read_text())
+        out += ["", f"Run again ({superseded.name} keeps the earlier rows): " + "; ".join(
+            f"{r['key']} (was {was(r)}: {r['superseded']})" for r in old)]
+    failed = [r for r in rows if r["status"] != "succeeded"]
+    if failed:
+        out += ["", f"{len(failed)} run(s) did not succeed: " +
+                ", ".join(f"{r['key']} ({r['status']}: {r['error']})" for r in failed)]
+    return "\n".join(out) + "\n"
+
+
+def was(row: dict) -> str:
+    """A superseded run's result: its success (%) on MetaWorld, its return on locomotion."""
+    x = (row.get("summary") or {}).get(metric_of(row.get("task", "")), math.nan)
+    if row.get("task") in LOCOMOTION:
+        return f"return {ret(x, math.nan)}"
+    return f"{pct(x, math.nan)} %"
+
+
+def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """results.md's MetaWorld part: the main comparison, every run's success, the averages over the
+    tasks, the paired sections, every seed, the stopping rules' runs and the returns (Table 5)."""
     g = groups(rows)
     last = groups(rows, "eval/success_rate/last")
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
     stand = standing(rows, args)
     whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
-    out = [f"Command: `{run_command('experiments.repro', sys.argv[1:])}`; {sum('twin_of' not in r for r in rows)} runs finished.", "",
-           *([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
+    out = [*([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
            *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
               f"at {args.pairs} preferences{paws_said(stand)} (paper = Table 1):", "",
@@ -725,25 +1007,15 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     if stops := stops_table(rows, args.tasks):
         out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
                 "its accuracy on the training and the held-out preferences) and the policy's success:", "", *stops]
-    out += returns_section(rows, args)
-    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
-    superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
-    if superseded.is_file():
-        old = json.loads(superseded.read_text())
-        out += ["", f"Run again ({superseded.name} keeps the earlier rows): " + "; ".join(
-            f"{r['key']} (was {pct((r.get('summary') or {}).get('eval/success_rate/max_smoothed', math.nan), math.nan)} %"
-            f": {r['superseded']})" for r in old)]
-    failed = [r for r in rows if r["status"] != "succeeded"]
-    if failed:
-        out += ["", f"{len(failed)} run(s) did not succeed: " +
-                ", ".join(f"{r['key']} ({r['status']}: {r['error']})" for r in failed)]
-    return "\n".join(out) + "\n"
+    return out + returns_section(rows, args)
 
 
 def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
-          stand: dict[str, str] | None = None) -> None:
-    """Success against preferences per task (the runs that `stand` names, else the default ones),
-    and PAWS's against target n_eff on `ablation_task` (under PAWS's stopping rule there)."""
+          stand: dict[str, str] | None = None, metaworld: bool = True) -> None:
+    """Success against preferences per MetaWorld task (the runs that `stand` names, else the
+    default ones), return against preferences per locomotion task (return_vs_preferences.png), and
+    PAWS's success against target n_eff on `ablation_task` (under PAWS's stopping rule there).
+    `metaworld`: whether the command has MetaWorld tasks (without, no success plot)."""
     paws_variant = variant_of("paws", stand)
     import matplotlib
 
@@ -752,27 +1024,11 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
 
     g = groups(rows)
     tasks = sorted({t for t, _, _, _ in g})
-    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4.2 * max(1, len(tasks)), 3.6), squeeze=False)
-    for ax, task in zip(axes[0], tasks):
-        for algo in MAIN_ALGOS:
-            pts = sorted((p, *mean_2se(v)[:2]) for (t, a, p, var), v in g.items()
-                         if t == task and a == algo and var == variant_of(algo, stand))
-            if pts:
-                ax.errorbar([p for p, _, _ in pts], [100 * m for _, m, _ in pts],
-                            yerr=[0 if math.isnan(se) else 100 * se for _, _, se in pts],
-                            marker="o", capsize=3, label=algo)
-        ax.set_xscale("log")
-        ax.minorticks_off()
-        ticks = sorted({p for (t, _, p, _) in g if t == task})
-        ax.set_xticks(ticks, [str(p) for p in ticks])
-        ax.set_title(task)
-        ax.set_xlabel("preferences")
-        ax.set_ylim(0, 100)
-    axes[0][0].set_ylabel("success % (max smoothed, ± 2 SE)")
-    axes[0][-1].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "success_vs_preferences.png", dpi=110)
-    plt.close(fig)
+    loco = [t for t in tasks if t in LOCOMOTION]
+    if len(loco) < len(tasks) or (metaworld and not loco):
+        preferences_plot(plt, g, [t for t in tasks if t not in LOCOMOTION], stand, out / "success_vs_preferences.png")
+    if loco:
+        preferences_plot(plt, groups(rows, RETURN), loco, stand, out / "return_vs_preferences.png", success=False)
     if ablation_task:
         pts = [(neff, *mean_2se([x for x, _ in runs.values()])[:2])
                for neff, runs in neff_runs(rows, ablation_task, pairs, paws_variant).items()]
@@ -792,6 +1048,34 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
             plt.close(fig)
 
 
+def preferences_plot(plt: Any, g: dict[tuple, list[float]], tasks: list[str], stand: dict[str, str] | None,
+                     path: Path, success: bool = True) -> None:
+    """One panel a task: each algorithm's metric (success %, or return) against preferences, ± 2 SE."""
+    scale = 100 if success else 1
+    fig, axes = plt.subplots(1, max(1, len(tasks)), figsize=(4.2 * max(1, len(tasks)), 3.6), squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for algo in MAIN_ALGOS:
+            pts = sorted((p, *mean_2se(v)[:2]) for (t, a, p, var), v in g.items()
+                         if t == task and a == algo and var == variant_of(algo, stand))
+            if pts:
+                ax.errorbar([p for p, _, _ in pts], [scale * m for _, m, _ in pts],
+                            yerr=[0 if math.isnan(se) else scale * se for _, _, se in pts],
+                            marker="o", capsize=3, label=algo)
+        ax.set_xscale("log")
+        ax.minorticks_off()
+        ticks = sorted({p for (t, _, p, _) in g if t == task})
+        ax.set_xticks(ticks, [str(p) for p in ticks])
+        ax.set_title(task)
+        ax.set_xlabel("preferences")
+        if success:
+            ax.set_ylim(0, 100)
+    axes[0][0].set_ylabel("success % (max smoothed, ± 2 SE)" if success else "return (max smoothed, ± 2 SE)")
+    axes[0][-1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: bool = True) -> str:
     """results.json (unless only reporting: a running reproduction may be adding a row), results.md,
     the plots and, with `--page`, the results page's block."""
@@ -803,10 +1087,13 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     record_verdict(shown, args)
     md = markdown(shown, args, plan)
     (args.out / "results.md").write_text(md)
-    plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args))
+    plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args), by_domain(args)[0] is not None)
     if args.page:
         write_block(args.page, "repro-results", page_summary(shown, args))
-        write_block(args.page, "repro-returns", "\n".join(returns_section(shown, args)) or "No run has finished yet.")
+        mw, loco = by_domain(args)
+        if mw is not None:  # Table 5 is MetaWorld's; locomotion's returns are its main table
+            write_block(args.page, "repro-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
+                        or "No run has finished yet.")
     return md
 
 
@@ -831,11 +1118,12 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
         key = key_of[run_id]
         row = {**key_row(key, result), "data_digest": data_digest(result["dataset_id"])}
         rows.append(row)
-        sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
+        sm = (row.get("summary") or {}).get(metric_of(key.task))
+        said = "return" if key.task in LOCOMOTION else "success"
         left.remove(key)
         to_go = to_go_text(rows, left, args.workers)
         took = f"in {row['wall_s']:.0f}s" if math.isfinite(row["wall_s"]) else "(ended before this start)"
-        print(f"[{len(rows)}/{total}] {key.id} {row['status']} success(max smoothed)={sm} {took}"
+        print(f"[{len(rows)}/{total}] {key.id} {row['status']} {said}(max smoothed)={sm} {took}"
               + (f"; {to_go}" if to_go else ""), flush=True)
         write(rows, args, plan)
 
@@ -844,6 +1132,13 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
         run_on_ray(ids, finished, address=args.address, num_cpus=None if args.address else args.workers)
     else:
         run_in_processes(ids, args.workers, finished)
+
+
+def settings_of(args: argparse.Namespace, algo_options: dict[str, dict]) -> Settings:
+    """How the command's datasets and runs are made (`--algo-option`'s overrides as `algo_options`)."""
+    return Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
+                    segments=args.segments, preset=args.preset, options=json.loads(args.option),
+                    algo_options=algo_options)
 
 
 def main() -> None:
@@ -873,6 +1168,9 @@ def main() -> None:
     ap.add_argument("--segments", type=int, default=10000)
     ap.add_argument("--preset", default="cpu", choices=PRESET_NAMES)
     ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
+    ap.add_argument("--algo-option", action="append", default=[], metavar="ALGO=JSON",
+                    help="JSON config overrides for one algorithm's runs, over --option (repeatable; e.g. "
+                         "paws='{\"target_neff\": 0.3}', the paper's on locomotion); recorded in the plan")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                     help="runs side by side (with --ray and no --address: the local Ray's CPUs)")
     ap.add_argument("--ray", action="store_true", help="run every run as a Ray task (pip install -e .[cluster])")
@@ -899,6 +1197,10 @@ def main() -> None:
     for algo in [*args.algos, *args.few_label_algos]:
         if algo not in ALGOS:
             ap.error(f"unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")
+    try:
+        algo_options = parse_algo_options(args.algo_option, list(ALGOS))
+    except ValueError as e:
+        ap.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
     plan = Plan(args.out / "plan.json")
     results_file = args.out / "results.json"
@@ -913,8 +1215,7 @@ def main() -> None:
         print(to_go_text(rows, [k for k in matrix(args, rows) if k.id not in done], args.workers), file=sys.stderr)
         return
 
-    settings = Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
-                        segments=args.segments, preset=args.preset, options=json.loads(args.option))
+    settings = settings_of(args, algo_options)
     try:  # a plan of runs at the package's defaults is only resumed as one
         plan.check_settings({**settings.record(), **({"package_defaults": True} if args.package_defaults else {})})
     except ValueError as e:

@@ -43,6 +43,37 @@ def test_the_reproduction_runs_resumes_and_reports(tmp_path):
     repro(tmp_path, "--report-only", "--page", str(page))
     text = page.read_text()
     assert text.startswith("# Reproduction\n\n<!-- repro-results:begin -->\n1 of the 1 runs have finished")
-    assert text.endswith("| door-open-v3 | 0 |\n| mean of the tasks | 0 |\n<!-- repro-results:end -->\n")
+    assert "| door-open-v3 | 0 |\n| mean of the tasks | 0 |\n<!-- repro-results:end -->\n" in text
+    assert text.endswith(" (1) |\n<!-- repro-returns:end -->\n")  # Table 5 (returns), after it
     assert (tmp_path / "out" / "results.md").read_text().startswith(
         "Command: `python -m experiments.repro --tasks door-open-v3 --algos bc")
+
+
+HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "bc", "--seeds", "0", "--teachers",
+          "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "100", "--pairs", "50",
+          "--workers", "1", "--algo-option", 'paws={"target_neff": 0.3, "adv_max_steps": 200}']
+
+
+@pytest.mark.slow  # a locomotion dataset from the shipped SAC levels and two training runs in a subprocess
+@pytest.mark.skipif(not (ROOT / "trainer/behaviour/checkpoints/Hopper-v5/manifest.json").is_file(),
+                    reason="Hopper-v5's behaviour levels are not shipped yet")
+def test_table2_runs_on_locomotion_and_reports_returns(tmp_path):
+    env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path / "data"), OMP_NUM_THREADS="1")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "experiments.repro", *HOPPER, "--out", str(out), "--option", json.dumps(TINY)]
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = json.loads((out / "results.json").read_text())
+    assert sorted((r["key"], r["status"]) for r in rows) == [("Hopper-v5/bc/n50/s0/default", "succeeded"),
+                                                             ("Hopper-v5/paws/n50/s0/default", "succeeded")]
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["settings"]["algo_options"] == {"paws": {"target_neff": 0.3, "adv_max_steps": 200}}
+    page = tmp_path / "locomotion.md"
+    page.write_text("# Table 2\n")
+    p = subprocess.run([*cmd, "--report-only", "--page", str(page)], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    text = page.read_text()
+    assert "| task | seeds | PAWS-MLP | BC | paper PAWS-MLP / BC |" in text and "| Hopper-v5 | 0 | " in text
+    assert "| Hopper-v5 | BC | " in text and "repro-returns" not in text and "success" not in text
+    assert (out / "return_vs_preferences.png").is_file() and not (out / "success_vs_preferences.png").exists()
