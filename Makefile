@@ -12,8 +12,13 @@ $(VENV)/.installed: pyproject.toml scripts/setup.sh
 demo: setup
 	$(BIN)/paws demo
 
+# The storage and server tests run with MuJoCo, MetaWorld, gymnasium and torch unimportable
+# (PAWS_TEST_NO_SIM=1; their data is committed: tests/fixtures/small_data.py), then theirs that
+# need the simulator (marked `sim` or `render`) with it, as does everything else: each test once.
 test: lint js
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --ignore=tests/storage --ignore=tests/server
+	PAWS_TEST_NO_SIM=1 $(BIN)/python -m pytest -q tests/storage tests/server
+	$(BIN)/python -m pytest -q -m "sim or render" tests/storage tests/server
 
 test-quick: setup  # the inner loop: ruff, then the tests not marked slow (about two minutes)
 	$(BIN)/ruff check .

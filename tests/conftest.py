@@ -5,10 +5,17 @@ once per store backend: on SQLite, and on PostgreSQL, in a database of its own o
 cluster the session starts (devtools/pgcluster.py) and removes. The PostgreSQL runs need Debian's
 `postgresql` package (scripts/setup.sh installs it): without it they fail, saying so, unless
 `--backends sqlite` deselects them (for a machine where you cannot install it).
+
+The shared data (`dataset`, and the rendered batch of tests/server) is loaded from the committed
+tests/fixtures/small-data (`tests.fixtures.small_data`), so the storage and server tests need no
+simulator. With PAWS_TEST_NO_SIM=1 MuJoCo, MetaWorld, gymnasium and torch cannot be imported, in
+the test process and in every Python process it starts (tests/fixtures/no_sim), and the tests
+marked `sim` or `render` are skipped: `make test` runs tests/storage and tests/server so.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import shutil
 from collections.abc import Iterator
@@ -17,7 +24,17 @@ from typing import Optional
 
 import pytest
 
+from tests.fixtures import small_data
+
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+NO_SIM = os.environ.get("PAWS_TEST_NO_SIM") == "1"
+if NO_SIM:
+    _blocker = Path(__file__).resolve().parent / "fixtures" / "no_sim"
+    _spec = importlib.util.spec_from_file_location("sitecustomize", _blocker / "sitecustomize.py")
+    assert _spec is not None and _spec.loader is not None
+    _spec.loader.exec_module(importlib.util.module_from_spec(_spec))  # blocks them in this process
+    os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(_blocker), os.environ.get("PYTHONPATH")]))
 
 BACKENDS = ("sqlite", "postgresql")
 
@@ -37,8 +54,20 @@ def pytest_configure(config: pytest.Config) -> None:
     config.paws_backends = chosen  # type: ignore[attr-defined]
 
 
-def pytest_report_header(config: pytest.Config) -> str:
-    return "store backends: " + ", ".join(config.paws_backends)  # type: ignore[attr-defined]
+def pytest_report_header(config: pytest.Config) -> list[str]:
+    lines = ["store backends: " + ", ".join(config.paws_backends)]  # type: ignore[attr-defined]
+    if NO_SIM:
+        lines.append("PAWS_TEST_NO_SIM=1: mujoco, metaworld, gymnasium and torch blocked; `sim` and `render` tests skipped")
+    return lines
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not NO_SIM:
+        return
+    skip = pytest.mark.skip(reason="needs the simulator or torch (PAWS_TEST_NO_SIM=1)")
+    for item in items:
+        if item.get_closest_marker("sim") or item.get_closest_marker("render"):
+            item.add_marker(skip)
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
@@ -124,20 +153,10 @@ def data_dir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, backend: str, requ
 
 @pytest.fixture(scope="session")
 def _session_dataset(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
-    """A small door-open dataset (4 levels x 3 episodes, 60 segments), generated once."""
+    """The committed small door-open dataset (4 levels x 3 episodes, 60 segments, made by the real
+    pipeline: tests/fixtures/small_data.py) in a data folder of the session, with its store."""
     d = tmp_path_factory.mktemp("session-data") / "paws-data"
-    old = os.environ.get("PAWS_DATA_DIR")
-    os.environ["PAWS_DATA_DIR"] = str(d)
-    try:
-        from trainer.behaviour.datasets import create_dataset
-
-        row = create_dataset("door-open-v3", episodes_per_level=3, segments=60, seed=7, workers=2, behaviour="scripted")
-    finally:
-        if old is None:
-            os.environ.pop("PAWS_DATA_DIR", None)
-        else:
-            os.environ["PAWS_DATA_DIR"] = old
-    return d, row.id
+    return d, small_data.load(d, with_batch=False)["dataset_id"]
 
 
 @pytest.fixture

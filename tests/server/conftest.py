@@ -1,5 +1,5 @@
-"""A data folder with the shared small dataset, a human batch whose clips are really rendered
-(small, to keep the tests quick), and a server app on it."""
+"""A data folder with the shared small dataset and a human batch whose clips are really rendered
+(both committed: tests/fixtures/small_data.py), and a server app on it."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from typing import Optional
 
 import pytest
 
+from tests.fixtures import small_data
+
 ADMIN = "test-admin-token"
-N_PAIRS = 6
+N_PAIRS = small_data.N_PAIRS
 
 
 @functools.cache
@@ -60,31 +62,13 @@ def chromium() -> str:
 
 
 @pytest.fixture(scope="session")
-def _rendered(_session_dataset: tuple[Path, int], tmp_path_factory: pytest.TempPathFactory):
-    """The session dataset plus a 6-pair batch with its 12 clips rendered at 64 px, made once."""
-    import os
-
-    src, dataset_id = _session_dataset
+def _rendered(tmp_path_factory: pytest.TempPathFactory):
+    """The committed small dataset plus its 6-pair batch (no minimum viewing: tests answer at once;
+    its own tests turn it on) with the 12 clips rendered at 64 px (tests/fixtures/small_data.py),
+    in a data folder of the session."""
     d = tmp_path_factory.mktemp("rendered") / "paws-data"
-    shutil.copytree(src, d)
-    old = os.environ.get("PAWS_DATA_DIR")
-    os.environ["PAWS_DATA_DIR"] = str(d)
-    try:
-        from storage.batchspec import BatchSpec
-        from trainer.labelling.batches import make_batch_here
-        from trainer.labelling.clips import render_batch
-
-        # Without minimum viewing, so that tests answer at once (its own tests turn it on).
-        batch, _job = make_batch_here(BatchSpec(dataset_id=dataset_id, n_pairs=N_PAIRS, size=64, seed=3,
-                                                min_viewing=False))
-        result = render_batch(batch.id, workers=1)
-        assert result["rendered"] == 2 * N_PAIRS, result
-    finally:
-        if old is None:
-            os.environ.pop("PAWS_DATA_DIR", None)
-        else:
-            os.environ["PAWS_DATA_DIR"] = old
-    return d, dataset_id, batch.id
+    made = small_data.load(d, with_batch=True)
+    return d, made["dataset_id"], made["batch_id"]
 
 
 @pytest.fixture

@@ -9,14 +9,17 @@ from storage import db
 from storage import labels as store
 from storage.models import Dataset
 from storage.pairs import pair_key
-from trainer.labelling.oracle import label_batch, label_oracle
-from trainer.labelling.teachers import TeacherConfig
-from trainer.service.worker import run_worker
+
+# Every test labels with the trainer's oracle (its expert runs MetaWorld) or runs its worker (torch).
+pytestmark = pytest.mark.sim
 
 
 @pytest.fixture
 def labelled(rendered: dict) -> dict:
     """The rendered batch answered by the oracle, so its labels can teach an ensemble."""
+    from trainer.labelling.oracle import label_batch
+    from trainer.labelling.teachers import TeacherConfig
+
     label_batch(rendered["batch_id"], TeacherConfig("expert"))
     return rendered
 
@@ -26,6 +29,8 @@ def _post(client, admin_h, **body):
 
 
 def test_a_selection_batch_is_filled_by_a_worker(client, labelled, admin_h):
+    from trainer.service.worker import run_worker
+
     ds, src = labelled["dataset_id"], labelled["batch_id"]
     r = _post(client, admin_h, dataset_id=ds, n_pairs=4, select="disagreement", from_labels=[src],
               members=2, seed=3, size=64)
@@ -53,6 +58,8 @@ def test_a_selection_batch_is_filled_by_a_worker(client, labelled, admin_h):
 
 @pytest.mark.backends
 def test_a_uniform_selection_needs_no_labels(client, labelled, admin_h):
+    from trainer.service.worker import run_worker
+
     r = _post(client, admin_h, dataset_id=labelled["dataset_id"], n_pairs=3, select="uniform", size=64)
     assert r.status_code == 202, r.text
     assert run_worker(["select"], once=True) == 1
@@ -61,6 +68,8 @@ def test_a_uniform_selection_needs_no_labels(client, labelled, admin_h):
 
 
 def test_a_selection_that_cannot_be_made_fails_its_batch(client, labelled, admin_h):
+    from trainer.service.worker import run_worker
+
     r = _post(client, admin_h, dataset_id=labelled["dataset_id"], n_pairs=5000, select="uniform", size=64)
     assert r.status_code == 202, r.text
     run_worker(["select"], once=True)
@@ -98,6 +107,10 @@ def test_the_new_fields_are_validated(client, labelled, admin_h):
 
 
 def test_a_run_can_train_on_several_batches(client, labelled, admin_h):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+    from trainer.service.worker import run_worker
+
     ds, src = labelled["dataset_id"], labelled["batch_id"]
     second = label_oracle(ds, 8, TeacherConfig("expert"), seed=21).batch_id
     tiny = {"steps": 5, "mlp_hidden": 16, "adv_max_steps": 10, "adv_min_steps": 10,

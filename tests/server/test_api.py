@@ -202,13 +202,13 @@ def test_a_label_answers_a_lease_the_caller_holds(client, rendered, admin_h, ann
     assert r.status_code == 409 and "not leased to you" in r.json()["detail"]
     from storage import db
     from storage import labels as store
-    from trainer.labelling.oracle import batch_for
 
     with db.session() as s:
         never = next(c.id for c in store.comparisons(s, b) if c.id != held)
-    oracle_batch = batch_for(rendered["dataset_id"], 2, "sparse", 0)
-    with db.session() as s:
-        oracle_pair = store.comparisons(s, oracle_batch)[0].id
+        # an oracle's batch, drawn as the trainer's oracle draws one (trainer.labelling.oracle.batch_for)
+        oracle_batch = store.draw_batch(s, dataset_id=rendered["dataset_id"], n_pairs=2, scheme="sparse", seed=0,
+                                        name="sparse-2-s0")
+        oracle_pair = store.comparisons(s, oracle_batch.id)[0].id
     for cid in (never, oracle_pair):
         r = client.post("/api/label", headers=a, json={"comparison_id": cid, "choice": "left",
                                                        "request_id": rid()})

@@ -12,7 +12,7 @@ import pytest
 
 from tests.server.test_comparisons import TINY, TINY_PAWS
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow]
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.sim]
 
 
 def test_start_a_comparison_from_a_batch_row_and_see_its_table(label_page, assert_accessible):

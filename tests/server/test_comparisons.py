@@ -8,8 +8,9 @@ from __future__ import annotations
 import pytest
 
 from experiments.report import mean_2se
-from trainer.labelling.oracle import label_oracle
-from trainer.labelling.teachers import TeacherConfig
+
+# Every test labels with the trainer's oracle (its expert runs MetaWorld) or runs its worker (torch).
+pytestmark = pytest.mark.sim
 
 ADMIN = "comparisons-admin-token"
 H = {"Authorization": f"Bearer {ADMIN}"}
@@ -28,6 +29,8 @@ def api(dataset: int):
 
     from server.app import create_app
     from server.settings import Settings
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     batch = label_oracle(dataset, 20, TeacherConfig("expert"), seed=0).batch_id
     app = create_app(Settings(admin_token=ADMIN, data_dir=Path(os.environ["PAWS_DATA_DIR"])))

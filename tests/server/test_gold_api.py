@@ -7,11 +7,13 @@ import pytest
 
 from storage import db
 from storage import labels as store
-from trainer.service.worker import run_worker
 
 
+@pytest.mark.sim
 @pytest.mark.backends
 def test_a_gold_batch_is_filled_by_a_worker(client, admin_h, rendered):
+    from trainer.service.worker import run_worker
+
     body = {"dataset_id": rendered["dataset_id"], "n_pairs": 10, "scheme": "uniform", "seed": 4, "size": 64,
             "gold_fraction": 0.2, "instructions": "open the door wide"}
     n_before = len(client.get("/api/batches", headers=admin_h).json())

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from trainer.labelling.oracle import label_oracle
-from trainer.labelling.teachers import TeacherConfig
+# Every test labels with the trainer's oracle (its expert runs MetaWorld) or runs its worker (torch).
+pytestmark = pytest.mark.sim
 
 ADMIN = "runs-admin-token"
 H = {"Authorization": f"Bearer {ADMIN}"}
@@ -23,6 +23,8 @@ def api(dataset: int, data_dir_of_dataset):
 
     from server.app import create_app
     from server.settings import Settings
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     batch = label_oracle(dataset, 20, TeacherConfig("expert"), seed=0).batch_id
     app = create_app(Settings(admin_token=ADMIN, data_dir=data_dir_of_dataset))

@@ -32,6 +32,7 @@ def test_api_batches_carry_their_task_statement(client, admin_h, rendered):
 
 
 @pytest.mark.slow
+@pytest.mark.sim  # `paws label batch` makes the batch with the trainer (MuJoCo checks the camera)
 def test_cli_batch_instructions(rendered):
     env = dict(os.environ, PAWS_DATA_DIR=str(rendered["dir"]))
     cmd = [sys.executable, "-m", "cli", "label", "batch", "--dataset", str(rendered["dataset_id"]),

@@ -15,10 +15,10 @@ from storage.arrays import CorruptDataError, load_npz, save_npz
 from storage.datasets import ROLLOUT_STEP_KEYS, get_dataset, segment_arrays
 from storage.export import LABEL_COLUMNS, export, import_export, load_export
 from storage.export_format import load_cpl
-from trainer.labelling.oracle import label_oracle
-from trainer.labelling.teachers import TeacherConfig
 
 pytestmark = pytest.mark.backends  # each test runs on SQLite and on PostgreSQL
+# The tests that label import the trainer's oracle inside (its expert runs MetaWorld, its teachers
+# import torch) and are marked `sim`; the rest run without the simulator (PAWS_TEST_NO_SIM=1).
 
 
 def _labels_csv(path):
@@ -27,7 +27,11 @@ def _labels_csv(path):
     return [{k: r[k] for k in LABEL_COLUMNS if k != "pair"} | {"pair": int(r["pair"])} for r in rows]
 
 
+@pytest.mark.sim
 def test_paws_export_import_export_identical(dataset, tmp_path, monkeypatch, move_to):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 12, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 12, TeacherConfig("return", equal_threshold=50.0), seed=0)
     with db.session() as s:
@@ -75,7 +79,11 @@ def load_as_cpl_feedback_buffer(path, action_eps=1e-5):
     return data, target.astype(np.float32)
 
 
+@pytest.mark.sim
 def test_cpl_export_is_what_cpl_s_loader_expects(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     r = label_oracle(dataset, 200, TeacherConfig("return", equal_threshold=20.0), seed=3, scheme="uniform")
     with db.session() as s:
         out = export(s, dataset_id=dataset, out=tmp_path / "prefs.npz", fmt="cpl", batch_id=r.batch_id)
@@ -107,7 +115,11 @@ def test_cpl_export_is_what_cpl_s_loader_expects(dataset, tmp_path):
     np.testing.assert_array_equal(raw["obs_2"], segs["obs"].astype(np.float32))
 
 
+@pytest.mark.sim
 def test_export_refuses_existing_path_and_bad_format(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 4, TeacherConfig("expert"), seed=0)
     taken = tmp_path / "taken"
     taken.mkdir()
@@ -120,7 +132,11 @@ def test_export_refuses_existing_path_and_bad_format(dataset, tmp_path):
     assert (taken / "keep.txt").read_text() == "mine"
 
 
+@pytest.mark.sim
 def test_import_rejects_corrupt_export(dataset, tmp_path, monkeypatch, move_to):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 4, TeacherConfig("expert"), seed=0)
     with db.session() as s:
         out = export(s, dataset_id=dataset, out=tmp_path / "e", fmt="paws")
@@ -154,6 +170,9 @@ def _store_is_empty(s) -> None:
 
 
 def _exported_copy(dataset, tmp_path, name="bad"):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 6, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 6, TeacherConfig("return"), seed=0)
     with db.session() as s:
@@ -179,6 +198,7 @@ def _edit_labels(folder, line, column, value):
     (6, "answered_at", "yesterday", "line 6: answered_at 'yesterday' is not an ISO 8601 time"),
     (7, "labeller_kind", "robot", "line 7: unknown labeller_kind 'robot'"),
 ])
+@pytest.mark.sim
 def test_import_of_a_bad_label_table_registers_nothing(dataset, tmp_path, monkeypatch, line, column, value, message, move_to):
     bad = _exported_copy(dataset, tmp_path)
     if column == "label":  # a label that contradicts its row's choice
@@ -194,6 +214,7 @@ def test_import_of_a_bad_label_table_registers_nothing(dataset, tmp_path, monkey
         _store_is_empty(s)
 
 
+@pytest.mark.sim
 def test_import_of_inconsistent_arrays_registers_nothing(dataset, tmp_path, monkeypatch, move_to):
     bad = _exported_copy(dataset, tmp_path)
     segs = load_npz(bad / "segments.npz")
@@ -234,6 +255,7 @@ def _segment_past_the_episodes(folder):
     save_npz(folder / "segments.npz", segs)
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("corrupt, message", [
     (_cut_rollouts, "cannot read array file"),
     (_segment_past_the_episodes, "segment 5 is .episode .*, start 250., outside"),
@@ -241,6 +263,8 @@ def _segment_past_the_episodes(folder):
 def test_oracle_on_corrupt_arrays_creates_no_batch(dataset, corrupt, message):
     from storage.datasets import dataset_folder
     from storage.labels import list_batches
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     with db.session() as s:
         corrupt(dataset_folder(get_dataset(s, dataset)))
@@ -265,11 +289,14 @@ def test_labelling_batch_of_a_missing_dataset_folder_creates_nothing(dataset):
 
 # --- no leftovers from a failed export ---------------------------------------------------------
 
+@pytest.mark.sim
 def test_failed_download_export_leaves_no_temp_folder(dataset, tmp_path, monkeypatch):
     import tempfile
 
     from storage.export import export_download
     from storage.labels import draw_batch
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     scratch = tmp_path / "scratch"
     scratch.mkdir()
@@ -297,7 +324,11 @@ def test_failed_array_write_leaves_no_partial_file(tmp_path):
 FIXTURES = Path(__file__).parent / "fixtures"
 
 
+@pytest.mark.sim
 def test_load_export_round_trips_the_store_s_view_bit_for_bit(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 12, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 12, TeacherConfig("return", equal_threshold=50.0), seed=0)
     with db.session() as s:
@@ -315,7 +346,11 @@ def test_load_export_round_trips_the_store_s_view_bit_for_bit(dataset, tmp_path)
     assert ex.metadata["format_version"] == 2 and ex.metadata["counts"]["labels"] == 24
 
 
+@pytest.mark.sim
 def test_load_export_needs_neither_sqlite_nor_the_simulator(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 4, TeacherConfig("expert"), seed=0)
     with db.session() as s:
         out = export(s, dataset_id=dataset, out=tmp_path / "exp", fmt="paws")
@@ -326,8 +361,12 @@ def test_load_export_needs_neither_sqlite_nor_the_simulator(dataset, tmp_path):
     assert p.stdout.splitlines() == ["(60, 64, 35) 4", "[]"]
 
 
+@pytest.mark.sim
 def test_export_card_and_schemas(dataset, tmp_path):
     import jsonschema
+
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
 
     label_oracle(dataset, 8, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 8, TeacherConfig("return", equal_threshold=50.0), seed=0)

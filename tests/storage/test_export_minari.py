@@ -17,8 +17,6 @@ from storage import db
 from storage.datasets import ROLLOUT_EPISODE_KEYS, ROLLOUT_STEP_KEYS, get_dataset, list_datasets, load_rollouts, load_segments
 from storage.export import LABEL_COLUMNS
 from storage.export_minari import SIDE_FILES, dataset_id_for, export_minari, import_minari
-from trainer.labelling.oracle import label_oracle
-from trainer.labelling.teachers import TeacherConfig
 
 minari = pytest.importorskip("minari")
 PAWS = [sys.executable, "-m", "cli"]
@@ -34,7 +32,11 @@ def _paws(*args: str, data: Path) -> subprocess.CompletedProcess:
     return subprocess.run(PAWS + list(args), capture_output=True, text=True, env=env, timeout=300)
 
 
+@pytest.mark.sim
 def test_minari_export_loads_in_minari_and_imports_back_the_same(dataset, tmp_path, monkeypatch):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 12, TeacherConfig("expert"), seed=0)
     label_oracle(dataset, 12, TeacherConfig("return", equal_threshold=50.0), seed=0)
     with db.session() as s:
@@ -75,8 +77,12 @@ def test_minari_export_loads_in_minari_and_imports_back_the_same(dataset, tmp_pa
     assert _labels(again) == _labels(folder) and len(_labels(folder)) == 24
 
 
+@pytest.mark.sim
 @pytest.mark.slow
 def test_minari_cli_round_trip_and_bad_input(dataset, tmp_path, monkeypatch):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 6, TeacherConfig("expert"), seed=0)
     data = Path(os.environ["PAWS_DATA_DIR"])
     out = tmp_path / "m"

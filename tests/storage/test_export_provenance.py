@@ -17,13 +17,15 @@ from storage import db
 from storage.arrays import CorruptDataError, load_npz, save_npz
 from storage.datasets import content_digest, dataset_folder, get_dataset, list_datasets, load_metadata
 from storage.export import LABEL_COLUMNS, export, import_digests, import_export, load_export
-from trainer.labelling.oracle import label_oracle
-from trainer.labelling.teachers import TeacherConfig
 
 pytestmark = pytest.mark.backends
 
 
+@pytest.mark.sim
 def test_export_import_export_keeps_the_horizon_and_checks_the_digests(dataset, tmp_path, move_to):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 8, TeacherConfig("expert"), seed=0)
     with db.session() as s:
         src = get_dataset(s, dataset)
@@ -55,6 +57,9 @@ def test_export_import_export_keeps_the_horizon_and_checks_the_digests(dataset, 
 
 
 def _copy_labelled(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 6, TeacherConfig("expert"), seed=0)
     with db.session() as s:
         out = export(s, dataset_id=dataset, out=tmp_path / "e", fmt="paws")
@@ -63,6 +68,7 @@ def _copy_labelled(dataset, tmp_path):
     return bad
 
 
+@pytest.mark.sim
 def test_a_changed_label_or_segment_fails_the_digest_and_registers_nothing(dataset, tmp_path, move_to):
     bad = _copy_labelled(dataset, tmp_path)
     with open(bad / "labels.csv", newline="") as f:
@@ -94,6 +100,7 @@ def test_a_changed_label_or_segment_fails_the_digest_and_registers_nothing(datas
         assert list_datasets(s) == []
 
 
+@pytest.mark.sim
 def test_an_export_without_digests_imports_and_says_it_was_not_checked(dataset, tmp_path, move_to):
     old = _copy_labelled(dataset, tmp_path)
     meta = json.loads((old / "metadata.json").read_text())
@@ -105,7 +112,11 @@ def test_an_export_without_digests_imports_and_says_it_was_not_checked(dataset, 
         assert "was not checked" in import_digests(ds) and "not recorded" in import_digests(ds)
 
 
+@pytest.mark.sim
 def test_an_export_names_no_path_of_the_machine_that_made_it(dataset, tmp_path):
+    from trainer.labelling.oracle import label_oracle
+    from trainer.labelling.teachers import TeacherConfig
+
     label_oracle(dataset, 4, TeacherConfig("expert"), seed=0)
     elsewhere = tmp_path / "ckpts" / "actor_1.pt"
     elsewhere.parent.mkdir()

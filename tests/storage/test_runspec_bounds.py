@@ -29,6 +29,7 @@ def test_every_numeric_option_has_a_range_and_every_range_an_option():
     assert sorted((set(BOUNDS) | UNBOUNDED) - numeric) == []  # a range of an option that is gone
 
 
+@pytest.mark.sim  # the algorithms' modules import torch
 @pytest.mark.parametrize("algo", json.loads(OPTIONS_FILE.read_text()))
 def test_the_defaults_and_presets_lie_inside_the_ranges(algo):
     mod, fixed = algo_module(algo)
