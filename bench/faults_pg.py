@@ -22,11 +22,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import uuid
@@ -37,6 +35,7 @@ from typing import Any
 import httpx
 
 from devtools.pgcluster import Cluster
+from devtools.scratch import scratch
 
 ROOT = Path(__file__).resolve().parent.parent
 ADMIN = "faults-admin"
@@ -66,20 +65,6 @@ def setup(url: str, pairs: int, annotators: int) -> tuple[int, list[str]]:
         db.analyze(s, "comparison", "clip", "labeller")  # the next-pair query plans over them
     db.dispose(url)
     return batch_id, tokens
-
-
-def pg_ctl(cluster: Cluster, *args: str) -> None:
-    cmd = [str(cluster.bin / "pg_ctl"), "-D", str(cluster.data), *args]
-    if cluster.as_root:
-        cmd = ["runuser", "-u", "postgres", "--", *cmd]
-    subprocess.run(cmd, check=True, capture_output=True, text=True, cwd=cluster.root)
-
-
-def start_again(cluster: Cluster) -> None:
-    """Start the crashed cluster with the options `Cluster.start` gave it (durable)."""
-    opts = [f"-p {cluster.port}", "-c listen_addresses=127.0.0.1", f"-k {cluster.root}",
-            f"-c max_connections={cluster.max_connections}", "-c shared_buffers=64MB"]
-    pg_ctl(cluster, "-l", str(cluster.root / "server.log"), "-o", " ".join(opts), "-w", "-t", "60", "start")
 
 
 def serve(url: str, data: Path, log: Path, workers: int = 2, prelude: str = "") -> tuple[subprocess.Popen, str]:
@@ -203,14 +188,8 @@ def stored(url: str, batch: int) -> list[tuple]:
 def crash_while_labelling(annotators: int = 16, pairs: int = 3000, warm: int = 40, down: float = 5.0,
                           after: float = 8.0) -> dict[str, Any]:
     """The scenario; returns its counts (see the module's docstring)."""
-    work = Path(tempfile.mkdtemp(prefix="paws-faults-"))
-    try:
+    with scratch("paws-faults-") as work:
         return _crash(work, annotators, pairs, warm, down, after)
-    finally:
-        if os.environ.get("PAWS_FAULTS_KEEP"):
-            print(f"kept {work}", file=sys.stderr)
-        else:
-            shutil.rmtree(work, ignore_errors=True)
 
 
 def _crash(work: Path, annotators: int, pairs: int, warm: int, down: float, after: float) -> dict[str, Any]:
@@ -227,12 +206,12 @@ def _crash(work: Path, annotators: int, pairs: int, warm: int, down: float, afte
                 time.sleep(0.1)
             before = clients.acked()
             t_crash = time.monotonic()
-            pg_ctl(cluster, "-m", "immediate", "-w", "stop")
+            cluster.crash()
             time.sleep(down)
             with clients.lock:
                 down_503 = clients.statuses[503]
                 acked_down = sum(a["at"] > t_crash for a in clients.acks)
-            start_again(cluster)
+            cluster.start_again()
             t_up = time.monotonic()
             time.sleep(after)
             clients.join()

@@ -70,13 +70,22 @@ class Cluster:
     def start(self) -> Cluster:
         self._run("initdb", "-D", str(self.data), "-U", "postgres", "-A", "trust", "-E", "UTF8",
                   "--locale=C", "--no-sync")
+        self.start_again()
+        return self
+
+    def start_again(self) -> None:
+        """Start the server (after `crash`) with the options `start` gave it, once it accepts connections."""
         opts = [f"-p {self.port}", "-c listen_addresses=127.0.0.1", f"-k {self.root}",
                 f"-c max_connections={self.max_connections}", "-c shared_buffers=64MB"]
         if not self.durable:
             opts += ["-c fsync=off", "-c synchronous_commit=off", "-c full_page_writes=off"]
         self._run("pg_ctl", "-D", str(self.data), "-l", str(self.root / "server.log"), "-o", " ".join(opts),
                   "-w", "-t", "60", "start")
-        return self
+
+    def crash(self) -> None:
+        """`pg_ctl stop -m immediate`: every backend killed at once, no checkpoint; the next start
+        recovers from the WAL."""
+        self._run("pg_ctl", "-D", str(self.data), "-m", "immediate", "-w", "stop")
 
     def stop(self) -> None:
         try:

@@ -47,6 +47,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
+from sqlmodel import Session
+
 from storage import db, paths
 from storage import jobs as jobstore
 from storage import labels as store
@@ -59,8 +61,9 @@ from trainer.labelling.oracle import label_oracle
 from trainer.labelling.teachers import TeacherConfig
 from trainer.learn.config import merge
 from trainer.service.heartbeat import beating
+from trainer.service.outage import note
 from trainer.service.pipeline import run_summary
-from trainer.service.train_job import JobLost, create_local_run, resolve, run_local, take_over
+from trainer.service.train_job import JobLost, create_local_run, in_store, resolve, run_local, take_over
 
 log = logging.getLogger(__name__)
 
@@ -258,12 +261,15 @@ def holding(run_ids: Iterable[int]) -> Iterator[None]:
     """Heartbeat the held jobs of `run_ids` while the block runs (a run's own process beats too)."""
     ids = list(run_ids)
 
-    def beat() -> None:
+    def beat_all() -> None:
         with db.session() as s:
             for run_id in ids:
                 job_id = runstore.get_run(s, run_id).job_id
                 if job_id is not None:
                     jobstore.heartbeat(s, job_id=job_id)
+
+    def beat() -> None:  # through an outage of the store: said once, tried again at the next beat
+        note(beat_all, "the sweep's heartbeat of its waiting runs")
 
     with beating(beat, PENDING_HEARTBEAT_S):
         yield
@@ -361,6 +367,7 @@ def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[
         if not (folder / "config.json").is_file():  # a retry on the same node keeps its checkpoints
             unpack(shipped["run"], folder)
         log.info("run %s on %s: dataset %s", run_id, here, "placed" if placed else "already there")
+    say_where(run_id)
     row = execute_run(run_id)
     if row is None:
         return None
@@ -368,6 +375,20 @@ def run_task(run_id: int, data_dir: str, store_url: str, shipped: Optional[dict[
     if shipped is not None:
         row["run_blob"] = pack(here / row["folder"])
     return row
+
+
+def say_where(run_id: int) -> None:
+    """The Ray node and the process a run's task trains in, as its job's message (what the
+    dashboard shows of a job); the message stays until the next attempt says where it is."""
+    import ray  # in a Ray task: Ray is there
+
+    where = f"on Ray node {ray.get_runtime_context().get_node_id()}, pid {os.getpid()}"
+
+    def say(s: Session) -> None:
+        job_id = runstore.get_run(s, run_id).job_id
+        if job_id is not None:
+            jobstore.heartbeat(s, job_id=job_id, message=where)
+    in_store(say, f"run {run_id}")
 
 
 def run_in_processes(run_ids: list[int], workers: int,

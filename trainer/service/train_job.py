@@ -11,6 +11,11 @@ recovery fails the job and the run with the reason, instead of leaving the run `
 has one trainer: a process whose held job is no longer its own (taken over by a sweep started
 again, or recovered as stale) stops training at its next check and leaves the run to its new owner
 (`JobLost`).
+
+The store out of reach for a while (PostgreSQL restarting) pauses a run rather than failing it:
+every read and write of the run is tried again until the store is back (`outage.retrying`), and a
+write first makes sure the job is still this process's (`Lease.ensure`), so a run whose job was
+recovered by another worker during the outage stops there without writing a metric point twice.
 """
 
 from __future__ import annotations
@@ -19,13 +24,15 @@ import dataclasses
 import json
 import logging
 import math
-import threading
+import time
 import traceback
 import types
 import typing
 from collections.abc import Callable
 from types import ModuleType
-from typing import Any, Optional
+from typing import Any, Optional, TypeVar
+
+from sqlmodel import Session
 
 from storage import db
 from storage import jobs as jobstore
@@ -37,6 +44,7 @@ from trainer.learn.config import build, merge, to_dict
 from trainer.learn.metrics import Cancelled, Tracker
 from trainer.provenance import git_revision
 from trainer.service.heartbeat import beating
+from trainer.service.outage import note, retrying, unreachable
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +56,46 @@ class JobLost(RuntimeError):
     """The job this process held for the run it trains is no longer its own: another process took
     the run over (`take_over`) or a recovery judged this one gone. The run is not this process's
     to train or to end any more."""
+
+
+T = TypeVar("T")
+
+
+class Lease:
+    """A running job this process holds: renewed by its heartbeat (`beat`, `renew`), lost once a
+    heartbeat finds the job someone else's. `ensure`, called before each write made for the job,
+    renews a lease not renewed for `fresh_s` (after an outage of the store, the first thing done),
+    so nothing is written for a job another process recovered meanwhile: `JobLost` instead. Keep
+    `fresh_s` well inside the stale interval after which workers recover a job."""
+
+    def __init__(self, job_id: int, worker_id: Optional[str], fresh_s: float):
+        self.job_id, self.worker_id, self.fresh_s = job_id, worker_id, fresh_s
+        self.renewed = time.monotonic()
+        self.lost = False
+
+    def renew(self, progress: Optional[float] = None, message: Optional[str] = None) -> bool:
+        with db.session() as s:
+            ok = jobstore.heartbeat(s, job_id=self.job_id, worker_id=self.worker_id, progress=progress,
+                                    message=message)
+        if ok:
+            self.renewed = time.monotonic()
+        else:
+            self.lost = True
+        return ok
+
+    def beat(self) -> None:
+        """A heartbeat that waits out an outage of the store: the next one tries again."""
+        note(self.renew, f"job {self.job_id}'s heartbeat")
+
+    def owned(self) -> bool:
+        return not self.lost
+
+    def ensure(self, what: str) -> None:
+        """Raises `JobLost` (naming `what`, the job's run) unless the job is still this process's."""
+        if not self.lost and time.monotonic() - self.renewed > self.fresh_s:
+            retrying(self.renew, what)
+        if self.lost:
+            raise JobLost(f"{what}'s job is held by another process now; stopped training it here")
 
 
 def resolve(spec: dict[str, Any]) -> tuple[ModuleType, Any]:
@@ -105,20 +153,14 @@ def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = N
     """Train a run of `create_local_run` in this process, heartbeating its held job, and end the
     job with the run. Ctrl-C cancels both; returns the run's final status. Raises `JobLost`,
     leaving the run and both jobs as they are, once the held job is no longer this process's."""
-    with db.session() as s:
-        job = jobstore.get(s, job_id=runstore.get_run(s, run_id).job_id or 0)
+    job = in_store(lambda s: jobstore.get(s, job_id=runstore.get_run(s, run_id).job_id or 0), f"run {run_id}")
     job_id, owner = row_id(job), job.worker_id
-    lost = threading.Event()
-
-    def beat() -> None:
-        with db.session() as s:
-            if not jobstore.heartbeat(s, job_id=job_id, worker_id=owner):
-                lost.set()
-
-    beat()  # a job taken over before this process began is lost from the start
+    lease = Lease(job_id, owner, fresh_s=3 * HELD_HEARTBEAT_S)
+    retrying(lease.renew, f"run {run_id}")  # a job taken over before this process began is lost from the start
     try:
-        with beating(beat, HELD_HEARTBEAT_S):
-            state = execute(run_id, progress=progress, echo=echo, owned=lambda: not lost.is_set())
+        with beating(lease.beat, HELD_HEARTBEAT_S):
+            # the store lost in the middle of training: trained on from the checkpoint once it is back
+            state = retrying(lambda: execute(run_id, progress=progress, echo=echo, lease=lease), f"run {run_id}")
     except JobLost:
         raise
     except KeyboardInterrupt:
@@ -131,7 +173,8 @@ def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = N
         with db.session() as s:
             jobstore.fail(s, job_id=job_id, worker_id=owner, error=f"{type(e).__name__}: {e}")
         raise
-    with db.session() as s:
+
+    def end(s: Session) -> None:
         if state == "succeeded":
             jobstore.finish(s, job_id=job_id, worker_id=owner, result={"run_id": run_id, "status": state})
         elif state == "cancelled":
@@ -139,7 +182,19 @@ def run_local(run_id: int, *, progress: Optional[Callable[[int, int], None]] = N
         else:
             jobstore.fail(s, job_id=job_id, worker_id=owner,
                           error=runstore.get_run(s, run_id).error or "run failed")
+    in_store(end, f"run {run_id}")
     return state
+
+
+def in_store(fn: Callable[[Session], T], what: str, lease: Optional[Lease] = None) -> T:
+    """`fn` in a session of its own, tried again while the store is out of reach; with a `lease`,
+    only while the job is still this process's (`Lease.ensure`, else `JobLost`)."""
+    def once() -> T:
+        if lease is not None:
+            lease.ensure(what)
+        with db.session() as s:
+            return fn(s)
+    return retrying(once, what)
 
 
 def options_schema() -> dict[str, Any]:
@@ -169,77 +224,97 @@ def _schema_field(tp: Any) -> dict[str, Any]:
 
 
 class StoreSink:
-    """Tracker sink writing metric points to the store (and dropping redone ones on resume)."""
+    """Tracker sink writing metric points to the store (and dropping redone ones on resume), each
+    write made while the run's job is this process's (`lease`) and tried again through an outage
+    of the store."""
 
-    def __init__(self, run_id: int):
-        self.run_id = run_id
+    def __init__(self, run_id: int, lease: Optional[Lease] = None):
+        self.run_id, self.lease = run_id, lease
 
     def __call__(self, step: int, values: dict[str, float]) -> None:
-        with db.session() as s:
+        tried = False
+
+        def add(s: Session) -> None:
+            nonlocal tried
+            # a commit whose answer was lost with the connection may have been stored: not twice
+            if tried and self._stored(s, step, values):
+                return
+            tried = True
             runstore.add_metrics(s, self.run_id, step, values)
+        in_store(add, f"run {self.run_id}", self.lease)
+
+    def _stored(self, s: Session, step: int, values: dict[str, float]) -> bool:
+        have = {(m.key, m.value) for m in runstore.metrics(s, self.run_id, keys=list(values)) if m.step == step}
+        return bool(values) and all((k, float(v)) in have for k, v in values.items())
 
     def truncate(self, step: int, keep: tuple[str, ...] = ()) -> None:
-        with db.session() as s:
-            runstore.drop_metrics_after(s, self.run_id, step, keep)
+        in_store(lambda s: runstore.drop_metrics_after(s, self.run_id, step, keep), f"run {self.run_id}",
+                 self.lease)
 
 
 def execute(run_id: int, *, should_stop: Optional[Callable[[], bool]] = None,
             progress: Optional[Callable[[int, int], None]] = None, echo: bool = False,
-            owned: Optional[Callable[[], bool]] = None) -> str:
+            lease: Optional[Lease] = None) -> str:
     """Train run `run_id` to its end; returns the final status (succeeded, failed or cancelled).
-    `owned` is asked at each of training's checks whether this process still holds the run's job;
-    when it says no, `JobLost` is raised there and the run is left to its new owner. A run that
-    has ended is not trained again, whoever holds its job: its status comes back."""
-    with db.session() as s:
+    `lease` is the run's job as this process holds it: asked at each of training's checks, and
+    before each write, whether it is still this process's; when not, `JobLost` is raised there and
+    the run is left to its new owner. A run that has ended is not trained again, whoever holds its
+    job: its status comes back. Through an outage of the store the run waits (`in_store`)."""
+    what = f"run {run_id}"
+
+    def start(s: Session) -> tuple[Optional[str], dict[str, Any], Any]:
         row = runstore.get_run(s, run_id)
         if row.status in runstore.FINAL:
-            return row.status
-        if owned is not None and not owned():
+            return row.status, {}, None
+        if lease is not None and not lease.owned():
             raise JobLost(f"run {run_id}'s job is held by another process")
         runstore.mark_running(s, run_id, git_revision=git_revision())
-        spec = json.loads(row.config_json)
-        folder = runstore.run_folder(row)
+        return None, json.loads(row.config_json), runstore.run_folder(row)
+
+    ended, spec, folder = in_store(start, what)  # (a run that ended comes back whoever holds its job)
+    if ended is not None:
+        return ended
     try:
         mod, cfg = resolve(spec)
         runstore.write_json(folder / "config.json", {"algo": spec["algo"], "preset": spec.get("preset"),
                                                      "config": to_dict(cfg)})
         runstore.write_json(folder / "provenance.json", {"git_revision": git_revision()})
     except Exception as e:  # noqa: BLE001 - a bad spec fails the run with the reason
-        return _finish(run_id, "failed", error=f"invalid run options: {e}")
+        return _finish(run_id, "failed", error=f"invalid run options: {e}", lease=lease)
 
     def stop() -> bool:
-        if owned is not None and not owned():
-            raise JobLost(f"run {run_id}'s job is held by another process now; stopped training it here")
+        if lease is not None:
+            lease.ensure(what)
         if should_stop is not None and should_stop():
             return True
-        with db.session() as s:
-            return runstore.cancel_requested(s, run_id)
+        return in_store(lambda s: runstore.cancel_requested(s, run_id), what)
 
     def on_progress(step: int, total: int) -> None:
-        with db.session() as s:
-            runstore.set_progress(s, run_id, step, total)
+        in_store(lambda s: runstore.set_progress(s, run_id, step, total), what, lease)
         if progress is not None:
             progress(step, total)
 
-    tracker = Tracker(folder, sink=StoreSink(run_id), should_stop=stop, progress=on_progress,
+    tracker = Tracker(folder, sink=StoreSink(run_id, lease), should_stop=stop, progress=on_progress,
                       echo=echo)
     try:
         result = mod.train(cfg, tracker)
     except Cancelled:
-        return _finish(run_id, "cancelled")
+        return _finish(run_id, "cancelled", lease=lease)
     except JobLost:
         raise
-    except Exception as e:  # noqa: BLE001 - recorded on the run
+    except Exception as e:  # recorded on the run
+        if unreachable(e):  # not the run's fault: the caller trains it again once the store is back
+            raise
         log.error("run %s failed:\n%s", run_id, traceback.format_exc())
-        return _finish(run_id, "failed", error=f"{type(e).__name__}: {e}")
+        return _finish(run_id, "failed", error=f"{type(e).__name__}: {e}", lease=lease)
     runstore.write_json(folder / "summary.json", result.summary)
-    return _finish(run_id, "succeeded", summary=result.summary)
+    return _finish(run_id, "succeeded", summary=result.summary, lease=lease)
 
 
 def _finish(run_id: int, status: str, summary: Optional[dict] = None,
-            error: Optional[str] = None) -> str:
-    with db.session() as s:
-        runstore.finish_run(s, run_id, status, summary=_finite(summary), error=error)
+            error: Optional[str] = None, lease: Optional[Lease] = None) -> str:
+    in_store(lambda s: runstore.finish_run(s, run_id, status, summary=_finite(summary), error=error),
+             f"run {run_id}", lease)
     return status
 
 

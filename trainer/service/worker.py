@@ -18,6 +18,13 @@ A handler is `handler(job, ctx) -> None`, registered by kind in `HANDLERS`:
 Jobs of a worker that died (no heartbeat for `stale_s`, `paws worker --stale`) are re-queued by
 any live worker, continuously, also while it runs a job of its own. Render processes die with
 their worker (`trainer.sim.render.die_with_parent`).
+
+The store out of reach (PostgreSQL crashed or restarting) stops no worker: claiming, recovering
+and heartbeating wait and try again with a bounded backoff (`trainer.service.outage`), a training
+job waits where it is and trains on, and a job of another kind that failed on the outage goes back
+to the queue rather than failing. A job whose heartbeats lapsed for longer than `stale_s` during
+the outage may be recovered by a worker first: its old worker then stops it before writing
+anything more for it (`train_job.Lease`), and the new one resumes it from its checkpoint.
 """
 
 from __future__ import annotations
@@ -45,6 +52,8 @@ from trainer.labelling.gold import fill_gold_pending
 from trainer.learn.metrics import Cancelled
 from trainer.service import train_job
 from trainer.service.heartbeat import beating
+from trainer.service.outage import note, retrying, unreachable
+from trainer.service.train_job import Lease, in_store
 from trainer.service.videos import render_run_videos
 
 log = logging.getLogger(__name__)
@@ -54,23 +63,20 @@ log = logging.getLogger(__name__)
 class JobContext:
     job_id: int
     worker_id: str
+    lease: Lease
     result: Optional[dict[str, Any]] = None
     _cancelled: bool = field(default=False, repr=False)
-    _lost: bool = field(default=False, repr=False)
 
     def heartbeat(self, progress: Optional[float] = None, message: Optional[str] = None) -> None:
-        with db.session() as s:
-            if not jobstore.heartbeat(s, job_id=self.job_id, worker_id=self.worker_id, progress=progress,
-                                      message=message):
-                self._lost = True
+        note(lambda: self.lease.renew(progress, message), f"job {self.job_id}'s heartbeat")
 
     def owned(self) -> bool:
-        return not self._lost
+        return self.lease.owned()
 
     def cancelled(self) -> bool:
         if not self._cancelled:
-            with db.session() as s:
-                self._cancelled = jobstore.cancel_requested(s, job_id=self.job_id)
+            self._cancelled = in_store(lambda s: jobstore.cancel_requested(s, job_id=self.job_id),
+                                       f"job {self.job_id}")
         return self._cancelled
 
 
@@ -95,13 +101,13 @@ def render_handler(job: Job, ctx: JobContext) -> None:
 def train_handler(job: Job, ctx: JobContext) -> None:
     """The worker's `train` handler: payload {"run_id": int}."""
     run_id = int(job.payload["run_id"])
-    state = train_job.execute(run_id, should_stop=ctx.cancelled, owned=ctx.owned,
-                              progress=lambda step, total: ctx.heartbeat(step / max(total, 1),
-                                                                         f"step {step}/{total}"))
-    with db.session() as s:
-        row = runstore.get_run(s, run_id)
-        ctx.result = {"run_id": run_id, "status": state,
-                      "summary": json.loads(row.summary_json or "null")}
+    # the store lost in the middle of training: trained on from the checkpoint once it is back
+    state = retrying(lambda: train_job.execute(
+        run_id, should_stop=ctx.cancelled, lease=ctx.lease,
+        progress=lambda step, total: ctx.heartbeat(step / max(total, 1), f"step {step}/{total}")),
+        f"run {run_id}")
+    row = in_store(lambda s: runstore.get_run(s, run_id), f"run {run_id}")
+    ctx.result = {"run_id": run_id, "status": state, "summary": json.loads(row.summary_json or "null")}
     if state == "cancelled":
         raise Cancelled()
     if state == "failed":
@@ -142,18 +148,20 @@ HANDLERS: dict[str, Handler] = {
 
 def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
     """Run one claimed job to its end state; returns that state, or "lost" for a job that stopped
-    being this worker's while it ran (left as its new owner has it)."""
+    being this worker's while it ran (left as its new owner has it), or "released" for one that
+    failed on an outage of the store (back in the queue)."""
     job_id = row_id(job)
-    ctx = JobContext(job_id, worker_id)
+    # a write for the job waits for a heartbeat of its own when the last one is older than two beats
+    ctx = JobContext(job_id, worker_id, Lease(job_id, worker_id, fresh_s=2 * heartbeat_s))
     handler = HANDLERS.get(job.kind)
+    what = f"job {job_id}"
     try:
-        with beating(ctx.heartbeat, heartbeat_s):
+        with beating(ctx.lease.beat, heartbeat_s):
             if handler is None:
                 raise RuntimeError(f"no handler for job kind {job.kind!r}; known: {', '.join(HANDLERS)}")
             handler(job, ctx)
     except Cancelled:
-        with db.session() as s:
-            jobstore.mark_cancelled(s, job_id=job_id, worker_id=worker_id)
+        in_store(lambda s: jobstore.mark_cancelled(s, job_id=job_id, worker_id=worker_id), what)
         return "cancelled"
     except train_job.JobLost as e:  # its new owner ends it
         log.warning("job %s: %s", job.id, e)
@@ -163,12 +171,15 @@ def run_job(job: Job, worker_id: str, heartbeat_s: float = 10.0) -> str:
             jobstore.release(s, job_id=job_id, worker_id=worker_id)
         raise
     except Exception as e:  # noqa: BLE001 - recorded on the job
+        if unreachable(e):  # not the job's fault: it runs again once the store is back
+            log.warning("job %s stopped on an outage of the label store; back in the queue", job.id)
+            in_store(lambda s: jobstore.release(s, job_id=job_id, worker_id=worker_id), what)
+            return "released"
         log.error("job %s failed:\n%s", job.id, traceback.format_exc())
-        with db.session() as s:
-            jobstore.fail(s, job_id=job_id, worker_id=worker_id, error=f"{type(e).__name__}: {e}")
+        error = f"{type(e).__name__}: {e}"
+        in_store(lambda s: jobstore.fail(s, job_id=job_id, worker_id=worker_id, error=error), what)
         return "failed"
-    with db.session() as s:
-        jobstore.finish(s, job_id=job_id, worker_id=worker_id, result=ctx.result)
+    in_store(lambda s: jobstore.finish(s, job_id=job_id, worker_id=worker_id, result=ctx.result), what)
     return "succeeded"
 
 
@@ -204,11 +215,20 @@ def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = Non
     done = threading.Event()
     recovery = threading.Thread(target=_recover_while, args=(stale_s, done), daemon=True)
     recovery.start()
+
+    def next_job() -> Optional[Job]:
+        with db.session() as s:
+            recover(s, stale_s)
+            return jobstore.claim(s, kinds=kinds, worker_id=worker_id)
+
     try:
         while not stop.is_set():
-            with db.session() as s:
-                recover(s, stale_s)
-                job = jobstore.claim(s, kinds=kinds, worker_id=worker_id)
+            try:  # an outage of the store is waited out here, however long
+                job = retrying(next_job, f"worker {worker_id}", stop=stop)
+            except Exception as e:
+                if stop.is_set() and unreachable(e):
+                    break
+                raise
             if job is None:
                 if once:
                     break
@@ -224,10 +244,13 @@ def run_worker(kinds: Optional[list[str]] = None, worker_id: Optional[str] = Non
 
 
 def _recover_while(stale_s: float, done: threading.Event) -> None:
+    def once() -> None:
+        with db.session() as s:
+            recover(s, stale_s)
+
     while not done.wait(max(0.5, stale_s / 4)):
         try:
-            with db.session() as s:
-                recover(s, stale_s)
+            note(once, "recovering stale jobs")
         except Exception:
             log.exception("recovering stale jobs failed")
 
