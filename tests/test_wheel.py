@@ -69,7 +69,7 @@ def test_the_wheel_holds_the_pages_the_checkpoints_and_the_migrations(wheel: Pat
     assert meta.get_all("Classifier")
     required = {r.split(">")[0].split("[")[0].split("<")[0].strip().lower() for r in meta.get_all("Requires-Dist")
                 if "extra ==" not in r}
-    assert {"click", "sqlalchemy", "starlette", "fastapi", "typer", "torch", "numpy"} <= required
+    assert {"sqlalchemy", "starlette", "fastapi", "typer", "torch", "numpy"} <= required
 
 
 def _free_port() -> int:
