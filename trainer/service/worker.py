@@ -256,8 +256,26 @@ def _recover_while(stale_s: float, done: threading.Event) -> None:
 
 
 def main_loop(kinds: Optional[list[str]] = None, poll_s: float = 1.0, stale_s: float = 60.0) -> None:
-    """The `paws worker` entry point: runs until Ctrl-C."""
+    """The `paws worker` entry point: runs until Ctrl-C (or SIGTERM, which the CLI turns into one).
+    An interrupt that lands inside a database call can come out as the driver's error about the
+    connection it cut short; that is a stop too, not a failure."""
     try:
         run_worker(kinds, poll_s=poll_s, stale_s=stale_s)
     except KeyboardInterrupt:
         log.info("worker stopped")
+    except Exception as e:
+        if not interrupted(e):
+            raise
+        log.info("worker stopped (%s while stopping)", type(e).__name__)
+
+
+def interrupted(e: BaseException) -> bool:
+    """Whether `e` was raised while a KeyboardInterrupt was being handled (anywhere in its chain)."""
+    seen: set[int] = set()
+    cur: Optional[BaseException] = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
