@@ -48,6 +48,12 @@ class Evaluator:
 
     def __call__(self, act: Callable[[np.ndarray], np.ndarray]) -> dict[str, float]:
         """act: obs (E, D_obs) -> action (E, D_act)."""
+        success, returns = self.episodes(act)
+        return {"eval/success_rate": float(success.mean()), "eval/return": float(returns.mean())}
+
+    def episodes(self, act: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Every episode once, all environments stepped in lockstep with one `act` call per step
+        for all of them: per-episode success (E,) bool and undiscounted return (E,)."""
         obs = np.stack([env.reset(seed=s) for env, s in zip(self.envs, self.episode_seeds)])
         returns = np.zeros(len(self.envs))
         success = np.zeros(len(self.envs), dtype=bool)
@@ -57,7 +63,7 @@ class Evaluator:
             obs = np.stack([o for o, _, _, _ in out])
             returns += [r for _, r, _, _ in out]
             success |= [info["success"] for _, _, _, info in out]
-        return {"eval/success_rate": float(success.mean()), "eval/return": float(returns.mean())}
+        return success, returns
 
     def close(self) -> None:
         for env in self.envs:

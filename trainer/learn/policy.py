@@ -26,16 +26,16 @@ import contextlib
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Optional, Union
 
 import numpy as np
 import torch
 import torch.nn as nn
 
 from trainer import seeds
-from trainer.learn.data import OfflineData, segment_batch
+from trainer.learn.data import OfflineData
 from trainer.learn.evaluation import EvalConfig, Evaluator, summarise
 from trainer.learn.metrics import Tracker
 
@@ -105,7 +105,7 @@ class Dropout(nn.Module):
 
     The same as `nn.Dropout` (each unit zeroed with probability p, p quantised to 1/65536, the rest
     scaled by 1/(1-p)); torch's CPU Bernoulli draw took a third of a policy step (10 ms for a
-    1024 x 512 mask on one thread), PCG64's bytes take a fifth of that. The seed is drawn from
+    1024 x 512 mask on one thread), PCG64's bits take a fifth of that. The seed is drawn from
     torch's global generator, so `torch.manual_seed` fixes the masks as it fixes everything else.
     On a GPU it is torch's own.
     """
@@ -123,22 +123,40 @@ class Dropout(nn.Module):
         if x.device.type != "cpu":
             return nn.functional.dropout(x, self.p, training=True)
         seed = int(torch.randint(0, 2**62, (1,)).item())
-        u = np.frombuffer(np.random.Generator(np.random.PCG64(seed)).bytes(2 * x.numel()), dtype=np.uint16)
-        mask = (u < self.keep_below).astype(np.float32)  # 1 or 0, then 1/(1-p) or 0: np.where with
-        mask *= np.float32(1 / (1 - self.p))  # two scalars gives the same mask at 7 times the cost
+        keep = pcg64_uint16(seed, x.numel()) < self.keep_below
+        mask = np.multiply(keep, np.float32(1 / (1 - self.p)), dtype=np.float32)  # 1/(1-p) or 0
         return x * torch.from_numpy(mask.reshape(x.shape)).to(device=x.device, dtype=x.dtype)
 
 
-def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> nn.Sequential:
+def pcg64_uint16(seed: int, n: int) -> np.ndarray:
+    """The first `n` little-endian uint16s of `Generator(PCG64(seed)).bytes(2 n)`, read straight
+    from the generator's 64-bit outputs: `bytes` draws the same bits as 32-bit halves (low half
+    first) and copies them three times on the way, which took a third of the mask's time."""
+    words = np.random.PCG64(seed).random_raw((n + 3) // 4)  # 4 uint16s per 64-bit output
+    return words.astype("<u8", copy=False).view("<u2")[:n]
+
+
+class MLP(nn.Sequential):
+    """Linear layers and ReLUs over the last dimension, the leading ones flattened into rows first:
+    each Linear is then one matrix product with an output of its own (the same `addmm` that
+    `nn.Linear` runs on a flattened view), so the ReLUs can work in place without autograd copying
+    views back in the backward pass."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        lead = x.shape[:-1]
+        return super().forward(x.reshape(-1, x.shape[-1])).reshape(*lead, -1)
+
+
+def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> MLP:
     layers: list[nn.Module] = []
     d = inp
     for _ in range(depth):
-        layers += [nn.Linear(d, hidden), nn.ReLU()]
+        layers += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]
         if dropout > 0:
             layers.append(Dropout(dropout))
         d = hidden
     layers.append(nn.Linear(d, out))
-    return nn.Sequential(*layers)
+    return MLP(*layers)
 
 
 class GaussianPolicy(nn.Module):
@@ -184,7 +202,17 @@ class Result:
     history: dict[str, list[tuple[int, float]]]
 
 
-LossFn = Callable[[np.random.Generator], tuple[torch.Tensor, dict[str, float]]]
+Stats = Mapping[str, Union[float, torch.Tensor]]
+"""A step's logged numbers: floats, or 0-d tensors read once per evaluation block (no sync a step)."""
+LossFn = Callable[[np.random.Generator], tuple[torch.Tensor, Stats]]
+
+
+def add_stats(sums: dict[str, Any], stats: Stats) -> None:
+    """Adds a step's stats to the block's sums, in float64 as Python's floats would: a tensor is
+    read when the block ends, not at every step."""
+    for key, v in stats.items():
+        value = v.detach().double() if isinstance(v, torch.Tensor) else float(v)
+        sums[key] = sums.get(key, 0.0) + value
 
 
 class PolicyFitter:
@@ -197,12 +225,13 @@ class PolicyFitter:
         self.tracker, self.device, self.seed, self.total_steps = tracker, device, seed, total_steps
         self.policy = GaussianPolicy(data.obs_dim, data.action_dim, cfg).to(device)
         self.lr = lr if lr is not None else cfg.lr
-        self.opt = torch.optim.Adam(self.policy.parameters(), lr=self.lr)
+        self.opt = self.new_optimizer()
         self.schedule: Callable[[int], float] = lambda step: 1.0
         """Learning-rate multiplier for the update at `step` (0-based)."""
         self.step = 0
         self.extra: dict[str, Any] = {}
         self._evaluator: Optional[Evaluator] = None
+        self._data_tensors: Optional[tuple[torch.Tensor, torch.Tensor]] = None
 
     # --- checkpoints ---------------------------------------------------------------------
     def restore(self, ckpt: Optional[dict[str, Any]]) -> bool:
@@ -213,9 +242,15 @@ class PolicyFitter:
         self.step = int(ckpt["step"])
         return True
 
+    def new_optimizer(self) -> torch.optim.Adam:
+        """Adam over the policy's parameters. `foreach` updates all of them in one multi-tensor
+        call per operation, bit for bit the per-tensor loop's numbers (`fused`, faster still, is
+        not: it rounds differently)."""
+        return torch.optim.Adam(self.policy.parameters(), lr=self.lr, foreach=True)
+
     def reset_optimizer(self) -> None:
         """A fresh Adam (no moments), as CPL does when it switches from BC to its own loss."""
-        self.opt = torch.optim.Adam(self.policy.parameters(), lr=self.lr)
+        self.opt = self.new_optimizer()
 
     def checkpoint(self) -> None:
         self.tracker.save_checkpoint({"step": self.step, "policy": self.policy.state_dict(),
@@ -229,7 +264,7 @@ class PolicyFitter:
             end = min(until, (self.step // every + 1) * every)
             rng, torch_seed = seeds.policy_step_rng(self.seed, self.step)
             torch.manual_seed(torch_seed)
-            sums: dict[str, float] = {}
+            sums: dict[str, Any] = {}
             n = end - self.step
             self.policy.train()
             t0 = time.perf_counter()
@@ -240,11 +275,10 @@ class PolicyFitter:
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
                 self.opt.step()
-                for k, v in stats.items():
-                    sums[k] = sums.get(k, 0.0) + float(v)
+                add_stats(sums, stats)
             dt = max(time.perf_counter() - t0, 1e-9)
             self.step = end
-            values = {k: v / n for k, v in sums.items()}
+            values = {k: float(v) / n for k, v in sums.items()}
             values["perf/steps_per_s"] = n / dt
             values["perf/samples_per_s"] = n * samples_per_step / dt
             if self.step % every == 0 or self.step == self.total_steps:
@@ -269,6 +303,14 @@ class PolicyFitter:
         self.policy.train()
         return out
 
+    def data_tensors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """D's observations and actions as tensors on the device, made once (on the CPU they share
+        the arrays' memory): a batch is an `index_select` of them."""
+        if self._data_tensors is None:
+            self._data_tensors = (torch.as_tensor(self.data.obs, device=self.device),
+                                  torch.as_tensor(self.data.action, device=self.device))
+        return self._data_tensors
+
     def weighted_mle_loss(self, weights: np.ndarray) -> LossFn:
         """Eq. 6-7: - sum_{i,t} w_{i,t} log pi(a_t|s_t) over D, weights (K, T), estimated per batch.
 
@@ -287,14 +329,14 @@ class PolicyFitter:
         rel = torch.as_tensor(w / np.maximum(seg_mean, 1e-300)[:, None], dtype=torch.float32,
                               device=self.device)  # (K, T): step weight / its segment's mean
         k = len(self.data.obs)
+        obs, action = self.data_tensors()  # (K, T, D_obs), (K, T, D_act)
 
-        def loss_fn(rng: np.random.Generator) -> tuple[torch.Tensor, dict[str, float]]:
-            idx = rng.choice(k, size=self.cfg.batch_segments, replace=True, p=p)
-            batch = segment_batch(self.data, idx, self.device)  # obs (B, T, D_obs), action (B, T, D_act)
+        def loss_fn(rng: np.random.Generator) -> tuple[torch.Tensor, Stats]:
+            idx = torch.as_tensor(rng.choice(k, size=self.cfg.batch_segments, replace=True, p=p), device=self.device)
             with autocast(self.rt, self.device):
-                logp = self.policy.log_prob(batch["obs"], batch["action"])  # (B, T)
-            loss = -(rel[idx] * logp).mean()
-            return loss, {"train/policy_loss": loss.item(), "train/log_prob": logp.mean().item()}
+                logp = self.policy.log_prob(obs.index_select(0, idx), action.index_select(0, idx))  # (B, T)
+            loss = -(rel.index_select(0, idx) * logp).mean()
+            return loss, {"train/policy_loss": loss.detach(), "train/log_prob": logp.detach().mean()}
 
         return loss_fn
 

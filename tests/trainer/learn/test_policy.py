@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -35,15 +36,17 @@ def tiny_fitter(batch_segments: int = 16) -> PolicyFitter:
 
 @pytest.fixture
 def drawn(monkeypatch: pytest.MonkeyPatch) -> list[np.ndarray]:
-    """Every index array `weighted_mle_loss`'s batches ask `segment_batch` for."""
+    """Every batch's segment indices, read off the observations the policy is asked about (segment
+    k's observations are all k in `tiny_data`)."""
     seen: list[np.ndarray] = []
-    real = policy_mod.segment_batch
+    real = GaussianPolicy.log_prob
 
-    def spy(data, idx, device):
-        seen.append(np.asarray(idx).copy())
-        return real(data, idx, device)
+    def spy(self, obs, action):
+        if obs.dim() == 3:  # a batch (B, T, D_obs), not a test's own call
+            seen.append(obs[:, 0, 0].long().numpy().copy())  # (B,)
+        return real(self, obs, action)
 
-    monkeypatch.setattr(policy_mod, "segment_batch", spy)
+    monkeypatch.setattr(GaussianPolicy, "log_prob", spy)
     return seen
 
 
@@ -96,8 +99,68 @@ def test_batch_loss_weights_steps_relative_to_their_segment_mean(drawn):
     # Raw weights (2, 4, 6) would give 4x this.
     expected = -(0.5 * logp[0] + 1.0 * logp[1] + 1.5 * logp[2]).item() / 3
     assert loss.item() == pytest.approx(expected, rel=1e-5)
-    assert stats["train/policy_loss"] == pytest.approx(expected, rel=1e-5)
-    assert stats["train/log_prob"] == pytest.approx(logp.mean().item(), rel=1e-5)
+    assert float(stats["train/policy_loss"]) == pytest.approx(expected, rel=1e-5)
+    assert float(stats["train/log_prob"]) == pytest.approx(logp.mean().item(), rel=1e-5)
+
+
+def reference_log_prob(policy: GaussianPolicy, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """log pi(a|s) written out plainly: each layer on the (B, T, D) batch, ReLU out of place and the
+    dropout mask from `Generator.bytes` as first written."""
+    x = obs
+    for layer in policy.net:
+        if isinstance(layer, torch.nn.Linear):
+            x = torch.nn.functional.linear(x, layer.weight, layer.bias)
+        elif isinstance(layer, torch.nn.ReLU):
+            x = torch.relu(x)
+        else:
+            seed = int(torch.randint(0, 2**62, (1,)).item())
+            u = np.frombuffer(np.random.Generator(np.random.PCG64(seed)).bytes(2 * x.numel()), dtype=np.uint16)
+            mask = (u < layer.keep_below).astype(np.float32) * np.float32(1 / (1 - layer.p))
+            x = x * torch.from_numpy(mask.reshape(x.shape))
+    mean = torch.tanh(x.float())
+    z = (action - mean) / torch.full_like(mean, math.log(policy.cfg.fixed_std)).exp()
+    return (-0.5 * z.square()).sum(-1)
+
+
+def test_update_is_bit_for_bit_a_plain_reference_update():
+    """The fitter's loss, gradients and Adam step (pre-stacked tensors, flattened rows, in-place
+    ReLU, the mask from raw PCG64 words, multi-tensor Adam) equal the straightforward ones exactly."""
+    torch.manual_seed(0)
+    data = tiny_data()
+    cfg = PolicyConfig(hidden=16, depth=2, dropout=0.25, batch_segments=5)
+    rt = RuntimeConfig(device="cpu", threads=1, bf16=False)
+    fitter = PolicyFitter(data, cfg, EvalConfig(), rt, Tracker(), torch.device("cpu"), seed=0, total_steps=3)
+    ref = copy.deepcopy(fitter.policy)
+    ref_opt = torch.optim.Adam(ref.parameters(), lr=cfg.lr, foreach=False)
+    weights = np.array([[1.0, 2.0, 3.0], [0.5, 0.5, 0.5], [0.0, 1.0, 0.0], [4.0, 1.0, 1.0]])
+    loss_fn = fitter.weighted_mle_loss(weights)
+    seg_mean = weights.mean(-1)
+    rel = torch.as_tensor(weights / seg_mean[:, None], dtype=torch.float32)
+    rng, ref_rng = np.random.default_rng(5), np.random.default_rng(5)
+    for step in range(3):
+        torch.manual_seed(100 + step)
+        loss, _ = loss_fn(rng)
+        fitter.opt.zero_grad()
+        loss.backward()
+        torch.manual_seed(100 + step)
+        idx = ref_rng.choice(K, size=5, replace=True, p=seg_mean / seg_mean.sum())
+        logp = reference_log_prob(ref, torch.as_tensor(data.obs[idx]), torch.as_tensor(data.action[idx]))
+        ref_loss = -(rel[idx] * logp).mean()
+        ref_opt.zero_grad()
+        ref_loss.backward()
+        assert torch.equal(loss, ref_loss)
+        for p, q in zip(fitter.policy.parameters(), ref.parameters()):
+            assert torch.equal(p.grad, q.grad)
+        fitter.opt.step()
+        ref_opt.step()
+        for p, q in zip(fitter.policy.parameters(), ref.parameters()):
+            assert torch.equal(p, q)
+
+
+@pytest.mark.parametrize("n", [1, 3, 5, 8, 1023])
+def test_pcg64_uint16_are_the_generators_bytes(n):
+    want = np.frombuffer(np.random.Generator(np.random.PCG64(9)).bytes(2 * n), dtype="<u2")
+    assert np.array_equal(policy_mod.pcg64_uint16(9, n), want)
 
 
 @pytest.mark.parametrize("bad", [
