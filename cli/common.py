@@ -20,10 +20,10 @@ from pydantic import ValidationError
 from tqdm import tqdm
 from typer.core import TyperGroup
 
-from server.unavailable import fault
 from storage.arrays import CorruptDataError
 from storage.datasets import DatasetNotFound
 from storage.db import MAX_INTEGER
+from storage.faults import FULL, FULL_TEXT, UNREACHABLE, store_fault
 from storage.labels import NotFound
 
 
@@ -72,11 +72,11 @@ def error_message(e: BaseException) -> Optional[str]:
         return str(e)
     if isinstance(e, typer.TyperException):  # a usage error click found: unknown command, bad value
         return e.format_message() if hasattr(e, "format_message") else str(e)
-    found = fault(e)  # a full disk (507), or the store not reachable (503): as the server tells them apart
-    if found is not None and found[0] == 507:
+    found = store_fault(e)  # a full disk, or the store not reachable: as the server tells them apart
+    if found == FULL:
         name = getattr(e, "filename", None)
-        return found[1] + (f" ({name})" if name else "")
-    if found is not None:
+        return FULL_TEXT + (f" ({name})" if name else "")
+    if found == UNREACHABLE:
         why = str(getattr(e, "orig", None) or e).strip().splitlines()
         return f"the label store cannot be reached ({why[0] if why else type(e).__name__}); run it again once it is back"
     return None

@@ -14,58 +14,28 @@ goes on as before (the exception handlers of `server.app`, or 500)."""
 
 from __future__ import annotations
 
-import errno
 import logging
-import sqlite3
 from typing import Optional
 
-import psycopg
-import psycopg.errors
-from sqlalchemy import exc as sa_exc
 from starlette.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from storage import db
+from storage.faults import FULL, FULL_TEXT, UNREACHABLE, store_fault
 
 log = logging.getLogger(__name__)
 
 RETRY_AFTER_S = 2  # what a 503 tells the client to wait before trying again
 UNAVAILABLE = "the label store is unavailable; retrying will work once it is back"
-FULL = "no space left for the store or the data folder; free some and try again"
-
-
-def _causes(exc: BaseException) -> list[BaseException]:
-    """`exc`, the driver's error a SQLAlchemy error wraps, and the errors it was raised from."""
-    seen: list[BaseException] = []
-    todo: list[Optional[BaseException]] = [exc]
-    while todo:
-        e = todo.pop()
-        if e is None or any(e is x for x in seen) or len(seen) > 8:
-            continue
-        seen.append(e)
-        todo += [getattr(e, "orig", None), e.__cause__, e.__context__]
-    return seen
 
 
 def fault(exc: BaseException) -> Optional[tuple[int, str]]:
-    """(status, detail) for an error that is the store's or the disk's fault, else None."""
-    for e in _causes(exc):
-        if isinstance(e, OSError) and e.errno in (errno.ENOSPC, errno.EDQUOT):
-            return 507, FULL
-        if isinstance(e, sqlite3.OperationalError):
-            code = getattr(e, "sqlite_errorcode", None)
-            if code == sqlite3.SQLITE_FULL:
-                return 507, FULL
-            if code in (sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED):
-                return 503, UNAVAILABLE
-        if isinstance(e, psycopg.errors.DiskFull):
-            return 507, FULL
-        if isinstance(e, psycopg.OperationalError):  # connection refused or lost, shutdown, recovery
-            return 503, UNAVAILABLE
-        if isinstance(e, (db.Busy, sa_exc.TimeoutError, sa_exc.DisconnectionError)):
-            return 503, UNAVAILABLE
-        if isinstance(e, sa_exc.DBAPIError) and e.connection_invalidated:
-            return 503, UNAVAILABLE
+    """(status, detail) for an error that is the store's or the disk's fault
+    (`storage.faults.store_fault`), else None."""
+    kind = store_fault(exc)
+    if kind == FULL:
+        return 507, FULL_TEXT
+    if kind == UNREACHABLE:
+        return 503, UNAVAILABLE
     return None
 
 

@@ -10,17 +10,12 @@ try after the database is back gets a fresh connection."""
 from __future__ import annotations
 
 import logging
-import sqlite3
 import threading
 import time
 from collections.abc import Callable
 from typing import Optional, TypeVar
 
-import psycopg
-import psycopg.errors
-from sqlalchemy import exc as sa_exc
-
-from storage import db
+from storage.faults import UNREACHABLE, store_fault
 
 log = logging.getLogger(__name__)
 
@@ -33,27 +28,11 @@ T = TypeVar("T")
 
 
 def unreachable(exc: BaseException) -> bool:
-    """Whether `exc` (or what it wraps or was raised from) says the store cannot be reached now:
-    connection refused or lost, the server shutting down or in recovery, no pool connection in
-    time, a SQLite lock not freed within the busy timeout."""
-    seen: list[BaseException] = []
-    todo: list[Optional[BaseException]] = [exc]
-    while todo and len(seen) < 8:
-        e = todo.pop()
-        if e is None or any(e is x for x in seen):
-            continue
-        seen.append(e)
-        if isinstance(e, psycopg.OperationalError) and not isinstance(e, psycopg.errors.DiskFull):
-            return True
-        if isinstance(e, sqlite3.OperationalError) and getattr(e, "sqlite_errorcode", None) in (
-                sqlite3.SQLITE_BUSY, sqlite3.SQLITE_LOCKED):
-            return True
-        if isinstance(e, (db.Busy, sa_exc.TimeoutError, sa_exc.DisconnectionError)):
-            return True
-        if isinstance(e, sa_exc.DBAPIError) and e.connection_invalidated:
-            return True
-        todo += [getattr(e, "orig", None), e.__cause__, e.__context__]
-    return False
+    """Whether `exc` (or what it wraps or was raised from) says the store cannot be reached now
+    (`storage.faults`): connection refused or lost, the server shutting down or in recovery, no
+    pool connection in time, a SQLite lock not freed within the busy timeout. A full disk is not
+    an outage."""
+    return store_fault(exc) == UNREACHABLE
 
 
 class _State:
