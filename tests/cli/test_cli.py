@@ -71,7 +71,7 @@ def test_create_list_show_label_export(tmp_path):
     (("label", "oracle", "--dataset", "42", "--pairs", "3"), "no dataset with id 42"),
     (("label", "oracle", "--dataset", "1"), "exactly one of --pairs"),
     (("import", "/nonexistent/export"), "not a paws export folder"),
-    (("dataset", "create", "--task", "Hopper-v5"), "Hopper-v5 has no scripted expert"),
+    (("dataset", "create", "--task", "Hopper-v5", "--behaviour", "scripted"), "Hopper-v5 has no scripted expert"),
     (("dataset", "create", "--task", "door-open-v3", "--behaviour", "noisy"), "unknown behaviour 'noisy'; known: auto"),
     # usage errors: the same one line and status 2, no traceback
     (("dataset", "show", "abc"), "error: Invalid value for 'dataset_id'"),
