@@ -55,7 +55,8 @@ def one_start(data: Path, task: str, timeout: float) -> dict[str, float]:
         port = free.getsockname()[1]
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "demo", "--task", task, "--port", str(port)],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
+                            start_new_session=True,  # and Ctrl-C reaches it where this runs with SIGINT ignored
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines: queue.Queue[tuple[float, str]] = queue.Queue()
     threading.Thread(target=lambda: [lines.put((time.monotonic(), ln)) for ln in proc.stdout or []],
                      daemon=True).start()

@@ -230,8 +230,8 @@ def run_demo(dataset_id: int, human_pairs: int, host: str, port: int) -> None:
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C while stopping: no traceback
         typer.echo("stopped: the server and the worker are shut down")
-    finally:
-        _stop(worker, signal.SIGINT)
+    finally:  # SIGTERM, which every paws process takes as Ctrl-C (cli.main), whatever it inherited for SIGINT
+        _stop(worker, signal.SIGTERM)
         _stop(server, signal.SIGTERM)
 
 

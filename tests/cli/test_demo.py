@@ -63,7 +63,9 @@ def test_the_demo_prints_its_links_and_progress_and_stops_with_one_line(dataset)
     env = dict(os.environ, PAWS_ADMIN_TOKEN="demo-admin-token", PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "cli.main", "demo", "--pairs", "2", "--human-pairs", "2",
                              "--port", "8765"], cwd=Path(__file__).resolve().parents[2], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            # a test run in the background inherits SIGINT ignored; Ctrl-C must reach it
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines: list[str] = []
     said: queue.Queue[str] = queue.Queue()
     out = proc.stdout
