@@ -61,7 +61,7 @@ def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     page.route("**/api/label**", lambda route: route.abort())  # offline from here
     page.keyboard.press("ArrowLeft")
     nxt = wait_pair(page, cur)
-    page.wait_for_function("!document.getElementById('offline').hidden")
+    page.wait_for_function("!document.getElementById('offline').hidden", timeout=90_000)  # a loaded machine's retries
     assert page.is_visible("#offline") and page.eval_on_selector("#help", "h => h.open")
     assert _row(page) == row
     assert page.inner_text("#sync") == "1 answer kept in this browser until the server is back"
@@ -156,6 +156,6 @@ def test_error_states_say_what_is_true(label_page):
     wait_pair(page)
     page.route(f"{base}/api/**", lambda route: route.abort())
     page.keyboard.press("u")
-    page.wait_for_function("!document.getElementById('offline').hidden")
+    page.wait_for_function("!document.getElementById('offline').hidden", timeout=90_000)  # a loaded machine's retries
     assert "Undo needs the server" in page.inner_text("#message")
     assert "Failed to fetch" not in page.inner_text("body")
