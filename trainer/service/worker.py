@@ -44,6 +44,7 @@ from storage import jobs as jobstore
 from storage import labels as labelstore
 from storage import runs as runstore
 from storage import videos as videostore
+from storage.faults import causes
 from storage.jobs import Job
 from storage.models import row_id
 from trainer.labelling.active import fill_pending
@@ -271,11 +272,4 @@ def main_loop(kinds: Optional[list[str]] = None, poll_s: float = 1.0, stale_s: f
 
 def interrupted(e: BaseException) -> bool:
     """Whether `e` was raised while a KeyboardInterrupt was being handled (anywhere in its chain)."""
-    seen: set[int] = set()
-    cur: Optional[BaseException] = e
-    while cur is not None and id(cur) not in seen:
-        if isinstance(cur, KeyboardInterrupt):
-            return True
-        seen.add(id(cur))
-        cur = cur.__cause__ or cur.__context__
-    return False
+    return any(isinstance(c, KeyboardInterrupt) for c in causes(e))
