@@ -82,6 +82,8 @@ report: setup
 	$(BIN)/python -m experiments.level_table --page docs/results/behaviour-levels.md > /dev/null
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
 		$(TABLE1_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
+	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.credit \
+		--results experiments/table1/results.json --out experiments/table1 --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \
 		$(TABLE2_ARGS) --report-only --page docs/results/locomotion.md > /dev/null; fi
 

@@ -193,6 +193,18 @@ class GaussianPolicy(nn.Module):
         return self(obs)[0]
 
 
+def load_policy(folder: Union[str, os.PathLike[str]]) -> GaussianPolicy:
+    """The final policy a run saved in its folder (`checkpoints/policy.pt`, written by
+    `PolicyFitter.finish`), on the CPU, in evaluation mode."""
+    path = os.path.join(folder, "checkpoints", "policy.pt")
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"{path}: the run saved no policy")
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    policy = GaussianPolicy(int(saved["obs_dim"]), int(saved["action_dim"]), PolicyConfig(**saved["policy_config"]))
+    policy.load_state_dict(saved["state_dict"])
+    return policy.eval()
+
+
 @dataclass
 class Result:
     """What `train(cfg)` returns: the summary numbers and the trained policy."""

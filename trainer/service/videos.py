@@ -26,24 +26,13 @@ from trainer import seeds
 from trainer.learn.evaluation import EvalConfig
 from trainer.learn.inspect import NoWeights, run_weights
 from trainer.learn.metrics import Cancelled
-from trainer.learn.policy import GaussianPolicy, PolicyConfig
+from trainer.learn.policy import load_policy
 from trainer.sim.render import ClipSpec, ClipWriter, SegmentRenderer
 
 log = logging.getLogger(__name__)
 
 SIZE = 128  # pixels, width = height
 FPS = 20.0
-
-
-def load_policy(folder: Any) -> GaussianPolicy:
-    """The final policy a run saved (`checkpoints/policy.pt`), on the CPU, in evaluation mode."""
-    path = folder / "checkpoints" / "policy.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: the run saved no policy")
-    saved = torch.load(path, map_location="cpu", weights_only=True)
-    policy = GaussianPolicy(int(saved["obs_dim"]), int(saved["action_dim"]), PolicyConfig(**saved["policy_config"]))
-    policy.load_state_dict(saved["state_dict"])
-    return policy.eval()
 
 
 def write_segment_weights(folder: Any, out: Any) -> bool:

@@ -1,0 +1,288 @@
+"""Temporal credit assignment, measured on finished runs: the paper's Fig. 1 and Table 11.
+
+    PAWS_DATA_DIR=paws-table1 python -m experiments.credit --results experiments/table1/results.json \
+        --out experiments/table1 --page docs/results/ten-tasks.md
+
+Both compare a run with the expert: the best level's SAC actor, the oracle that labelled the run's
+preferences (`trainer.labelling.oracle.teacher_for`).
+
+- **Advantages (Fig. 1).** A PAWS run's advantage model A_phi scores every segment of D per step
+  (`trainer.algos.paws.score_all`). The expert's advantage of a step is
+  log pi*(a_t|s_t) - E_{a ~ pi*(.|s_t)} log pi*(a|s_t) (the `advantage` oracle's score). Spearman's
+  rank correlation between the two is taken over whole segments (A(tau) = sum_t gamma^t A_phi
+  against the expert's sum) and over single steps (every step of D). The paper's claim: segments
+  are ranked right, single steps are not. The figure bins D by the expert's rank and plots the
+  learned value's mean per bin, segments on top and steps below.
+- **Likelihoods (Table 11).** For each of `SEGMENTS` segments of D (one fixed draw a dataset, the
+  same for every run on it), Spearman's rank correlation over the segment's steps between the
+  expert's log-likelihood of the data's actions and the trained policy's, then the mean over the
+  segments. Compared between PAWS (segment weights) and PAWS-state (step weights) of the same seed.
+
+Differences from the paper: the paper trains Fig. 1's advantage model on preferences over every
+segment and Table 11's runs with the transformer advantage model at 50 preferences; here both come
+from the runs a results file holds (the MLP advantage model at that file's preference count).
+
+Per-run numbers are kept in `--out`/credit.json, so a second call computes only new runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from experiments.report import mean_2se, write_block
+
+SEGMENTS = 100
+"""Segments a task's likelihood correlation is averaged over (the paper's Appendix G: 100)."""
+
+BINS = 50
+"""Bins of the expert's rank in the figure."""
+
+PAPER_TABLE11 = {  # Spearman's r, state / segment, mean over 5 seeds (the paper's Table 11)
+    "button-press-v3": (0.164, 0.177), "door-open-v3": (0.276, 0.303), "drawer-open-v3": (0.162, 0.175),
+    "faucet-close-v3": (-0.153, -0.132), "lever-pull-v3": (0.030, 0.032), "peg-insert-side-v3": (0.089, 0.093),
+    "plate-slide-v3": (0.016, 0.023), "push-back-v3": (0.036, 0.056), "sweep-into-v3": (0.124, 0.125),
+    "window-close-v3": (-0.018, 0.005),
+}
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of two equally long vectors (ties share their mean rank, the
+    paper's Eq. 26); NaN where either is constant."""
+    from scipy.stats import rankdata
+
+    rx, ry = rankdata(np.asarray(x, np.float64)), rankdata(np.asarray(y, np.float64))
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    den = math.sqrt(float((rx * rx).sum()) * float((ry * ry).sum()))
+    return float((rx * ry).sum() / den) if den > 0 else float("nan")
+
+
+def rowwise_spearman(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Spearman's r of each row of (K, T) arrays with the same row of the other -> (K,)."""
+    return np.array([spearman(a, b) for a, b in zip(x, y)])
+
+
+def segment_sums(per_step: np.ndarray, gamma: float = 1.0) -> np.ndarray:
+    """sum_t gamma^t x_t: (K, T) -> (K,), as PAWS scores a segment (`trainer.learn.maths.segment_scores`)."""
+    return (per_step * gamma ** np.arange(per_step.shape[-1])).sum(-1)
+
+
+def binned_by_rank(key: np.ndarray, value: np.ndarray, bins: int = BINS) -> tuple[np.ndarray, np.ndarray]:
+    """Sort by `key`, cut into `bins` equal runs, and give each run's centre (its rank as a share
+    of the whole, 0-1) and the mean of `value` there."""
+    order = np.argsort(key, kind="stable")
+    parts = np.array_split(order, bins)
+    centre = np.array([(p[0] + p[-1]) / 2 if len(p) else np.nan for p in np.array_split(np.arange(len(key)), bins)])
+    return centre / max(len(key) - 1, 1), np.array([value[p].mean() for p in parts])
+
+
+@dataclass(frozen=True)
+class Expert:
+    """The per-step log-likelihood and advantage of D's actions under a dataset's expert."""
+
+    log_prob: np.ndarray  # (K, T)
+    advantage: np.ndarray  # (K, T)
+
+
+def expert_of(dataset_id: int) -> tuple[Expert, np.ndarray, np.ndarray]:
+    """The expert's scores of every step of the dataset, and the dataset's obs and action arrays."""
+    from storage import db
+    from storage.datasets import dataset_folder, get_dataset, load_metadata, segment_arrays
+    from trainer.behaviour.policies import SACPolicy
+    from trainer.labelling.oracle import teacher_for
+    from trainer.labelling.teachers import TeacherConfig
+
+    with db.session() as s:
+        ds = get_dataset(s, dataset_id)
+    teacher = teacher_for(load_metadata(ds), TeacherConfig(name="expert"), dataset_folder(ds))
+    if not (path := teacher.checkpoint_path()):
+        raise ValueError(f"dataset {dataset_id} ({ds.task}) has no SAC expert: its best level is not a checkpoint")
+    segs = segment_arrays(ds, ("obs", "action"))
+    obs, action = segs["obs"].astype(np.float32), segs["action"].astype(np.float32)
+    policy = SACPolicy(path)
+    log_prob = policy.log_prob(obs, action)
+    return Expert(log_prob, log_prob - policy.expected_log_prob(obs)), obs, action
+
+
+def learned_advantage(folder: Path, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, float]:
+    """A PAWS run's advantage model's per-step scores of D (K, T) and the run's gamma."""
+    import torch
+
+    from trainer.algos import paws
+    from trainer.learn.config import build
+    from trainer.learn.data import OfflineData
+
+    cfg = build(paws.Config, json.loads((folder / "config.json").read_text())["config"])
+    saved = torch.load(folder / "checkpoints" / "advantage.pt", map_location="cpu", weights_only=True)
+    model = paws.build_advantage_model(cfg, int(saved["obs_dim"]), int(saved["action_dim"]))
+    model.load_state_dict(saved["state_dict"])
+    empty = {"seg_1": np.zeros(0, np.int64), "seg_2": np.zeros(0, np.int64), "label": np.zeros(0)}
+    data = OfflineData(task="", obs=obs, action=action, train=empty, val=empty, n_labels=0)
+    return paws.score_all(model, data, cfg, torch.device("cpu")), float(cfg.gamma)
+
+
+def policy_log_prob(folder: Path, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """The run's final policy's log pi(a_t|s_t) of the given steps: (K, T, .) -> (K, T)."""
+    import torch
+
+    from trainer.learn.policy import load_policy
+
+    with torch.no_grad():
+        return load_policy(folder).log_prob(torch.as_tensor(obs), torch.as_tensor(action)).double().numpy()
+
+
+def likelihood_segments(n_segments: int, dataset_id: int) -> np.ndarray:
+    """The fixed draw of `SEGMENTS` segment indices of a dataset (the same for every run on it)."""
+    return np.sort(np.random.default_rng(dataset_id).choice(n_segments, min(SEGMENTS, n_segments), replace=False))
+
+
+def measure_run(row: dict[str, Any], folder: Path, expert: Expert, obs: np.ndarray,
+                action: np.ndarray) -> dict[str, Any]:
+    """One run's numbers: the likelihood correlation (every PAWS kind) and, for a run with an
+    advantage model, the advantage correlations and the figure's binned curves."""
+    idx = likelihood_segments(len(obs), int(row["dataset_id"]))
+    lik = rowwise_spearman(policy_log_prob(folder, obs[idx], action[idx]), expert.log_prob[idx])
+    out: dict[str, Any] = {"key": row["key"], "task": row["task"], "algo": row["algo"], "seed": row["seed"],
+                           "git_revision": row.get("git_revision"), "likelihood_spearman": float(np.nanmean(lik))}
+    if (folder / "checkpoints" / "advantage.pt").is_file():
+        learned, gamma = learned_advantage(folder, obs, action)
+        seg_l, seg_e = segment_sums(learned, gamma), segment_sums(expert.advantage)
+        out.update({
+            "segment_spearman": spearman(seg_l, seg_e),
+            "step_spearman": spearman(learned.ravel(), expert.advantage.ravel()),
+            "within_segment_spearman": float(np.nanmean(rowwise_spearman(learned, expert.advantage))),
+            "segment_curve": [a.tolist() for a in binned_by_rank(seg_e, standardised(seg_l))],
+            "step_curve": [a.tolist() for a in binned_by_rank(expert.advantage.ravel(), standardised(learned.ravel()))],
+        })
+    return out
+
+
+def standardised(x: np.ndarray) -> np.ndarray:
+    return (x - x.mean()) / (x.std() or 1.0)
+
+
+def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> list[dict[str, Any]]:
+    """The per-run numbers of every finished PAWS and PAWS-state main run of `rows`, computed for
+    those `cache` does not hold yet (and written to it after each dataset)."""
+    have = {m["key"]: m for m in (json.loads(cache.read_text()) if cache.is_file() else [])}
+    todo = [r for r in rows if r["status"] == "succeeded" and r["algo"] in ("paws", "paws-state")
+            and r.get("variant", "default") == "default" and r["key"] not in have]
+    for ds in sorted({int(r["dataset_id"]) for r in todo}):
+        expert, obs, action = expert_of(ds)
+        for r in (r for r in todo if int(r["dataset_id"]) == ds):
+            have[r["key"]] = measure_run(r, data_dir / r["folder"], expert, obs, action)
+        tmp = cache.with_name(cache.name + ".tmp")
+        tmp.write_text(json.dumps(sorted(have.values(), key=lambda m: m["key"]), indent=1))
+        os.replace(tmp, cache)
+    return sorted(have.values(), key=lambda m: m["key"])
+
+
+def cell(xs: list[Optional[float]]) -> str:
+    m, se, n = mean_2se(xs)
+    if n == 0:
+        return "-"
+    return f"{m:.3f}" if n == 1 else f"{m:.3f} ± {se:.3f}"
+
+
+def tables(runs: list[dict[str, Any]]) -> str:
+    """The page's block: Table 11 (state against segment, the paper's beside) and Fig. 1's
+    correlations, per task, mean ± 2 SE over seeds."""
+    tasks = sorted({m["task"] for m in runs})
+    of: dict[tuple[str, str], list[dict[str, Any]]] = {(m["task"], m["algo"]): [] for m in runs}
+    for m in runs:
+        of[(m["task"], m["algo"])].append(m)
+
+    def vals(task: str, algo: str, key: str) -> list[Optional[float]]:
+        return [m.get(key) for m in of.get((task, algo), [])]
+
+    seeds = {t: len(of.get((t, "paws"), [])) for t in tasks}
+    lines = ["**Table 11: Spearman's r between the policy's and the expert's log-likelihoods over a segment's "
+             f"steps**, the mean over {SEGMENTS} segments, then mean ± 2 SE over seeds:", "",
+             "| task | seeds | PAWS-state (steps) | PAWS (segments) | paper: state | paper: segment |",
+             "|---|---|---|---|---|---|"]
+    for t in tasks:
+        ps, pg = PAPER_TABLE11.get(t, (None, None))
+        lines.append(f"| {t} | {seeds[t]} | {cell(vals(t, 'paws-state', 'likelihood_spearman'))} | "
+                     f"{cell(vals(t, 'paws', 'likelihood_spearman'))} | {'-' if ps is None else ps} | "
+                     f"{'-' if pg is None else pg} |")
+    lead = paired_lead(runs)
+    if lead is not None:
+        mean, se, n = lead
+        lines += ["", f"PAWS minus PAWS-state, paired by task and seed: {mean:+.3f} ± {se:.3f} ({n} pairs)."]
+    lines += ["", "**Fig. 1: Spearman's r between the PAWS advantage model and the expert's advantage**, "
+              "mean ± 2 SE over seeds:", "",
+              "| task | seeds | whole segments | single steps (all of D) | steps within a segment |", "|---|---|---|---|---|"]
+    for t in tasks:
+        lines.append(f"| {t} | {seeds[t]} | {cell(vals(t, 'paws', 'segment_spearman'))} | "
+                     f"{cell(vals(t, 'paws', 'step_spearman'))} | {cell(vals(t, 'paws', 'within_segment_spearman'))} |")
+    return "\n".join(lines)
+
+
+def paired_lead(runs: list[dict[str, Any]]) -> Optional[tuple[float, float, int]]:
+    """PAWS's likelihood correlation minus PAWS-state's, paired by task and seed."""
+    by = {(m["task"], m["seed"], m["algo"]): m["likelihood_spearman"] for m in runs}
+    diffs = [by[(t, s, "paws")] - by[(t, s, "paws-state")] for (t, s, a) in by
+             if a == "paws" and (t, s, "paws-state") in by]
+    return mean_2se(diffs) if diffs else None
+
+
+def figure(runs: list[dict[str, Any]], path: Path) -> bool:
+    """Fig. 1 per task (columns): the learned advantage's mean per bin of the expert's rank, every
+    seed a line, segments on top and steps below. False where no run has an advantage model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with_model = [m for m in runs if "segment_curve" in m]
+    tasks = sorted({m["task"] for m in with_model})
+    if not tasks:
+        return False
+    fig, axes = plt.subplots(2, len(tasks), figsize=(2.6 * len(tasks) + 0.8, 5), squeeze=False, sharey="row")
+    for j, task in enumerate(tasks):
+        for m in (m for m in with_model if m["task"] == task):
+            for i, key in enumerate(("segment_curve", "step_curve")):
+                axes[i][j].plot(*m[key], lw=1, label=f"seed {m['seed']}")
+        axes[0][j].set_title(task.removesuffix("-v3"), fontsize=9)
+        axes[1][j].set_xlabel("expert's rank (share)")
+    axes[0][0].set_ylabel("learned A(tau), standardised")
+    axes[1][0].set_ylabel("learned A(s, a), standardised")
+    axes[0][-1].legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return True
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--results", type=Path, required=True, help="a reproduction's results.json")
+    ap.add_argument("--out", type=Path, required=True, help="where credit.json and credit.png go")
+    ap.add_argument("--page", type=Path, help="a docs page whose credit block is rewritten")
+    args = ap.parse_args(argv)
+    if not args.results.is_file():
+        ap.error(f"--results {args.results}: no such file")
+    from storage import paths
+
+    rows = json.loads(args.results.read_text())
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = measured(rows, args.out / "credit.json", paths.data_dir())
+    text = tables(runs) if runs else "No PAWS or PAWS-state run has finished yet."
+    if figure(runs, args.out / "credit.png"):
+        text += f"\n\n![Fig. 1 from these runs](../{args.out.as_posix()}/credit.png)"  # docs/hooks.py's pictures
+    if args.page is not None:
+        write_block(args.page, "credit", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,122 @@
+"""`python -m experiments.credit`: Spearman's rank correlation as the paper's Eq. 26 defines it,
+the binned curves of its figure, and the whole command on two real tiny runs (PAWS and PAWS-state
+on Hopper's shipped SAC levels)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import spearmanr
+
+from experiments import credit
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_spearman_is_eq_26_with_tied_ranks_shared():
+    rng = np.random.default_rng(0)
+    x, y = rng.integers(0, 5, 40).astype(float), rng.normal(size=40)  # many ties in x
+    assert credit.spearman(x, y) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    assert credit.spearman(y, 3 * y + 1) == pytest.approx(1.0)
+    assert credit.spearman(y, -np.exp(y)) == pytest.approx(-1.0)  # any decreasing map
+    assert np.isnan(credit.spearman(np.ones(5), y[:5]))
+    rows = credit.rowwise_spearman(np.stack([y[:10], y[10:20]]), np.stack([y[:10], -y[10:20]]))
+    assert rows == pytest.approx([1.0, -1.0])
+
+
+def test_segment_sums_discount_like_paws():
+    import torch
+
+    from trainer.learn.maths import segment_scores
+
+    x = np.random.default_rng(1).normal(size=(3, 8))
+    for gamma in (1.0, 0.9):
+        assert credit.segment_sums(x, gamma) == pytest.approx(segment_scores(torch.as_tensor(x), gamma).numpy())
+
+
+def test_the_binned_curve_rises_exactly_when_the_value_follows_the_key():
+    rng = np.random.default_rng(2)
+    key = rng.normal(size=1000)
+    centre, mean = credit.binned_by_rank(key, 2 * key, bins=10)
+    assert len(centre) == len(mean) == 10 and centre[0] < 0.1 and centre[-1] > 0.9
+    assert np.all(np.diff(mean) > 0)
+    _, noise = credit.binned_by_rank(key, rng.normal(size=1000), bins=10)
+    assert not np.all(np.diff(noise) > 0)
+
+
+def test_the_likelihood_segments_are_one_fixed_draw_a_dataset():
+    a, b = credit.likelihood_segments(500, 3), credit.likelihood_segments(500, 3)
+    assert np.array_equal(a, b) and len(np.unique(a)) == credit.SEGMENTS
+    assert not np.array_equal(a, credit.likelihood_segments(500, 4))
+    assert len(credit.likelihood_segments(30, 3)) == 30
+
+
+TINY = {"steps": 20, "policy": {"hidden": 16, "batch_segments": 4}, "eval": {"every": 20, "episodes": 1, "horizon": 20},
+        "runtime": {"threads": 1}}
+HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "paws-state", "--seeds", "0", "--teachers",
+          "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "60", "--pairs", "30",
+          "--workers", "1", "--algo-option", 'paws={"adv_max_steps": 150}',
+          "--algo-option", 'paws-state={"adv_max_steps": 150}']
+
+
+@pytest.mark.slow  # a locomotion dataset and two training runs in subprocesses
+@pytest.mark.skipif(not (ROOT / "trainer/behaviour/checkpoints/Hopper-v5/manifest.json").is_file(),
+                    reason="Hopper-v5's behaviour levels are not shipped yet")
+def test_credit_measures_real_runs_against_their_expert(tmp_path):
+    env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path / "data"), OMP_NUM_THREADS="1")
+    out, page = tmp_path / "out", tmp_path / "results" / "page.md"
+    p = subprocess.run([sys.executable, "-m", "experiments.repro", *HOPPER, "--out", str(out), "--option",
+                        json.dumps(TINY)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+    assert p.returncode == 0, p.stderr[-3000:]
+    page.parent.mkdir()
+    page.write_text("# Page\n")
+    cmd = [sys.executable, "-m", "experiments.credit", "--results", str(out / "results.json"), "--out", str(out),
+           "--page", str(page)]
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    runs = json.loads((out / "credit.json").read_text())
+    assert sorted((m["algo"], m["seed"]) for m in runs) == [("paws", 0), ("paws-state", 0)]
+    for m in runs:  # every run has its policy's likelihood measure, and each has an advantage model
+        for key in ("likelihood_spearman", "segment_spearman", "step_spearman", "within_segment_spearman"):
+            assert -1.0 <= m[key] <= 1.0, (m["algo"], key)
+        assert len(m["segment_curve"][0]) == credit.BINS
+    text = page.read_text()
+    assert "<!-- credit:begin -->" in text and "| Hopper-v5 | 1 | " in text
+    assert "PAWS minus PAWS-state, paired by task and seed:" in text and (out / "credit.png").is_file()
+
+    # A second call finds every run measured: it reads no dataset (none is left to read).
+    (out / "credit.json").write_text(json.dumps([{**m, "likelihood_spearman": 0.5} for m in runs]))
+    p = subprocess.run([*cmd[:-2]], cwd=ROOT, env=dict(env, PAWS_DATA_DIR=str(tmp_path / "nowhere")),
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "| Hopper-v5 | 1 | 0.500 | 0.500 |" in p.stdout
+
+
+def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
+    """`learned_advantage` rebuilds the run's model from its folder: the same scores as the
+    model it saved, on the run's own config."""
+    import torch
+
+    from trainer.algos import paws
+    from trainer.learn.config import build, to_dict
+
+    cfg = build(paws.Config, {"mlp_hidden": 8, "mlp_layers": 2, "gamma": 0.95})
+    torch.manual_seed(0)
+    model = paws.build_advantage_model(cfg, 5, 2)
+    (tmp_path / "checkpoints").mkdir()
+    torch.save({"state_dict": model.state_dict(), "obs_dim": 5, "action_dim": 2},
+               tmp_path / "checkpoints" / "advantage.pt")
+    (tmp_path / "config.json").write_text(json.dumps({"algo": "paws", "config": to_dict(cfg)}))
+    rng = np.random.default_rng(0)
+    obs, act = rng.normal(size=(3, 6, 5)).astype(np.float32), rng.normal(size=(3, 6, 2)).astype(np.float32)
+    scores, gamma = credit.learned_advantage(tmp_path, obs, act)
+    model.eval()
+    with torch.no_grad():
+        want = model(torch.as_tensor(obs), torch.as_tensor(act)).numpy()
+    assert gamma == 0.95 and scores.shape == (3, 6) and scores == pytest.approx(want, rel=1e-5)
