@@ -47,14 +47,18 @@ class Tracker:
 
     # --- metrics -------------------------------------------------------------------------
     def log(self, step: int, values: dict[str, float]) -> None:
+        """Record a point: the sink first (the store, whose write checks that the run is still this
+        process's, and raises where it is not), then the history and the run folder's
+        `metrics.jsonl`, so that a process that lost its run appends no line after the new
+        holder has rewritten the file."""
         values = {k: float(v) for k, v in values.items() if v is not None and not _bad(v)}
+        if self.sink is not None:
+            self.sink(int(step), values)
         for k, v in values.items():
             self.history.setdefault(k, []).append((int(step), v))
         if self.folder is not None:
             with open(self.folder / "metrics.jsonl", "a") as f:
                 f.write(json.dumps({"step": int(step), **values}) + "\n")
-        if self.sink is not None:
-            self.sink(int(step), values)
 
     def line(self, step: int, total: int, values: dict[str, float]) -> None:
         """One compact line for people: step, elapsed time and a few values."""

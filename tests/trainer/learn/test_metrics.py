@@ -86,6 +86,28 @@ def test_tracker_writes_and_rereads_its_history(tmp_path):
     assert again.curve("a") == []
 
 
+def test_a_point_the_store_refuses_is_not_written_to_the_run_folder(tmp_path):
+    """A holder that lost its run finds out at the store's write (the sink raises): it must then
+    append nothing to metrics.jsonl, which the new holder rewrote when it resumed."""
+
+    class Lost(Exception):
+        pass
+
+    stored: list[int] = []
+
+    def sink(step: int, values: dict[str, float]) -> None:
+        if step > 1:
+            raise Lost(f"step {step}: the run's job is another process's")
+        stored.append(step)
+
+    t = Tracker(tmp_path / "run", sink=sink)
+    t.log(1, {"a": 1.0})
+    with pytest.raises(Lost):
+        t.log(2, {"a": 2.0})
+    assert stored == [1] and t.curve("a") == [1.0]
+    assert (tmp_path / "run" / "metrics.jsonl").read_text().splitlines() == [json.dumps({"step": 1, "a": 1.0})]
+
+
 def test_fitter_summary_reports_max_smoothed_and_last_of_the_eval_curves():
     obs = np.zeros((2, 3, 2), dtype=np.float32)
     empty = {"seg_1": np.zeros(0, dtype=np.int64), "seg_2": np.zeros(0, dtype=np.int64),
