@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint js bench repro table1 table2 active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro table1 table1-methods table2 active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -57,6 +57,16 @@ TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state
 table1: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
 
+# Table 1's other methods (CPL+KL, Preference Transformer, DPPO, PAWS-Transformer) on the first three
+# tasks, a view of Table 1's own plan: the same data, and its five methods' finished runs, found
+# there and not run again (one start at a time per plan; page block methods-results).
+METHODS_TASKS ?= door-open-v3 drawer-open-v3 sweep-into-v3
+METHODS_ARGS = --package-defaults --tasks $(METHODS_TASKS) --algos paws paws-transformer paws-state bc cpl cpl-kl \
+	piql pt dppo --seeds 0 1 2 --teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1 \
+	--view methods
+table1-methods: setup
+	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)
+
 # Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
 # PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and
 # results (experiments/table2). TABLE2_TASKS=... runs the tasks whose levels are shipped (the rest join later).
@@ -82,6 +92,8 @@ report: setup
 	$(BIN)/python -m experiments.level_table --page docs/results/behaviour-levels.md > /dev/null
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
 		$(TABLE1_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
+	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
+		$(METHODS_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.credit \
 		--results experiments/table1/results.json --out experiments/table1 --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \

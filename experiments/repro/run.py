@@ -30,6 +30,12 @@ arguments, the script skips finished runs, continues unfinished ones from their 
 (the store's run resumes) and starts the rest. `results.md` and the plots are rewritten after
 every run, so a cut-off reproduction still has its table.
 
+Views: a command's tasks and algorithms are one view of its `--out`. Another command on the same
+`--out` with other tasks or algorithms (`--view NAME`) shares its plan, data and finished runs (a
+run whose key is finished already is found, not run again) and writes its own table
+(results-NAME.md) and page blocks (NAME-results, NAME-returns). One start at a time holds `--out`
+(its `.lock`): two would each rewrite results.json from their own rows.
+
 Where the runs go: a pool of `--workers` local processes by default; with `--ray`, one Ray task a
 run on a local Ray (`--workers` CPUs) or the cluster at `--address` (`trainer.service.sweep`, which
 `paws sweep` uses too; nodes must mount the data folder at the same path).
@@ -38,9 +44,11 @@ run on a local Ray (`--workers` CPUs) or the cluster at `--address` (`trainer.se
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import math
 import os
+import re
 import statistics
 import sys
 import time
@@ -65,6 +73,9 @@ from trainer.sim.envs import LOCOMOTION_TASKS
 
 MAIN_ALGOS = ("paws", "paws-state", "bc", "cpl", "piql")
 NEFF_GRID = (0.02, 0.05, 0.1, 0.3, 0.5)
+DEFAULT_VIEW = "repro"
+"""The view whose table is results.md, whose page blocks are repro-results / repro-returns and which draws the plots."""
+VIEW_NAME = re.compile(r"[a-z0-9]+(-[a-z0-9]+)*")
 # Algorithms that read no labels: trained on every segment of D, their run on the few pairs' batch
 # is their run on the main batch (tests/trainer/algos/test_baselines.py), so it is reported from it.
 LABEL_FREE = ("bc",)
@@ -857,11 +868,17 @@ def seeds_text(seeds: list[int]) -> str:
         else ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
 
 
+def results_name(args: argparse.Namespace) -> str:
+    """The file name of a view's whole table in --out: results.md, or results-VIEW.md for another view."""
+    view = getattr(args, "view", DEFAULT_VIEW)
+    return "results.md" if view == DEFAULT_VIEW else f"results-{view}.md"
+
+
 def results_md(args: argparse.Namespace) -> str:
     """Where the run's results.md is, as a page names it (its --out where that is relative)."""
-    out = getattr(args, "out", None)
-    return "experiments/repro/results.md" if out is None else (
-        f"{Path(out).as_posix()}/results.md" if not Path(out).is_absolute() else "results.md")
+    out, name = getattr(args, "out", None), results_name(args)
+    return f"experiments/repro/{name}" if out is None else (
+        f"{Path(out).as_posix()}/{name}" if not Path(out).is_absolute() else name)
 
 
 def page_summary(rows: list[dict], args: argparse.Namespace) -> str:
@@ -1086,13 +1103,14 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     shown = with_label_free_twins(rows, args)
     record_verdict(shown, args)
     md = markdown(shown, args, plan)
-    (args.out / "results.md").write_text(md)
-    plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args), by_domain(args)[0] is not None)
+    (args.out / results_name(args)).write_text(md)
+    if args.view == DEFAULT_VIEW:  # the plots are the default view's
+        plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args), by_domain(args)[0] is not None)
     if args.page:
-        write_block(args.page, "repro-results", page_summary(shown, args))
+        write_block(args.page, f"{args.view}-results", page_summary(shown, args))
         mw, loco = by_domain(args)
         if mw is not None:  # Table 5 is MetaWorld's; locomotion's returns are its main table
-            write_block(args.page, "repro-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
+            write_block(args.page, f"{args.view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
                         or "No run has finished yet.")
     return md
 
@@ -1178,8 +1196,15 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("experiments/repro"))
     ap.add_argument("--report-only", action="store_true", help="rewrite the table and plots from results.json")
     ap.add_argument("--page", type=Path, help="with --report-only, also write the summary between the page's "
-                    "<!-- repro-results:begin/end --> lines, added at its end if it has none (make report)")
+                    "<!-- VIEW-results:begin/end --> lines, added at its end if it has none (make report)")
+    ap.add_argument("--view", default=DEFAULT_VIEW,
+                    help="the name of this command's tasks and algorithms as a table of --out's results: its page "
+                         "blocks are VIEW-results and VIEW-returns and its table results-VIEW.md (the default view's: "
+                         "results.md and the plots). Commands with other tasks or algorithms share one --out's plan, "
+                         "data and finished runs, one at a time")
     args = ap.parse_args()
+    if not VIEW_NAME.fullmatch(args.view):
+        ap.error(f"--view {args.view!r}: lower-case letters, digits and dashes")
     from trainer.algos import ALGOS
     from trainer.service.sweep import ray_available
 
@@ -1202,6 +1227,13 @@ def main() -> None:
     except ValueError as e:
         ap.error(str(e))
     args.out.mkdir(parents=True, exist_ok=True)
+    if not args.report_only:  # held to the end: a second writer of results.json would lose rows
+        lock = open(args.out / ".lock", "w")
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            ap.error(f"{args.out} is in use by another start of this command (it holds {args.out / '.lock'}); "
+                     "wait for it to end, or give another --out")
     plan = Plan(args.out / "plan.json")
     results_file = args.out / "results.json"
     rows: list[dict] = json.loads(results_file.read_text()) if results_file.is_file() else []

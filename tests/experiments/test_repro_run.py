@@ -48,6 +48,33 @@ def test_the_reproduction_runs_resumes_and_reports(tmp_path):
     assert (tmp_path / "out" / "results.md").read_text().startswith(
         "Command: `python -m experiments.repro --tasks door-open-v3 --algos bc")
 
+    # Another view of the same plan and runs: its own block and table; the default view's stay.
+    before = (tmp_path / "out" / "results.md").read_text()
+    repro(tmp_path, "--report-only", "--algos", "bc", "cpl", "--view", "methods", "--page", str(page))
+    text = page.read_text()
+    assert "<!-- repro-results:begin -->\n1 of the 1 runs" in text
+    assert "<!-- methods-results:begin -->\n1 of the 2 runs have finished (`" in text
+    assert (tmp_path / "out" / "results.md").read_text() == before
+    assert "--view methods" in (tmp_path / "out" / "results-methods.md").read_text()
+
+
+def test_a_second_start_on_the_same_out_is_refused_while_the_first_runs(tmp_path):
+    """Two starts would each rewrite results.json from their own rows: the second is refused."""
+    import fcntl
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path / "data"))
+        p = subprocess.run([sys.executable, "-m", "experiments.repro", *ARGS, "--out", str(out)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "is in use by another start of this command" in p.stderr, p.stderr
+    assert not (out / "plan.json").exists()
+    p = subprocess.run([sys.executable, "-m", "experiments.repro", *ARGS, "--out", str(out), "--view", "Bad_View"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and "--view 'Bad_View'" in p.stderr
+
 
 HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "bc", "--seeds", "0", "--teachers",
           "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "100", "--pairs", "50",
