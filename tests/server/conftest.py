@@ -168,7 +168,10 @@ def annotator(client, admin_h):
 @pytest.fixture
 def label_page(rendered, serve_app, access_log, chromium):
     """A real uvicorn server on the rendered batch with one annotator `page` and a headless
-    Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, errors}."""
+    Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, errors}.
+    `open(viewport, path, before=f)` calls f(page) before the page loads: a test that cuts requests
+    off later routes them there (Chromium may not intercept a live page's next fetch through a route
+    added just before it; a route in place from the first request intercepts every one)."""
     from playwright.sync_api import sync_playwright
 
     from storage import db
@@ -184,9 +187,11 @@ def label_page(rendered, serve_app, access_log, chromium):
                                     args=["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                                           "--disable-component-update", "--disable-sync", "--no-first-run"])
 
-        def open_page(viewport: tuple[int, int] = (1366, 768), path: str = ""):
+        def open_page(viewport: tuple[int, int] = (1366, 768), path: str = "", before=None):
             page = browser.new_page(viewport={"width": viewport[0], "height": viewport[1]})
             page.on("pageerror", lambda e: errors.append(str(e)))
+            if before is not None:
+                before(page)
             page.goto(path and f"{base}{path}" or f"{base}/label?batch={rendered['batch_id']}&token={token}")
             return page
 

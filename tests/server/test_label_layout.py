@@ -35,14 +35,12 @@ def _min_viewing(batch_id: int) -> None:
         s.commit()
 
 
-# Known defect: with PAWS_TEST_NO_SIM=1 its second size waits in vain for the offline banner after
-# the answer that goes unsent (it passes with the simulator importable), so it runs in the
-# simulator's run of `make test` until that is found.
-@pytest.mark.sim
 @pytest.mark.parametrize("size", [(1366, 768), (1280, 720)])
 def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     _min_viewing(label_page["batch_id"])
-    page = label_page["open"](size)
+    offline = {"on": False}  # the label API's requests fail while on (routed from the first request)
+    page = label_page["open"](size, before=lambda p: p.route(
+        "**/api/label**", lambda route: route.abort() if offline["on"] else route.fallback()))
     cur = wait_pair(page)
     assert page.eval_on_selector("#help", "h => h.open")  # a first visit: the help is open
     row, slot = _row(page), _box(page, "#left-slot")
@@ -62,7 +60,7 @@ def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     page.keyboard.press("u")
     page.wait_for_function("document.getElementById('message').textContent === 'Nothing to undo.'")
     assert page.is_visible("#message") and _row(page) == row
-    page.route("**/api/label**", lambda route: route.abort())  # offline from here
+    offline["on"] = True  # offline from here
     page.keyboard.press("ArrowLeft")
     nxt = wait_pair(page, cur)
     page.wait_for_function("!document.getElementById('offline').hidden", timeout=90_000)  # a loaded machine's retries
@@ -70,7 +68,8 @@ def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     assert _row(page) == row
     assert page.inner_text("#sync") == "1 answer kept in this browser until the server is back"
     assert "Your 1 answer is kept" in page.inner_text("#offline")  # the same count as the footer
-    page.unroute("**/api/label**")
+    assert stored(label_page["batch_id"], label_page["dataset_id"]) == {}  # it never reached the server
+    offline["on"] = False
     wait_saved(page)
     assert stored(label_page["batch_id"], label_page["dataset_id"]) == {int(cur): ["left"]}
     assert page.evaluate("document.body.dataset.comparison") == nxt
