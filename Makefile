@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint js bench repro table1 table1-methods table2 active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro table1 table1-methods fig3c table2 active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -66,6 +66,12 @@ METHODS_ARGS = --package-defaults --tasks $(METHODS_TASKS) --algos paws paws-tra
 	--view methods
 table1-methods: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)
+
+# Fig. 3c: PAWS's target n_eff swept at 50 preferences on lever-pull (3 seeds), a view of Table 1's plan.
+FIG3C_ARGS = --package-defaults --tasks lever-pull-v3 --algos paws --few-label-algos paws --seeds 0 1 2 --teachers \
+	--ablation-task lever-pull-v3 --ablation-pairs 50 --workers 2 --out experiments/table1 --view fig3c
+fig3c: setup
+	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(FIG3C_ARGS)
 
 # Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
 # PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and

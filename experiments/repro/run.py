@@ -221,12 +221,25 @@ def matrix(args: argparse.Namespace, rows: list[dict] = ()) -> list[RunKey]:
         keys += [RunKey(task, "paws-state", args.pairs, seed, rule, STOP_ON_TRAIN)
                  for seed in args.seeds for task in args.tasks]
     if args.ablation_task:
+        pairs = ablation_pairs(args)
         for seed in args.seeds:
             for neff in args.neff:
-                if neff != 0.1 or args.ablation_task not in args.tasks:  # 0.1 is the main run
-                    keys.append(RunKey(args.ablation_task, "paws", args.pairs, seed, neff_variant(neff, rule),
-                                       {"target_neff": neff, **(STOP_ON_TRAIN if rule == "stop=train" else HELD_OUT)}))
+                if neff != 0.1 or not main_run_at(args, args.ablation_task, pairs):  # 0.1 is the main run
+                    keys.append(RunKey(args.ablation_task, "paws", pairs, seed, neff_variant(neff, rule),
+                                       {"target_neff": neff,
+                                        **(STOP_ON_TRAIN if rule == "stop=train" else base_options("paws", args))}))
     return keys
+
+
+def ablation_pairs(args: argparse.Namespace) -> int:
+    """The preferences of the n_eff ablation's runs: --ablation-pairs, else --pairs."""
+    return getattr(args, "ablation_pairs", None) or args.pairs
+
+
+def main_run_at(args: argparse.Namespace, task: str, pairs: int) -> bool:
+    """Whether the matrix runs PAWS at its defaults on `task` with `pairs` preferences (n_eff 0.1's point)."""
+    return task in args.tasks and (pairs == args.pairs and "paws" in args.algos
+                                   or pairs == args.few_pairs and "paws" in args.few_label_algos)
 
 
 def held_out(algo: str) -> dict:
@@ -940,10 +953,11 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 "", other, "",
                 *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
                   else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
-    if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, args.pairs, rule)):
+    if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, ablation_pairs(args), rule)):
         how = " stopped by Eq. 3 on the training preferences" if rule == "stop=train" else ""
         out += ["", f"The n_eff ablation (the paper's Fig. 3b: at 500 preferences over three tasks, success peaks at a "
-                f"target of 0.1) on {args.ablation_task} at {args.pairs} preferences, PAWS-MLP{how}, 0.1 its main "
+                "target of 0.1; Fig. 3c: at 50 on lever-pull, the higher targets do better) on "
+                f"{args.ablation_task} at {ablation_pairs(args)} preferences, PAWS-MLP{how}, 0.1 its main "
                 "runs; success (max of the 8-point moving average), mean ± 2 SE over the seeds, and each target "
                 "minus 0.1 paired by seed:", "", *lines]
     return out
@@ -1031,7 +1045,8 @@ def plots(rows: list[dict], out: Path, ablation_task: str | None, pairs: int,
           stand: dict[str, str] | None = None, metaworld: bool = True) -> None:
     """Success against preferences per MetaWorld task (the runs that `stand` names, else the
     default ones), return against preferences per locomotion task (return_vs_preferences.png), and
-    PAWS's success against target n_eff on `ablation_task` (under PAWS's stopping rule there).
+    PAWS's success against target n_eff on `ablation_task` at `pairs` preferences (the ablation's,
+    under PAWS's stopping rule there).
     `metaworld`: whether the command has MetaWorld tasks (without, no success plot)."""
     paws_variant = variant_of("paws", stand)
     import matplotlib
@@ -1105,7 +1120,8 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     md = markdown(shown, args, plan)
     (args.out / results_name(args)).write_text(md)
     if args.view == DEFAULT_VIEW:  # the plots are the default view's
-        plots(shown, args.out, args.ablation_task, args.pairs, standing(shown, args), by_domain(args)[0] is not None)
+        plots(shown, args.out, args.ablation_task, ablation_pairs(args), standing(shown, args),
+              by_domain(args)[0] is not None)
     if args.page:
         write_block(args.page, f"{args.view}-results", page_summary(shown, args))
         mw, loco = by_domain(args)
@@ -1176,6 +1192,8 @@ def main() -> None:
     ap.add_argument("--few-pairs", type=int, default=50, help="preferences of the few-label runs")
     ap.add_argument("--ablation-task", default="drawer-open-v3", help="n_eff ablation task ('' for none)")
     ap.add_argument("--neff", nargs="+", type=float, default=list(NEFF_GRID))
+    ap.add_argument("--ablation-pairs", type=int,
+                    help="preferences of the n_eff ablation's runs (default: --pairs; the paper's Fig. 3c: 50)")
     ap.add_argument("--no-stop-on-train", dest="stop_on_train", action="store_false",
                     help="leave out the PAWS arm with Eq. 3 on the training preferences")
     ap.add_argument("--package-defaults", action="store_true",

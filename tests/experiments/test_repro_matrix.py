@@ -71,6 +71,26 @@ def test_at_the_package_defaults_no_run_names_a_stopping_rule():
     assert all(k.options == {} for k in keys)  # PAWS as it stands: Eq. 3 on every preference
 
 
+def test_fig_3c_the_neff_ablation_at_50_preferences_at_the_package_defaults():
+    """The paper's Fig. 3c: PAWS's target n_eff swept at 50 preferences on lever-pull. At the
+    package's defaults the ablation names no stopping rule either (only its n_eff differs from the
+    main runs it is paired with), and 0.1's point is PAWS's own few-label run."""
+    keys = repro.matrix(args(stop_on_train=False, package_defaults=True, teachers=[], few_label_algos=["paws"],
+                             tasks=["lever-pull-v3"], algos=["paws"], seeds=[0, 1, 2], ablation_task="lever-pull-v3",
+                             ablation_pairs=50))
+    neff = [k for k in keys if "neff=" in k.variant]
+    assert sorted({k.variant for k in neff}) == ["neff=0.02", "neff=0.05", "neff=0.3", "neff=0.5"]
+    assert len(neff) == 12 and all(k.pairs == 50 and k.options == {"target_neff": float(k.variant[5:])} for k in neff)
+    assert sorted((k.pairs, k.seed) for k in keys if k.variant == "default") == [(n, s) for n in (50, 500)
+                                                                                 for s in range(3)]
+    # without PAWS at 50 in the matrix, 0.1 is run as part of the ablation
+    keys = repro.matrix(args(stop_on_train=False, package_defaults=True, teachers=[], few_label_algos=[],
+                             tasks=["lever-pull-v3"], algos=["paws"], seeds=[0], ablation_task="lever-pull-v3",
+                             ablation_pairs=50))
+    assert sorted(k.variant for k in keys if k.pairs == 50) == ["neff=0.02", "neff=0.05", "neff=0.1", "neff=0.3",
+                                                                "neff=0.5"]
+
+
 def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
     done = [{"algo": "paws", "variant": "default", "wall_s": 2000.0}, {"algo": "paws", "variant": "default",
                                                                       "wall_s": 1600.0},
