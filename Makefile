@@ -100,6 +100,8 @@ report: setup
 		$(TABLE1_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
 		$(METHODS_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
+	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
+		$(FIG3C_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.credit \
 		--results experiments/table1/results.json --out experiments/table1 --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \
