@@ -165,13 +165,32 @@ def annotator(client, admin_h):
     return make
 
 
+class Cut:
+    """A switchable cut in a page's connection, routed on the page before it loads (`route`, as
+    `label_page["open"](..., before=cut.route)`): while `on`, the requests to `pattern` (only those
+    of `method`, where one is given) fail as if the server were unreachable; the rest go through."""
+
+    def __init__(self, pattern: str, method: Optional[str] = None) -> None:
+        self.pattern, self.method, self.on = pattern, method, False
+
+    def route(self, page) -> None:
+        page.route(self.pattern, self._handle)
+
+    def _handle(self, route) -> None:
+        if self.on and self.method in (None, route.request.method):
+            route.abort()
+        else:
+            route.fallback()
+
+
 @pytest.fixture
 def label_page(rendered, serve_app, access_log, chromium):
     """A real uvicorn server on the rendered batch with one annotator `page` and a headless
-    Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, errors}.
+    Chromium: {base, token, labeller_id, batch_id, dataset_id, open(viewport) -> page, cut, errors}.
     `open(viewport, path, before=f)` calls f(page) before the page loads: a test that cuts requests
     off later routes them there (Chromium may not intercept a live page's next fetch through a route
-    added just before it; a route in place from the first request intercepts every one)."""
+    added just before it; a route in place from the first request intercepts every one), with
+    `cut(pattern, method) -> Cut`: `open(..., before=c.route)`, then `c.on = True` cuts them off."""
     from playwright.sync_api import sync_playwright
 
     from storage import db
@@ -195,7 +214,7 @@ def label_page(rendered, serve_app, access_log, chromium):
             page.goto(path and f"{base}{path}" or f"{base}/label?batch={rendered['batch_id']}&token={token}")
             return page
 
-        yield {"base": base, "token": token, "labeller_id": labeller_id, "open": open_page,
+        yield {"base": base, "token": token, "labeller_id": labeller_id, "open": open_page, "cut": Cut,
                "errors": errors, "log": access_log, **rendered}
         browser.close()
 

@@ -38,9 +38,8 @@ def _min_viewing(batch_id: int) -> None:
 @pytest.mark.parametrize("size", [(1366, 768), (1280, 720)])
 def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     _min_viewing(label_page["batch_id"])
-    offline = {"on": False}  # the label API's requests fail while on (routed from the first request)
-    page = label_page["open"](size, before=lambda p: p.route(
-        "**/api/label**", lambda route: route.abort() if offline["on"] else route.fallback()))
+    offline = label_page["cut"]("**/api/label**")  # the label API's requests fail while on
+    page = label_page["open"](size, before=offline.route)
     cur = wait_pair(page)
     assert page.eval_on_selector("#help", "h => h.open")  # a first visit: the help is open
     row, slot = _row(page), _box(page, "#left-slot")
@@ -60,7 +59,7 @@ def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     page.keyboard.press("u")
     page.wait_for_function("document.getElementById('message').textContent === 'Nothing to undo.'")
     assert page.is_visible("#message") and _row(page) == row
-    offline["on"] = True  # offline from here
+    offline.on = True  # offline from here
     page.keyboard.press("ArrowLeft")
     nxt = wait_pair(page, cur)
     page.wait_for_function("!document.getElementById('offline').hidden", timeout=90_000)  # a loaded machine's retries
@@ -69,7 +68,7 @@ def test_the_answer_row_holds_still_on_screen_in_every_state(label_page, size):
     assert page.inner_text("#sync") == "1 answer kept in this browser until the server is back"
     assert "Your 1 answer is kept" in page.inner_text("#offline")  # the same count as the footer
     assert stored(label_page["batch_id"], label_page["dataset_id"]) == {}  # it never reached the server
-    offline["on"] = False
+    offline.on = False
     wait_saved(page)
     assert stored(label_page["batch_id"], label_page["dataset_id"]) == {int(cur): ["left"]}
     assert page.evaluate("document.body.dataset.comparison") == nxt
@@ -155,10 +154,12 @@ def test_error_states_say_what_is_true(label_page):
     assert "not accepted" in _stopped(bad)
     unknown = label_page["open"]((1366, 768), f"/label?batch=999&token={label_page['token']}")
     assert "no batch 999" in _stopped(unknown)
-    page = label_page["open"]()
+    offline = label_page["cut"](f"{base}/api/**")  # every API request fails while on
+    page = label_page["open"](before=offline.route)
     wait_pair(page)
-    page.route(f"{base}/api/**", lambda route: route.abort())
+    offline.on = True
     page.keyboard.press("u")
     page.wait_for_function("!document.getElementById('offline').hidden", timeout=90_000)  # a loaded machine's retries
     assert "Undo needs the server" in page.inner_text("#message")
+    assert not [x for x in label_page["log"].lines if "/api/label/undo" in x]  # the undo never reached the server
     assert "Failed to fetch" not in page.inner_text("body")

@@ -67,10 +67,10 @@ def test_keys_answer_after_the_speed_menu_was_used(label_page):
 
 
 def test_reload_never_shows_a_pair_whose_answer_waits_in_the_outbox(label_page):
-    page = label_page["open"]()
+    unsent = label_page["cut"]("**/api/label", "POST")  # answers are not sent while on
+    page = label_page["open"](before=unsent.route)
     cur = wait_pair(page)
-    page.route("**/api/label", lambda route: route.abort() if route.request.method == "POST"
-               else route.continue_())
+    unsent.on = True
     page.keyboard.press("ArrowLeft")
     wait_pair(page, cur)
     page.wait_for_function("document.body.dataset.unsent === '1'")
@@ -79,7 +79,8 @@ def test_reload_never_shows_a_pair_whose_answer_waits_in_the_outbox(label_page):
     assert after != cur
     # the header counts the answer waiting in this browser (it does not stay "loading…")
     page.wait_for_function("document.getElementById('progress-text').textContent.startsWith('your answers: 1 of 6')")
-    page.unroute("**/api/label")
+    assert stored(label_page["batch_id"], label_page["dataset_id"]) == {}  # it never reached the server
+    unsent.on = False
     wait_saved(page)
     assert stored(label_page["batch_id"], label_page["dataset_id"]) == {int(cur): ["left"]}
     assert label_page["errors"] == []
@@ -140,12 +141,13 @@ def test_phone_layout_keeps_clips_side_by_side_and_buttons_on_screen(label_page)
 
 
 def test_offline_one_backing_off_retry_and_an_honest_message(label_page):
-    page = label_page["open"]()
+    cut = label_page["cut"]("**/api/label**")  # the label API's requests fail while on
+    page = label_page["open"](before=cut.route)
     cur = wait_pair(page)
     page.wait_for_function("document.body.dataset.queued === '2'")  # two pairs preloaded
     nexts: list[float] = []
     page.on("request", lambda r: nexts.append(1) if "/api/label/next" in r.url else None)
-    page.route("**/api/label**", lambda route: route.abort())
+    cut.on = True
     for _ in range(3):
         page.keyboard.press("ArrowLeft")
         if _ < 2:
@@ -156,7 +158,8 @@ def test_offline_one_backing_off_retry_and_an_honest_message(label_page):
     offline = page.inner_text("#offline")
     assert "Keep going" not in offline and "3 answers" in offline and "kept in this browser" in offline
     assert not page.is_visible("#left-slot") and not page.is_visible("#btn-play")
-    page.unroute("**/api/label**")
+    assert stored(label_page["batch_id"], label_page["dataset_id"]) == {}  # none reached the server
+    cut.on = False
     # back online, the browser says so: the answers go at once, however long the backoff has grown
     # (waiting on the page's state, not on how quickly a busy machine runs its timers)
     page.evaluate("window.dispatchEvent(new Event('online'))")
