@@ -2,7 +2,7 @@
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-quick lint js bench repro table1 table1-methods fig3c table2 active-eval report calibrate docs clean
+.PHONY: setup demo test test-quick lint js bench repro table1 table1-methods fig3c fig3a table2 active-eval report calibrate docs clean
 
 setup: $(VENV)/.installed
 
@@ -73,6 +73,12 @@ FIG3C_ARGS = --package-defaults --tasks lever-pull-v3 --algos paws --few-label-a
 fig3c: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(FIG3C_ARGS)
 
+# Fig. 3a: segments of 64, 32, 16 and 8 steps with the same states, PAWS against PAWS-state on
+# door-open, 3 seeds; one reproduction a length (experiments/fig3a/L<L>), its own data folder.
+FIG3A_DIR ?= paws-fig3a
+fig3a: setup
+	PAWS_DATA_DIR=$(FIG3A_DIR) $(BIN)/python -m experiments.fig3a --workers 2 --out experiments/fig3a
+
 # Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
 # PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and
 # results (experiments/table2). TABLE2_TASKS=... runs the tasks whose levels are shipped (the rest join later).
@@ -102,6 +108,8 @@ report: setup
 		$(METHODS_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro \
 		$(FIG3C_ARGS) --report-only --page docs/results/ten-tasks.md > /dev/null; fi
+	if [ -d experiments/fig3a ]; then $(BIN)/python -m experiments.fig3a --out experiments/fig3a --report-only \
+		--page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table1/results.json ]; then PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.credit \
 		--results experiments/table1/results.json --out experiments/table1 --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \

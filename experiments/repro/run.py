@@ -833,9 +833,18 @@ def seed_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
 STOPS = {"default": "the held-out pairs", "stop=train": "Eq. 3 on the training pairs"}
 
 
-def stops_table(rows: list[dict], tasks: list[str]) -> list[str]:
+def number(summary: dict, key: str) -> float:
+    """A summary's value, NaN where it has none: missing, or null (a NaN in JSON, e.g. the held-out
+    accuracy of a run that held nothing out)."""
+    x = summary.get(key)
+    return math.nan if x is None else float(x)
+
+
+def stops_table(rows: list[dict], tasks: list[str], package_defaults: bool = False) -> list[str]:
     """PAWS's runs under each stopping rule, run by run: success, and the advantage model the rule
-    kept (its step, and its accuracy on the training pairs and on the held-out pairs)."""
+    kept (its step, and its accuracy on the training pairs and on the held-out pairs). At the
+    package's defaults the default runs are stopped by Eq. 3 on every preference."""
+    stops = {**STOPS, "default": "Eq. 3 on every preference"} if package_defaults else STOPS
     sel = sorted((r for r in rows if r["status"] == "succeeded" and r["algo"] == "paws"
                   and r["variant"] in STOPS and r["task"] in tasks),
                  key=lambda r: (-r["pairs"], r["task"], r["seed"], r["variant"]))
@@ -844,11 +853,11 @@ def stops_table(rows: list[dict], tasks: list[str]) -> list[str]:
     for r in sel:
         s = r.get("summary") or {}
         step = s.get("train/adv_best_step")
-        out.append(f"| {r['pairs']} | {r['task']} | {r['seed']} | {STOPS[r['variant']]} | "
-                   + " | ".join([one_decimal(100 * s.get("eval/success_rate/max_smoothed", math.nan)),
+        out.append(f"| {r['pairs']} | {r['task']} | {r['seed']} | {stops[r['variant']]} | "
+                   + " | ".join([one_decimal(100 * number(s, "eval/success_rate/max_smoothed")),
                                  "-" if step is None else str(int(step)),
-                                 one_decimal(100 * s.get("train/adv_accuracy_best", math.nan)),
-                                 one_decimal(100 * s.get("train/adv_val_accuracy_best", math.nan))]) + " |")
+                                 one_decimal(100 * number(s, "train/adv_accuracy_best")),
+                                 one_decimal(100 * number(s, "train/adv_val_accuracy_best"))]) + " |")
     return out if sel else []
 
 
@@ -1035,7 +1044,7 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand):
         out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(stand)} (success %, max of the 8-point "
                 "moving average):", "", *by_seed]
-    if stops := stops_table(rows, args.tasks):
+    if stops := stops_table(rows, args.tasks, getattr(args, "package_defaults", False)):
         out += ["", "PAWS-MLP run by run under each stopping rule: the advantage model it kept (its training step, "
                 "its accuracy on the training and the held-out preferences) and the policy's success:", "", *stops]
     return out + returns_section(rows, args)
@@ -1171,8 +1180,8 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
 def settings_of(args: argparse.Namespace, algo_options: dict[str, dict]) -> Settings:
     """How the command's datasets and runs are made (`--algo-option`'s overrides as `algo_options`)."""
     return Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
-                    segments=args.segments, preset=args.preset, options=json.loads(args.option),
-                    algo_options=algo_options)
+                    segments=args.segments, segment_len=args.segment_len, scheme=args.scheme, preset=args.preset,
+                    options=json.loads(args.option), algo_options=algo_options)
 
 
 def main() -> None:
@@ -1202,6 +1211,9 @@ def main() -> None:
     ap.add_argument("--behaviour", default="checkpoints", choices=["checkpoints", "scripted"])
     ap.add_argument("--episodes-per-level", type=int, default=250)
     ap.add_argument("--segments", type=int, default=10000)
+    ap.add_argument("--segment-len", type=int, help="steps a segment (default: the datasets' 64)")
+    ap.add_argument("--scheme", default="sparse", choices=["sparse", "uniform"],
+                    help="how the pairs are drawn: sparse (2n distinct segments, the paper's) or uniform")
     ap.add_argument("--preset", default="cpu", choices=PRESET_NAMES)
     ap.add_argument("--option", default="{}", help="JSON config overrides for every run")
     ap.add_argument("--algo-option", action="append", default=[], metavar="ALGO=JSON",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.run import complete_seeds, main_table
+from experiments.repro.run import complete_seeds, main_table, stops_table
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 ALGOS = ["paws", "bc"]
@@ -222,3 +222,13 @@ def test_the_returns_table_is_per_task_and_size_with_the_papers_table_5_beside()
     assert table[3] == "| door-open-v3 | 50 | 700 (1) | - | 1294 |"
     assert len(table) == 4  # drawer-open has no run
     assert returns_table([], ["door-open-v3"], ["paws"], [500]) == []
+
+
+def test_the_stops_table_takes_a_run_that_held_nothing_out():
+    """At the package's defaults PAWS holds no pairs out: its held-out accuracy is null in
+    results.json (a NaN), shown as '-', and its rule is named as it is."""
+    row = {"status": "succeeded", "algo": "paws", "variant": "default", "task": "button-press-v3", "seed": 0,
+           "pairs": 500, "summary": {"eval/success_rate/max_smoothed": 0.5, "train/adv_best_step": 1200,
+                                     "train/adv_accuracy_best": 0.996, "train/adv_val_accuracy_best": None}}
+    lines = stops_table([row], ["button-press-v3"], package_defaults=True)
+    assert lines[-1] == "| 500 | button-press-v3 | 0 | Eq. 3 on every preference | 50 | 1200 | 99.6 | - |"

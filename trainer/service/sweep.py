@@ -109,6 +109,9 @@ class Settings:
     """Episode length (None: the dataset default)."""
     segment_len: Optional[int] = None
     """Segment length T (None: the dataset default)."""
+    scheme: str = "sparse"
+    """How a batch's pairs are drawn (`storage.pairs.SCHEMES`): sparse (2n distinct segments, the
+    paper's) or uniform (any two, for more pairs than half the segments)."""
     preset: str = "cpu"
     options: dict[str, Any] = field(default_factory=dict)
     """Config overrides for every run."""
@@ -126,6 +129,8 @@ class Settings:
                 out[k] = getattr(self, k)
         if self.algo_options:
             out["algo_options"] = self.algo_options
+        if self.scheme != "sparse":
+            out["scheme"] = self.scheme
         if self.threads != 1:
             out["threads"] = self.threads
         return out
@@ -205,7 +210,8 @@ def prepare(keys: list[RunKey], settings: Settings, plan: Plan, *,
                     if batch_id not in {b.id for b in store.list_batches(s, ds_id)}:
                         batch_id = None
                 batch_id = batch_id or copy_batch(plan.data["batches"][expert_key]["batch_id"], key.teacher)
-            lab = label_oracle(ds_id, key.pairs, TeacherConfig(key.teacher), seed=key.seed, batch_id=batch_id)
+            lab = label_oracle(ds_id, key.pairs, TeacherConfig(key.teacher), seed=key.seed, scheme=settings.scheme,
+                               batch_id=batch_id)
             labelled.add(batch_key)
             plan.data["batches"][batch_key] = {"batch_id": lab.batch_id, "ties": lab.ties, "labeller": lab.labeller}
             plan.save()
