@@ -1,11 +1,11 @@
 """`python -m experiments.credit`: Spearman's rank correlation as the paper's Eq. 26 defines it,
-the binned curves of its figure, and the whole command on two real tiny runs (PAWS and PAWS-state
-on Hopper's shipped SAC levels)."""
+the binned curves of its figure, a run's advantage model rebuilt from its folder, and the whole
+command on two real tiny runs (`check_credit`, called by tests/experiments/test_repro_run.py's
+locomotion test on its PAWS and PAWS-state runs)."""
 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -57,23 +57,12 @@ def test_the_likelihood_segments_are_one_fixed_draw_a_dataset():
     assert len(credit.likelihood_segments(30, 3)) == 30
 
 
-TINY = {"steps": 20, "policy": {"hidden": 16, "batch_segments": 4}, "eval": {"every": 20, "episodes": 1, "horizon": 20},
-        "runtime": {"threads": 1}}
-HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "paws-state", "--seeds", "0", "--teachers",
-          "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "60", "--pairs", "30",
-          "--workers", "1", "--algo-option", 'paws={"adv_max_steps": 150}',
-          "--algo-option", 'paws-state={"adv_max_steps": 150}']
-
-
-@pytest.mark.slow  # a locomotion dataset and two training runs in subprocesses
-@pytest.mark.skipif(not (ROOT / "trainer/behaviour/checkpoints/Hopper-v5/manifest.json").is_file(),
-                    reason="Hopper-v5's behaviour levels are not shipped yet")
-def test_credit_measures_real_runs_against_their_expert(tmp_path):
-    env = dict(os.environ, PAWS_DATA_DIR=str(tmp_path / "data"), OMP_NUM_THREADS="1")
-    out, page = tmp_path / "out", tmp_path / "results" / "page.md"
-    p = subprocess.run([sys.executable, "-m", "experiments.repro", *HOPPER, "--out", str(out), "--option",
-                        json.dumps(TINY)], cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
-    assert p.returncode == 0, p.stderr[-3000:]
+def check_credit(tmp_path: Path, out: Path, env: dict[str, str]) -> None:
+    """`experiments.credit` on a reproduction's finished PAWS and PAWS-state runs (seed 0 of
+    Hopper-v5 on its shipped SAC levels; tests/experiments/test_repro_run.py makes them, so that
+    the suite trains them once): every number in range, the page's block and the figure, and a
+    second call that finds every run measured."""
+    page = tmp_path / "results" / "page.md"
     page.parent.mkdir()
     page.write_text("# Page\n")
     cmd = [sys.executable, "-m", "experiments.credit", "--results", str(out / "results.json"), "--out", str(out),

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.experiments.test_credit import check_credit
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = {"steps": 10, "policy": {"hidden": 16, "batch_segments": 4}, "eval": {"every": 10, "episodes": 1, "horizon": 20},
         "runtime": {"threads": 1}}
@@ -76,12 +78,13 @@ def test_a_second_start_on_the_same_out_is_refused_while_the_first_runs(tmp_path
     assert p.returncode == 2 and "--view 'Bad_View'" in p.stderr
 
 
-HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "bc", "--seeds", "0", "--teachers",
-          "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "100", "--pairs", "50",
-          "--workers", "1", "--algo-option", 'paws={"target_neff": 0.3, "adv_max_steps": 200}']
+HOPPER = ["--package-defaults", "--tasks", "Hopper-v5", "--algos", "paws", "paws-state", "bc", "--seeds", "0",
+          "--teachers", "--few-label-algos", "--ablation-task", "", "--episodes-per-level", "2", "--segments", "100",
+          "--pairs", "50", "--workers", "1", "--algo-option", 'paws={"target_neff": 0.3, "adv_max_steps": 200}',
+          "--algo-option", 'paws-state={"target_neff": 0.3, "adv_max_steps": 200}']
 
 
-@pytest.mark.slow  # a locomotion dataset from the shipped SAC levels and two training runs in a subprocess
+@pytest.mark.slow  # a locomotion dataset from the shipped SAC levels and three training runs in a subprocess
 @pytest.mark.skipif(not (ROOT / "trainer/behaviour/checkpoints/Hopper-v5/manifest.json").is_file(),
                     reason="Hopper-v5's behaviour levels are not shipped yet")
 def test_table2_runs_on_locomotion_and_reports_returns(tmp_path):
@@ -92,15 +95,18 @@ def test_table2_runs_on_locomotion_and_reports_returns(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     rows = json.loads((out / "results.json").read_text())
     assert sorted((r["key"], r["status"]) for r in rows) == [("Hopper-v5/bc/n50/s0/default", "succeeded"),
+                                                             ("Hopper-v5/paws-state/n50/s0/default", "succeeded"),
                                                              ("Hopper-v5/paws/n50/s0/default", "succeeded")]
     plan = json.loads((out / "plan.json").read_text())
-    assert plan["settings"]["algo_options"] == {"paws": {"target_neff": 0.3, "adv_max_steps": 200}}
+    assert plan["settings"]["algo_options"] == {"paws": {"target_neff": 0.3, "adv_max_steps": 200},
+                                                "paws-state": {"target_neff": 0.3, "adv_max_steps": 200}}
     page = tmp_path / "locomotion.md"
     page.write_text("# Table 2\n")
     p = subprocess.run([*cmd, "--report-only", "--page", str(page)], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     text = page.read_text()
-    assert "| task | seeds | PAWS-MLP | BC | paper PAWS-MLP / BC |" in text and "| Hopper-v5 | 0 | " in text
+    assert "| task | seeds | PAWS-MLP | PAWS-state | BC |" in text and "| Hopper-v5 | 0 | " in text
     assert "| Hopper-v5 | BC | " in text and "repro-returns" not in text and "success" not in text
     assert (out / "return_vs_preferences.png").is_file() and not (out / "success_vs_preferences.png").exists()
+    check_credit(tmp_path, out, env)  # the same runs measured against their expert (tests/experiments/test_credit.py)
