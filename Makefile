@@ -47,13 +47,13 @@ repro: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro
 
 # Table 1 over the paper's ten MetaWorld tasks: every algorithm at the package's defaults (PAWS:
-# Eq. 3 on every preference), 3 seeds, 500 preferences; its own data folder and results
+# Eq. 3 on every preference), 3 seeds, 500 preferences and PAWS at 50; its own data folder and results
 # (experiments/table1). TABLE1_TASKS=... runs fewer (tasks added later join the same plan).
 TABLE1_DIR ?= paws-table1
 TABLE1_TASKS ?= button-press-v3 door-open-v3 drawer-open-v3 faucet-close-v3 lever-pull-v3 peg-insert-side-v3 \
 	plate-slide-v3 push-back-v3 sweep-into-v3 window-close-v3
 TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state bc cpl piql --seeds 0 1 2 \
-	--teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1
+	--teachers --few-label-algos paws bc --ablation-task '' --workers 2 --out experiments/table1
 table1: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
 
