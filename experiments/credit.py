@@ -77,10 +77,10 @@ def segment_sums(per_step: np.ndarray, gamma: float = 1.0) -> np.ndarray:
 def binned_by_rank(key: np.ndarray, value: np.ndarray, bins: int = BINS) -> tuple[np.ndarray, np.ndarray]:
     """Sort by `key`, cut into `bins` equal runs, and give each run's centre (its rank as a share
     of the whole, 0-1) and the mean of `value` there."""
-    order = np.argsort(key, kind="stable")
-    parts = np.array_split(order, bins)
-    centre = np.array([(p[0] + p[-1]) / 2 if len(p) else np.nan for p in np.array_split(np.arange(len(key)), bins)])
-    return centre / max(len(key) - 1, 1), np.array([value[p].mean() for p in parts])
+    order = np.argsort(key, kind="stable")  # order[r]: the element of rank r
+    ranks = np.array_split(np.arange(len(key)), bins)
+    centre = np.array([r.mean() for r in ranks]) / max(len(key) - 1, 1)
+    return centre, np.array([value[order[r]].mean() for r in ranks])
 
 
 @dataclass(frozen=True)
