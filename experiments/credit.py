@@ -277,8 +277,8 @@ def main(argv: Optional[list[str]] = None) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     runs = measured(rows, args.out / "credit.json", paths.data_dir())
     text = tables(runs) if runs else "No PAWS or PAWS-state run has finished yet."
-    if figure(runs, args.out / "credit.png"):
-        text += f"\n\n![Fig. 1 from these runs](../{args.out.as_posix()}/credit.png)"  # docs/hooks.py's pictures
+    if figure(runs, args.out / "credit.png") and not args.out.is_absolute():  # a repository path: docs/hooks.py's pictures
+        text += f"\n\n![Fig. 1 from these runs](../{args.out.as_posix()}/credit.png)"
     if args.page is not None:
         write_block(args.page, "credit", text)
     print(text)

@@ -140,7 +140,7 @@ def main(argv: Optional[list[str]] = None) -> None:
     by_length = rows_of(args.out, args.lengths)
     text = table(by_length, args.task, args.states)
     args.out.mkdir(parents=True, exist_ok=True)
-    if plot(by_length, args.out / "fig3a.png", args.task):
+    if plot(by_length, args.out / "fig3a.png", args.task) and not args.out.is_absolute():  # docs/hooks.py's pictures
         text += f"\n\n![Fig. 3a from these runs](../{args.out.as_posix()}/fig3a.png){{ width=\"420\" }}"
     if args.page:
         write_block(args.page, "fig3a", text)
