@@ -892,8 +892,13 @@ def seeds_text(seeds: list[int]) -> str:
 
 def results_name(args: argparse.Namespace) -> str:
     """The file name of a view's whole table in --out: results.md, or results-VIEW.md for another view."""
-    view = getattr(args, "view", DEFAULT_VIEW)
+    view = view_of(args)
     return "results.md" if view == DEFAULT_VIEW else f"results-{view}.md"
+
+
+def view_of(args: argparse.Namespace) -> str:
+    """The command's view (`--view`; the default where the arguments name none)."""
+    return getattr(args, "view", DEFAULT_VIEW)
 
 
 def results_md(args: argparse.Namespace) -> str:
@@ -1128,14 +1133,15 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     record_verdict(shown, args)
     md = markdown(shown, args, plan)
     (args.out / results_name(args)).write_text(md)
-    if args.view == DEFAULT_VIEW:  # the plots are the default view's
+    if view_of(args) == DEFAULT_VIEW:  # the plots are the default view's
         plots(shown, args.out, args.ablation_task, ablation_pairs(args), standing(shown, args),
               by_domain(args)[0] is not None)
     if args.page:
-        write_block(args.page, f"{args.view}-results", page_summary(shown, args))
+        view = view_of(args)
+        write_block(args.page, f"{view}-results", page_summary(shown, args))
         mw, loco = by_domain(args)
         if mw is not None:  # Table 5 is MetaWorld's; locomotion's returns are its main table
-            write_block(args.page, f"{args.view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
+            write_block(args.page, f"{view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
                         or "No run has finished yet.")
     return md
 
@@ -1180,7 +1186,8 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
 def settings_of(args: argparse.Namespace, algo_options: dict[str, dict]) -> Settings:
     """How the command's datasets and runs are made (`--algo-option`'s overrides as `algo_options`)."""
     return Settings(behaviour=args.behaviour, episodes_per_level=args.episodes_per_level,
-                    segments=args.segments, segment_len=args.segment_len, scheme=args.scheme, preset=args.preset,
+                    segments=args.segments, segment_len=getattr(args, "segment_len", None),
+                    scheme=getattr(args, "scheme", "sparse"), preset=args.preset,
                     options=json.loads(args.option), algo_options=algo_options)
 
 
