@@ -215,7 +215,8 @@ def tables(runs: list[dict[str, Any]]) -> str:
     lead = paired_lead(runs)
     if lead is not None:
         mean, se, n = lead
-        lines += ["", f"PAWS minus PAWS-state, paired by task and seed: {mean:+.3f} ± {se:.3f} ({n} pairs)."]
+        spread = "" if math.isnan(se) else f" ± {se:.3f}"
+        lines += ["", f"PAWS minus PAWS-state, paired by task and seed: {mean:+.3f}{spread} ({n} pair{'s' * (n != 1)})."]
     lines += ["", "**Fig. 1: Spearman's r between the PAWS advantage model and the expert's advantage**, "
               "mean ± 2 SE over seeds:", "",
               "| task | seeds | whole segments | single steps (all of D) | steps within a segment |", "|---|---|---|---|---|"]

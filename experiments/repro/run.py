@@ -357,6 +357,14 @@ def missing_datasets(plan: Plan) -> list[str]:
 
 # the issue's goals at the main size: PAWS-MLP's lead over each, averaged over the tasks
 GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
+"""PAWS-MLP's lead the issue asks for over these; over every other algorithm of a table it is 0."""
+
+
+def goals_for(algos: Sequence[str]) -> list[tuple[str, float]]:
+    """The goals of a table of `algos`: GOALS' own where the table has them, then +0 over every
+    other algorithm but PAWS-MLP (PAWS at least as good as each)."""
+    named = dict(GOALS)
+    return [(a, g) for a, g in GOALS if a in algos] + [(a, 0.0) for a in algos if a != "paws" and a not in named]
 
 
 def paired_runs(rows: list[dict], pairs: int, metric: str = SUCCESS) -> dict[tuple, tuple[float, str | None]]:
@@ -372,7 +380,7 @@ def left_out_line(left_out: list[str]) -> list[str]:
 
 
 def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, str] | None = None,
-               name: str | None = None) -> list[str]:
+               name: str | None = None, algos: Sequence[str] = MAIN_ALGOS) -> list[str]:
     """PAWS's lead over each goal's algorithm, paired by seed: for every seed with the runs that
     `stand` names (else the default ones) of PAWS and the other on all `tasks`, each pair trained on
     one dataset, the mean over the tasks of PAWS minus the other; then mean ± 2 SE over those seeds.
@@ -383,7 +391,7 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, 
     out = [f"| {name} minus | goal | lead (points, mean ± 2 SE over seeds) | seeds | met |",
            "| --- | ---: | ---: | ---: | --- |"]
     left_out = []
-    for other, goal in GOALS:
+    for other, goal in goals_for(algos):
         leads = []
         for s in sorted({k[3] for k in by}):
             runs = [(by.get((t, "paws", paws_variant, s)), by.get((t, other, variant_of(other, stand), s)))
@@ -911,9 +919,10 @@ def results_md(args: argparse.Namespace) -> str:
 def page_summary(rows: list[dict], args: argparse.Namespace) -> str:
     """The results page's block: how far the matrix is, and each domain's main table and goals
     (MetaWorld: success, `success_summary`; locomotion: return, `return_summary`)."""
-    finished = sum("twin_of" not in r for r in rows)
+    keys = {k.id for k in matrix(args, rows)}
+    finished = sum("twin_of" not in r and r["key"] in keys for r in rows)
     mw, loco = by_domain(args)
-    out = [f"{finished} of the {len(matrix(args, rows))} runs have finished (`{results_md(args)}`, which also has "
+    out = [f"{finished} of the {len(keys)} runs have finished (`{results_md(args)}`, which also has "
            "every variant and partial seed)."]
     if mw is not None:
         out += success_summary(of_tasks(rows, mw.tasks) if loco else rows, mw)
@@ -952,10 +961,10 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     out = []
     stand = standing(rows, args)
     rule = variant_of("paws", stand)
-    if "paws" in args.algos:
+    if "paws" in args.algos and goals_for(args.algos):
         out += ["", f"PAWS-MLP's lead at {args.pairs} preferences{paws_said(stand)}, paired by seed (each seed's mean "
                 "over the tasks of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what "
-                "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, stand)]
+                "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, stand, algos=args.algos)]
     if "paws" in args.algos and args.stop_on_train:
         other = ("The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default if the "
                  "pre-registered rule picks it), against the others' default runs:") if rule == "default" else (
@@ -965,8 +974,8 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                                                       [args.pairs, args.few_pairs]),
                 "", verdict(rows, args)[1],
                 "", other, "",
-                *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}) if rule == "default"
-                  else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out"))]
+                *(goal_lines(rows, args.tasks, args.pairs, {"paws": "stop=train"}, algos=args.algos) if rule == "default"
+                  else goal_lines(rows, args.tasks, args.pairs, None, name="PAWS-MLP held-out", algos=args.algos))]
     if args.ablation_task and (lines := neff_lines(rows, args.ablation_task, ablation_pairs(args), rule)):
         how = " stopped by Eq. 3 on the training preferences" if rule == "stop=train" else ""
         out += ["", f"The n_eff ablation (the paper's Fig. 3b: at 500 preferences over three tasks, success peaks at a "
@@ -1140,7 +1149,7 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
         view = view_of(args)
         write_block(args.page, f"{view}-results", page_summary(shown, args))
         mw, loco = by_domain(args)
-        if mw is not None:  # Table 5 is MetaWorld's; locomotion's returns are its main table
+        if mw is not None and view == DEFAULT_VIEW:  # Table 5 is MetaWorld's; locomotion's returns are its main table
             write_block(args.page, f"{view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
                         or "No run has finished yet.")
     return md
