@@ -54,14 +54,15 @@ PAPER_TABLE11 = {  # Spearman's r, state / segment, mean over 5 seeds (the paper
 
 
 def spearman(x: np.ndarray, y: np.ndarray) -> float:
-    """Spearman's rank correlation of two equally long vectors (ties share their mean rank, the
-    paper's Eq. 26); NaN where either is constant."""
-    from scipy.stats import rankdata
+    """Spearman's rank correlation of two equally long vectors (SciPy's, the paper's Eq. 26: ties
+    share their mean rank); NaN where either is constant."""
+    import warnings
 
-    rx, ry = rankdata(np.asarray(x, np.float64)), rankdata(np.asarray(y, np.float64))
-    rx, ry = rx - rx.mean(), ry - ry.mean()
-    den = math.sqrt(float((rx * rx).sum()) * float((ry * ry).sum()))
-    return float((rx * ry).sum() / den) if den > 0 else float("nan")
+    from scipy.stats import spearmanr
+
+    with warnings.catch_warnings():  # a constant input is NaN, said by the value
+        warnings.simplefilter("ignore")
+        return float(spearmanr(np.asarray(x, np.float64), np.asarray(y, np.float64)).statistic)
 
 
 def rowwise_spearman(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -70,8 +71,12 @@ def rowwise_spearman(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def segment_sums(per_step: np.ndarray, gamma: float = 1.0) -> np.ndarray:
-    """sum_t gamma^t x_t: (K, T) -> (K,), as PAWS scores a segment (`trainer.learn.maths.segment_scores`)."""
-    return (per_step * gamma ** np.arange(per_step.shape[-1])).sum(-1)
+    """sum_t gamma^t x_t: (K, T) -> (K,), PAWS's own segment score (`trainer.learn.maths.segment_scores`)."""
+    import torch
+
+    from trainer.learn.maths import segment_scores
+
+    return segment_scores(torch.as_tensor(per_step), gamma).numpy()
 
 
 def binned_by_rank(key: np.ndarray, value: np.ndarray, bins: int = BINS) -> tuple[np.ndarray, np.ndarray]:

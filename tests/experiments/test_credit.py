@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.stats import spearmanr
 
 from experiments import credit
 
@@ -20,9 +19,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_spearman_is_eq_26_with_tied_ranks_shared():
-    rng = np.random.default_rng(0)
-    x, y = rng.integers(0, 5, 40).astype(float), rng.normal(size=40)  # many ties in x
-    assert credit.spearman(x, y) == pytest.approx(spearmanr(x, y).statistic, abs=1e-12)
+    # by hand: ranks x (1.5, 1.5, 3, 4), y (1, 3, 2, 4); centred (-1, -1, 0.5, 1.5) and (-1.5, 0.5, -0.5, 1.5):
+    # sum of products 3, squares 4.5 and 5, so r = 3 / sqrt(22.5)
+    assert credit.spearman([1, 1, 2, 3], [10, 30, 20, 40]) == pytest.approx(3 / 22.5 ** 0.5)
+    y = np.random.default_rng(0).normal(size=40)
     assert credit.spearman(y, 3 * y + 1) == pytest.approx(1.0)
     assert credit.spearman(y, -np.exp(y)) == pytest.approx(-1.0)  # any decreasing map
     assert np.isnan(credit.spearman(np.ones(5), y[:5]))
@@ -30,14 +30,10 @@ def test_spearman_is_eq_26_with_tied_ranks_shared():
     assert rows == pytest.approx([1.0, -1.0])
 
 
-def test_segment_sums_discount_like_paws():
-    import torch
-
-    from trainer.learn.maths import segment_scores
-
-    x = np.random.default_rng(1).normal(size=(3, 8))
-    for gamma in (1.0, 0.9):
-        assert credit.segment_sums(x, gamma) == pytest.approx(segment_scores(torch.as_tensor(x), gamma).numpy())
+def test_segment_sums_discount_each_step():
+    x = np.array([[1.0, 2.0, 4.0]])
+    assert credit.segment_sums(x, 1.0) == pytest.approx([7.0])
+    assert credit.segment_sums(x, 0.5) == pytest.approx([1.0 + 1.0 + 1.0])
 
 
 def test_the_binned_curve_rises_exactly_when_the_value_follows_the_key():
