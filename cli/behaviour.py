@@ -63,6 +63,9 @@ def sac_train_cmd(
     return_target: Annotated[Optional[float], typer.Option(
         help="Locomotion: the best return the run must reach before it stops early (default: the best method's "
              "return in the paper's Table 2: HalfCheetah 1630, Hopper 637, Walker2d 1023).")] = None,
+    nearest_at_budget: Annotated[bool, typer.Option(
+        help="Once --steps are spent without four levels in their bands, take for each band no checkpoint is in "
+             "the nearest one instead (confirmed as the others; the manifest's exceptions name each).")] = False,
 ) -> None:
     """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels, confirm them and
     write manifest.json."""
@@ -83,11 +86,12 @@ def sac_train_cmd(
         folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=folder, seed=seed,
                            learning_starts=learning_starts, eval_episodes=eval_episodes, demo_episodes=demo_episodes,
                            stop=stop)
+        step = json.loads((folder / "state" / "progress.json").read_text())["step"]
         try:
             manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50),
-                                      confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True))
+                                      confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True),
+                                      closest=nearest_at_budget and step >= steps)
         except LevelsNotFound as e:
-            step = json.loads((folder / "state" / "progress.json").read_text())["step"]
             if stop is not None and step < steps:  # stopped on candidates that failed confirmation
                 typer.echo(f"training on from step {step}: {e}", err=True)
                 continue
@@ -96,6 +100,8 @@ def sac_train_cmd(
             for lvl in manifest["levels"]:
                 typer.echo(f"L{lvl['level']}: step {lvl['step']} success {lvl['success_rate']:.2f} "
                            f"return {lvl['mean_return']:.1f} over {lvl['eval_episodes']} episodes ({lvl['path']})")
+            for exc in manifest.get("exceptions", []):
+                typer.echo(f"L{exc['level']} is outside its band: {exc['why']}", err=True)
             if ship:
                 typer.echo(f"shipped to {ship_levels(folder)}")
         break

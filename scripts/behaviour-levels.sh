@@ -31,7 +31,7 @@ worker() {
     mkdir "$SAC_DIR/claims/$task" 2>/dev/null || continue
     case "$task" in *-v3) steps=$METAWORLD_STEPS ;; *) steps=$LOCOMOTION_STEPS ;; esac
     echo "$(date -u +%FT%TZ) start $task (worker $1)" >> "$SAC_DIR/$task.log"
-    if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" --ship \
+    if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" --ship --nearest-at-budget \
         >> "$SAC_DIR/$task.log" 2>&1 && grep -q "^shipped to" "$SAC_DIR/$task.log"; then
       date -u +%FT%TZ > "$SAC_DIR/$task.shipped"
     fi

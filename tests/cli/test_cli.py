@@ -208,6 +208,25 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path, paws):
     assert run.returncode == 2 and "other settings" in run.stderr  # hidden/batch differ from the CLI's defaults
 
 
+@pytest.mark.slow
+def test_a_spent_budget_takes_the_nearest_levels_and_names_them(tmp_path, paws):
+    """`--nearest-at-budget`: a run whose steps are spent gets four levels, those outside their bands named."""
+    from trainer.behaviour.levels import BANDS
+
+    folder = tmp_path / "sac"
+    run = paws("behaviour", "train", "--task", "Hopper-v5", "--steps", "400", "--checkpoint-every", "100",
+               "--out", str(folder), "--learning-starts", "50", "--eval-episodes", "1", "--confirm-episodes", "0",
+               "--nearest-at-budget", env_dir=tmp_path)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    levels = manifest["levels"]
+    assert [lvl["step"] for lvl in levels] == sorted({lvl["step"] for lvl in levels}) and len(levels) == 4
+    outside = {e["level"] for e in manifest.get("exceptions", []) if "within 400 steps" in e["why"]}
+    for lvl, (lo, hi) in zip(levels, BANDS):
+        inside = lo - 1e-9 <= lvl["return_share"] <= hi + 1e-9
+        assert inside != (lvl["level"] in outside), lvl  # an exception exactly where a level is outside its band
+    assert all(f"L{i} is outside its band" in run.stderr for i in outside)
+
+
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path, paws):
     import shutil
 

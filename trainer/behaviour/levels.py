@@ -65,9 +65,10 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
                   key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
     """Four checkpoint entries, worst first, one per band, at increasing steps.
 
-    With `closest`, a band that no checkpoint (after the level before) falls in takes the checkpoint
-    nearest to it instead, marked `outside_band` (for a run that spent its budget without reaching
-    a band; the manifest then says so) rather than raising LevelsNotFound.
+    With `closest`, a band that no checkpoint (after the level before, and before the last one for
+    each band above) falls in takes the checkpoint nearest to it instead, marked `outside_band` (for
+    a run that spent its budget without reaching a band; the manifest then says so) rather than
+    raising LevelsNotFound: any run with four counted checkpoints has levels.
 
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
@@ -101,11 +102,11 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     for b, band in enumerate(bands):
         after = chosen[-1]["step"] if chosen else None
         later = [e for e in entries if after is None or e["step"] > after]
+        if closest:  # leave a checkpoint for each band above
+            later = later[: len(later) - (len(bands) - 1 - b)] or later
         candidates = [e for e in later if _in_band(e, band, key)]
-        if not candidates and closest and later:
-            # nearest to the band; leave a checkpoint for each band above
-            pool = later[: len(later) - (len(bands) - 1 - b)] or later
-            chosen.append({**min(pool, key=lambda e: (_distance(e[key], band), e["step"])), "outside_band": True})
+        if not candidates and closest and later:  # the nearest to the band
+            chosen.append({**min(later, key=lambda e: (_distance(e[key], band), e["step"])), "outside_band": True})
             continue
         if not candidates:
             raise LevelsNotFound(_missing(entries, bands, b, after, key))

@@ -277,6 +277,18 @@ def test_metaworld_stop_rule_waits_for_a_candidate_that_passed_its_confirmation(
     assert levels_found("door-open-v3", confirmed=lambda: failed)(later)
 
 
+def test_nearest_levels_leave_a_checkpoint_for_each_band_above():
+    # L1's only in-band read is the last checkpoint: taking it would leave L2 and L3 nothing
+    index = [_entry(s * 1000, p) for s, p in [(5, 0.0), (10, 0.05), (15, 0.1), (20, 0.4)]]
+    with pytest.raises(LevelsNotFound):
+        select_levels(index)
+    levels = select_levels(index, closest=True)
+    assert [e["step"] for e in levels] == [5000, 10000, 15000, 20000]
+    assert [bool(e.get("outside_band")) for e in levels] == [False, True, True, True]
+    with pytest.raises(LevelsNotFound):  # three checkpoints cannot make four levels
+        select_levels(index[:3], closest=True)
+
+
 def test_a_run_short_of_a_band_ships_the_nearest_checkpoints_and_says_so(tmp_path):
     # plate-slide-like: the curve jumps from 0.1 to 0.7, never in 30-50 %, and tops out at 0.86
     curve = [(5, 0.02), (10, 0.1), (15, 0.7), (20, 0.62), (25, 0.8), (30, 0.86), (35, 0.84)]
