@@ -25,6 +25,7 @@ and the manifest into `trainer/behaviour/checkpoints/<task>/`, the checkpoints t
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -65,10 +66,10 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
                   key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
     """Four checkpoint entries, worst first, one per band, at increasing steps.
 
-    With `closest`, a band that no checkpoint (after the level before, and before the last one for
-    each band above) falls in takes the checkpoint nearest to it instead, marked `outside_band` (for
-    a run that spent its budget without reaching a band; the manifest then says so) rather than
-    raising LevelsNotFound: any run with four counted checkpoints has levels.
+    With `closest`, where no such four exist (a run that spent its budget without reaching a band),
+    the levels are the four checkpoints at increasing steps nearest their bands (`nearest_levels`),
+    each outside its band marked `outside_band` (the manifest then says so), rather than raising
+    LevelsNotFound: any run with four counted checkpoints has levels.
 
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
@@ -102,12 +103,9 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     for b, band in enumerate(bands):
         after = chosen[-1]["step"] if chosen else None
         later = [e for e in entries if after is None or e["step"] > after]
-        if closest:  # leave a checkpoint for each band above
-            later = later[: len(later) - (len(bands) - 1 - b)] or later
         candidates = [e for e in later if _in_band(e, band, key)]
-        if not candidates and closest and later:  # the nearest to the band
-            chosen.append({**min(later, key=lambda e: (_distance(e[key], band), e["step"])), "outside_band": True})
-            continue
+        if not candidates and closest and len(entries) >= len(bands):
+            return nearest_levels(entries, bands, key)
         if not candidates:
             raise LevelsNotFound(_missing(entries, bands, b, after, key))
         last = b == len(bands) - 1
@@ -118,6 +116,38 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     if poor:
         chosen[0] = poor[-1]
     return chosen
+
+
+def nearest_levels(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...] = BANDS,
+                   key: str = "success_rate") -> list[dict[str, Any]]:
+    """One checkpoint a band at increasing steps (`entries` in step order), whose summed distance from
+    their bands is least; those outside their band are marked `outside_band`. So a top band that no
+    checkpoint reaches takes the best checkpoint, and the bands below it take earlier ones, rather
+    than the first checkpoint in a lower band taking the best and leaving the top band a worse one.
+    Among sequences as near: L3 the higher score (then the earlier), then L2 and L1 the earliest,
+    L0 the latest (as in `select_levels`)."""
+    n, m = len(entries), len(bands)
+    if n < m:
+        raise LevelsNotFound(f"{n} evaluated checkpoints cannot make {m} levels")
+    dist = [[_distance(e[key], band) for e in entries] for band in bands]
+    # least[b][i]: the least summed distance of levels 0..b with level b at entries[i]
+    least = [dist[0][:]]
+    for b in range(1, m):
+        run_min, row = math.inf, [math.inf] * n
+        for i in range(n):
+            row[i] = run_min + dist[b][i]
+            run_min = min(run_min, least[b - 1][i])
+        least.append(row)
+    eps = 1e-9
+    total = min(least[-1])
+    top = max((i for i in range(n) if least[-1][i] <= total + eps), key=lambda i: (entries[i][key], -i))
+    picks, need = [top], total
+    for b in range(m - 2, -1, -1):
+        need -= dist[b + 1][picks[-1]]
+        fits = [i for i in range(picks[-1]) if least[b][i] <= need + eps]
+        picks.append(fits[-1] if b == 0 else fits[0])
+    picks.reverse()
+    return [{**entries[i], "outside_band": True} if dist[b][i] > eps else entries[i] for b, i in enumerate(picks)]
 
 
 def _distance(score: float, band: tuple[float, float]) -> float:

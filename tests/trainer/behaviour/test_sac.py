@@ -289,6 +289,15 @@ def test_nearest_levels_leave_a_checkpoint_for_each_band_above():
         select_levels(index[:3], closest=True)
 
 
+def test_a_top_band_out_of_reach_takes_the_best_checkpoint_not_a_worse_one_after_it():
+    # lever-pull-like: the run tops out at 66 % and falls back to about 50 %
+    curve = [(5, 0.0), (10, 0.1), (20, 0.4), (30, 0.5), (40, 0.66), (50, 0.5), (60, 0.52)]
+    levels = select_levels([_entry(s * 1000, p) for s, p in curve], closest=True)
+    # L2 at 40k (in its band) would leave L3 0.52 (0.38 short); L3 at 40k and L2 at 30k are 0.24 + 0.1 short
+    assert [e["step"] for e in levels] == [10000, 20000, 30000, 40000]
+    assert [bool(e.get("outside_band")) for e in levels] == [False, False, True, True]
+
+
 def test_a_run_short_of_a_band_ships_the_nearest_checkpoints_and_says_so(tmp_path):
     # plate-slide-like: the curve jumps from 0.1 to 0.7, never in 30-50 %, and tops out at 0.86
     curve = [(5, 0.02), (10, 0.1), (15, 0.7), (20, 0.62), (25, 0.8), (30, 0.86), (35, 0.84)]
