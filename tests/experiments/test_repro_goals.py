@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.run import goal_lines
+from experiments.repro.tables import goal_lines
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 

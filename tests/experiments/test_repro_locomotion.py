@@ -8,8 +8,14 @@ from pathlib import Path
 
 import pytest
 
-import experiments.repro.run as repro
-from trainer.service.sweep import RunKey
+import experiments.repro.page
+from experiments.repro.locomotion import return_goal_lines, return_lead_lines, return_table
+from experiments.repro.matrix import parse_algo_options
+from experiments.repro.page import page_summary, write
+from experiments.repro.pairing import by_domain, metric_of
+from experiments.repro.paper import PAPER_TABLE2
+from experiments.repro.run import settings_of
+from trainer.service.sweep import Plan, RunKey
 
 LOCO = ["Hopper-v5", "Walker2d-v5"]
 ALGOS = ["paws", "bc", "cpl"]
@@ -33,24 +39,24 @@ def args(**kw) -> argparse.Namespace:
 # --- the paper's Table 2 and the metric by domain --------------------------------------------------
 
 def test_the_papers_table2_is_read_per_method_at_50_and_500():
-    assert repro.PAPER_TABLE2["Hopper-v5"]["paws"] == (512, 637)
-    assert repro.PAPER_TABLE2["HalfCheetah-v5"]["dppo"] == (-90, -97)
-    assert repro.PAPER_TABLE2["Walker2d-v5"]["paws-transformer"] == (208, 997)
+    assert PAPER_TABLE2["Hopper-v5"]["paws"] == (512, 637)
+    assert PAPER_TABLE2["HalfCheetah-v5"]["dppo"] == (-90, -97)
+    assert PAPER_TABLE2["Walker2d-v5"]["paws-transformer"] == (208, 997)
     from experiments.level_table import PAPER_TABLE2 as levels  # the levels' range: BC's and the best return
     for task, (bc, best) in levels.items():
-        at500 = {a: v[1] for a, v in repro.PAPER_TABLE2[task].items()}
+        at500 = {a: v[1] for a, v in PAPER_TABLE2[task].items()}
         assert at500["bc"] == bc and max(at500.values()) == best
 
 
 def test_locomotion_reports_return_and_metaworld_success():
-    assert repro.metric_of("Hopper-v5") == "eval/return/max_smoothed"
-    assert repro.metric_of("door-open-v3") == "eval/success_rate/max_smoothed"
+    assert metric_of("Hopper-v5") == "eval/return/max_smoothed"
+    assert metric_of("door-open-v3") == "eval/success_rate/max_smoothed"
     a = args(tasks=["door-open-v3", "Hopper-v5"])
-    mw, loco = repro.by_domain(a)
+    mw, loco = by_domain(a)
     assert mw.tasks == ["door-open-v3"] and loco.tasks == ["Hopper-v5"] and a.tasks == ["door-open-v3", "Hopper-v5"]
     only_mw = args(tasks=["door-open-v3"])
-    assert repro.by_domain(only_mw) == (only_mw, None)
-    assert repro.by_domain(args())[0] is None
+    assert by_domain(only_mw) == (only_mw, None)
+    assert by_domain(args())[0] is None
 
 
 # --- the tables ----------------------------------------------------------------------------------
@@ -60,14 +66,14 @@ def test_table2_is_each_tasks_return_over_its_own_whole_seeds_with_the_paper_bes
             for s, r in enumerate(rs)]
     rows += [row("Hopper-v5", "paws", 2, 0.0)]  # seed 2: only PAWS ran, so not in the table
     rows += [row("Walker2d-v5", a, 1, 300.0) for a in ALGOS]  # Walker2d's whole seed is 1 alone
-    table = repro.return_table(rows, LOCO, ALGOS, 500)
+    table = return_table(rows, LOCO, ALGOS, 500)
     assert table[0] == "| task | seeds | PAWS-MLP | BC | CPL | paper PAWS-MLP / BC / CPL |"
     # 600 and 700: mean 650, sd 70.7, 2 SE = 100
     assert table[2] == "| Hopper-v5 | 0, 1 | 650 ± 100 | 450 ± 100 | 450 ± 0 | 637 / 401 / 398 |"
     assert table[3] == "| Walker2d-v5 | 1 | 300 | 300 | 300 | 1023 / 266 / 446 |"
     assert len(table) == 4  # no mean over tasks of different scales
-    assert repro.return_table(rows, LOCO, ALGOS, 50) == []
-    assert repro.return_table(rows, LOCO, ALGOS, 500)[2] != repro.return_table(
+    assert return_table(rows, LOCO, ALGOS, 50) == []
+    assert return_table(rows, LOCO, ALGOS, 500)[2] != return_table(
         [dict(r, summary={"eval/return/max_smoothed": 1.0}) for r in rows], LOCO, ALGOS, 500)[2]
 
 
@@ -76,14 +82,14 @@ def test_paws_lead_is_paired_by_seed_within_one_dataset():
     rows += [row("Hopper-v5", "bc", s, r) for s, r in ((0, 500), (1, 520))]
     rows += [row("Hopper-v5", "bc", 2, 100, digest="another")]  # seed 2's pair is on two datasets: left out
     rows += [row("Hopper-v5", "cpl", 0, 400)]
-    table = repro.return_lead_lines(rows, LOCO, ALGOS, 500)
+    table = return_lead_lines(rows, LOCO, ALGOS, 500)
     assert table[0] == "| task | PAWS-MLP minus | lead (return, mean ± 2 SE over seeds) | seeds ahead | paper |"
     # leads +100 and -20: mean +40, sd 84.9, 2 SE 120; the paper's PAWS minus BC at 500: 637 - 401
     assert table[2] == "| Hopper-v5 | BC | +40 ± 120 | 1 of 2 | +236 |"
     assert table[3] == "| Hopper-v5 | CPL | +200 | 1 of 1 | +239 |"
     assert len([line for line in table if line.startswith("| Hopper")]) == 2
     assert table[-1].endswith("on another machine): Hopper-v5 bc seed 2.")
-    assert repro.return_lead_lines(rows, LOCO, ["bc", "cpl"], 500) == []  # no PAWS, no leads
+    assert return_lead_lines(rows, LOCO, ["bc", "cpl"], 500) == []  # no PAWS, no leads
 
 
 @pytest.mark.parametrize("cpl, verdict, behind, where", [
@@ -95,7 +101,7 @@ def test_the_goal_is_paws_at_least_every_other_method_per_task(cpl, verdict, beh
     rows = [row("Hopper-v5", "paws", s, r) for s, r in ((0, 600), (1, 600))]
     rows += [row("Hopper-v5", "bc", s, 400) for s in (0, 1)]
     rows += [row("Hopper-v5", "cpl", s, r) for s, r in enumerate(cpl)]
-    goal = repro.return_goal_lines(rows, LOCO, ALGOS, 500)
+    goal = return_goal_lines(rows, LOCO, ALGOS, 500)
     assert goal[0] == "| task | PAWS-MLP ≥ every other | behind | leads' intervals |"
     assert goal[2] == f"| Hopper-v5 | {verdict} | {behind} | {where} |"
     assert len(goal) == 3  # Walker2d has no pair yet
@@ -103,13 +109,13 @@ def test_the_goal_is_paws_at_least_every_other_method_per_task(cpl, verdict, beh
 
 def test_the_goal_waits_while_an_algorithm_has_no_paired_seed():
     rows = [row("Hopper-v5", "paws", 0, 600), row("Hopper-v5", "bc", 0, 700)]
-    goal = repro.return_goal_lines(rows, LOCO, ALGOS, 500)
+    goal = return_goal_lines(rows, LOCO, ALGOS, 500)
     assert goal[2] == "| Hopper-v5 | - (CPL: no paired seed yet) | BC (-100) | 1 on one seed |"
 
 
 def test_the_locomotion_page_block_has_table2_and_leads_but_no_success_or_metaworld_goals():
     rows = [row(t, a, s, 500.0 + 100 * (a == "paws") + s) for t in LOCO for a in ALGOS for s in (0, 1, 2)]
-    text = repro.page_summary(rows, args())
+    text = page_summary(rows, args())
     assert text.startswith("18 of the 18 runs have finished (`experiments/table2/results.md`")
     assert "| Hopper-v5 | 0, 1, 2 | 601 ± 1 | 501 ± 1 | 501 ± 1 | 637 / 401 / 398 |" in text
     assert "| Walker2d-v5 | CPL | +100 ± 0 | 3 of 3 | +577 |" in text
@@ -124,19 +130,19 @@ def test_with_locomotion_tasks_beside_them_the_metaworld_tables_are_as_without()
     loco_rows = [row("Hopper-v5", a, s, 500.0) for a in ALGOS for s in (0, 1)]
     mw = args(tasks=["door-open-v3", "drawer-open-v3"], seeds=[0, 1])
     both = args(tasks=["door-open-v3", "drawer-open-v3", "Hopper-v5"], seeds=[0, 1])
-    alone = repro.page_summary(mw_rows, mw).split("\n", 1)[1]
-    mixed = repro.page_summary(mw_rows + loco_rows, both).split("\n", 1)[1]
+    alone = page_summary(mw_rows, mw).split("\n", 1)[1]
+    mixed = page_summary(mw_rows + loco_rows, both).split("\n", 1)[1]
     assert mixed.startswith(alone.rstrip("\n")) and "| door-open-v3 | 55 ± 10 |" in alone
     assert "| Hopper-v5 | 0, 1 | 500 ± 0 |" in mixed.removeprefix(alone.rstrip("\n"))
 
 
 def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatch):
-    monkeypatch.setattr(repro, "data_table", lambda plan, rows: ["(datasets)"])
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows: ["(datasets)"])
     rows = [row("Hopper-v5", a, s, 500.0 + s) for a in ALGOS for s in (0, 1)]
     page = tmp_path / "locomotion.md"
     page.write_text("# Table 2\n")
     a = args(tasks=["Hopper-v5"], seeds=[0, 1], out=tmp_path, page=page)
-    md = repro.write(rows, a, repro.Plan(tmp_path / "plan.json"), save_rows=False)
+    md = write(rows, a, Plan(tmp_path / "plan.json"), save_rows=False)
     text = page.read_text()
     assert "<!-- repro-results:begin -->" in text and "repro-returns" not in text  # Table 5 is MetaWorld's
     assert "| Hopper-v5 | 0, 1 | 500 ± 1 | 500 ± 1 | 500 ± 1 | 637 / 401 / 398 |" in text
@@ -144,7 +150,7 @@ def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatc
     assert "| Hopper-v5 | PAWS-MLP | 500 | 501 |" in md  # every seed's return
     assert (tmp_path / "return_vs_preferences.png").is_file()
     assert not (tmp_path / "success_vs_preferences.png").exists()
-    repro.write([], a, repro.Plan(tmp_path / "plan.json"), save_rows=False)  # no run yet: no success plot either
+    write([], a, Plan(tmp_path / "plan.json"), save_rows=False)  # no run yet: no success plot either
     assert not (tmp_path / "success_vs_preferences.png").exists()
 
 
@@ -154,10 +160,10 @@ KNOWN = ["paws", "paws-state", "bc", "cpl", "piql"]
 
 
 def test_algo_options_are_json_objects_per_algorithm_and_merge_when_repeated():
-    got = repro.parse_algo_options(['paws={"target_neff": 0.3}', 'paws-state={"target_neff": 0.3}',
+    got = parse_algo_options(['paws={"target_neff": 0.3}', 'paws-state={"target_neff": 0.3}',
                                     'paws={"eval": {"episodes": 2}}', 'paws={"target_neff": 0.2}'], KNOWN)
     assert got == {"paws": {"target_neff": 0.2, "eval": {"episodes": 2}}, "paws-state": {"target_neff": 0.3}}
-    assert repro.parse_algo_options([], KNOWN) == {}
+    assert parse_algo_options([], KNOWN) == {}
 
 
 @pytest.mark.parametrize("value, said", [
@@ -170,20 +176,20 @@ def test_algo_options_are_json_objects_per_algorithm_and_merge_when_repeated():
 ])
 def test_a_wrong_algo_option_is_refused_with_what_is_wrong(value, said):
     with pytest.raises(ValueError, match="--algo-option") as e:
-        repro.parse_algo_options([value], KNOWN)
+        parse_algo_options([value], KNOWN)
     assert said in str(e.value)
 
 
 def test_the_algo_options_reach_only_their_algorithms_runs_and_the_plan():
     a = argparse.Namespace(behaviour="checkpoints", episodes_per_level=250, segments=10000, preset="cpu",
                            option='{"steps": 50}')
-    settings = repro.settings_of(a, repro.parse_algo_options(['paws={"target_neff": 0.3}'], KNOWN))
+    settings = settings_of(a, parse_algo_options(['paws={"target_neff": 0.3}'], KNOWN))
     paws = settings.run_options(RunKey("Hopper-v5", "paws", 500, 0))
     bc = settings.run_options(RunKey("Hopper-v5", "bc", 500, 0))
     assert paws["target_neff"] == 0.3 and paws["steps"] == 50
     assert "target_neff" not in bc and bc["steps"] == 50
     assert settings.record()["algo_options"] == {"paws": {"target_neff": 0.3}}
-    assert "algo_options" not in repro.settings_of(a, {}).record()  # older plans resume as they were
+    assert "algo_options" not in settings_of(a, {}).record()  # older plans resume as they were
 
 
 def test_the_table2_make_target_runs_paws_at_the_papers_neff_on_locomotion():
@@ -193,5 +199,5 @@ def test_the_table2_make_target_runs_paws_at_the_papers_neff_on_locomotion():
                    "--seeds 0 1 2", "--out experiments/table2", "--teachers --few-label-algos --ablation-task ''"):
         assert needed in block, needed
     opts = [part.split("'")[1] for part in block.split("--algo-option ")[1:]]
-    assert repro.parse_algo_options(opts, KNOWN) == {"paws": {"target_neff": 0.3}, "paws-state": {"target_neff": 0.3}}
+    assert parse_algo_options(opts, KNOWN) == {"paws": {"target_neff": 0.3}, "paws-state": {"target_neff": 0.3}}
     assert "--page docs/results/locomotion.md" in make[make.index("report: setup"):]

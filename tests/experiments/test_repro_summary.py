@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.run import complete_seeds, main_table, stops_table
+from experiments.repro.pairing import complete_seeds
+from experiments.repro.tables import main_table, stops_table
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 ALGOS = ["paws", "bc"]
@@ -30,7 +31,7 @@ def test_the_main_table_is_over_the_seeds_done_for_every_task_and_algorithm():
 
 
 def test_with_eq3_picked_the_tables_stand_paws_on_its_eq3_runs():
-    from experiments.repro.run import seed_table
+    from experiments.repro.tables import seed_table
 
     rows = [row(t, a, s, 0.5) for t in TASKS for a in ALGOS for s in (0, 1)]
     rows += [row(t, "paws", s, 0.7, variant="stop=train") for t in TASKS for s in (0, 1, 2)]
@@ -44,7 +45,8 @@ def test_with_eq3_picked_the_tables_stand_paws_on_its_eq3_runs():
 def test_paws_state_stands_on_its_eq3_runs_once_they_cover_the_main_tables_seeds():
     import argparse
 
-    from experiments.repro.run import paired_sections, standing
+    from experiments.repro.page import paired_sections
+    from experiments.repro.pairing import standing
 
     args = argparse.Namespace(tasks=TASKS, algos=["paws", "paws-state", "bc"], pairs=500, few_pairs=50,
                               seeds=[0, 1], stop_on_train=True, ablation_task="")
@@ -71,7 +73,7 @@ def test_no_whole_seed_gives_no_table():
 
 
 def test_the_stop_rule_table_pairs_runs_of_one_task_seed_and_dataset():
-    from experiments.repro.run import variant_lines
+    from experiments.repro.tables import variant_lines
 
     rows = [row(t, "paws", s, 0.5) for t in TASKS for s in (0, 1, 2)]
     rows += [row("door-open-v3", "paws", 0, 0.7, variant="stop=train"),
@@ -112,7 +114,7 @@ def stop_rows(leads: dict[int, list[float]]) -> list[dict]:
     ({500: [-10, 2], 50: [-4, -2]}, "the held-out rule is ahead at every size (-4.0 at 500, -3.0 at 50), so it stays"),
 ])
 def test_the_stopping_rule_is_chosen_as_pre_registered(leads, verdict):
-    from experiments.repro.run import stop_rule_verdict
+    from experiments.repro.pairing import stop_rule_verdict
 
     rule, text = stop_rule_verdict(stop_rows(leads), TASKS, [0, 1], [500, 50])
     assert verdict in text
@@ -121,7 +123,7 @@ def test_the_stopping_rule_is_chosen_as_pre_registered(leads, verdict):
 
 
 def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_datasets():
-    from experiments.repro.run import stop_rule_verdict
+    from experiments.repro.pairing import stop_rule_verdict
 
     rows = stop_rows({500: [10, 10], 50: [5, 5]})
     rows = [r for r in rows if not (r["pairs"] == 50 and r["seed"] == 1 and r["task"] == TASKS[0])]
@@ -134,7 +136,7 @@ def test_the_stopping_rule_waits_for_every_pair_but_not_for_pairs_on_two_dataset
 
 
 def test_the_seed_table_has_every_seed_of_the_default_runs_and_marks_the_missing_ones():
-    from experiments.repro.run import seed_table
+    from experiments.repro.tables import seed_table
 
     rows = [row(t, a, 0, 0.455) for t in TASKS for a in ALGOS]
     rows += [row("door-open-v3", "paws", 2, 0.8), row("door-open-v3", "paws", 1, 0.1, variant="stop=train")]
@@ -147,7 +149,7 @@ def test_the_seed_table_has_every_seed_of_the_default_runs_and_marks_the_missing
 
 
 def test_the_stops_table_shows_the_advantage_model_each_rule_kept():
-    from experiments.repro.run import stops_table
+    from experiments.repro.tables import stops_table
 
     kept = {"train/adv_best_step": 75, "train/adv_accuracy_best": 0.8556, "train/adv_val_accuracy_best": 0.88}
     rows = [dict(row("drawer-open-v3", "paws", 4, 0.045), summary={"eval/success_rate/max_smoothed": 0.045, **kept}),
@@ -166,7 +168,7 @@ def test_the_stops_table_shows_the_advantage_model_each_rule_kept():
 def test_the_stopping_rule_is_decided_once_and_later_rows_do_not_reopen_it(tmp_path):
     import argparse
 
-    from experiments.repro.run import record_verdict, verdict
+    from experiments.repro.pairing import record_verdict, verdict
 
     args = argparse.Namespace(tasks=TASKS, algos=["paws", "bc"], pairs=500, few_pairs=50, seeds=[0, 1],
                               stop_on_train=True, out=tmp_path)
@@ -183,7 +185,8 @@ def test_the_stopping_rule_is_decided_once_and_later_rows_do_not_reopen_it(tmp_p
 def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
     import argparse
 
-    from experiments.repro.run import neff_lines, paired_sections
+    from experiments.repro.page import paired_sections
+    from experiments.repro.tables import neff_lines
 
     main = [dict(row("drawer-open-v3", "paws", s, x, variant="stop=train"), data_digest="d")
             for s, x in ((0, 0.3), (1, 0.5), (2, 0.4))]
@@ -210,7 +213,7 @@ def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
 
 
 def test_the_returns_table_is_per_task_and_size_with_the_papers_table_5_beside():
-    from experiments.repro.run import returns_table
+    from experiments.repro.tables import returns_table
 
     rows = [dict(row("door-open-v3", a, s, 0.5), summary={"eval/return/max_smoothed": 1000.0 + 100 * s})
             for a in ("paws", "bc") for s in (0, 1)]
