@@ -68,7 +68,7 @@ table1-methods: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)
 
 # Fig. 3c: PAWS's target n_eff swept at 50 preferences on lever-pull (3 seeds), a view of Table 1's plan.
-FIG3C_ARGS = --package-defaults --tasks lever-pull-v3 --algos paws --few-label-algos paws --seeds 0 1 2 --teachers \
+FIG3C_ARGS = --package-defaults --tasks lever-pull-v3 --algos --few-label-algos paws --seeds 0 1 2 --teachers \
 	--ablation-task lever-pull-v3 --ablation-pairs 50 --workers 2 --out experiments/table1 --view fig3c
 fig3c: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(FIG3C_ARGS)

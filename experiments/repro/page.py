@@ -136,7 +136,7 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         out += success_sections(of_tasks(rows, mw.tasks) if loco else rows, mw)
     if loco is not None:
         out += ([""] if mw is not None else []) + return_sections(of_tasks(rows, loco.tasks), loco)
-    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows)]
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows, args.tasks)]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
         old = json.loads(superseded.read_text())
@@ -183,7 +183,8 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
     out += ["", f"Average over tasks at {args.pairs} preferences (the expert oracle's labels, and each other "
             "oracle's; BC reads no labels):", "",
-            "| algorithm | oracle | tasks | success | paper (same tasks) |", "| --- | --- | ---: | ---: | ---: |"]
+            "| algorithm | oracle | tasks | success | paper (same tasks) |",
+            "| --- | --- | ---: | ---: | ---: |"] if args.algos else []
     for variant in ["default", *(f"oracle={t}" for t in args.teachers)]:
         for algo in args.algos:
             per_task = {t: mean_2se(v)[0] for (t, a, p, var), v in g.items()
@@ -206,13 +207,15 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
 
 
 def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: bool = True) -> str:
-    """results.json (unless only reporting: a running reproduction may be adding a row), results.md,
-    the plots and, with `--page`, the results page's block."""
+    """results.json (unless only reporting: a running reproduction may be adding a row), and of the
+    view's own runs (those of its matrix) results.md, the plots and, with `--page`, the results
+    page's block."""
     if save_rows:
         tmp = args.out / "results.json.tmp"
         tmp.write_text(json.dumps(rows, indent=1, default=str))
         os.replace(tmp, args.out / "results.json")
-    shown = with_label_free_twins(rows, args)
+    mine = {k.id for k in matrix(args, rows)}  # a view's documents are of its own runs
+    shown = with_label_free_twins([r for r in rows if r["key"] in mine], args)
     record_verdict(shown, args)
     md = markdown(shown, args, plan)
     (args.out / results_name(args)).write_text(md)

@@ -151,6 +151,9 @@ def standing(rows: list[dict], args: argparse.Namespace) -> dict[str, str]:
 def complete_seeds(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
                    stand: dict[str, str] | None = None) -> list[int]:
     """The seeds whose runs at `pairs` preferences (those that `stand` names, else the default ones)
-    have succeeded for every task and algorithm: the main comparison's whole seeds."""
+    have succeeded for every task and algorithm: the main comparison's whole seeds (none without
+    an algorithm)."""
+    if not algos:
+        return []
     done = {(t, a, s) for (t, a, v, s) in paired_runs(rows, pairs) if v == variant_of(a, stand)}
     return sorted(s for s in {s for *_, s in done} if all((t, a, s) in done for t in tasks for a in algos))

@@ -33,7 +33,9 @@ every run, so a cut-off reproduction still has its table.
 Views: a command's tasks and algorithms are one view of its `--out`. Another command on the same
 `--out` with other tasks or algorithms (`--view NAME`) shares its plan, data and finished runs (a
 run whose key is finished already is found, not run again) and writes its own table
-(results-NAME.md) and page blocks (NAME-results, NAME-returns). One start at a time holds `--out`
+(results-NAME.md) and page blocks (NAME-results, NAME-returns), each of its own runs only. A view
+may have no algorithm at the main size (`--algos` with none: Fig. 3c's, the n_eff sweep at 50
+preferences beside PAWS's own runs there). One start at a time holds `--out`
 (its `.lock`): two would each rewrite results.json from their own rows.
 
 Where the runs go: a pool of `--workers` local processes by default; with `--ray`, one Ray task a
@@ -136,7 +138,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(prog="python -m experiments.repro", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--tasks", nargs="+", default=["door-open-v3", "drawer-open-v3", "sweep-into-v3"])
-    ap.add_argument("--algos", nargs="+", default=list(MAIN_ALGOS), help="at 500 preferences")
+    ap.add_argument("--algos", nargs="*", default=list(MAIN_ALGOS),
+                    help="at 500 preferences (none: a view of only the few-label runs or the n_eff ablation)")
     ap.add_argument("--teachers", nargs="*", default=["advantage"],
                     help="oracles that also answer the main runs' pairs, beside the expert's log-probability")
     ap.add_argument("--teacher-seeds", nargs="*", type=int, default=[0],
@@ -195,6 +198,8 @@ def main() -> None:
     if args.ray and not ray_available():
         ap.error("--ray needs Ray: pip install -e .[cluster]")
 
+    if not (args.algos or args.few_label_algos or args.ablation_task):
+        ap.error("no runs: give --algos, --few-label-algos or --ablation-task")
     for algo in [*args.algos, *args.few_label_algos]:
         if algo not in ALGOS:
             ap.error(f"unknown algorithm {algo!r}; known: {', '.join(ALGOS)}")

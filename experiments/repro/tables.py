@@ -36,15 +36,18 @@ def pct(m: float, se: float) -> str:
     return f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}")
 
 
-def data_table(plan: Plan, rows: list[dict]) -> list[str]:
-    """The datasets' own Table 8 (each level's measured success and return), and which data each
-    task's runs were trained on: a data folder made again on another machine can differ."""
+def data_table(plan: Plan, rows: list[dict], tasks: Sequence[str]) -> list[str]:
+    """The datasets' own Table 8 (each level's measured success and return) of the plan's `tasks`,
+    and which data each task's runs were trained on: a data folder made again on another machine
+    can differ."""
     from storage import db
     from storage.datasets import get_dataset, load_metadata
 
     out = ["| task | level | behaviour | success (%) | mean return |", "| --- | --- | --- | ---: | ---: |"]
     used = []
     for task, ds_id in sorted(plan.data["datasets"].items()):
+        if task not in tasks:
+            continue
         with db.session() as s:
             meta = load_metadata(get_dataset(s, ds_id))
         for i, lvl in enumerate(meta["levels"]):

@@ -137,7 +137,7 @@ def test_with_locomotion_tasks_beside_them_the_metaworld_tables_are_as_without()
 
 
 def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows: ["(datasets)"])
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: ["(datasets)"])
     rows = [row("Hopper-v5", a, s, 500.0 + s) for a in ALGOS for s in (0, 1)]
     page = tmp_path / "locomotion.md"
     page.write_text("# Table 2\n")
@@ -152,6 +152,33 @@ def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatc
     assert not (tmp_path / "success_vs_preferences.png").exists()
     write([], a, Plan(tmp_path / "plan.json"), save_rows=False)  # no run yet: no success plot either
     assert not (tmp_path / "success_vs_preferences.png").exists()
+
+
+def test_a_views_documents_hold_only_its_own_runs(tmp_path, monkeypatch):
+    """Views share --out's results.json; a view's results.md and page block are of its matrix's runs."""
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: [f"(datasets of {tasks})"])
+    rows = [row(t, a, s, 500.0) for t in LOCO for a in ALGOS for s in (0, 1)]
+    page = tmp_path / "page.md"
+    page.write_text("# Table 2\n")
+    a = args(tasks=["Walker2d-v5"], algos=["paws", "bc"], seeds=[0, 1], out=tmp_path, page=page, view="walker")
+    md = write(rows, a, Plan(tmp_path / "plan.json"), save_rows=False)
+    assert "4 runs finished" in md and "(datasets of ['Walker2d-v5'])" in md
+    assert "Hopper-v5" not in md and "| cpl |" not in md
+    assert "4 of the 4 runs have finished" in page.read_text() and "Hopper-v5" not in page.read_text()
+    assert (tmp_path / "results-walker.md").is_file() and not (tmp_path / "results.md").exists()
+
+
+def test_a_view_of_the_neff_ablation_alone_has_no_main_table():
+    """Fig. 3c's view: no algorithm at the main size, PAWS at 50 preferences and its n_eff sweep."""
+    rows = [{**row("lever-pull-v3", "paws", s, 0.0, variant=v, pairs=n),
+             "summary": {"eval/success_rate/max_smoothed": x}}
+            for s in (0, 1) for n, v, x in ((500, "default", 0.5), (50, "default", 0.3), (50, "neff=0.5", 0.4))]
+    a = args(tasks=["lever-pull-v3"], algos=[], few_label_algos=["paws"], seeds=[0, 1], ablation_task="lever-pull-v3",
+             ablation_pairs=50, neff=[0.1, 0.5])
+    text = page_summary(rows, a)
+    assert text.startswith("4 of the 4 runs have finished")  # PAWS at 500 is Table 1's, not this view's
+    assert "500 preferences, success" not in text and "| PAWS-MLP |" not in text
+    assert "| 0.5 | 40 ± 0 | 2 | +10.0 ± 0.0 | 2 of 2 |" in text
 
 
 # --- per-algorithm options -------------------------------------------------------------------------
