@@ -92,6 +92,10 @@ def success_summary(rows: list[dict], args: argparse.Namespace) -> list[str]:
         out += ["", f"{args.pairs} preferences, success (max of the 8-point moving average, %), mean ± 2 SE over "
                 f"{seeds_text(seeds)}, the seeds done for every task and algorithm{paws_said(stand)}:", "",
                 *main_table(rows, args.tasks, args.algos, args.pairs, stand)]
+    elif so_far := seed_table(rows, [t for t in args.tasks if any(r["task"] == t for r in rows)], args.algos,
+                              args.pairs, stand):
+        out += ["", f"No seed is done for every task and algorithm yet. The runs at {args.pairs} preferences so far"
+                f"{paws_said(stand)} (success %, max of the 8-point moving average):", "", *so_far]
     return [*out, *paired_sections(rows, args)]
 
 

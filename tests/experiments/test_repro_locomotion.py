@@ -181,6 +181,19 @@ def test_a_view_of_the_neff_ablation_alone_has_no_main_table():
     assert "| 0.5 | 40 ± 0 | 2 | +10.0 ± 0.0 | 2 of 2 |" in text
 
 
+def test_before_any_seed_is_whole_the_page_shows_the_runs_so_far():
+    rows = [{**row("door-open-v3", a, 0, 0.0), "summary": {"eval/success_rate/max_smoothed": x}}
+            for a, x in (("paws", 0.8), ("bc", 0.5))]
+    a = args(tasks=["door-open-v3", "drawer-open-v3"], seeds=[0])
+    text = page_summary(rows, a)
+    assert "No seed is done for every task and algorithm yet" in text
+    assert "| door-open-v3 | PAWS-MLP | 80 |" in text and "| door-open-v3 | CPL | - |" in text
+    assert "drawer-open-v3 |" not in text  # no run of it yet
+    rows += [{**r, "key": r["key"].replace("door", "drawer"), "task": "drawer-open-v3"} for r in rows]
+    rows += [{**r, "key": r["key"].replace("/bc/", "/cpl/"), "algo": "cpl"} for r in rows if r["algo"] == "bc"]
+    assert "No seed is done" not in page_summary(rows, a)  # seed 0 is whole: the main table instead
+
+
 # --- per-algorithm options -------------------------------------------------------------------------
 
 KNOWN = ["paws", "paws-state", "bc", "cpl", "piql"]
