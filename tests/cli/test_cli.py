@@ -210,21 +210,26 @@ def test_sac_checkpoints_as_behaviour_levels(tmp_path, paws):
 
 @pytest.mark.slow
 def test_a_spent_budget_takes_the_nearest_levels_and_names_them(tmp_path, paws):
-    """`--nearest-at-budget`: a run whose steps are spent gets four levels, those outside their bands named."""
-    from trainer.behaviour.levels import BANDS
-
+    """`--nearest-at-budget`: a run whose steps are spent and that has no checkpoint in a band gets the
+    nearest one for it, named in the manifest and on stderr; without the flag it has no levels."""
     folder = tmp_path / "sac"
-    run = paws("behaviour", "train", "--task", "Hopper-v5", "--steps", "400", "--checkpoint-every", "100",
-               "--out", str(folder), "--learning-starts", "50", "--eval-episodes", "1", "--confirm-episodes", "0",
-               "--nearest-at-budget", env_dir=tmp_path)
+    train = ("behaviour", "train", "--task", "Hopper-v5", "--steps", "400", "--checkpoint-every", "100",
+             "--out", str(folder), "--learning-starts", "50", "--eval-episodes", "1", "--confirm-episodes", "0")
+    paws(*train, env_dir=tmp_path)  # a real run; then its checkpoint evaluations as a run short of L2's band
+    index = json.loads((folder / "checkpoints.json").read_text())
+    assert [e["step"] for e in index] == [100, 200, 300, 400]
+    for e, r in zip(index, (10.0, 300.0, 500.0, 1000.0)):  # 1 %, 30 %, 50 % and 100 % of the best return
+        e["mean_return"] = r
+    (folder / "checkpoints.json").write_text(json.dumps(index))
+    (folder / "manifest.json").unlink(missing_ok=True)
+    run = paws(*train, env_dir=tmp_path)
+    assert "no behaviour levels yet" in run.stderr and not (folder / "manifest.json").exists()
+    run = paws(*train, "--nearest-at-budget", env_dir=tmp_path)
     manifest = json.loads((folder / "manifest.json").read_text())
-    levels = manifest["levels"]
-    assert [lvl["step"] for lvl in levels] == sorted({lvl["step"] for lvl in levels}) and len(levels) == 4
-    outside = {e["level"] for e in manifest.get("exceptions", []) if "within 400 steps" in e["why"]}
-    for lvl, (lo, hi) in zip(levels, BANDS):
-        inside = lo - 1e-9 <= lvl["return_share"] <= hi + 1e-9
-        assert inside != (lvl["level"] in outside), lvl  # an exception exactly where a level is outside its band
-    assert all(f"L{i} is outside its band" in run.stderr for i in outside)
+    assert [(lvl["step"], lvl["return_share"]) for lvl in manifest["levels"]] == [
+        (100, 0.01), (200, 0.3), (300, 0.5), (400, 1.0)]
+    assert [e["level"] for e in manifest["exceptions"]] == [2]
+    assert "L2 is outside its band: no checkpoint's return share in [0.60, 0.80] after L1 within 400 steps" in run.stderr
 
 
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path, paws):

@@ -120,31 +120,32 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
 
 def nearest_levels(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...] = BANDS,
                    key: str = "success_rate") -> list[dict[str, Any]]:
-    """One checkpoint a band at increasing steps (`entries` in step order), whose summed distance from
-    their bands is least; those outside their band are marked `outside_band`. So a top band that no
-    checkpoint reaches takes the best checkpoint, and the bands below it take earlier ones, rather
-    than the first checkpoint in a lower band taking the best and leaving the top band a worse one.
-    Among sequences as near: L3 the higher score (then the earlier), then L2 and L1 the earliest,
-    L0 the latest (as in `select_levels`)."""
+    """One checkpoint a band at increasing steps (`entries` in step order) and of scores that do not
+    decrease from level to level, whose summed distance from their bands is least; those outside
+    their band are marked `outside_band`. So a top band that no checkpoint reaches takes a best
+    checkpoint and the bands below it earlier, weaker ones: never a worse L3 after the first
+    checkpoint of a lower band took the best. Among sequences as near: L3 the higher score (then the
+    earlier), then L2 and L1 the earliest, L0 the latest (as in `select_levels`)."""
     n, m = len(entries), len(bands)
-    if n < m:
-        raise LevelsNotFound(f"{n} evaluated checkpoints cannot make {m} levels")
-    dist = [[_distance(e[key], band) for e in entries] for band in bands]
+    score = [e[key] for e in entries]
+    dist = [[_distance(x, band) for x in score] for band in bands]
+
+    def before(i: int) -> list[int]:  # the checkpoints a level at i may follow
+        return [j for j in range(i) if score[j] <= score[i]]
+
     # least[b][i]: the least summed distance of levels 0..b with level b at entries[i]
     least = [dist[0][:]]
     for b in range(1, m):
-        run_min, row = math.inf, [math.inf] * n
-        for i in range(n):
-            row[i] = run_min + dist[b][i]
-            run_min = min(run_min, least[b - 1][i])
-        least.append(row)
+        least.append([dist[b][i] + min((least[b - 1][j] for j in before(i)), default=math.inf) for i in range(n)])
+    total = min(least[-1], default=math.inf)
+    if not math.isfinite(total):
+        raise LevelsNotFound(f"no {m} of the {n} evaluated checkpoints have scores that do not decrease in training order")
     eps = 1e-9
-    total = min(least[-1])
-    top = max((i for i in range(n) if least[-1][i] <= total + eps), key=lambda i: (entries[i][key], -i))
+    top = max((i for i in range(n) if least[-1][i] <= total + eps), key=lambda i: (score[i], -i))
     picks, need = [top], total
     for b in range(m - 2, -1, -1):
         need -= dist[b + 1][picks[-1]]
-        fits = [i for i in range(picks[-1]) if least[b][i] <= need + eps]
+        fits = [j for j in before(picks[-1]) if least[b][j] <= need + eps]
         picks.append(fits[-1] if b == 0 else fits[0])
     picks.reverse()
     return [{**entries[i], "outside_band": True} if dist[b][i] > eps else entries[i] for b, i in enumerate(picks)]

@@ -298,6 +298,16 @@ def test_a_top_band_out_of_reach_takes_the_best_checkpoint_not_a_worse_one_after
     assert [bool(e.get("outside_band")) for e in levels] == [False, False, True, True]
 
 
+def test_nearest_levels_never_get_worse_from_level_to_level():
+    # lever-pull's confirmed curve: L2 at 0.59 (0.01 short) would leave L3 0.53, below it
+    curve = [(5, 0.0), (10, 0.3), (20, 0.4), (30, 0.59), (40, 0.53)]
+    levels = select_levels([_entry(s * 1000, p) for s, p in curve], closest=True)
+    assert [e["step"] for e in levels] == [5000, 10000, 20000, 30000]
+    assert [e["success_rate"] for e in levels] == sorted(e["success_rate"] for e in levels)
+    with pytest.raises(LevelsNotFound, match="do not decrease"):  # a run that only got worse
+        select_levels([_entry(s * 1000, p) for s, p in [(5, 0.2), (10, 0.1), (15, 0.05), (20, 0.0)]], closest=True)
+
+
 def test_a_run_short_of_a_band_ships_the_nearest_checkpoints_and_says_so(tmp_path):
     # plate-slide-like: the curve jumps from 0.1 to 0.7, never in 30-50 %, and tops out at 0.86
     curve = [(5, 0.02), (10, 0.1), (15, 0.7), (20, 0.62), (25, 0.8), (30, 0.86), (35, 0.84)]
