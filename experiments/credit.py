@@ -210,11 +210,12 @@ def tables(runs: list[dict[str, Any]]) -> str:
     seeds = {t: len(of.get((t, "paws"), [])) for t in tasks}
     lines = ["**Table 11: Spearman's r between the policy's and the expert's log-likelihoods over a segment's "
              f"steps**, the mean over {SEGMENTS} segments, then mean ± 2 SE over seeds:", "",
-             "| task | seeds | PAWS-state (steps) | PAWS (segments) | paper: state | paper: segment |",
+             "| task | seeds (state / segment) | PAWS-state (steps) | PAWS (segments) | paper: state | paper: segment |",
              "|---|---|---|---|---|---|"]
     for t in tasks:
         ps, pg = PAPER_TABLE11.get(t, (None, None))
-        lines.append(f"| {t} | {seeds[t]} | {cell(vals(t, 'paws-state', 'likelihood_spearman'))} | "
+        lines.append(f"| {t} | {len(of.get((t, 'paws-state'), []))} / {seeds[t]} | "
+                     f"{cell(vals(t, 'paws-state', 'likelihood_spearman'))} | "
                      f"{cell(vals(t, 'paws', 'likelihood_spearman'))} | {'-' if ps is None else ps} | "
                      f"{'-' if pg is None else pg} |")
     lead = paired_lead(runs)

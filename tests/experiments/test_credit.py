@@ -80,7 +80,17 @@ def check_credit(tmp_path: Path, out: Path, env: dict[str, str]) -> None:
     p = subprocess.run([*cmd[:-2]], cwd=ROOT, env=dict(env, PAWS_DATA_DIR=str(tmp_path / "nowhere")),
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert "| Hopper-v5 | 1 | 0.500 | 0.500 |" in p.stdout
+    assert "| Hopper-v5 | 1 / 1 | 0.500 | 0.500 |" in p.stdout
+
+
+def test_table11_counts_each_algorithms_seeds_and_pairs_only_where_both_ran():
+    keys = ("likelihood_spearman", "segment_spearman", "step_spearman", "within_segment_spearman")
+    runs = [{"task": "door-open-v3", "algo": a, "seed": s, **dict.fromkeys(keys, x)}
+            for a, s, x in (("paws", 0, 0.3), ("paws", 1, 0.4), ("paws-state", 0, 0.2))]
+    text = credit.tables(runs)
+    assert "| door-open-v3 | 1 / 2 | 0.200 | 0.350 ± 0.100 | 0.276 | 0.303 |" in text
+    assert "paired by task and seed: +0.100 (1 pair)." in text
+    assert "| door-open-v3 | 2 | 0.350 ± 0.100 |" in text  # Fig. 1 is PAWS's alone
 
 
 def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
