@@ -64,8 +64,9 @@ def sac_train_cmd(
         help="Locomotion: the best return the run must reach before it stops early (default: the best method's "
              "return in the paper's Table 2: HalfCheetah 1630, Hopper 637, Walker2d 1023).")] = None,
     nearest_at_budget: Annotated[bool, typer.Option(
-        help="Once --steps are spent without four levels in their bands, take for each band no checkpoint is in "
-             "the nearest one instead (confirmed as the others; the manifest's exceptions name each).")] = False,
+        help="Once --steps are spent without four levels in their bands, take the four checkpoints in training "
+             "order, each at least as good as the one below, nearest their bands (confirmed as in-band ones; the "
+             "manifest's exceptions name each level outside its band).")] = False,
 ) -> None:
     """Train (or resume) SAC on a task, evaluating checkpoints; then pick four levels, confirm them and
     write manifest.json."""

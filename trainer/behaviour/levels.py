@@ -57,8 +57,7 @@ def score_key(task: str) -> str:
 
 
 def _in_band(entry: dict[str, Any], band: tuple[float, float], key: str = "success_rate") -> bool:
-    lo, hi = band
-    return lo - 1e-9 <= entry[key] <= hi + 1e-9
+    return _distance(entry[key], band) <= 1e-9
 
 
 def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPISODES,
@@ -67,9 +66,9 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     """Four checkpoint entries, worst first, one per band, at increasing steps.
 
     With `closest`, where no such four exist (a run that spent its budget without reaching a band),
-    the levels are the four checkpoints at increasing steps nearest their bands (`nearest_levels`),
-    each outside its band marked `outside_band` (the manifest then says so), rather than raising
-    LevelsNotFound: any run with four counted checkpoints has levels.
+    the levels are the four checkpoints at increasing steps and of non-decreasing scores nearest
+    their bands (`nearest_levels`), each outside its band marked `outside_band` (the manifest then
+    says so); LevelsNotFound only where no four such checkpoints exist.
 
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
