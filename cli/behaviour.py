@@ -1,4 +1,4 @@
-"""`paws behaviour train` (alias `paws sac train`) and `paws calibrate`: the behaviour levels, from
+"""`paws behaviour train` and `status` (alias `paws sac ...`) and `paws calibrate`: the behaviour levels, from
 SAC checkpoints or the degraded scripted expert."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from cli import options as opt
-from cli.common import CliError, progress
+from cli.common import CliError, emit, progress
 
 app = typer.Typer(help="Train SAC behaviour policies (checkpoints become behaviour levels).",
                   no_args_is_help=True)
@@ -107,6 +107,53 @@ def sac_train_cmd(
                 typer.echo(f"shipped to {ship_levels(folder)}")
         break
     typer.echo(str(folder))
+
+
+@app.command("status")
+def sac_status_cmd(
+    folders: Annotated[list[Path], typer.Argument(metavar="FOLDER", help="SAC run folders (each a `--out` of `paws behaviour train`).",
+                                                  show_default=False)],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """Where SAC runs stand, read from their folders (a run may be training now): step and budget, pace,
+    the best checkpoint, the levels found so far or the band still missing, and whether they are written."""
+    from trainer.behaviour.levels import run_status
+
+    try:
+        runs = [run_status(f) for f in folders]
+    except FileNotFoundError as e:
+        raise CliError(str(e)) from None
+    emit(runs, as_json, "\n".join(status_text(r) for r in runs))
+
+
+def status_text(r: dict) -> str:
+    """A run's status in a few lines."""
+    key = r["score"]
+    lines = [f"{r['task']} (seed {r['seed']}, {r['folder']}): step {r['step']} of {r['steps']}, "
+             f"{r['checkpoints']} checkpoints, {r['wall_s'] / 3600:.1f} h of training"]
+    if "steps_per_s" in r and not r["manifest"]:
+        lines[0] += f"; {r['steps_per_s']:.1f} steps/s lately, {r['eta_s'] / 3600:.1f} h to the budget"
+    if "best" in r:
+        b = r["best"]
+        best = (f"success {b['success_rate']:.0%}, return {b['mean_return']:.0f}" if key == "success_rate"
+                else f"return {b['mean_return']:.0f}")
+        if "return_target" in r:
+            best += f" (target {r['return_target']:.0f}: {'reached' if r['target_reached'] else 'not reached'})"
+        lines.append(f"  best: {best} at step {b['step']} over {b['episodes']} episodes")
+
+    def levels(lv: list[dict]) -> str:
+        return "  ".join(f"L{x['level']} {x['step']} {x[key]:.0%}{'*' if x['outside_band'] else ''}"
+                         f"{' (confirmed)' if x['confirmed'] else ''}" for x in lv)
+
+    what = "success" if key == "success_rate" else "share of the best return"
+    if "levels" in r:
+        lines.append(f"  levels ({what}): {levels(r['levels'])}")
+    else:
+        lines.append(f"  not four levels in their bands: {r['missing']}")
+        if "nearest" in r:
+            lines.append(f"  nearest ({what}, * outside its band): {levels(r['nearest'])}")
+    lines.append(f"  {r['confirmed']} checkpoints confirmed; manifest {'written' if r['manifest'] else 'not written'}")
+    return "\n".join(lines)
 
 
 def register(root: typer.Typer) -> None:

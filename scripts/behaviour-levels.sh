@@ -2,8 +2,8 @@
 # Train the SAC runs that give tasks their shipped behaviour levels, a queue of tasks over a few niced
 # workers. Each task is `paws behaviour train --task T --ship` in its own run folder under SAC_DIR, so a
 # run cut off (a stopped machine, a killed worker) resumes from its saved state when this script is
-# started again; a task whose levels are shipped is skipped. Progress: SAC_DIR/<task>.log, and each run
-# folder's checkpoints.json.
+# started again; a task whose levels are shipped is skipped. Progress: SAC_DIR/<task>.log, and
+# `paws behaviour status SAC_DIR/*-s0` (each run's step, pace, best checkpoint and levels so far).
 #
 #   SAC_DIR=../sac-runs WORKERS=2 scripts/behaviour-levels.sh [TASK ...]
 #

@@ -105,6 +105,8 @@ def test_create_list_show_label_export(tmp_path):
     (("dataset", "create", "--task", "door-open-v3", "--workers", "0"), "error: Invalid value for '--workers'"),
     (("dataset", "create", "--task", "door-open-v3", "--segments", str(2**64)), "error: Invalid value for '--segments'"),
     (("behaviour", "train", "--task", "door-open-v3", "--steps", "0"), "error: Invalid value for '--steps'"),
+    (("behaviour", "status", "/nonexistent/sac-run"), "error: /nonexistent/sac-run is not a SAC run folder"),
+    (("behaviour", "status"), "error: Missing argument 'FOLDER'"),
     (("run", "oracle-pipeline", "--task", "door-open-v3", "--episodes-per-level", "0"),
      "error: Invalid value for '--episodes-per-level'"),
     (("sweep", "--tasks", "door-open-v3", "--seeds", "-1"), "error: --seeds takes integers from 0 to 2147483647, got '-1'"),
@@ -218,18 +220,31 @@ def test_a_spent_budget_takes_the_nearest_levels_and_names_them(tmp_path, paws):
     paws(*train, env_dir=tmp_path)  # a real run; then its checkpoint evaluations as a run short of L2's band
     index = json.loads((folder / "checkpoints.json").read_text())
     assert [e["step"] for e in index] == [100, 200, 300, 400]
+    [status] = json.loads(paws("behaviour", "status", str(folder), "--json", env_dir=tmp_path).stdout)
+    assert (status["task"], status["step"], status["steps"], status["checkpoints"]) == ("Hopper-v5", 400, 400, 4)
+    assert status["best"]["mean_return"] == max(e["mean_return"] for e in index)
+    assert status["steps_per_s"] > 0 and status["eta_s"] == 0 and status["return_target"] == 637
     for e, r in zip(index, (10.0, 300.0, 500.0, 1000.0)):  # 1 %, 30 %, 50 % and 100 % of the best return
         e["mean_return"] = r
     (folder / "checkpoints.json").write_text(json.dumps(index))
     (folder / "manifest.json").unlink(missing_ok=True)
     run = paws(*train, env_dir=tmp_path)
     assert "no behaviour levels yet" in run.stderr and not (folder / "manifest.json").exists()
+    [status] = json.loads(paws("behaviour", "status", str(folder), "--json", env_dir=tmp_path).stdout)
+    assert "levels" not in status and "return share in [0.60, 0.80] after step 200" in status["missing"]
+    assert [(lvl["step"], lvl["outside_band"]) for lvl in status["nearest"]] == [
+        (100, False), (200, False), (300, True), (400, False)]
+    assert not status["manifest"] and status["target_reached"]  # 1000 against 637
     run = paws(*train, "--nearest-at-budget", env_dir=tmp_path)
     manifest = json.loads((folder / "manifest.json").read_text())
     assert [(lvl["step"], lvl["return_share"]) for lvl in manifest["levels"]] == [
         (100, 0.01), (200, 0.3), (300, 0.5), (400, 1.0)]
     assert [e["level"] for e in manifest["exceptions"]] == [2]
     assert "L2 is outside its band: no checkpoint's return share in [0.60, 0.80] after L1 within 400 steps" in run.stderr
+    text = paws("behaviour", "status", str(folder), env_dir=tmp_path).stdout
+    assert "Hopper-v5 (seed 0, " in text and "step 400 of 400, 4 checkpoints" in text
+    assert "nearest (share of the best return, * outside its band): L0 100 1%  L1 200 30%  L2 300 50%*  L3 400 100%" in text
+    assert "manifest written" in text
 
 
 def test_missing_or_corrupt_dataset_folder(dataset, tmp_path, paws):

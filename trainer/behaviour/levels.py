@@ -335,6 +335,66 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
     return manifest
 
 
+PACE_CHECKPOINTS = 10  # the recent pace is over this many checkpoint intervals
+
+
+def run_status(folder: Path) -> dict[str, Any]:
+    """Where a SAC run in `folder` stands, from its files alone (it may be training now): its step
+    against its budget, its training time and recent pace, its best checkpoint (and, on locomotion,
+    whether that reaches the return target), the levels selected from its checkpoint evaluations with
+    the confirmations so far in place (or the band still missing, and the nearest levels, which
+    `--nearest-at-budget` takes once the budget is spent), and whether its manifest is written.
+
+    Raises FileNotFoundError where `folder` holds no SAC run (no config.json)."""
+    folder = Path(folder)
+    if not (folder / "config.json").is_file():
+        raise FileNotFoundError(f"{folder} is not a SAC run folder (it has no config.json)")
+    cfg = json.loads((folder / "config.json").read_text())
+    task, key = cfg["task"], score_key(cfg["task"])
+    index_path = folder / "checkpoints.json"
+    index = json.loads(index_path.read_text()) if index_path.is_file() else []
+    progress = folder / "state" / "progress.json"
+    step = json.loads(progress.read_text())["step"] if progress.is_file() else 0
+    step = max([step, *(e["step"] for e in index)])
+    confirmed = load_confirmations(folder)
+    scored = with_confirmations(index, confirmed)
+    out: dict[str, Any] = {"folder": str(folder), "task": task, "seed": cfg["seed"], "step": step,
+                           "steps": cfg["steps"], "checkpoints": len(index), "score": key,
+                           "wall_s": max((e.get("wall_s", 0.0) for e in index), default=0.0),
+                           "confirmed": len(confirmed), "manifest": (folder / MANIFEST).is_file()}
+    timed = [e for e in index if "wall_s" in e][-(PACE_CHECKPOINTS + 1):]
+    if len(timed) > 1 and timed[-1]["wall_s"] > timed[0]["wall_s"]:
+        out["steps_per_s"] = (timed[-1]["step"] - timed[0]["step"]) / (timed[-1]["wall_s"] - timed[0]["wall_s"])
+        out["eta_s"] = max(cfg["steps"] - step, 0) / out["steps_per_s"]
+    evaluated = [e for e in scored if "success_rate" in e]
+    if evaluated:
+        best = max(evaluated, key=lambda e: (e["success_rate"], e["mean_return"]) if key == "success_rate"
+                   else (e["mean_return"],))
+        out["best"] = {k: best[k] for k in ("step", "success_rate", "mean_return", "episodes")}
+    target = RETURN_TARGETS.get(task)
+    if target is not None:
+        out["return_target"] = target
+        out["target_reached"] = "best" in out and out["best"]["mean_return"] >= target
+
+    def shown(levels: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        return [{"level": i, "step": e["step"], key: e[key], "mean_return": e["mean_return"],
+                 "confirmed": e["step"] in confirmed, "outside_band": bool(e.get("outside_band"))}
+                for i, e in enumerate(levels)]
+
+    # as `paws behaviour train` selects: evaluations of at least its own episode count (up to 50) count
+    min_episodes = min(int(cfg.get("eval_episodes", MIN_EVAL_EPISODES)), MIN_EVAL_EPISODES)
+    min_step = int(cfg.get("learning_starts", 0))
+    try:
+        out["levels"] = shown(select_levels(scored, min_episodes, min_step=min_step, key=key))
+    except LevelsNotFound as e:
+        out["missing"] = str(e)
+        try:
+            out["nearest"] = shown(select_levels(scored, min_episodes, min_step=min_step, key=key, closest=True))
+        except LevelsNotFound:
+            pass
+    return out
+
+
 def ship(folder: Path, dest: Optional[Path] = None) -> Path:
     """Copy the manifest's actor files (.pt + .json) and the manifest into `dest`
     (default trainer/behaviour/checkpoints/<task>/), replacing the actor files there; no training state travels."""
