@@ -69,7 +69,7 @@ def return_leads(rows: list[dict], tasks: list[str], algos: list[str], pairs: in
                 if a is None or b is None or a[0] is None or b[0] is None:
                     continue
                 if a[1] != b[1]:
-                    left_out.append(f"{task} {other} seed {s}")
+                    left_out.append(f"{task} {NAMES.get(other, other)} seed {s}")
                     continue
                 diffs.append(a[0] - b[0])
             if diffs:

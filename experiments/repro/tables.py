@@ -81,6 +81,11 @@ def missing_datasets(plan: Plan) -> list[str]:
 
 
 # the issue's goals at the main size: PAWS-MLP's lead over each, averaged over the tasks
+# Each algorithm's name in the tables (the paper's, where the command line's is an abbreviation)
+NAMES = {"paws": "PAWS-MLP", "paws-transformer": "PAWS-Transformer", "paws-state": "PAWS-state", "bc": "BC",
+         "cpl": "CPL", "cpl-kl": "CPL+KL", "piql": "P-IQL", "pt": "PT", "dppo": "DPPO"}
+
+
 GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
 """PAWS-MLP's lead the issue asks for over these; over every other algorithm of a table it is 0."""
 
@@ -117,18 +122,18 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, 
             if any(a is None or b is None or a[0] is None or b[0] is None for a, b in runs):
                 continue
             if any(a[1] != b[1] for a, b in runs):
-                left_out.append(f"{other} seed {s}")
+                left_out.append(f"{NAMES.get(other, other)} seed {s}")
                 continue
             leads.append(100 * sum(a[0] - b[0] for a, b in runs) / len(tasks))
         m, se, n = mean_2se(leads)
         if n == 0:
-            out.append(f"| {other} | +{goal:g} | - | 0 | - |")
+            out.append(f"| {NAMES.get(other, other)} | +{goal:g} | - | 0 | - |")
             continue
         met, spread = "yes" if m >= goal else "no", ""
         if not math.isnan(se):
             side = "above" if m - se >= goal else "below" if m + se < goal else "spans"
             met, spread = f"{met} (interval {side} the goal)", f" ± {se:.1f}"
-        out.append(f"| {other} | +{goal:g} | {m:+.1f}{spread} | {n} | {met} |")
+        out.append(f"| {NAMES.get(other, other)} | +{goal:g} | {m:+.1f}{spread} | {n} | {met} |")
     return out + left_out_line(left_out)
 
 
@@ -190,9 +195,6 @@ def neff_lines(rows: list[dict], task: str, pairs: int, rule: str) -> list[str]:
                 ahead = f"{sum(d > 0 for d in diffs)} of {dn}"
         out.append(f"| {neff:g} | {pct(m, se)} | {n} | {lead} | {ahead} |")
     return out + left_out_line(left_out) if by_neff else []
-
-
-NAMES = {"paws": "PAWS-MLP", "paws-state": "PAWS-state", "bc": "BC", "cpl": "CPL", "piql": "P-IQL"}
 
 
 def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,

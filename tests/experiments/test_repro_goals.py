@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.tables import goal_lines
+from experiments.repro.tables import NAMES, goal_lines
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 
@@ -16,9 +16,11 @@ def row(task: str, algo: str, seed: int, success: float, *, pairs: int = 500, va
 
 
 def lines_by_algo(rows: list[dict]) -> dict[str, list[str]]:
+    """The goal table's rows by algorithm (the command line's name; the table has the paper's)."""
+    key = {shown: algo for algo, shown in NAMES.items()}
     table = goal_lines(rows, TASKS, 500)
     rows_end = table.index("") if "" in table else len(table)  # a note on left-out seeds may follow
-    return {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in table[2:rows_end]}
+    return {key[line.split("|")[1].strip()]: [c.strip() for c in line.split("|")[2:-1]] for line in table[2:rows_end]}
 
 
 def test_the_lead_is_the_per_seed_mean_over_tasks_then_mean_and_2se_over_seeds():
@@ -57,7 +59,7 @@ def test_a_seed_whose_two_runs_trained_on_different_data_is_left_out_and_named()
     rows[0]["data_digest"] = None  # door-open PAWS seed 0 on an earlier data folder's data (not recorded)
     table = goal_lines(rows, TASKS, 500)
     assert lines_by_algo(rows)["bc"] == ["+20", "+30.0", "1", "yes"]  # seed 1 only
-    assert table[-1].endswith("different data (a data folder made again on another machine): bc seed 0.")
+    assert table[-1].endswith("different data (a data folder made again on another machine): BC seed 0.")
 
 
 def test_the_stop_rule_variant_of_paws_is_set_against_the_others_default_runs():
@@ -65,5 +67,5 @@ def test_the_stop_rule_variant_of_paws_is_set_against_the_others_default_runs():
     rows += [row(t, "bc", 0, 0.5) for t in TASKS] + [row(t, "bc", 0, 0.0, variant="stop=train") for t in TASKS]
     table = goal_lines(rows, TASKS, 500, {"paws": "stop=train"})
     assert table[0].startswith("| PAWS-MLP stop=train minus |")
-    assert [c.strip() for c in table[2].split("|")[1:-1]] == ["bc", "+20", "+40.0", "1", "yes"]
+    assert [c.strip() for c in table[2].split("|")[1:-1]] == ["BC", "+20", "+40.0", "1", "yes"]
     assert lines_by_algo(rows)["bc"][1] == "+10.0"  # the default PAWS runs, unchanged

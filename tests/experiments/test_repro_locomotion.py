@@ -88,7 +88,7 @@ def test_paws_lead_is_paired_by_seed_within_one_dataset():
     assert table[2] == "| Hopper-v5 | BC | +40 ± 120 | 1 of 2 | +236 |"
     assert table[3] == "| Hopper-v5 | CPL | +200 | 1 of 1 | +239 |"
     assert len([line for line in table if line.startswith("| Hopper")]) == 2
-    assert table[-1].endswith("on another machine): Hopper-v5 bc seed 2.")
+    assert table[-1].endswith("on another machine): Hopper-v5 BC seed 2.")
     assert return_lead_lines(rows, LOCO, ["bc", "cpl"], 500) == []  # no PAWS, no leads
 
 
@@ -163,7 +163,7 @@ def test_a_views_documents_hold_only_its_own_runs(tmp_path, monkeypatch):
     a = args(tasks=["Walker2d-v5"], algos=["paws", "bc"], seeds=[0, 1], out=tmp_path, page=page, view="walker")
     md = write(rows, a, Plan(tmp_path / "plan.json"), save_rows=False)
     assert "4 runs finished" in md and "(datasets of ['Walker2d-v5'])" in md
-    assert "Hopper-v5" not in md and "| cpl |" not in md
+    assert "Hopper-v5" not in md and "| CPL |" not in md
     assert "4 of the 4 runs have finished" in page.read_text() and "Hopper-v5" not in page.read_text()
     assert (tmp_path / "results-walker.md").is_file() and not (tmp_path / "results.md").exists()
 

@@ -62,8 +62,8 @@ def test_paws_state_stands_on_its_eq3_runs_once_they_cover_the_main_tables_seeds
     assert table[2] == "| door-open-v3 | 60 ± 0 | 40 ± 0 | 50 ± 0 | 98 / 52 |"
     assert standing(rows[:-1], args) == {"paws": "default"}  # a pair missing: undecided, the held-out runs
     text = "\n".join(paired_sections(rows + eq3_state, argparse.Namespace(**vars(args), teachers=[])))
-    assert "| PAWS-MLP stop=train minus | goal |" in text and "| paws-state | +10 | +20.0 ± 0.0 | 2 |" in text
-    assert "| PAWS-MLP held-out minus | goal |" in text and "| paws-state | +10 | +0.0 ± 0.0 | 2 |" in text
+    assert "| PAWS-MLP stop=train minus | goal |" in text and "| PAWS-state | +10 | +20.0 ± 0.0 | 2 |" in text
+    assert "| PAWS-MLP held-out minus | goal |" in text and "| PAWS-state | +10 | +0.0 ± 0.0 | 2 |" in text
 
 
 def test_no_whole_seed_gives_no_table():
