@@ -84,7 +84,8 @@ def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | No
 def to_go_text(rows: list[dict], left: list[RunKey], workers: int) -> str:
     """'N runs to go: about H h on W workers', or '' when nothing is left or nothing can price it."""
     eta = hours_left(rows, left, workers) if left else None
-    return f"{len(left)} runs to go: about {eta:.1f} h on {workers} workers at the finished runs' pace" if eta else ""
+    on = f"{workers} worker{'s' if workers != 1 else ''}"
+    return f"{len(left)} runs to go: about {eta:.1f} h on {on} at the finished runs' pace" if eta else ""
 
 
 def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: argparse.Namespace, plan: Plan,

@@ -107,4 +107,5 @@ def test_the_time_to_go_prices_each_run_at_its_own_kind_of_finished_run():
     assert abs(hours_left(done, left, 2) - 9200 / 2 / 3600) < 1e-9
     assert hours_left([], left, 2) is None
     assert to_go_text(done, left, 2) == "4 runs to go: about 1.3 h on 2 workers at the finished runs' pace"
+    assert to_go_text(done, left, 1).endswith("on 1 worker at the finished runs' pace")
     assert to_go_text(done, [], 2) == to_go_text([], left, 2) == ""
