@@ -160,7 +160,8 @@ def return_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
         paper = PAPER_TABLE2.get(task, {}).get(algo)
         ref = ("-" if paper is None or variant != variant_of(algo, stand) or pairs not in (50, 500)
                else str(paper[pairs == 500]))
-        out.append(f"| {task} | {algo} | {pairs} | {variant} | {ret(m, se)} | {ret(lm, lse)} | {n} | {ref} |")
+        out.append(f"| {task} | {NAMES.get(algo, algo)} | {pairs} | {variant} | {ret(m, se)} | {ret(lm, lse)} | {n} "
+                   f"| {ref} |")
     if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand, RETURN):
         out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(stand)} (return, max of the 8-point "
                 "moving average):", "", *by_seed]

@@ -28,6 +28,7 @@ from experiments.repro.pairing import (
 from experiments.repro.paper import PAPER
 from experiments.repro.plots import plots
 from experiments.repro.tables import (
+    NAMES,
     STOP_RULE_TEXT,
     data_table,
     goal_lines,
@@ -169,7 +170,7 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
     twins = sorted({r["algo"] for r in rows if "twin_of" in r})
     stand = standing(rows, args)
     whole = complete_seeds(rows, args.tasks, args.algos, args.pairs, stand)
-    out = [*([f"{', '.join(twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
+    out = [*([f"{', '.join(NAMES.get(a, a) for a in twins)} at {args.few_pairs} preferences: the runs at {args.pairs} (they read no "
               "labels, so the run on either batch is the same run).", ""] if twins else []),
            *([f"The main comparison over {seeds_text(whole)}, the seeds done for every task and algorithm "
               f"at {args.pairs} preferences{paws_said(stand)} (paper = Table 1):", "",
@@ -183,7 +184,8 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
         paper = PAPER.get(task, {}).get(algo)
         ref = ("-" if paper is None or variant != variant_of(algo, stand) or pairs not in (50, 500)
                else str(paper[pairs == 500]))
-        out.append(f"| {task} | {algo} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} | {ref} |")
+        out.append(f"| {task} | {NAMES.get(algo, algo)} | {pairs} | {variant} | {pct(m, se)} | {pct(lm, lse)} | {n} "
+                   f"| {ref} |")
     # averages over tasks at 500 preferences (each task's seed mean, then the mean over tasks)
     out += ["", f"Average over tasks at {args.pairs} preferences (the expert oracle's labels, and each other "
             "oracle's; BC reads no labels):", "",
@@ -198,7 +200,7 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 ref = ("-" if len(paper) != len(per_task) or args.pairs != 500 or variant != "default"
                        else f"{sum(paper) / len(paper):.0f}")
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
-                out.append(f"| {algo} | {oracle} | {len(per_task)} | "
+                out.append(f"| {NAMES.get(algo, algo)} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
     out += paired_sections(rows, args)
     if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand):

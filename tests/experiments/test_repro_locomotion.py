@@ -146,7 +146,7 @@ def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatc
     text = page.read_text()
     assert "<!-- repro-results:begin -->" in text and "repro-returns" not in text  # Table 5 is MetaWorld's
     assert "| Hopper-v5 | 0, 1 | 500 ± 1 | 500 ± 1 | 500 ± 1 | 637 / 401 / 398 |" in text
-    assert "| Hopper-v5 | paws | 500 | default | 500 ± 1 | 490 ± 1 | 2 | 637 |" in md
+    assert "| Hopper-v5 | PAWS-MLP | 500 | default | 500 ± 1 | 490 ± 1 | 2 | 637 |" in md
     assert "| Hopper-v5 | PAWS-MLP | 500 | 501 |" in md  # every seed's return
     assert (tmp_path / "return_vs_preferences.png").is_file()
     assert not (tmp_path / "success_vs_preferences.png").exists()
