@@ -349,12 +349,19 @@ def run_status(folder: Path) -> dict[str, Any]:
     folder = Path(folder)
     if not (folder / "config.json").is_file():
         raise FileNotFoundError(f"{folder} is not a SAC run folder (it has no config.json)")
-    cfg = json.loads((folder / "config.json").read_text())
+
+    def read(path: Path, default: Any = None) -> Any:
+        if not path.is_file():
+            return default
+        try:
+            return json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path} is not valid JSON ({e})") from None
+
+    cfg = read(folder / "config.json")
     task, key = cfg["task"], score_key(cfg["task"])
-    index_path = folder / "checkpoints.json"
-    index = json.loads(index_path.read_text()) if index_path.is_file() else []
-    progress = folder / "state" / "progress.json"
-    step = json.loads(progress.read_text())["step"] if progress.is_file() else 0
+    index = read(folder / "checkpoints.json", [])
+    step = read(folder / "state" / "progress.json", {"step": 0})["step"]
     step = max([step, *(e["step"] for e in index)])
     confirmed = load_confirmations(folder)
     scored = with_confirmations(index, confirmed)

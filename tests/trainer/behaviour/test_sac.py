@@ -15,6 +15,7 @@ from trainer.behaviour.levels import (
     level_checkpoints,
     levels_found,
     load_confirmations,
+    run_status,
     select_levels,
     ship,
     write_manifest,
@@ -326,3 +327,32 @@ def test_a_run_short_of_a_band_ships_the_nearest_checkpoints_and_says_so(tmp_pat
     assert [e["level"] for e in manifest["exceptions"]] == [1, 3]
     assert "[0.30, 0.50]" in manifest["exceptions"][0]["why"] and "35000 steps" in manifest["exceptions"][0]["why"]
     assert manifest["command"] == "paws behaviour train --task plate-slide-v3 --out RUN_DIR"
+
+
+def test_a_runs_status_is_read_from_its_folder(tmp_path):
+    """`run_status` (`paws behaviour status`): step against budget, pace, best checkpoint, the band
+    missing and the nearest levels, with a confirmation in place of its first read."""
+    curve = [(5, 0.02), (10, 0.1), (15, 0.7), (20, 0.62), (25, 0.8), (30, 0.86), (35, 0.84)]
+    index = [{**_entry(s * 1000, p), "wall_s": 100.0 * s} for s, p in curve]  # 10 steps/s
+    run = tmp_path / "run"
+    (run / "state").mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"task": "plate-slide-v3", "seed": 3, "steps": 40000,
+                                                 "eval_episodes": 50, "learning_starts": 2000}))
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    (run / "state" / "progress.json").write_text(json.dumps({"step": 36000}))
+    (run / "confirmations.json").write_text(json.dumps(
+        [{"step": 30000, "success_rate": 0.82, "mean_return": 290000.0, "episodes": 200}]))
+    s = run_status(run)
+    assert (s["task"], s["seed"], s["step"], s["steps"], s["checkpoints"], s["wall_s"]) == (
+        "plate-slide-v3", 3, 36000, 40000, 7, 3500.0)
+    assert s["steps_per_s"] == pytest.approx(10.0) and s["eta_s"] == pytest.approx(400.0)
+    assert s["best"] == {"step": 35000, "success_rate": 0.84, "mean_return": 350000, "episodes": 50}
+    assert "[0.30, 0.50]" in s["missing"] and "levels" not in s
+    assert [(x["step"], x["outside_band"], x["confirmed"]) for x in s["nearest"]] == [
+        (10000, False, False), (20000, True, False), (25000, False, False), (35000, True, False)]
+    assert s["confirmed"] == 1 and not s["manifest"] and "return_target" not in s
+    (run / "checkpoints.json").write_text('[{"step": 5000,')  # cut off mid-write by hand
+    with pytest.raises(ValueError, match="checkpoints.json is not valid JSON"):
+        run_status(run)
+    with pytest.raises(FileNotFoundError, match="is not a SAC run folder"):
+        run_status(tmp_path)
