@@ -5,7 +5,12 @@
 # started again; a task whose levels are shipped is skipped. Progress: SAC_DIR/<task>.log, and
 # `paws behaviour status SAC_DIR/*-s0` (each run's step, pace, best checkpoint and levels so far).
 #
-#   SAC_DIR=../sac-runs WORKERS=2 scripts/behaviour-levels.sh [TASK ...]
+#   SAC_DIR=../sac-runs WORKERS=2 scripts/behaviour-levels.sh [TASK[:STEPS] ...]
+#
+# TASK:STEPS gives that task a budget of its own (default METAWORLD_STEPS, LOCOMOTION_STEPS). A
+# shipped task is skipped unless its budget is larger than the one it shipped at: then its run
+# resumes and trains on (a locomotion run until its best return reaches the paper's best method's,
+# `--return-target`), and its levels are selected and shipped again.
 #
 # Run it from a checkout that other work does not disturb (a `git worktree`): it ships into that
 # checkout's trainer/behaviour/checkpoints/<task>/.
@@ -26,14 +31,21 @@ flock -n 9 || { echo "error: another runner holds $SAC_DIR/.runner.lock" >&2; ex
 rm -rf "$SAC_DIR/claims" && mkdir -p "$SAC_DIR/claims"
 
 worker() {
-  for task in "${TASKS[@]}"; do
-    [ -e "$SAC_DIR/$task.shipped" ] && continue
-    mkdir "$SAC_DIR/claims/$task" 2>/dev/null || continue
+  for spec in "${TASKS[@]}"; do
+    task=${spec%%:*}
     case "$task" in *-v3) steps=$METAWORLD_STEPS ;; *) steps=$LOCOMOTION_STEPS ;; esac
-    echo "$(date -u +%FT%TZ) start $task (worker $1)" >> "$SAC_DIR/$task.log"
+    [ "$spec" != "$task" ] && steps=${spec#*:}
+    marker="$SAC_DIR/$task.shipped"  # the date it shipped and the budget it ran under
+    if [ -e "$marker" ]; then
+      shipped_at=$(awk '{print $2}' "$marker")
+      [ "$spec" = "$task" ] || [ "${shipped_at:-0}" -ge "$steps" ] && continue
+    fi
+    mkdir "$SAC_DIR/claims/$task" 2>/dev/null || continue
+    echo "$(date -u +%FT%TZ) start $task, budget $steps steps (worker $1)" >> "$SAC_DIR/$task.log"
+    lines=$(wc -l < "$SAC_DIR/$task.log")
     if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" --ship --nearest-at-budget \
-        >> "$SAC_DIR/$task.log" 2>&1 && grep -q "^shipped to" "$SAC_DIR/$task.log"; then
-      date -u +%FT%TZ > "$SAC_DIR/$task.shipped"
+        >> "$SAC_DIR/$task.log" 2>&1 && tail -n +"$lines" "$SAC_DIR/$task.log" | grep -q "^shipped to"; then
+      echo "$(date -u +%FT%TZ) $steps" > "$marker"
     fi
     echo "$(date -u +%FT%TZ) end $task" >> "$SAC_DIR/$task.log"
   done
