@@ -63,6 +63,10 @@ def sac_train_cmd(
     return_target: Annotated[Optional[float], typer.Option(
         help="Locomotion: the best return the run must reach before it stops early (default: the best method's "
              "return in the paper's Table 2: HalfCheetah 1630, Hopper 637, Walker2d 1023).")] = None,
+    passed_after: Annotated[int, opt.count(
+        "A band below the top one that every checkpoint of the last this many steps scores above counts as passed: "
+        "the run stops once the other levels are found and confirmed, and takes the nearest checkpoint for it "
+        "(named in the manifest's exceptions). 0: off.", low=0)] = 0,
     nearest_at_budget: Annotated[bool, typer.Option(
         help="Once --steps are spent without four levels in their bands, take the four checkpoints in training "
              "order, each at least as good as the one below, nearest their bands (confirmed as in-band ones; the "
@@ -81,7 +85,8 @@ def sac_train_cmd(
     folder = out or default_folder(task, seed)
     target = return_target if return_target is not None else RETURN_TARGETS.get(task)
     stop = levels_found(task, min_episodes=min(eval_episodes, 50), min_step=learning_starts,
-                        confirmed=lambda: load_confirmations(folder), return_target=target) if until_levels else None
+                        confirmed=lambda: load_confirmations(folder), return_target=target,
+                        passed_after=passed_after) if until_levels else None
     command = " ".join(["paws", *sys.argv[1:]])
     while True:
         folder = train_sac(task, steps=steps, checkpoint_every=checkpoint_every, out=folder, seed=seed,
@@ -91,7 +96,7 @@ def sac_train_cmd(
         try:
             manifest = write_manifest(folder, command, min_episodes=min(eval_episodes, 50),
                                       confirm_episodes=confirm_episodes, report=lambda m: typer.echo(m, err=True),
-                                      closest=nearest_at_budget and step >= steps)
+                                      closest=nearest_at_budget and step >= steps, passed_after=passed_after)
         except LevelsNotFound as e:
             if stop is not None and step < steps:  # stopped on candidates that failed confirmation
                 typer.echo(f"training on from step {step}: {e}", err=True)

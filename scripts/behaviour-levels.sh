@@ -20,6 +20,7 @@ SAC_DIR=$(mkdir -p "${SAC_DIR:-../sac-runs}" && cd "${SAC_DIR:-../sac-runs}" && 
 WORKERS=${WORKERS:-2}
 METAWORLD_STEPS=${METAWORLD_STEPS:-400000}
 LOCOMOTION_STEPS=${LOCOMOTION_STEPS:-500000}
+PASSED_AFTER=${PASSED_AFTER:-50000}  # a band every checkpoint of the last 50k steps is above is passed
 PAWS=${PAWS:-.venv/bin/paws}
 if [ $# -gt 0 ]; then TASKS=("$@"); else
   TASKS=(button-press-v3 window-close-v3 faucet-close-v3 plate-slide-v3 Hopper-v5 push-back-v3 lever-pull-v3
@@ -43,7 +44,8 @@ worker() {
     mkdir "$SAC_DIR/claims/$task" 2>/dev/null || continue
     echo "$(date -u +%FT%TZ) start $task, budget $steps steps (worker $1)" >> "$SAC_DIR/$task.log"
     lines=$(wc -l < "$SAC_DIR/$task.log")
-    if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" --ship --nearest-at-budget \
+    if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" \
+        --passed-after "$PASSED_AFTER" --ship --nearest-at-budget \
         >> "$SAC_DIR/$task.log" 2>&1 && tail -n +"$lines" "$SAC_DIR/$task.log" | grep -q "^shipped to"; then
       echo "$(date -u +%FT%TZ) $steps" > "$marker"
     fi

@@ -41,7 +41,7 @@ def test_each_task_runs_once_at_its_budget_and_is_skipped_once_shipped(queue):
     calls = run("door-open-v3", "Hopper-v5")
     assert [c.split(" --out ")[0] for c in calls] == ["behaviour train --task door-open-v3 --steps 400000",
                                                       "behaviour train --task Hopper-v5 --steps 500000"]
-    assert all(c.endswith("--ship --nearest-at-budget") for c in calls)
+    assert all(c.endswith("--passed-after 50000 --ship --nearest-at-budget") for c in calls)
     assert (sac / "Hopper-v5.shipped").read_text().split()[1] == "500000"
     assert run("door-open-v3", "Hopper-v5") == []
 

@@ -235,6 +235,11 @@ def test_a_spent_budget_takes_the_nearest_levels_and_names_them(tmp_path, paws):
     assert [(lvl["step"], lvl["outside_band"]) for lvl in status["nearest"]] == [
         (100, False), (200, False), (300, True), (400, False)]
     assert not status["manifest"] and status["target_reached"]  # 1000 against 637
+    run = paws(*train, "--passed-after", "100", env_dir=tmp_path)  # the last 100 steps are above L2's band
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert [lvl["step"] for lvl in manifest["levels"]] == [100, 200, 300, 400]
+    assert [e["level"] for e in manifest["exceptions"]] == [2] and "the run passed the band: every checkpoint of " \
+        "its last 100 steps is above it" in manifest["exceptions"][0]["why"]
     run = paws(*train, "--nearest-at-budget", env_dir=tmp_path)
     manifest = json.loads((folder / "manifest.json").read_text())
     assert [(lvl["step"], lvl["return_share"]) for lvl in manifest["levels"]] == [

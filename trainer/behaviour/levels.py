@@ -62,13 +62,16 @@ def _in_band(entry: dict[str, Any], band: tuple[float, float], key: str = "succe
 
 def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPISODES,
                   bands: tuple[tuple[float, float], ...] = BANDS, min_step: int = 0,
-                  key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
+                  key: str = "success_rate", closest: bool = False, passed_after: int = 0) -> list[dict[str, Any]]:
     """Four checkpoint entries, worst first, one per band, at increasing steps.
 
     With `closest`, where no such four exist (a run that spent its budget without reaching a band),
     the levels are the four checkpoints at increasing steps and of non-decreasing scores nearest
     their bands (`nearest_levels`), each outside its band marked `outside_band` (the manifest then
-    says so); LevelsNotFound only where no four such checkpoints exist.
+    says so); LevelsNotFound only where no four such checkpoints exist. With `passed_after` (steps),
+    the nearest levels are taken only where each level outside its band is in a band the run has
+    passed (`passed_bands`: every checkpoint of the last `passed_after` steps scores above it, so
+    training on would not fill it); those are marked `passed_band` too.
 
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
@@ -103,8 +106,13 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
         after = chosen[-1]["step"] if chosen else None
         later = [e for e in entries if after is None or e["step"] > after]
         candidates = [e for e in later if _in_band(e, band, key)]
-        if not candidates and closest and len(entries) >= len(bands):
-            return nearest_levels(entries, bands, key)
+        if not candidates and (closest or passed_after) and len(entries) >= len(bands):
+            nearest = nearest_levels(entries, bands, key)
+            if closest:
+                return nearest
+            passed = passed_bands(entries, bands, key, passed_after)
+            if all(i in passed for i, e in enumerate(nearest) if e.get("outside_band")):
+                return [{**e, "passed_band": True} if e.get("outside_band") else e for e in nearest]
         if not candidates:
             raise LevelsNotFound(_missing(entries, bands, b, after, key))
         last = b == len(bands) - 1
@@ -115,6 +123,18 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     if poor:
         chosen[0] = poor[-1]
     return chosen
+
+
+def passed_bands(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...], key: str,
+                 window: int) -> set[int]:
+    """The bands below the top one that every checkpoint of the last `window` steps scores above
+    (`entries` in step order, spanning at least `window` steps): a run whose curve jumped over such
+    a band is not going to fill it by training on (peg-insert went from 16 % to 52 % in one
+    checkpoint and stayed above 50 %)."""
+    if window <= 0 or not entries or entries[0]["step"] > entries[-1]["step"] - window:
+        return set()
+    low = min(e[key] for e in entries if e["step"] > entries[-1]["step"] - window)
+    return {b for b, (_, hi) in enumerate(bands[:-1]) if low > hi + 1e-9}
 
 
 def nearest_levels(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ...] = BANDS,
@@ -157,11 +177,12 @@ def _distance(score: float, band: tuple[float, float]) -> float:
 
 def levels_found(task: str, min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
                  confirmed: Callable[[], dict[int, dict[str, Any]]] = dict,
-                 return_target: Optional[float] = None) -> Callable[[list[dict[str, Any]]], bool]:
+                 return_target: Optional[float] = None, passed_after: int = 0) -> Callable[[list[dict[str, Any]]], bool]:
     """The stop rule for `train_sac(stop=...)`: True once four levels can be selected from the index (with
     the measurements `confirmed()` returns in place of their first reads, so that a run whose candidates
-    failed their confirmation goes on until a new one appears) and, where `return_target` is given, the
-    run's best return reaches it."""
+    failed their confirmation goes on until a new one appears; with `passed_after`, a band the run has
+    passed takes its nearest checkpoint, as `select_levels` says) and, where `return_target` is given,
+    the run's best return reaches it."""
     key = score_key(task)
 
     def found(index: list[dict[str, Any]]) -> bool:
@@ -170,7 +191,7 @@ def levels_found(task: str, min_episodes: int = MIN_EVAL_EPISODES, min_step: int
                                              default=float("-inf")) < return_target:
             return False
         try:
-            select_levels(index, min_episodes, min_step=min_step, key=key)
+            select_levels(index, min_episodes, min_step=min_step, key=key, passed_after=passed_after)
         except LevelsNotFound:
             return False
         return True
@@ -192,7 +213,7 @@ def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any
                    confirmed: Optional[dict[int, dict[str, Any]]] = None,
                    save: Callable[[dict[int, dict[str, Any]]], None] = lambda c: None,
                    min_episodes: int = MIN_EVAL_EPISODES, min_step: int = 0,
-                   key: str = "success_rate", closest: bool = False) -> list[dict[str, Any]]:
+                   key: str = "success_rate", closest: bool = False, passed_after: int = 0) -> list[dict[str, Any]]:
     """Select, measure every selected checkpoint not yet confirmed (`measure(entry)` returns
     success_rate, mean_return and episodes over fresh episodes; `save` is called after each), and
     select again with those measurements, until the selected four are all confirmed. Each round
@@ -201,7 +222,7 @@ def confirm_levels(index: list[dict[str, Any]], measure: Callable[[dict[str, Any
     confirmed = dict(confirmed or {})
     while True:
         levels = select_levels(with_confirmations(index, confirmed), min_episodes, min_step=min_step, key=key,
-                               closest=closest)
+                               closest=closest, passed_after=passed_after)
         todo = [e for e in levels if e["step"] not in confirmed]
         if not todo:
             return levels
@@ -246,8 +267,9 @@ def _missing(entries: list[dict[str, Any]], bands: tuple[tuple[float, float], ..
 
 
 def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: dict[str, Any],
-                 index: list[dict[str, Any]]) -> dict[str, Any]:
-    """The manifest of `levels`, selected from the run's checkpoint `index` under its config `cfg`."""
+                 index: list[dict[str, Any]], passed_after: int = 0) -> dict[str, Any]:
+    """The manifest of `levels`, selected from the run's checkpoint `index` under its config `cfg`
+    (`passed_after`: the window by which a band counted as passed, `select_levels`)."""
     key = score_key(cfg["task"])
     last = max((e["step"] for e in index), default=0)
 
@@ -261,7 +283,9 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: 
         return out
 
     exceptions = [{"level": i, "why": f"no checkpoint's {key.replace('_', ' ')} in [{BANDS[i][0]:.2f}, {BANDS[i][1]:.2f}] "
-                                      f"after L{i - 1} within {last} steps; the nearest, {e[key]:.3f}, is shipped"}
+                                      f"after L{i - 1} within {last} steps; the nearest, {e[key]:.3f}, is shipped"
+                                      + (f" (the run passed the band: every checkpoint of its last {passed_after} "
+                                         "steps is above it)" if e.get("passed_band") else "")}
                   for i, e in enumerate(levels) if e.get("outside_band")]
     exceptions += [{"level": i, "why": f"no checkpoint after learning started (step {cfg.get('learning_starts', 0)}) "
                                        f"has a {key.replace('_', ' ')} in [{BANDS[i][0]:.2f}, {BANDS[i][1]:.2f}]; "
@@ -303,9 +327,10 @@ def save_confirmations(folder: Path, confirmed: dict[int, dict[str, Any]]) -> No
 def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPISODES,
                    confirm_episodes: int = CONFIRM_EPISODES,
                    measure: Optional[Callable[[dict[str, Any]], dict[str, Any]]] = None,
-                   report: Callable[[str], None] = lambda msg: None, closest: bool = False) -> dict[str, Any]:
-    """Select the levels of the run in `folder` and write `folder/manifest.json` (`closest`: see
-    `select_levels`; the manifest's `exceptions` name each level outside its band). With
+                   report: Callable[[str], None] = lambda msg: None, closest: bool = False,
+                   passed_after: int = 0) -> dict[str, Any]:
+    """Select the levels of the run in `folder` and write `folder/manifest.json` (`closest`,
+    `passed_after`: see `select_levels`; the manifest's `exceptions` name each level outside its band). With
     `confirm_episodes` > 0 the levels are confirmed (`confirm_levels`) by `measure`, by default
     the checkpoint's actor over that many fresh episodes; `confirm_episodes=0` selects on the
     checkpoint evaluations alone."""
@@ -327,10 +352,11 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
         kept = {s: c for s, c in load_confirmations(folder).items() if c["episodes"] == confirm_episodes}
         levels = confirm_levels(index, measured, kept,
                                 lambda c: save_confirmations(folder, c), min_episodes, min_step, score_key(cfg["task"]),
-                                closest)
+                                closest, passed_after)
     else:
-        levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]), closest=closest)
-    manifest = manifest_for(folder, levels, command, cfg, index)
+        levels = select_levels(index, min_episodes, min_step=min_step, key=score_key(cfg["task"]), closest=closest,
+                               passed_after=passed_after)
+    manifest = manifest_for(folder, levels, command, cfg, index, passed_after)
     write_json(folder / MANIFEST, manifest)
     return manifest
 

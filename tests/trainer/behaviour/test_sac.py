@@ -9,12 +9,14 @@ import torch
 
 from trainer.behaviour.actor import Actor, save_actor
 from trainer.behaviour.levels import (
+    BANDS,
     LevelsNotFound,
     checkpoint_measure,
     confirm_levels,
     level_checkpoints,
     levels_found,
     load_confirmations,
+    passed_bands,
     run_status,
     select_levels,
     ship,
@@ -356,3 +358,31 @@ def test_a_runs_status_is_read_from_its_folder(tmp_path):
         run_status(run)
     with pytest.raises(FileNotFoundError, match="is not a SAC run folder"):
         run_status(tmp_path)
+
+
+def test_a_band_the_run_jumped_over_takes_its_nearest_once_the_rest_are_found(tmp_path):
+    """`passed_after`: peg-insert-like, 16 % to 52 % in one checkpoint and above 50 % from there on;
+    the run waits for the top band, then stops with L1 the nearest (marked passed), not at its budget."""
+    curve = [(10, 0.04), (20, 0.12), (22, 0.16), (25, 0.52), (27, 0.6), (30, 0.72), (35, 0.78), (40, 0.82),
+             (45, 0.86), (50, 0.84), (55, 0.88), (60, 0.88), (65, 0.86)]
+    index = [_entry(s * 1000, p) for s, p in curve]
+    assert passed_bands(index, BANDS, "success_rate", 20000) == {0, 1, 2}  # the last 20k steps all above 80 %
+    assert passed_bands(index, BANDS, "success_rate", 60000) == set()  # a window longer than the run
+    for window in (0, 20000):  # the top band is never passed: train on
+        with pytest.raises(LevelsNotFound):
+            select_levels(index, passed_after=window)
+    stop = levels_found("peg-insert-side-v3", passed_after=20000)
+    assert not stop(index)
+    index.append(_entry(70000, 0.93))
+    assert stop(index) and not levels_found("peg-insert-side-v3")(index)
+    levels = select_levels(index, passed_after=20000)
+    assert [(e["step"], bool(e.get("outside_band")), bool(e.get("passed_band"))) for e in levels] == [
+        (20000, False, False), (25000, True, True), (27000, False, False), (70000, False, False)]
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"task": "peg-insert-side-v3", "seed": 0, "learning_starts": 2500}))
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    manifest = write_manifest(run, "paws behaviour train", confirm_episodes=0, passed_after=20000)
+    [exc] = manifest["exceptions"]
+    assert exc["level"] == 1 and exc["why"].endswith(
+        "the nearest, 0.520, is shipped (the run passed the band: every checkpoint of its last 20000 steps is above it)")
