@@ -313,11 +313,24 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: 
     }
 
 
-def load_confirmations(folder: Path) -> dict[int, dict[str, Any]]:
-    path = Path(folder) / CONFIRMATIONS
+_REQUIRED = object()
+
+
+def read_json(path: Path, default: Any = _REQUIRED) -> Any:
+    """The JSON in `path`, or `default` where there is no such file (FileNotFoundError without one);
+    a file that is not valid JSON raises ValueError naming it (a run may be cut off mid-write)."""
     if not path.is_file():
-        return {}
-    return {int(c["step"]): {k: c[k] for k in MEASURED} for c in json.loads(path.read_text())}
+        if default is _REQUIRED:
+            raise FileNotFoundError(f"{path} does not exist")
+        return default
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not valid JSON ({e})") from None
+
+
+def load_confirmations(folder: Path) -> dict[int, dict[str, Any]]:
+    return {int(c["step"]): {k: c[k] for k in MEASURED} for c in read_json(Path(folder) / CONFIRMATIONS, [])}
 
 
 def save_confirmations(folder: Path, confirmed: dict[int, dict[str, Any]]) -> None:
@@ -335,8 +348,8 @@ def write_manifest(folder: Path, command: str, min_episodes: int = MIN_EVAL_EPIS
     the checkpoint's actor over that many fresh episodes; `confirm_episodes=0` selects on the
     checkpoint evaluations alone."""
     folder = Path(folder)
-    index = json.loads((folder / "checkpoints.json").read_text())
-    cfg = json.loads((folder / "config.json").read_text())
+    index = read_json(folder / "checkpoints.json")
+    cfg = read_json(folder / "config.json")
     min_step = int(cfg.get("learning_starts", 0))
     if confirm_episodes > 0:
         measure = measure or checkpoint_measure(folder, cfg["task"], int(cfg["horizon"]), int(cfg["seed"]),
@@ -376,18 +389,10 @@ def run_status(folder: Path) -> dict[str, Any]:
     if not (folder / "config.json").is_file():
         raise FileNotFoundError(f"{folder} is not a SAC run folder (it has no config.json)")
 
-    def read(path: Path, default: Any = None) -> Any:
-        if not path.is_file():
-            return default
-        try:
-            return json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{path} is not valid JSON ({e})") from None
-
-    cfg = read(folder / "config.json")
+    cfg = read_json(folder / "config.json")
     task, key = cfg["task"], score_key(cfg["task"])
-    index = read(folder / "checkpoints.json", [])
-    step = read(folder / "state" / "progress.json", {"step": 0})["step"]
+    index = read_json(folder / "checkpoints.json", [])
+    step = read_json(folder / "state" / "progress.json", {"step": 0})["step"]
     step = max([step, *(e["step"] for e in index)])
     confirmed = load_confirmations(folder)
     scored = with_confirmations(index, confirmed)

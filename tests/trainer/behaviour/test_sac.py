@@ -356,6 +356,10 @@ def test_a_runs_status_is_read_from_its_folder(tmp_path):
     (run / "checkpoints.json").write_text('[{"step": 5000,')  # cut off mid-write by hand
     with pytest.raises(ValueError, match="checkpoints.json is not valid JSON"):
         run_status(run)
+    (run / "checkpoints.json").write_text(json.dumps(index))
+    (run / "confirmations.json").write_text("[")
+    with pytest.raises(ValueError, match="confirmations.json is not valid JSON"):
+        run_status(run)
     with pytest.raises(FileNotFoundError, match="is not a SAC run folder"):
         run_status(tmp_path)
 
