@@ -36,6 +36,7 @@ from experiments.repro.tables import (
     groups,
     main_table,
     neff_lines,
+    pair_lines,
     paws_said,
     pct,
     returns_section,
@@ -111,6 +112,9 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
         out += ["", f"PAWS-MLP's lead at {args.pairs} preferences{paws_said(stand)}, paired by seed (each seed's mean "
                 "over the tasks of PAWS minus the other, then mean ± 2 SE over the seeds; pairing leaves out what "
                 "a seed's labels do to both):", "", *goal_lines(rows, args.tasks, args.pairs, stand, algos=args.algos)]
+        if so_far := pair_lines(rows, args.tasks, args.pairs, stand, args.algos):
+            out += ["", "Until every seed is whole, the same differences per finished task and seed (not the goal's "
+                    "lead: it weighs only the tasks done so far, and moves as the others join):", "", *so_far]
     if "paws" in args.algos and args.stop_on_train:
         other = ("The same goals with PAWS-MLP stopped by Eq. 3 on the training preferences (the default if the "
                  "pre-registered rule picks it), against the others' default runs:") if rule == "default" else (

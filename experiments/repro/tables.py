@@ -137,6 +137,36 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, 
     return out + left_out_line(left_out)
 
 
+def pair_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, str] | None = None,
+               algos: Sequence[str] = MAIN_ALGOS) -> list[str]:
+    """While seeds are still being filled in: PAWS minus each goal's algorithm per finished task and
+    seed (both runs on one dataset), mean ± 2 SE over those pairs, the tasks they cover and how often
+    PAWS is ahead. Nothing once every finished pair is in a seed that `goal_lines` counts (the lead
+    over whole seeds then says it all). Not the goal's lead: it weighs the tasks done so far."""
+    by = paired_runs(rows, pairs)
+    paws_variant = variant_of("paws", stand)
+    out = ["| PAWS-MLP minus | task-seed pairs | tasks | mean difference (points, ± 2 SE over the pairs) | "
+           "PAWS ahead |", "| --- | ---: | ---: | ---: | ---: |"]
+    partial = False
+    for other, _ in goals_for(algos):
+        diffs, per_seed = [], {}
+        for (t, a, v, s), (x, digest) in sorted(by.items()):
+            y = by.get((t, other, variant_of(other, stand), s))
+            if a != "paws" or v != paws_variant or t not in tasks or y is None or x is None or y[0] is None \
+                    or y[1] != digest:
+                continue
+            diffs.append(100 * (x - y[0]))
+            per_seed.setdefault(s, set()).add(t)
+        partial = partial or any(len(done) < len(tasks) for done in per_seed.values())
+        covered = set().union(*per_seed.values())
+        m, se, n = mean_2se(diffs)
+        if n:
+            spread = "" if math.isnan(se) else f" ± {se:.1f}"
+            out.append(f"| {NAMES.get(other, other)} | {n} | {len(covered)} of {len(tasks)} | {m:+.1f}{spread} | "
+                       f"{sum(d > 0 for d in diffs)} of {n} |")
+    return out if partial and len(out) > 2 else []
+
+
 def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, sizes: list[int]) -> list[str]:
     """`algo`'s `variant` against its default runs, paired by task and seed (the same data and
     labels): per size, each task's and all tasks' pairs, mean ± 2 SE of the difference over the

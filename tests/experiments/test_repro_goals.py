@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.tables import NAMES, goal_lines
+from experiments.repro.tables import NAMES, goal_lines, pair_lines
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
 
@@ -69,3 +69,16 @@ def test_the_stop_rule_variant_of_paws_is_set_against_the_others_default_runs():
     assert table[0].startswith("| PAWS-MLP stop=train minus |")
     assert [c.strip() for c in table[2].split("|")[1:-1]] == ["BC", "+20", "+40.0", "1", "yes"]
     assert lines_by_algo(rows)["bc"][1] == "+10.0"  # the default PAWS runs, unchanged
+
+
+def test_finished_pairs_outside_whole_seeds_are_set_out_per_task_and_seed_until_the_seeds_are_whole():
+    rows = [row(t, "paws", 0, 0.8) for t in TASKS] + [row(t, "bc", 0, 0.6) for t in TASKS]  # seed 0 whole
+    rows += [row("door-open-v3", "paws", 1, 0.9), row("door-open-v3", "bc", 1, 0.2)]  # seed 1: one task
+    rows += [row("drawer-open-v3", "paws", 1, 0.5), row("drawer-open-v3", "bc", 1, 0.9, digest="other")]
+    table = pair_lines(rows, TASKS, 500, algos=["paws", "bc", "cpl"])
+    cells = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]] for line in table[2:]}
+    # 20, 20 and 70 points; drawer-open's seed 1 trained on two datasets and is not a pair; CPL has none
+    assert cells == {"BC": ["3", "2 of 2", "+36.7 ± 33.3", "3 of 3"]}
+    rows += [row("drawer-open-v3", "bc", 1, 0.4)]
+    rows = [r for r in rows if r.get("data_digest") != "other"]
+    assert pair_lines(rows, TASKS, 500, algos=["paws", "bc"]) == []  # seeds 0 and 1 whole: the goal table says it
