@@ -57,12 +57,13 @@ TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state
 table1: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
 
-# Table 1's other methods (CPL+KL, Preference Transformer, DPPO, PAWS-Transformer) on the first three
-# tasks, a view of Table 1's own plan: the same data, and its five methods' finished runs, found
-# there and not run again (one start at a time per plan; page block methods-results).
+# Table 1's other methods (CPL+KL, Preference Transformer, DPPO, PAWS-Transformer) and Table 3's fourth
+# cell (PAWS-state-Transformer) on the first three tasks, a view of Table 1's own plan: the same data, and
+# its five methods' finished runs, found there and not run again (one start at a time per plan; page
+# block methods-results).
 METHODS_TASKS ?= door-open-v3 drawer-open-v3 sweep-into-v3
-METHODS_ARGS = --package-defaults --tasks $(METHODS_TASKS) --algos paws paws-transformer paws-state bc cpl cpl-kl \
-	piql pt dppo --seeds 0 1 2 --teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1 \
+METHODS_ARGS = --package-defaults --tasks $(METHODS_TASKS) --algos paws paws-transformer paws-state \
+	paws-state-transformer bc cpl cpl-kl piql pt dppo --seeds 0 1 2 --teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1 \
 	--view methods
 table1-methods: setup
 	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)

@@ -52,7 +52,7 @@ def train_options(steps: Optional[int], device: Optional[str], threads: Optional
 
 def train_cmd(
     dataset: Annotated[int, opt.dataset()],
-    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, bc, cpl, cpl-kl, piql, pt or dppo.")] = "paws",
+    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, paws-state-transformer, bc, cpl, cpl-kl, piql, pt or dppo.")] = "paws",
     batch: Annotated[Optional[list[int]], opt.id_option("Only this batch's labels (repeat for several).")] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,

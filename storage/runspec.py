@@ -20,7 +20,7 @@ from storage.db import MAX_INTEGER
 from storage.errors import InputError
 
 # The names `trainer.algos.ALGOS` implements (a test checks they agree).
-ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "bc", "cpl", "cpl-kl", "piql", "pt", "dppo")
+ALGO_NAMES = ("paws", "paws-transformer", "paws-state", "paws-state-transformer", "bc", "cpl", "cpl-kl", "piql", "pt", "dppo")
 PRESET_NAMES = ("cpu", "paper")
 
 

@@ -25,7 +25,7 @@ from experiments.repro.pairing import (
     variant_of,
     verdict,
 )
-from experiments.repro.paper import PAPER
+from experiments.repro.paper import PAPER, TABLE3_CELLS
 from experiments.repro.plots import plots
 from experiments.repro.tables import (
     NAMES,
@@ -43,6 +43,7 @@ from experiments.repro.tables import (
     seed_table,
     seeds_text,
     stops_table,
+    table3_lines,
     variant_lines,
 )
 from trainer.service.sweep import Plan
@@ -98,7 +99,7 @@ def success_summary(rows: list[dict], args: argparse.Namespace) -> list[str]:
                               args.pairs, stand):
         out += ["", f"No seed is done for every task and algorithm yet. The runs at {args.pairs} preferences so far"
                 f"{paws_said(stand)} (success %, max of the 8-point moving average):", "", *so_far]
-    return [*out, *paired_sections(rows, args)]
+    return [*out, *paired_sections(rows, args), *table3_section(rows, args)]
 
 
 def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
@@ -133,6 +134,23 @@ def paired_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 f"{args.ablation_task} at {ablation_pairs(args)} preferences, PAWS-MLP{how}, 0.1 its main "
                 "runs; success (max of the 8-point moving average), mean ± 2 SE over the seeds, and each target "
                 "minus 0.1 paired by seed:", "", *lines]
+    return out
+
+
+def table3_section(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    """The paper's Tables 6/7 and 3 (`table3_lines`) at each size that has runs of its cells, where
+    the command runs all four of them."""
+    if not all(a in args.algos for a in TABLE3_CELLS):
+        return []
+    out = []
+    for size in sorted({args.pairs, args.few_pairs}, reverse=True):
+        if lines := table3_lines(rows, args.tasks, size):
+            paper = {500: "Table 7", 50: "Table 6"}.get(size)
+            out += ["", f"Segment against state weights, each with the MLP and the transformer advantage model, at "
+                    f"{size} preferences (the paper's Table 3 over the tasks{f', {paper} per task' if paper else ''}; "
+                    "success %, max of the 8-point moving average, mean ± 2 SE over the seeds that ran, their count "
+                    "in brackets; the mean over the tasks on the seeds whole for all four cells), and each contrast "
+                    "paired by task and seed:", "", *lines]
     return out
 
 
@@ -206,7 +224,7 @@ def success_sections(rows: list[dict], args: argparse.Namespace) -> list[str]:
                 oracle = variant.removeprefix("oracle=") if variant != "default" else "expert"
                 out.append(f"| {NAMES.get(algo, algo)} | {oracle} | {len(per_task)} | "
                            f"{100 * sum(per_task.values()) / len(per_task):.0f} | {ref} |")
-    out += paired_sections(rows, args)
+    out += paired_sections(rows, args) + table3_section(rows, args)
     if by_seed := seed_table(rows, args.tasks, args.algos, args.pairs, stand):
         out += ["", f"Every seed's run at {args.pairs} preferences{paws_said(stand)} (success %, max of the 8-point "
                 "moving average):", "", *by_seed]

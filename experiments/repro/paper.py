@@ -1,5 +1,6 @@
 """The paper's numbers that the reproduction's tables stand beside: Table 1 (success), Table 5
-(MetaWorld returns) and Table 2 (locomotion returns)."""
+(MetaWorld returns), Table 2 (locomotion returns) and Tables 3, 6 and 7 (segment against state
+weights, MLP against transformer)."""
 
 from __future__ import annotations
 
@@ -47,3 +48,23 @@ PAPER_TABLE2_ROWS = {
 }
 PAPER_TABLE2 = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(PAPER_METHODS)}
                 for task, row in PAPER_TABLE2_ROWS.items()}
+
+# Table 3's four cells: segment or state weights, the MLP or the transformer advantage model.
+TABLE3_CELLS = ("paws", "paws-transformer", "paws-state", "paws-state-transformer")
+# The paper's Table 6 (50 preferences) and Table 7 (500), success %: (50, 500) of each of TABLE3_CELLS in turn.
+PAPER_TABLE67_ROWS = {
+    "button-press-v3": (82, 82, 80, 84, 72, 75, 74, 78),
+    "door-open-v3": (65, 98, 70, 96, 40, 82, 42, 64),
+    "drawer-open-v3": (39, 75, 44, 74, 22, 59, 31, 66),
+    "faucet-close-v3": (68, 87, 67, 87, 64, 71, 60, 73),
+    "lever-pull-v3": (30, 55, 28, 58, 16, 56, 32, 55),
+    "peg-insert-side-v3": (23, 82, 24, 81, 19, 68, 20, 55),
+    "plate-slide-v3": (49, 78, 48, 74, 37, 54, 45, 52),
+    "push-back-v3": (24, 53, 26, 56, 17, 44, 19, 36),
+    "sweep-into-v3": (36, 74, 34, 74, 33, 67, 34, 63),
+    "window-close-v3": (91, 99, 94, 98, 79, 91, 80, 91),
+}
+PAPER_TABLE67 = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumerate(TABLE3_CELLS)}
+                 for task, row in PAPER_TABLE67_ROWS.items()}
+# The paper's Table 3: each cell's mean over the ten tasks, (50, 500).
+PAPER_TABLE3 = {"paws": (51, 78), "paws-transformer": (52, 78), "paws-state": (40, 67), "paws-state-transformer": (44, 63)}

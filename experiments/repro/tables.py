@@ -1,6 +1,7 @@
 """The MetaWorld tables of results.md and the page: success per task and algorithm (Table 1), PAWS's
 paired leads against the goals, the stopping rules, the n_eff ablation, every seed, the returns
-(Table 5) and the datasets' own Table 8."""
+(Table 5), segment against state weights with either advantage model (Tables 3, 6 and 7) and the
+datasets' own Table 8."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 from experiments.report import data_digest, mean_2se
 from experiments.repro.matrix import MAIN_ALGOS, neff_variant
 from experiments.repro.pairing import SUCCESS, complete_seeds, paired_runs, standing, variant_of, variant_pairs
-from experiments.repro.paper import PAPER, PAPER_RETURN_METHODS, PAPER_RETURNS
+from experiments.repro.paper import PAPER, PAPER_RETURN_METHODS, PAPER_RETURNS, PAPER_TABLE3, PAPER_TABLE67, TABLE3_CELLS
 from trainer.service.sweep import Plan
 
 STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
@@ -82,8 +83,9 @@ def missing_datasets(plan: Plan) -> list[str]:
 
 # the issue's goals at the main size: PAWS-MLP's lead over each, averaged over the tasks
 # Each algorithm's name in the tables (the paper's, where the command line's is an abbreviation)
-NAMES = {"paws": "PAWS-MLP", "paws-transformer": "PAWS-Transformer", "paws-state": "PAWS-state", "bc": "BC",
-         "cpl": "CPL", "cpl-kl": "CPL+KL", "piql": "P-IQL", "pt": "PT", "dppo": "DPPO"}
+NAMES = {"paws": "PAWS-MLP", "paws-transformer": "PAWS-Transformer", "paws-state": "PAWS-state",
+         "paws-state-transformer": "PAWS-state-Transformer", "bc": "BC", "cpl": "CPL", "cpl-kl": "CPL+KL",
+         "piql": "P-IQL", "pt": "PT", "dppo": "DPPO"}
 
 
 GOALS = (("bc", 20.0), ("paws-state", 10.0), ("cpl", 0.0))
@@ -255,6 +257,57 @@ def main_table(rows: list[dict], tasks: list[str], algos: list[str], pairs: int,
         if len(paper) == len(tasks) else ([""] if paper else [])
     out.append("| mean of the tasks | " + " | ".join([*(f"{100 * sum(v) / len(v):.0f}" for v in means.values()),
                                                       *ref]) + " |")
+    return out
+
+
+# Table 3's comparisons, each paired by task and seed: (name, the cell that should lead, the other)
+TABLE3_CONTRASTS = (("segment minus state, MLP", "paws", "paws-state"),
+                    ("segment minus state, transformer", "paws-transformer", "paws-state-transformer"),
+                    ("MLP minus transformer, segment", "paws", "paws-transformer"),
+                    ("MLP minus transformer, state", "paws-state", "paws-state-transformer"))
+
+
+def table3_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
+    """The paper's Tables 6/7 and 3 from the runs of its four cells (segment or state weights, the
+    MLP or the transformer advantage model) at `pairs` preferences: each task's success per cell,
+    mean ± 2 SE over the seeds that ran (their count in brackets), the paper's per-task cells beside;
+    the mean over the tasks on the seeds whole for all four (the paper's Table 3 is over its ten
+    tasks); then each contrast paired by task and seed (both runs on one dataset), beside the paper's
+    over the same tasks. Nothing without a run of a cell."""
+    by = paired_runs(rows, pairs)
+    runs = {(t, a, s): x for (t, a, v, s), x in by.items() if v == "default" and a in TABLE3_CELLS and x[0] is not None}
+    if not any(t in tasks for t, _, _ in runs):
+        return []
+    col = 1 if pairs == 500 else 0 if pairs == 50 else None
+    head = " | ".join(NAMES[a] for a in TABLE3_CELLS)
+    out = [f"| task | {head} | paper {' / '.join(NAMES[a] for a in TABLE3_CELLS)} |",
+           "|---|" + "---:|" * len(TABLE3_CELLS) + "---|"]
+    for task in tasks:
+        cells = []
+        for a in TABLE3_CELLS:
+            m, se, n = mean_2se([x[0] for (t, b, _), x in runs.items() if t == task and b == a])
+            cells.append("-" if n == 0 else f"{pct(m, se)} ({n})")
+        paper = PAPER_TABLE67.get(task)
+        ref = " / ".join(str(paper[a][col]) for a in TABLE3_CELLS) if paper and col is not None else "-"
+        out.append(f"| {task} | " + " | ".join(cells) + f" | {ref} |")
+    seeds = complete_seeds(rows, tasks, list(TABLE3_CELLS), pairs)
+    if seeds:
+        means = [100 * sum(mean_2se([runs[(t, a, s)][0] for s in seeds])[0] for t in tasks) / len(tasks)
+                 for a in TABLE3_CELLS]
+        ref = " / ".join(str(PAPER_TABLE3[a][col]) for a in TABLE3_CELLS) + " (ten tasks)" if col is not None else "-"
+        out.append(f"| mean of the tasks, {seeds_text(seeds)} | " + " | ".join(f"{m:.0f}" for m in means)
+                   + f" | {ref} |")
+    out += ["", "| contrast | task-seed pairs | mean difference (points, ± 2 SE over the pairs) | ahead | "
+            "paper (the same tasks) |",
+            "| --- | ---: | ---: | ---: | ---: |"]
+    for name, a, b in TABLE3_CONTRASTS:
+        diffs = [100 * (x[0] - y[0]) for (t, c, s), x in sorted(runs.items())
+                 if c == a and t in tasks and (y := runs.get((t, b, s))) is not None and y[1] == x[1]]
+        m, se, n = mean_2se(diffs)
+        paper = [PAPER_TABLE67[t][a][col] - PAPER_TABLE67[t][b][col] for t in tasks if t in PAPER_TABLE67]
+        ref = f"{sum(paper) / len(paper):+.1f}" if col is not None and len(paper) == len(tasks) else "-"
+        out.append(f"| {name} | {n} | " + ("-" if n == 0 else f"{m:+.1f}" + ("" if math.isnan(se) else f" ± {se:.1f}"))
+                   + f" | {sum(d > 0 for d in diffs)} of {n} | {ref} |")
     return out
 
 

@@ -12,11 +12,13 @@ from types import ModuleType
 from storage.runspec import ALGO_NAMES
 
 # name -> (module, fixed config overrides). The state-level ablation and the transformer variant
-# are options of paws.py, named here so runs and benchmarks can refer to them.
+# are options of paws.py, named here so runs and benchmarks can refer to them; with both, the
+# four are the cells of the paper's Table 3 (segment or state weights, MLP or transformer).
 ALGOS: dict[str, tuple[str, dict]] = {
     "paws": ("trainer.algos.paws", {}),
     "paws-transformer": ("trainer.algos.paws", {"advantage_model": "transformer"}),
     "paws-state": ("trainer.algos.paws", {"weighting": "state"}),
+    "paws-state-transformer": ("trainer.algos.paws", {"weighting": "state", "advantage_model": "transformer"}),
     "bc": ("trainer.algos.bc", {}),
     "cpl": ("trainer.algos.cpl", {}),
     "cpl-kl": ("trainer.algos.cpl_kl", {}),

@@ -58,6 +58,8 @@ def test_paws_weights_favour_preferred_and_bt_loss_falls(labelled, tmp_path):
     ("paws-state", {"steps": 10, "mlp_hidden": 32, "adv_max_steps": 30, "adv_min_steps": 30}),
     ("paws-transformer", {"steps": 10, "transformer_width": 16, "transformer_layers": 1,
                           "transformer_heads": 2, "adv_max_steps": 20, "adv_min_steps": 20}),
+    ("paws-state-transformer", {"steps": 10, "transformer_width": 16, "transformer_layers": 1,
+                                "transformer_heads": 2, "adv_max_steps": 20, "adv_min_steps": 20}),
 ])
 @pytest.mark.slow
 def test_every_algorithm_trains_and_evaluates(labelled, algo, over, tmp_path):
@@ -68,7 +70,7 @@ def test_every_algorithm_trains_and_evaluates(labelled, algo, over, tmp_path):
     assert len(tracker.curve("eval/success_rate")) == over["steps"] // 10
     assert np.isfinite(res.summary["eval/return/last"])
     assert np.isfinite(tracker.curve("train/policy_loss")).all()
-    if algo == "paws-state":
+    if algo.startswith("paws-state"):  # the target n_eff over every step of D
         assert res.summary["train/n_eff_fraction"] == pytest.approx(0.1, abs=1e-3)
 
 
