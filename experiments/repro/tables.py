@@ -290,7 +290,7 @@ def table3_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
         paper = PAPER_TABLE67.get(task)
         ref = " / ".join(str(paper[a][col]) for a in TABLE3_CELLS) if paper and col is not None else "-"
         out.append(f"| {task} | " + " | ".join(cells) + f" | {ref} |")
-    seeds = complete_seeds(rows, tasks, list(TABLE3_CELLS), pairs)
+    seeds = sorted(s for s in {s for *_, s in runs} if all((t, a, s) in runs for t in tasks for a in TABLE3_CELLS))
     if seeds:
         means = [100 * sum(mean_2se([runs[(t, a, s)][0] for s in seeds])[0] for t in tasks) / len(tasks)
                  for a in TABLE3_CELLS]
