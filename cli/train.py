@@ -14,7 +14,7 @@ from cli import options as opt
 from cli.common import CliError, check_run
 from storage import db
 from storage.datasets import check_arrays, get_dataset
-from storage.runspec import DEVICE, RunSpec
+from storage.runspec import ALGO_NAMES, DEVICE, RunSpec
 
 run_app = typer.Typer(help="Headless pipelines.", no_args_is_help=True)
 
@@ -52,7 +52,7 @@ def train_options(steps: Optional[int], device: Optional[str], threads: Optional
 
 def train_cmd(
     dataset: Annotated[int, opt.dataset()],
-    algo: Annotated[str, typer.Option(help="paws, paws-transformer, paws-state, paws-state-transformer, bc, cpl, cpl-kl, piql, pt or dppo.")] = "paws",
+    algo: Annotated[str, typer.Option(help=", ".join(ALGO_NAMES[:-1]) + f" or {ALGO_NAMES[-1]}.")] = "paws",
     batch: Annotated[Optional[list[int]], opt.id_option("Only this batch's labels (repeat for several).")] = None,
     labeller: Annotated[Optional[str], typer.Option(help="Only this labeller's labels.")] = None,
     human: Annotated[bool, typer.Option("--human", help="Only human labels.")] = False,
