@@ -50,3 +50,17 @@ def test_runs_on_other_data_are_not_paired_and_without_a_cell_s_run_there_is_no_
     assert table3_lines([row(t, "bc", 0, 0.5) for t in TASKS], TASKS, 500) == []
     at_50 = table3_lines([row(t, a, 0, x, pairs=50) for t in TASKS for a, x in SUCCESS.items()], TASKS, 50)
     assert cells(at_50[2])[5] == "65 / 70 / 40 / 42"  # the paper's Table 6
+
+
+def test_the_section_is_in_a_view_that_runs_all_four_cells_at_each_size_with_runs():
+    import argparse
+
+    from experiments.repro.page import table3_section
+
+    rows = [row(t, a, 0, x) for t in TASKS for a, x in SUCCESS.items()]
+    args = argparse.Namespace(algos=["paws", "bc", *TABLE3_CELLS[1:]], tasks=TASKS, pairs=500, few_pairs=50)
+    section = table3_section(rows, args)
+    assert section[1].startswith("Segment against state weights") and "at 500 preferences (the paper's Table 3 " \
+        "over the tasks, Table 7 per task" in section[1]
+    assert not any("at 50 preferences" in line for line in section)  # no run at 50
+    assert table3_section(rows, argparse.Namespace(**{**vars(args), "algos": ["paws", "paws-state", "bc"]})) == []
