@@ -131,6 +131,27 @@ def sac_status_cmd(
     emit(runs, as_json, "\n".join(status_text(r) for r in runs))
 
 
+@app.command("snapshot")
+def sac_snapshot_cmd(
+    folder: Annotated[Path, typer.Argument(metavar="FOLDER", help="A SAC run folder (an `--out` of `paws behaviour train`).",
+                                           show_default=False)],
+    to: Annotated[Path, typer.Option("--to", help="The snapshot folder to write (replaced).")],
+) -> None:
+    """Write a run's state without its replay buffers, with only the actors its levels may still take: a
+    few MB that can be committed and carried to another machine, where `paws behaviour train --out` on a
+    copy resumes the run (its buffer refilled by the current policy first; the manifest says so). The
+    run may be training meanwhile."""
+    from trainer.behaviour.levels import snapshot
+
+    try:
+        r = snapshot(folder, to)
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
+        raise CliError(str(e)) from None
+    size = sum(f.stat().st_size for f in to.rglob("*") if f.is_file())
+    typer.echo(f"{to}: step {r['step']}, {len(r['kept'])} actors kept, {r['dropped']} left out, "
+               f"{size / 1e6:.1f} MB")
+
+
 def status_text(r: dict) -> str:
     """A run's status in a few lines."""
     key = r["score"]

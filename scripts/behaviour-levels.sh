@@ -13,7 +13,10 @@
 # `--return-target`), and its levels are selected and shipped again.
 #
 # Run it from a checkout that other work does not disturb (a `git worktree`): it ships into that
-# checkout's trainer/behaviour/checkpoints/<task>/.
+# checkout's trainer/behaviour/checkpoints/<task>/. A run that must outlast its machine is carried by a
+# snapshot (`paws behaviour snapshot SAC_DIR/<task>-s0 --to experiments/sac/<task>-s0`, committed):
+# where SAC_DIR has no saved state for a task, the queue starts from its snapshot in SNAPSHOT_DIR
+# (default the checkout's experiments/sac).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SAC_DIR=$(mkdir -p "${SAC_DIR:-../sac-runs}" && cd "${SAC_DIR:-../sac-runs}" && pwd)
@@ -22,6 +25,7 @@ METAWORLD_STEPS=${METAWORLD_STEPS:-400000}
 LOCOMOTION_STEPS=${LOCOMOTION_STEPS:-500000}
 PASSED_AFTER=${PASSED_AFTER:-50000}  # a band every checkpoint of the last 50k steps is above is passed
 PAWS=${PAWS:-.venv/bin/paws}
+SNAPSHOT_DIR=${SNAPSHOT_DIR:-experiments/sac}
 if [ $# -gt 0 ]; then TASKS=("$@"); else
   TASKS=(button-press-v3 window-close-v3 faucet-close-v3 plate-slide-v3 Hopper-v5 push-back-v3 lever-pull-v3
          peg-insert-side-v3 Walker2d-v5 HalfCheetah-v5)
@@ -43,6 +47,11 @@ worker() {
     fi
     mkdir "$SAC_DIR/claims/$task" 2>/dev/null || continue
     echo "$(date -u +%FT%TZ) start $task, budget $steps steps (worker $1)" >> "$SAC_DIR/$task.log"
+    snap="$SNAPSHOT_DIR/$task-s0"
+    if [ ! -e "$SAC_DIR/$task-s0/state/progress.json" ] && [ -e "$snap/state/progress.json" ]; then
+      rm -rf "$SAC_DIR/$task-s0" && cp -r "$snap" "$SAC_DIR/$task-s0"
+      echo "$(date -u +%FT%TZ) $task starts from the snapshot $snap" >> "$SAC_DIR/$task.log"
+    fi
     lines=$(wc -l < "$SAC_DIR/$task.log")
     if nice -n 10 "$PAWS" behaviour train --task "$task" --steps "$steps" --out "$SAC_DIR/$task-s0" \
         --passed-after "$PASSED_AFTER" --ship --nearest-at-budget \

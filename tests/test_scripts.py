@@ -29,7 +29,7 @@ def queue(tmp_path):
     def run(*tasks: str, no_ship: str = "none") -> list[str]:
         calls.unlink(missing_ok=True)
         env = {**os.environ, "SAC_DIR": str(sac), "WORKERS": "1", "PAWS": str(paws), "CALLS": str(calls),
-               "NO_SHIP": no_ship}
+               "NO_SHIP": no_ship, "SNAPSHOT_DIR": str(tmp_path / "snapshots")}
         subprocess.run(["bash", str(SCRIPT), *tasks], env=env, check=True, capture_output=True, timeout=60)
         return calls.read_text().splitlines() if calls.exists() else []
 
@@ -64,3 +64,18 @@ def test_a_run_that_ships_nothing_leaves_no_marker_and_runs_again(queue):
     assert len(run("lever-pull-v3", no_ship="lever-pull-v3")) == 1
     assert not (sac / "lever-pull-v3.shipped").exists()
     assert len(run("lever-pull-v3", no_ship="lever-pull-v3")) == 1
+
+
+def test_a_task_without_saved_state_starts_from_its_snapshot_and_a_saved_state_is_kept(queue, tmp_path):
+    run, sac = queue
+    snap = tmp_path / "snapshots" / "Walker2d-v5-s0"
+    (snap / "state").mkdir(parents=True)
+    (snap / "state" / "progress.json").write_text('{"step": 5}')
+    run("Walker2d-v5:1000000")
+    assert (sac / "Walker2d-v5-s0" / "state" / "progress.json").read_text() == '{"step": 5}'
+    assert "starts from the snapshot" in (sac / "Walker2d-v5.log").read_text()
+    (sac / "Walker2d-v5-s0" / "state" / "progress.json").write_text('{"step": 9}')  # trained on here
+    (sac / "Walker2d-v5.shipped").unlink()
+    run("Walker2d-v5:1000000")
+    assert (sac / "Walker2d-v5-s0" / "state" / "progress.json").read_text() == '{"step": 9}'
+    assert (sac / "Walker2d-v5.log").read_text().count("starts from the snapshot") == 1

@@ -107,6 +107,8 @@ def test_create_list_show_label_export(tmp_path):
     (("behaviour", "train", "--task", "door-open-v3", "--steps", "0"), "error: Invalid value for '--steps'"),
     (("behaviour", "status", "/nonexistent/sac-run"), "error: /nonexistent/sac-run is not a SAC run folder"),
     (("behaviour", "status"), "error: Missing argument 'FOLDER'"),
+    (("behaviour", "snapshot", "/nonexistent/sac-run", "--to", "x"),
+     "error: /nonexistent/sac-run holds no saved SAC state (no state/progress.json)"),
     (("run", "oracle-pipeline", "--task", "door-open-v3", "--episodes-per-level", "0"),
      "error: Invalid value for '--episodes-per-level'"),
     (("sweep", "--tasks", "door-open-v3", "--seeds", "-1"), "error: --seeds takes integers from 0 to 2147483647, got '-1'"),

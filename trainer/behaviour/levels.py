@@ -20,6 +20,10 @@ the paper's best methods'; `levels_found` is the stop rule that says when a run 
 
 `write_manifest` records the levels with the training command; `ship` copies the four actor files
 and the manifest into `trainer/behaviour/checkpoints/<task>/`, the checkpoints this repository ships.
+
+A run that outlasts its machine travels as a `snapshot`: its state without the replay buffers and
+only the actors a selection may still take (`snapshot_steps`); resumed, it refills its buffer
+(`trainer.behaviour.sac`), and the manifest says at which steps it did.
 """
 
 from __future__ import annotations
@@ -76,6 +80,7 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     `key` is the score the bands are over: `success_rate`, or `return_share` (each entry's mean return,
     0 if negative, over the best mean return among the entries that count; added to the entries).
 
+    Checkpoints whose actor a snapshot left out (`dropped`) do not count.
     Only checkpoints after `min_step` count: `write_manifest` passes the run's `learning_starts`,
     since an actor saved before any learning is its random initialisation, not a stage of training.
     The one exception, on locomotion (`return_share`): where no later checkpoint is in the bottom
@@ -88,8 +93,8 @@ def select_levels(index: list[dict[str, Any]], min_episodes: int = MIN_EVAL_EPIS
     L0s have returns well above a random policy's, e.g. door-open 462 at 30k steps; an actor a few
     thousand steps in acts almost at random); L3: the best checkpoint in the top band after L2
     (highest success, then return, then the earliest)."""
-    counted = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes),
-                     key=lambda e: e["step"])
+    counted = sorted((e for e in index if "success_rate" in e and e.get("episodes", 0) >= min_episodes
+                      and not e.get("dropped")), key=lambda e: e["step"])
     entries = [e for e in counted if e["step"] > min_step]
     if key == "return_share" and entries:
         best = max(e["mean_return"] for e in entries)
@@ -293,6 +298,11 @@ def manifest_for(folder: Path, levels: list[dict[str, Any]], command: str, cfg: 
                    for i, e in enumerate(levels) if e.get("untrained")]
     target = RETURN_TARGETS.get(cfg["task"])
     notes = {}
+    refills = read_json(Path(folder) / "state" / "progress.json", {}).get("refills", [])
+    if refills:
+        notes["refill_note"] = (f"the run was resumed from a snapshot without its replay buffers at step(s) "
+                                f"{', '.join(str(r) for r in refills)}: each time its online buffer was refilled with "
+                                f"{cfg.get('learning_starts', 0)} steps of the policy it had before updates went on")
     if target is not None and levels[3]["mean_return"] < target:
         notes["return_target_note"] = (f"the best level's return {levels[3]['mean_return']:.0f} is below the target "
                                        f"{target:.0f} (the paper's best method, Table 2) after {last} steps")
@@ -448,6 +458,111 @@ def ship(folder: Path, dest: Optional[Path] = None) -> Path:
             shutil.copy2(f, dest / f.name)
     (dest / MANIFEST).write_text(json.dumps(manifest, indent=1))
     return dest
+
+
+SNAPSHOT_PER_BAND = 3  # the checkpoints a snapshot keeps for each band
+SNAPSHOT_BEST_RISE = 1.15  # how far above max(best so far, target) a locomotion run's best may still rise
+
+
+def snapshot_steps(index: list[dict[str, Any]], task: str, learning_starts: int,
+                   confirmed: Optional[dict[int, dict[str, Any]]] = None) -> set[int]:
+    """The checkpoints whose actors a snapshot of an unfinished run keeps: every confirmed one, the
+    latest, the last one saved before learning (an untrained L0), the nearest levels, and for each band
+    the `SNAPSHOT_PER_BAND` checkpoints a selection takes first (L0's latest, L1-L2's earliest, L3's
+    best). On locomotion the bands are shares of a best return still to come, so they are taken twice:
+    of the best so far, and of `SNAPSHOT_BEST_RISE` times the larger of it and the task's target."""
+    confirmed = confirmed or {}
+    key = score_key(task)
+    counted = sorted((e for e in with_confirmations(index, confirmed) if "success_rate" in e and not e.get("dropped")),
+                     key=lambda e: e["step"])
+    keep = {e["step"] for e in counted if e["step"] in confirmed}
+    if counted:
+        keep.add(counted[-1]["step"])
+    early = [e for e in counted if e["step"] <= learning_starts]
+    if early:
+        keep.add(early[-1]["step"])
+    learned = [e for e in counted if e["step"] > learning_starts]
+    if key == "return_share":
+        best = max((e["mean_return"] for e in learned), default=0.0)
+        scales = [best, max(best, RETURN_TARGETS.get(task, best)) * SNAPSHOT_BEST_RISE]
+        variants = [[{**e, key: max(e["mean_return"], 0.0) / b if b > 0 else 0.0} for e in learned] for b in scales]
+    else:
+        variants = [learned]
+    n = SNAPSHOT_PER_BAND
+    for entries in variants:
+        for b, band in enumerate(BANDS):
+            inside = [e for e in entries if _in_band(e, band, key)]
+            if b == 0:
+                picked = inside[-n:]
+            elif b == len(BANDS) - 1:
+                picked = sorted(inside, key=lambda e: (e[key], e["mean_return"]), reverse=True)[:n]
+            else:
+                picked = inside[:n]
+            keep |= {e["step"] for e in picked}
+        if len(entries) >= len(BANDS):
+            try:
+                keep |= {e["step"] for e in nearest_levels(entries, BANDS, key)}
+            except LevelsNotFound:
+                pass
+    return keep
+
+
+def snapshot(folder: Path, dest: Path, retries: int = 20) -> dict[str, Any]:
+    """Write SAC run `folder`'s resumable state without its replay buffers into `dest` (replaced): its
+    config, confirmations and checkpoint index (entries whose actor is left out marked `dropped`), the
+    networks, alpha and RNG states (no optimiser state) and step, and the actors of `snapshot_steps`.
+    `paws behaviour train --out` on a copy of `dest` resumes it (`trainer.behaviour.sac`). The run may be
+    training meanwhile: a state read while it was being saved is read again. Returns the step, the kept
+    steps and the count left out."""
+    import time
+
+    import torch
+
+    folder, dest = Path(folder), Path(dest)
+    state = folder / "state"
+    if not (state / "progress.json").is_file():
+        raise FileNotFoundError(f"{folder} holds no saved SAC state (no state/progress.json)")
+    if (dest / "state" / "buffers.npz").exists():
+        raise ValueError(f"{dest} holds a run with its buffers, not a snapshot: it is not replaced")
+    for _ in range(retries):
+        progress = read_json(state / "progress.json")
+        learner = torch.load(state / "learner.pt", map_location="cpu", weights_only=False)
+        # progress.json is written last: a learner file newer than it is a save under way
+        if (state / "learner.pt").stat().st_mtime <= (state / "progress.json").stat().st_mtime and \
+                read_json(state / "progress.json")["step"] == progress["step"]:
+            break
+        time.sleep(1.0)
+    else:
+        raise RuntimeError(f"{folder}'s state was being saved at every read; try again")
+    step = progress["step"]
+    cfg = read_json(folder / "config.json")
+    confirmed = load_confirmations(folder)
+    index = [e for e in read_json(folder / "checkpoints.json", []) if e["step"] <= step]
+    keep = {s for s in snapshot_steps(index, cfg["task"], int(cfg.get("learning_starts", 0)), confirmed)
+            if (folder / f"actor_{s:09d}.pt").is_file()}
+    keep = {e["step"] for e in index if e["step"] in keep and (folder / e["path"]).is_file()}
+    tmp = dest.with_name(dest.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "state").mkdir(parents=True)
+    sac = {k: v for k, v in learner["sac"].items() if not k.endswith("_opt")}
+    torch.save({**learner, "sac": sac}, tmp / "state" / "learner.pt")
+    write_json(tmp / "state" / "progress.json", progress)
+    write_json(tmp / "config.json", cfg)
+    write_json(tmp / "checkpoints.json", [e if e["step"] in keep else {**e, "dropped": True} for e in index])
+    if confirmed:
+        save_confirmations(tmp, confirmed)
+    for e in index:
+        if e["step"] in keep:
+            src = folder / e["path"]
+            for f in (src, src.with_suffix(".json")):
+                shutil.copy2(f, tmp / f.name)
+    old = dest.with_name(dest.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        dest.rename(old)
+    tmp.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+    return {"step": step, "kept": sorted(keep), "dropped": len(index) - len(keep)}
 
 
 def level_checkpoints(manifest_path: Path) -> list[str]:

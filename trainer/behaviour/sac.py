@@ -34,6 +34,11 @@ Resumable and cut-off safe: every file is written atomically (temporary file + r
 training state (networks, targets, optimisers, alpha, both buffers, RNG states, step) is saved at
 the first episode end after each checkpoint (and at the end of the run) to `state/`; re-running the
 same command resumes from it, bit-for-bit equal to an uninterrupted run on one torch thread.
+A run folder can also travel without its buffers (`trainer.behaviour.levels.snapshot`: networks,
+alpha, RNG states, step, and the actors its levels may still take; a few MB where the buffers are
+hundreds): resumed from such a folder, the run refills its online buffer with `learning_starts` steps
+of its current policy before updating again (fresh optimisers where none travelled; the demos are
+collected again, as they are seeded), and `progress.json` lists the steps it was refilled at.
 Checkpoints are the actor's weights only: `actor_<step>.pt` (a state_dict) + `actor_<step>.json`.
 """
 
@@ -307,9 +312,10 @@ class SAC:
         self.target.load_state_dict(s["target"])
         with torch.no_grad():
             self.log_alpha.copy_(s["log_alpha"])
-        self.actor_opt.load_state_dict(s["actor_opt"])
-        self.critic_opt.load_state_dict(s["critic_opt"])
-        self.alpha_opt.load_state_dict(s["alpha_opt"])
+        if "actor_opt" in s:  # a snapshot carries no optimiser state: the optimisers start afresh
+            self.actor_opt.load_state_dict(s["actor_opt"])
+            self.critic_opt.load_state_dict(s["critic_opt"])
+            self.alpha_opt.load_state_dict(s["alpha_opt"])
 
 
 # Config fields a resumed run must share with the saved one (steps, eval and checkpoint cadence may change).
@@ -336,6 +342,7 @@ class Trainer:
         self.demo_summary: dict[str, float] = {}
         self.evaluator: Optional[Evaluator] = None
         self.stats = _Stats()
+        self.refills: list[int] = []  # the steps it resumed at without its buffers
 
     # --- state ---
     @property
@@ -359,7 +366,8 @@ class Trainer:
         # written last: it names the step the other two files belong to
         write_json(d / "progress.json", {"format": STATE_FORMAT, "step": self.step, "episodes": self.episodes,
                                          "config": self.cfg.to_dict(), "demos": self.demo_summary,
-                                         "numpy_rng": self.rng.bit_generator.state})
+                                         "numpy_rng": self.rng.bit_generator.state,
+                                         **({"refills": self.refills} if self.refills else {})})
 
     def try_resume(self) -> bool:
         d = self.state_dir
@@ -375,11 +383,17 @@ class Trainer:
         torch_state = torch.load(d / "learner.pt", map_location="cpu", weights_only=False)
         self.sac.load_state_dict(torch_state["sac"])
         torch.set_rng_state(torch_state["torch_rng"])
-        with np.load(d / "buffers.npz") as z:
-            self.online.load({k[len("online_"):]: z[k] for k in z.files if k.startswith("online_")})
-            self.demos.load({k[len("demo_"):]: z[k] for k in z.files if k.startswith("demo_")})
         self.rng.bit_generator.state = progress["numpy_rng"]
         self.step, self.episodes, self.demo_summary = progress["step"], progress["episodes"], progress["demos"]
+        self.refills = list(progress.get("refills", []))
+        if (d / "buffers.npz").is_file():
+            with np.load(d / "buffers.npz") as z:
+                self.online.load({k[len("online_"):]: z[k] for k in z.files if k.startswith("online_")})
+                self.demos.load({k[len("demo_"):]: z[k] for k in z.files if k.startswith("demo_")})
+        else:  # a snapshot: the online buffer refills before updates resume (`run`)
+            self.refills.append(self.step)
+            if self.cfg.uses_demos():
+                collect_demos(self.cfg.task, self.cfg.seed, self.cfg.demo_episodes, self.cfg.horizon, self.demos)
         index_path = self.out / "checkpoints.json"
         if index_path.is_file():  # later entries are recomputed (identically) from the saved state
             self.index = [e for e in json.loads(index_path.read_text()) if e["step"] <= self.step]
@@ -425,7 +439,9 @@ class Trainer:
         write_json(self.out / "config.json", cfg.to_dict())
         resumed = self.try_resume()
         if resumed:
-            self.report(f"resuming {self.out} at step {self.step}")
+            refill = (f" without its replay buffers: {cfg.learning_starts} steps of the current policy refill it "
+                      "before updates resume") if self.online.size == 0 else ""
+            self.report(f"resuming {self.out} at step {self.step}{refill}")
         elif cfg.uses_demos():
             self.demo_summary = collect_demos(cfg.task, cfg.seed, cfg.demo_episodes, cfg.horizon, self.demos)
             self.report(f"demos: {self.demo_summary}")
@@ -444,7 +460,7 @@ class Trainer:
             self.online.add(obs, a, r, nxt)
             obs = nxt
             self.step += 1
-            if self.step >= cfg.learning_starts:
+            if self.online.size >= cfg.learning_starts:  # in a run never refilled: step >= learning_starts
                 for _ in range(cfg.utd):
                     self.stats.add(**self.sac.update(*self._batch()))
             if self.step % cfg.checkpoint_every == 0:

@@ -16,10 +16,13 @@ from trainer.behaviour.levels import (
     level_checkpoints,
     levels_found,
     load_confirmations,
+    manifest_for,
     passed_bands,
     run_status,
     select_levels,
     ship,
+    snapshot,
+    snapshot_steps,
     write_manifest,
 )
 from trainer.behaviour.policies import BehaviourSpec, SACPolicy, build_policy
@@ -390,3 +393,55 @@ def test_a_band_the_run_jumped_over_takes_its_nearest_once_the_rest_are_found(tm
     [exc] = manifest["exceptions"]
     assert exc["level"] == 1 and exc["why"].endswith(
         "the nearest, 0.520, is shipped (the run passed the band: every checkpoint of its last 20000 steps is above it)")
+
+
+@pytest.mark.slow
+def test_a_snapshot_travels_without_buffers_and_resumes_after_a_refill(tmp_path):
+    """`snapshot`: no buffers or optimiser state, only the kept actors (the rest `dropped` in the index);
+    resumed from a copy, the run steps its current policy without updating until its online buffer
+    holds `learning_starts` transitions again, then learns on, and its manifest says so."""
+    torch.set_num_threads(1)
+    opts = {**TINY, "learning_starts": 60}
+    run = train_sac("Hopper-v5", steps=200, checkpoint_every=50, out=tmp_path / "run", **opts)
+    with pytest.raises(ValueError, match="not a snapshot"):
+        snapshot(run, run)  # a live run folder is never replaced
+    r = snapshot(run, tmp_path / "snap")
+    snap = tmp_path / "snap"
+    assert r["step"] == 200 and {p.name for p in (snap / "state").iterdir()} == {"learner.pt", "progress.json"}
+    learner = torch.load(snap / "state" / "learner.pt", weights_only=False)
+    assert set(learner["sac"]) == {"actor", "critic", "target", "log_alpha"}
+    index = json.loads((snap / "checkpoints.json").read_text())
+    assert [e["step"] for e in index] == [50, 100, 150, 200]
+    assert {e["step"] for e in index if not e.get("dropped")} == set(r["kept"])
+    assert sorted(p.name for p in snap.glob("actor_*.pt")) == [f"actor_{s:09d}.pt" for s in r["kept"]]
+    resumed = train_sac("Hopper-v5", steps=300, checkpoint_every=50, out=snap, **opts)
+    assert json.loads((resumed / "state" / "progress.json").read_text())["refills"] == [200]
+    a200, a250, a300 = (_weights(run / "actor_000000200.pt"), _weights(resumed / "actor_000000250.pt"),
+                        _weights(resumed / "actor_000000300.pt"))
+    assert all(torch.equal(a200[k], a250[k]) for k in a200)  # 50 refill steps < 60: no update yet
+    assert not all(torch.equal(a250[k], a300[k]) for k in a250)  # learning again
+    entries = json.loads((resumed / "checkpoints.json").read_text())
+    cfg = json.loads((resumed / "config.json").read_text())
+    kept = [{**e, "return_share": 0.5} for e in entries if not e.get("dropped")][-4:]
+    manifest = manifest_for(resumed, kept, "paws behaviour train", cfg, entries)
+    assert "resumed from a snapshot without its replay buffers at step(s) 200" in manifest["refill_note"]
+
+
+def test_a_snapshot_keeps_the_actors_a_selection_may_take_and_selections_skip_the_rest():
+    """A locomotion run of 400 checkpoints whose best so far (800) is short of its target (1023): the
+    snapshot keeps a bounded set, among them the untrained actor, the earliest of each band both of the
+    best so far and of the best still to come, the best ones and the latest."""
+    returns = [5.0] + [min(800.0, 40.0 + 2.0 * i) for i in range(1, 400)]
+    index = [{"step": 2500 * (i + 1), "path": f"actor_{2500 * (i + 1):09d}.pt", "success_rate": 0.0,
+              "mean_return": r, "episodes": 50} for i, r in enumerate(returns)]
+    keep = snapshot_steps(index, "Walker2d-v5", learning_starts=2500)
+    assert len(keep) <= 30
+    by_return = {e["step"]: e["mean_return"] for e in index}
+    assert 2500 in keep and index[-1]["step"] in keep
+    assert any(240 <= by_return[s] <= 400 for s in keep)  # L1 of the best so far, [0.3, 0.5] x 800
+    assert any(0.3 * 1023 * 1.15 <= by_return[s] <= 0.5 * 1023 * 1.15 for s in keep)  # and of the best to come
+    assert any(0.6 * 1023 * 1.15 <= by_return[s] <= 800 for s in keep)
+    # a selection takes no checkpoint whose actor was left out
+    marked = [e if e["step"] in keep else {**e, "dropped": True} for e in index]
+    chosen = select_levels(marked, key="return_share", min_step=2500, closest=True)
+    assert all(e["step"] in keep for e in chosen)
