@@ -42,9 +42,12 @@ bench: setup
 # The reproduction and the active-selection evaluation: days of compute on 2 cores, cut off they
 # resume where they stopped (experiments/repro/plan.json names REPRO_DIR's datasets 1-3).
 REPRO_DIR ?= paws-repro
+# The reproductions train in fp32 on every machine (PAWS_CPU_BF16=0; runs in bf16 pair only with runs in
+# bf16): REPRO_BF16=auto lets a CPU with native bf16 use it.
+REPRO_BF16 ?= 0
 ACTIVE_DIR ?= $(REPRO_DIR)-active
 repro: setup
-	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.repro --workers 2 --out experiments/repro
 
 # Table 1 over the paper's ten MetaWorld tasks: every algorithm at the package's defaults (PAWS:
 # Eq. 3 on every preference), 3 seeds, 500 preferences and PAWS at 50; its own data folder and results
@@ -55,7 +58,7 @@ TABLE1_TASKS ?= button-press-v3 door-open-v3 drawer-open-v3 faucet-close-v3 leve
 TABLE1_ARGS = --package-defaults --tasks $(TABLE1_TASKS) --algos paws paws-state bc cpl piql --seeds 0 1 2 \
 	--teachers --few-label-algos paws bc --ablation-task '' --workers 2 --out experiments/table1
 table1: setup
-	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(TABLE1_ARGS)
 
 # Table 1's other methods (CPL+KL, Preference Transformer, DPPO, PAWS-Transformer) and Table 3's fourth
 # cell (PAWS-state-Transformer) on the first three tasks, a view of Table 1's own plan: the same data, and
@@ -66,19 +69,19 @@ METHODS_ARGS = --package-defaults --tasks $(METHODS_TASKS) --algos paws paws-tra
 	paws-state-transformer bc cpl cpl-kl piql pt dppo --seeds 0 1 2 --teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table1 \
 	--view methods
 table1-methods: setup
-	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(METHODS_ARGS)
 
 # Fig. 3c: PAWS's target n_eff swept at 50 preferences on lever-pull (3 seeds), a view of Table 1's plan.
 FIG3C_ARGS = --package-defaults --tasks lever-pull-v3 --algos --few-label-algos paws --seeds 0 1 2 --teachers \
 	--ablation-task lever-pull-v3 --ablation-pairs 50 --workers 2 --out experiments/table1 --view fig3c
 fig3c: setup
-	PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(FIG3C_ARGS)
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(TABLE1_DIR) $(BIN)/python -m experiments.repro $(FIG3C_ARGS)
 
 # Fig. 3a: segments of 64, 32, 16 and 8 steps with the same states, PAWS against PAWS-state on
 # door-open, 3 seeds; one reproduction a length (experiments/fig3a/L<L>), its own data folder.
 FIG3A_DIR ?= paws-fig3a
 fig3a: setup
-	PAWS_DATA_DIR=$(FIG3A_DIR) $(BIN)/python -m experiments.fig3a --workers 2 --out experiments/fig3a
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(FIG3A_DIR) $(BIN)/python -m experiments.fig3a --workers 2 --out experiments/fig3a
 
 # Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
 # PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and
@@ -89,7 +92,7 @@ TABLE2_ARGS = --package-defaults --tasks $(TABLE2_TASKS) --algos paws paws-state
 	--algo-option 'paws={"target_neff": 0.3}' --algo-option 'paws-state={"target_neff": 0.3}' \
 	--teachers --few-label-algos --ablation-task '' --workers 2 --out experiments/table2
 table2: setup
-	PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro $(TABLE2_ARGS)
+	PAWS_CPU_BF16=$(REPRO_BF16) PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro $(TABLE2_ARGS)
 
 active-eval: setup
 	PAWS_DATA_DIR=$(REPRO_DIR) $(BIN)/python -m experiments.active --datasets 1 2 --work $(ACTIVE_DIR) \

@@ -116,8 +116,10 @@ def expert_of(dataset_id: int) -> tuple[Expert, np.ndarray, np.ndarray]:
     return Expert(log_prob, log_prob - policy.expected_log_prob(obs)), obs, action
 
 
-def learned_advantage(folder: Path, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, float]:
-    """A PAWS run's advantage model's per-step scores of D (K, T) and the run's gamma."""
+def learned_advantage(folder: Path, obs: np.ndarray, action: np.ndarray,
+                      bf16: bool | None = None) -> tuple[np.ndarray, float]:
+    """A PAWS run's advantage model's per-step scores of D (K, T) and the run's gamma, in the precision
+    the run used (`bf16`, its summary's `runtime/bf16`; None: as its config resolves here)."""
     import torch
 
     from trainer.algos import paws
@@ -125,6 +127,8 @@ def learned_advantage(folder: Path, obs: np.ndarray, action: np.ndarray) -> tupl
     from trainer.learn.data import OfflineData
 
     cfg = build(paws.Config, json.loads((folder / "config.json").read_text())["config"])
+    if bf16 is not None:
+        cfg.runtime.bf16 = bf16
     saved = torch.load(folder / "checkpoints" / "advantage.pt", map_location="cpu", weights_only=True)
     model = paws.build_advantage_model(cfg, int(saved["obs_dim"]), int(saved["action_dim"]))
     model.load_state_dict(saved["state_dict"])
@@ -157,7 +161,8 @@ def measure_run(row: dict[str, Any], folder: Path, expert: Expert, obs: np.ndarr
     out: dict[str, Any] = {"key": row["key"], "task": row["task"], "algo": row["algo"], "seed": row["seed"],
                            "git_revision": row.get("git_revision"), "likelihood_spearman": float(np.nanmean(lik))}
     if (folder / "checkpoints" / "advantage.pt").is_file():
-        learned, gamma = learned_advantage(folder, obs, action)
+        # a run from before `runtime/bf16` was kept computed in fp32
+        learned, gamma = learned_advantage(folder, obs, action, bool((row.get("summary") or {}).get("runtime/bf16")))
         seg_l, seg_e = segment_sums(learned, gamma), segment_sums(expert.advantage)
         out.update({
             "segment_spearman": spearman(seg_l, seg_e),

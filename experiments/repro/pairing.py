@@ -37,10 +37,17 @@ def of_tasks(rows: list[dict], tasks: list[str]) -> list[dict]:
     return [r for r in rows if r["task"] in tasks]
 
 
+def run_data(row: dict) -> str | None:
+    """What a run must share with another to be paired: its data digest, with `+bf16` where it computed
+    in bf16 (`runtime/bf16`; a run without the field is one from before it was kept, in fp32)."""
+    digest = row.get("data_digest")
+    bf16 = (row.get("summary") or {}).get("runtime/bf16")
+    return f"{digest}+bf16" if bf16 and digest is not None else digest
+
+
 def paired_runs(rows: list[dict], pairs: int, metric: str = SUCCESS) -> dict[tuple, tuple[float, str | None]]:
-    """(task, algo, variant, seed) -> (`metric`, data digest) of the succeeded runs at `pairs`."""
-    return {(r["task"], r["algo"], r["variant"], r["seed"]):
-            ((r.get("summary") or {}).get(metric), r.get("data_digest"))
+    """(task, algo, variant, seed) -> (`metric`, `run_data`) of the succeeded runs at `pairs`."""
+    return {(r["task"], r["algo"], r["variant"], r["seed"]): ((r.get("summary") or {}).get(metric), run_data(r))
             for r in rows if r["status"] == "succeeded" and r["pairs"] == pairs}
 
 

@@ -101,7 +101,8 @@ def goals_for(algos: Sequence[str]) -> list[tuple[str, float]]:
 
 def left_out_line(left_out: list[str]) -> list[str]:
     return ["", "Left out of the pairing, their two runs trained on different data (a data folder made again "
-            "on another machine): " + ", ".join(left_out) + "."] if left_out else []
+            "on another machine) or one computed in bf16 and the other in fp32: " + ", ".join(left_out) + "."] \
+        if left_out else []
 
 
 def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, str] | None = None,

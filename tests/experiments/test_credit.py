@@ -100,6 +100,7 @@ def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
 
     from trainer.algos import paws
     from trainer.learn.config import build, to_dict
+    from trainer.learn.policy import autocast
 
     cfg = build(paws.Config, {"mlp_hidden": 8, "mlp_layers": 2, "gamma": 0.95})
     torch.manual_seed(0)
@@ -112,6 +113,9 @@ def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
     obs, act = rng.normal(size=(3, 6, 5)).astype(np.float32), rng.normal(size=(3, 6, 2)).astype(np.float32)
     scores, gamma = credit.learned_advantage(tmp_path, obs, act)
     model.eval()
-    with torch.no_grad():
-        want = model(torch.as_tensor(obs), torch.as_tensor(act)).numpy()
+    with torch.no_grad(), autocast(cfg.runtime, torch.device("cpu")):  # bf16 where the run's would be
+        want = model(torch.as_tensor(obs), torch.as_tensor(act)).float().numpy()
     assert gamma == 0.95 and scores.shape == (3, 6) and scores == pytest.approx(want, rel=1e-5)
+    with torch.no_grad():  # a run that computed in fp32 is scored in fp32 on any machine
+        fp32 = model(torch.as_tensor(obs), torch.as_tensor(act)).numpy()
+    assert credit.learned_advantage(tmp_path, obs, act, bf16=False)[0] == pytest.approx(fp32, rel=1e-5)

@@ -59,7 +59,8 @@ def test_a_seed_whose_two_runs_trained_on_different_data_is_left_out_and_named()
     rows[0]["data_digest"] = None  # door-open PAWS seed 0 on an earlier data folder's data (not recorded)
     table = goal_lines(rows, TASKS, 500)
     assert lines_by_algo(rows)["bc"] == ["+20", "+30.0", "1", "yes"]  # seed 1 only
-    assert table[-1].endswith("different data (a data folder made again on another machine): BC seed 0.")
+    assert table[-1].endswith("(a data folder made again on another machine) or one computed in bf16 and the other in fp32: "
+                              "BC seed 0.")
 
 
 def test_the_stop_rule_variant_of_paws_is_set_against_the_others_default_runs():

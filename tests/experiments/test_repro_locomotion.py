@@ -88,7 +88,7 @@ def test_paws_lead_is_paired_by_seed_within_one_dataset():
     assert table[2] == "| Hopper-v5 | BC | +40 ± 120 | 1 of 2 | +236 |"
     assert table[3] == "| Hopper-v5 | CPL | +200 | 1 of 1 | +239 |"
     assert len([line for line in table if line.startswith("| Hopper")]) == 2
-    assert table[-1].endswith("on another machine): Hopper-v5 BC seed 2.")
+    assert table[-1].endswith("the other in fp32: Hopper-v5 BC seed 2.")
     assert return_lead_lines(rows, LOCO, ["bc", "cpl"], 500) == []  # no PAWS, no leads
 
 

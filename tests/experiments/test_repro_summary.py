@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from experiments.repro.pairing import complete_seeds
+from experiments.repro.pairing import complete_seeds, run_data
 from experiments.repro.tables import main_table, stops_table
 
 TASKS = ["door-open-v3", "drawer-open-v3"]
@@ -86,7 +86,7 @@ def test_the_stop_rule_table_pairs_runs_of_one_task_seed_and_dataset():
     # door-open: +20 and -10 points: mean +5, sd 21.2, 2 SE 30; no drawer-open pair, so no all-tasks row
     assert table[2] == "| 500 | door-open-v3 | 55.0 | 50.0 | +5.0 ± 30.0 | 1 of 2 |"
     assert len([line for line in table if line.startswith("| 500")]) == 1
-    assert table[-1].endswith("on another machine): drawer-open-v3 seed 0 at 500.")
+    assert table[-1].endswith("the other in fp32: drawer-open-v3 seed 0 at 500.")
 
 
 def test_a_task_the_paper_did_not_run_gets_no_paper_numbers():
@@ -202,7 +202,12 @@ def test_the_neff_table_pairs_each_target_with_the_main_runs_by_seed():
     assert lines[3] == "| 0.1 | 40 ± 12 | 3 | - | - |"
     assert lines[4] == "| 0.3 | 60 ± 31 | 3 | +5.0 ± 30.0 | 1 of 2 |"  # +20 and -10 points
     assert lines[5:] == ["", "Left out of the pairing, their two runs trained on different data (a data folder "
-                         "made again on another machine): n_eff 0.3 seed 2."]
+                         "made again on another machine) or one computed in bf16 and the other in fp32: n_eff 0.3 seed 2."]
+    # a run in bf16 pairs only with runs in bf16, on the same data
+    bf16 = [dict(r, summary={**r["summary"], "runtime/bf16": 1.0}) if r["seed"] == 1 and r in ablation else r
+            for r in main + ablation]
+    assert "n_eff 0.3 seed 1" in neff_lines(bf16, "drawer-open-v3", 500, "stop=train")[-1]
+    assert run_data(bf16[4]) == "d+bf16" and run_data(bf16[3]) == run_data({"data_digest": "d"}) == "d"
     assert neff_lines(main, "drawer-open-v3", 500, "default") == []  # no run under that rule
     args = argparse.Namespace(tasks=["drawer-open-v3"], algos=["paws"], pairs=500, few_pairs=50, seeds=[0, 1, 2],
                               stop_on_train=False, ablation_task="drawer-open-v3")

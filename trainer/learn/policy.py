@@ -69,9 +69,10 @@ class RuntimeConfig:
     """torch CPU threads (use 1 when running runs in parallel)."""
     bf16: Optional[bool] = None
     """bf16 autocast for network forwards on CPU (losses and log-probabilities stay fp32); None
-    (auto) turns it on where the CPU multiplies bf16 natively (AVX512-BF16 or AMX). Elsewhere it is
-    emulated and slower than fp32 (`python -m bench.bench_train_throughput --threads 1` on an AVX-512 Xeon
-    without either: BC's policy step 2.4 times slower with it)."""
+    (auto) turns it on where the CPU multiplies bf16 natively (AVX512-BF16 or AMX), unless the
+    environment says otherwise (`CPU_BF16_ENV`). Elsewhere it is emulated and slower than fp32
+    (`python -m bench.bench_train_throughput --threads 1` on an AVX-512 Xeon without either: BC's
+    policy step 2.4 times slower with it). A run's summary records what it used (`runtime/bf16`)."""
 
 
 def setup(rt: RuntimeConfig, seed: int) -> torch.device:
@@ -87,13 +88,34 @@ def setup(rt: RuntimeConfig, seed: int) -> torch.device:
     return torch.device(rt.device)
 
 
+# What `runtime.bf16 = None` (auto) means on CPU, for every run of a machine or a worker: `auto` (or
+# unset) follows the CPU's native support; `0` keeps fp32 (so that runs on machines with and without
+# native bf16 compute alike), `1` turns bf16 on.
+CPU_BF16_ENV = "PAWS_CPU_BF16"
+
+
 def native_bf16() -> bool:
     """Whether this CPU multiplies bf16 in hardware (else torch emulates it, slower than fp32)."""
     return bool(torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported())
 
 
+def auto_bf16() -> bool:
+    """`runtime.bf16 = None` on CPU: `CPU_BF16_ENV` where it is set, else `native_bf16()`."""
+    value = os.environ.get(CPU_BF16_ENV, "auto").strip().lower()
+    if value not in ("auto", "", "0", "1"):
+        raise ValueError(f"{CPU_BF16_ENV} takes auto, 0 or 1, got {value!r}")
+    return native_bf16() if value in ("auto", "") else value == "1"
+
+
+def uses_bf16(rt: RuntimeConfig, device: torch.device) -> bool:
+    """Whether network forwards run under bf16 autocast on `device` (always on a GPU)."""
+    if device.type == "cuda":
+        return True
+    return device.type == "cpu" and (auto_bf16() if rt.bf16 is None else rt.bf16)
+
+
 def autocast(rt: RuntimeConfig, device: torch.device) -> contextlib.AbstractContextManager[Any]:
-    if device.type == "cpu" and (native_bf16() if rt.bf16 is None else rt.bf16):
+    if device.type == "cpu" and uses_bf16(rt, device):
         return torch.autocast("cpu", dtype=torch.bfloat16)
     if device.type == "cuda":
         return torch.autocast("cuda", dtype=torch.bfloat16)
@@ -366,4 +388,5 @@ class PolicyFitter:
             summary[f"{key}/max_smoothed"] = s["max_smoothed"]
             summary[f"{key}/last"] = s["last"]
         summary["steps"] = self.step
+        summary["runtime/bf16"] = float(uses_bf16(self.rt, self.device))
         return Result(summary=summary, policy=self.policy, history=self.tracker.history)

@@ -285,11 +285,20 @@ def test_dropout_rejects_a_probability_outside_0_to_1():
         policy_mod.Dropout(1.0)
 
 
-def test_bf16_auto_follows_the_cpus_native_support(monkeypatch: pytest.MonkeyPatch):
+def test_bf16_auto_follows_the_cpus_native_support_unless_the_environment_says(monkeypatch: pytest.MonkeyPatch):
     cpu = torch.device("cpu")
+    monkeypatch.delenv(policy_mod.CPU_BF16_ENV, raising=False)
     for native in (False, True):
         monkeypatch.setattr(policy_mod, "native_bf16", lambda native=native: native)
         on = policy_mod.autocast(RuntimeConfig(bf16=None), cpu)
         assert isinstance(on, torch.autocast) is native
+        for env, want in (("0", False), ("1", True), ("auto", native)):
+            monkeypatch.setenv(policy_mod.CPU_BF16_ENV, env)
+            assert policy_mod.uses_bf16(RuntimeConfig(bf16=None), cpu) is want
+            assert policy_mod.uses_bf16(RuntimeConfig(bf16=not want), cpu) is (not want)  # the option wins
+        monkeypatch.delenv(policy_mod.CPU_BF16_ENV)
     assert isinstance(policy_mod.autocast(RuntimeConfig(bf16=True), cpu), torch.autocast)
     assert not isinstance(policy_mod.autocast(RuntimeConfig(bf16=False), cpu), torch.autocast)
+    monkeypatch.setenv(policy_mod.CPU_BF16_ENV, "yes")
+    with pytest.raises(ValueError, match="PAWS_CPU_BF16 takes auto, 0 or 1, got 'yes'"):
+        policy_mod.uses_bf16(RuntimeConfig(bf16=None), cpu)
