@@ -4,9 +4,10 @@ with the labelling clips' off-screen renderer (`trainer.sim.render`) into the ru
 
 An episode is played as evaluation plays it: the final policy acting deterministically (its mean
 action) from the reset seeds of the run's first evaluation episodes, for the run's evaluation
-horizon; it succeeds if `info["success"]` is true at any step, and its return is the sum of its
-rewards. Every step is a frame. A PAWS run's per-segment weights are written beside them as numpy,
-for the dataset browser (the server reads no torch checkpoint).
+horizon, in the precision the run evaluated in (its summary's `runtime/bf16`); it succeeds if
+`info["success"]` is true at any step, and its return is the sum of its rewards. Every step is a
+frame. A PAWS run's per-segment weights are written beside them as numpy, for the dataset browser
+(the server reads no torch checkpoint).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from trainer import seeds
 from trainer.learn.evaluation import EvalConfig
 from trainer.learn.inspect import NoWeights, run_weights
 from trainer.learn.metrics import Cancelled
-from trainer.learn.policy import load_policy
+from trainer.learn.policy import RuntimeConfig, autocast, load_policy
 from trainer.sim.render import ClipSpec, ClipWriter, SegmentRenderer
 
 log = logging.getLogger(__name__)
@@ -60,9 +61,14 @@ def render_run_videos(run_id: int, episodes: int = videostore.DEFAULT_EPISODES, 
         if run.status != "succeeded":
             raise videostore.NotFinished(f"run {run_id} is {run.status}: only a succeeded run has a policy to film")
         folder, out = runstore.run_folder(run), videostore.video_folder(run)
+        summary = json.loads(run.summary_json) if run.summary_json else {}
     resolved = json.loads((folder / "config.json").read_text()).get("config", {})
     horizon = int((resolved.get("eval") or {}).get("horizon", EvalConfig().horizon))
     policy = load_policy(folder)
+    # as the run's evaluation acted (a run from before `runtime/bf16` was kept: as its config resolves here)
+    bf16 = summary.get("runtime/bf16", (resolved.get("runtime") or {}).get("bf16"))
+    precision = RuntimeConfig(bf16=None if bf16 is None else bool(bf16))
+    cpu = torch.device("cpu")
     reset_seeds = [int(x) for x in seeds.rng(run.seed, seeds.EVAL_EPISODES).integers(0, 2**31 - 1, episodes)]
     renderer = SegmentRenderer(run.task, ClipSpec(size=size, fps=fps))
     env = renderer.env
@@ -78,7 +84,8 @@ def render_run_videos(run_id: int, episodes: int = videostore.DEFAULT_EPISODES, 
                 obs = env.reset(seed=reset_seed)
                 writer.write(renderer.frame())
                 for _ in range(horizon):
-                    action = policy.act(torch.as_tensor(np.asarray(obs, np.float32)[None]))[0].numpy()
+                    with autocast(precision, cpu):
+                        action = policy.act(torch.as_tensor(np.asarray(obs, np.float32)[None]))[0].float().numpy()
                     obs, reward, done, info = env.step(action)
                     total += float(reward)
                     success |= bool(info.get("success", False))
