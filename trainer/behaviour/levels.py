@@ -460,7 +460,7 @@ def ship(folder: Path, dest: Optional[Path] = None) -> Path:
     return dest
 
 
-SNAPSHOT_PER_BAND = 3  # the checkpoints a snapshot keeps for each band
+SNAPSHOT_PER_BAND = 2  # the checkpoints a snapshot keeps for each band
 SNAPSHOT_BEST_RISE = 1.15  # how far above max(best so far, target) a locomotion run's best may still rise
 
 
