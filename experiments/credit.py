@@ -178,12 +178,16 @@ def standardised(x: np.ndarray) -> np.ndarray:
     return (x - x.mean()) / (x.std() or 1.0)
 
 
-def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> list[dict[str, Any]]:
+def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
     """The per-run numbers of every finished PAWS and PAWS-state main run of `rows`, computed for
-    those `cache` does not hold yet (and written to it after each dataset)."""
+    those `cache` does not hold yet (and written to it after each dataset), and the names of those
+    it cannot compute: their run folders are not in `data_dir` (a data folder made again on another
+    machine holds the data, not the earlier runs)."""
     have = {m["key"]: m for m in (json.loads(cache.read_text()) if cache.is_file() else [])}
     todo = [r for r in rows if r["status"] == "succeeded" and r["algo"] in ("paws", "paws-state")
             and r.get("variant", "default") == "default" and r["key"] not in have]
+    gone = [r for r in todo if not (data_dir / r["folder"] / "checkpoints" / "policy.pt").is_file()]
+    todo = [r for r in todo if r not in gone]
     for ds in sorted({int(r["dataset_id"]) for r in todo}):
         expert, obs, action = expert_of(ds)
         for r in (r for r in todo if int(r["dataset_id"]) == ds):
@@ -191,7 +195,7 @@ def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> list[di
         tmp = cache.with_name(cache.name + ".tmp")
         tmp.write_text(json.dumps(sorted(have.values(), key=lambda m: m["key"]), indent=1))
         os.replace(tmp, cache)
-    return sorted(have.values(), key=lambda m: m["key"])
+    return sorted(have.values(), key=lambda m: m["key"]), [f"{r['task']} {r['algo']} seed {r['seed']}" for r in gone]
 
 
 def cell(xs: list[Optional[float]]) -> str:
@@ -287,8 +291,11 @@ def main(argv: Optional[list[str]] = None) -> None:
 
     rows = json.loads(args.results.read_text())
     args.out.mkdir(parents=True, exist_ok=True)
-    runs = measured(rows, args.out / "credit.json", paths.data_dir())
+    runs, gone = measured(rows, args.out / "credit.json", paths.data_dir())
     text = tables(runs) if runs else "No PAWS or PAWS-state run has finished yet."
+    if gone:
+        text += (f"\n\nNot measured, their run folders are not in this data folder (made again on another machine): "
+                 f"{', '.join(gone)}.")
     if figure(runs, args.out / "credit.png") and not args.out.is_absolute():  # a repository path: docs/hooks.py's pictures
         text += f"\n\n![Fig. 1 from these runs](../{args.out.as_posix()}/credit.png)"
     if args.page is not None:

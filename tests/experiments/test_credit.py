@@ -119,3 +119,14 @@ def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
     with torch.no_grad():  # a run that computed in fp32 is scored in fp32 on any machine
         fp32 = model(torch.as_tensor(obs), torch.as_tensor(act)).numpy()
     assert credit.learned_advantage(tmp_path, obs, act, bf16=False)[0] == pytest.approx(fp32, rel=1e-5)
+
+
+def test_a_run_whose_folder_is_gone_is_named_not_measured(tmp_path):
+    """A data folder made again on another machine holds no earlier run folders: those runs are
+    named, the cached ones kept, and nothing is computed for them."""
+    cached = {"key": "k0", "task": "door-open-v3", "algo": "paws", "seed": 0}
+    (tmp_path / "credit.json").write_text(json.dumps([cached]))
+    rows = [{"key": k, "status": "succeeded", "algo": "paws", "task": "door-open-v3", "seed": s, "variant": "default",
+             "dataset_id": 1, "folder": f"runs/{k}"} for k, s in (("k0", 0), ("k1", 1))]
+    runs, gone = credit.measured(rows, tmp_path / "credit.json", tmp_path / "data")
+    assert runs == [cached] and gone == ["door-open-v3 paws seed 1"]
