@@ -538,9 +538,8 @@ def snapshot(folder: Path, dest: Path, retries: int = 20) -> dict[str, Any]:
     cfg = read_json(folder / "config.json")
     confirmed = load_confirmations(folder)
     index = [e for e in read_json(folder / "checkpoints.json", []) if e["step"] <= step]
-    keep = {s for s in snapshot_steps(index, cfg["task"], int(cfg.get("learning_starts", 0)), confirmed)
-            if (folder / f"actor_{s:09d}.pt").is_file()}
-    keep = {e["step"] for e in index if e["step"] in keep and (folder / e["path"]).is_file()}
+    wanted = snapshot_steps(index, cfg["task"], int(cfg.get("learning_starts", 0)), confirmed)
+    keep = {e["step"] for e in index if e["step"] in wanted and (folder / e["path"]).is_file()}
     tmp = dest.with_name(dest.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "state").mkdir(parents=True)

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from trainer.algos import algo_module
 from trainer.labelling.oracle import label_oracle
 from trainer.labelling.teachers import TeacherConfig
 from trainer.learn.config import build
 from trainer.learn.metrics import Tracker
+from trainer.learn.policy import uses_bf16
 
 TINY = {
     "policy": {"hidden": 32, "batch_segments": 4},
@@ -67,6 +69,7 @@ def test_every_algorithm_trains_and_evaluates(labelled, algo, over, tmp_path):
     tracker = Tracker(tmp_path / "run")
     res = mod.train(cfg, tracker)
     assert res.summary["steps"] == over["steps"]
+    assert res.summary["runtime/bf16"] == float(uses_bf16(cfg.runtime, torch.device("cpu")))  # what pairing reads
     assert len(tracker.curve("eval/success_rate")) == over["steps"] // 10
     assert np.isfinite(res.summary["eval/return/last"])
     assert np.isfinite(tracker.curve("train/policy_loss")).all()
