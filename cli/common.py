@@ -9,6 +9,7 @@ message`), a number too large, or an optional extra that is not installed."""
 from __future__ import annotations
 
 import functools
+import inspect
 import json
 import math
 import sys
@@ -102,14 +103,26 @@ def _refusing_nonfinite(callback: Callable[..., Any]) -> Callable[..., Any]:
     return call
 
 
+def one_line_summaries(command: Any) -> None:
+    """Give `command`'s subcommands (at every depth) a summary for the command lists of `--help`:
+    the first paragraph of their help, its line breaks joined. Rich help keeps a docstring's
+    line breaks there, which break the list's lines mid-sentence."""
+    for sub in getattr(command, "commands", {}).values():
+        if sub.short_help is None and sub.help:
+            sub.short_help = " ".join(inspect.cleandoc(sub.help).split("\n\n")[0].split())
+        one_line_summaries(sub)
+
+
 class PawsGroup(TyperGroup):
     """The `paws` command group: runs a command and turns every user error into one line and exit
     status 2 (in `paws` itself and under `typer.testing.CliRunner` alike). No float option takes
-    nan or inf (`finite_floats`)."""
+    nan or inf (`finite_floats`); the command lists of `--help` have one summary a command
+    (`one_line_summaries`)."""
 
     def __init__(self, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
         finite_floats(self)
+        one_line_summaries(self)
 
     def main(self, args: Optional[Sequence[str]] = None, prog_name: Optional[str] = None,
              complete_var: Optional[str] = None, standalone_mode: bool = True,

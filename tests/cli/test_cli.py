@@ -33,6 +33,29 @@ def test_help_explains_options(tmp_path, paws):
         assert opt in out
 
 
+def command_panel(help_text: str) -> tuple[list[tuple[str, str]], int]:
+    """The command list of a group's `--help`: (name, text) per line, the name empty on the lines
+    that go on with the command above; and the text column's width."""
+    lines = help_text.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("╭─ Commands"))
+    end = next(i for i in range(start, len(lines)) if lines[i].startswith("╰"))
+    body = [line[1:-1] for line in lines[start + 1:end]]
+    first = body[0].split()
+    col = body[0].index(first[1], body[0].index(first[0]) + len(first[0]))  # where the texts start
+    return [(line[:col].strip(), line[col:].rstrip()) for line in body], len(body[0]) - col - 1
+
+
+def test_command_lists_wrap_only_at_the_panel_edge(tmp_path, paws):
+    """Every group's command list wraps a summary only where the next word would not fit: a
+    docstring's own line breaks do not show (they broke lines mid-sentence)."""
+    for group in ((), ("dataset",), ("behaviour",), ("label",), ("run",), ("annotator",), ("inspect",)):
+        rows, room = command_panel(paws(*group, "--help", env_dir=tmp_path).stdout)
+        assert rows[0][0] and room > 20, (group, rows)
+        for (_, text), (next_name, next_text) in zip(rows, rows[1:]):
+            if not next_name:  # the entry goes on: the next word did not fit on this line
+                assert len(text) + 1 + len(next_text.split()[0]) > room, (group, text, next_text)
+
+
 @pytest.mark.slow
 def test_create_list_show_label_export(tmp_path):
     d = tmp_path / "data"
