@@ -2,7 +2,7 @@
 goal's figure, its raw reference from the same run and their ratio (`bench/out/bench.md`, with
 the date and the machine). Each benchmark's own output goes to `bench/out/<name>.log`.
 
-    .venv/bin/python -m bench.run_all [--only render generation store train policy]
+    .venv/bin/python -m bench.run_all [--only render generation store train policy memory]
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ BENCHES = {
               "--seconds", "10", "--with-open-loop", "50", "--think", "2"],
     "train": ["bench_train_throughput", "--steps", "100", "--model-steps", "20", "--algos", "paws"],
     "policy": ["bench_policy_update", "--parts", "update", "--rounds", "3", "--steps", "200", "--threads", "1"],
+    "memory": ["bench_memory", "--rounds", "2", "--threads", "1"],
 }
 
 

@@ -61,6 +61,7 @@ from torch import nn
 from storage import paths
 from trainer.behaviour.actor import Actor, atomic_write, sample_action, save_actor, write_json
 from trainer.behaviour.policies import ScriptedExpert
+from trainer.memory import keep_freed_memory
 from trainer.sim.envs import DEFAULT_HORIZON, METAWORLD_TASKS, make_env
 
 EVAL_SEED_BASE = 1_000_000_000  # eval episode i uses seed EVAL_SEED_BASE + i
@@ -504,6 +505,7 @@ def train_sac(task: str, steps: int, checkpoint_every: int, out: Optional[Path] 
     out = Path(out) if out else default_folder(task, seed)
     threads = torch.get_num_threads()
     torch.set_num_threads(cfg.threads)
+    keep_freed_memory()
     try:
         return Trainer(cfg, out, report, stop).run()
     finally:

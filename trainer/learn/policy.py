@@ -38,6 +38,7 @@ from trainer import seeds
 from trainer.learn.data import OfflineData
 from trainer.learn.evaluation import EvalConfig, Evaluator, summarise
 from trainer.learn.metrics import Tracker
+from trainer.memory import keep_freed_memory
 
 
 @dataclass
@@ -76,7 +77,8 @@ class RuntimeConfig:
 
 
 def setup(rt: RuntimeConfig, seed: int) -> torch.device:
-    """Seeds, threads and denormal flushing; returns the device."""
+    """Seeds, threads, denormal flushing and malloc's settings (`trainer.memory`); returns the device."""
+    keep_freed_memory()
     torch.set_flush_denormal(True)
     torch.set_num_threads(max(1, min(rt.threads, os.cpu_count() or 1)))
     torch.manual_seed(seed)
