@@ -12,6 +12,7 @@ import functools
 import inspect
 import json
 import math
+import re
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any, Optional
@@ -103,26 +104,29 @@ def _refusing_nonfinite(callback: Callable[..., Any]) -> Callable[..., Any]:
     return call
 
 
-def one_line_summaries(command: Any) -> None:
-    """Give `command`'s subcommands (at every depth) a summary for the command lists of `--help`:
-    the first paragraph of their help, its line breaks joined. Rich help keeps a docstring's
-    line breaks there, which break the list's lines mid-sentence."""
+def reflow_help(command: Any) -> None:
+    """Reflow the help of `command`'s subcommands (at every depth) for `--help`: each paragraph's
+    line breaks joined (but before a "- " item), and the first paragraph as the summary of the
+    command lists. Rich help keeps a docstring's line breaks, which break lines mid-sentence."""
     for sub in getattr(command, "commands", {}).values():
-        if sub.short_help is None and sub.help:
-            sub.short_help = " ".join(inspect.cleandoc(sub.help).split("\n\n")[0].split())
-        one_line_summaries(sub)
+        if sub.help:
+            paragraphs = [re.sub(r"\n(?!- )", " ", p) for p in inspect.cleandoc(sub.help).split("\n\n")]
+            sub.help = "\n\n".join(paragraphs)
+            if sub.short_help is None:
+                sub.short_help = " ".join(paragraphs[0].split())
+        reflow_help(sub)
 
 
 class PawsGroup(TyperGroup):
     """The `paws` command group: runs a command and turns every user error into one line and exit
     status 2 (in `paws` itself and under `typer.testing.CliRunner` alike). No float option takes
-    nan or inf (`finite_floats`); the command lists of `--help` have one summary a command
-    (`one_line_summaries`)."""
+    nan or inf (`finite_floats`); `--help` wraps its text at the terminal's edge only
+    (`reflow_help`)."""
 
     def __init__(self, *args: Any, **kw: Any) -> None:
         super().__init__(*args, **kw)
         finite_floats(self)
-        one_line_summaries(self)
+        reflow_help(self)
 
     def main(self, args: Optional[Sequence[str]] = None, prog_name: Optional[str] = None,
              complete_var: Optional[str] = None, standalone_mode: bool = True,

@@ -56,6 +56,34 @@ def test_command_lists_wrap_only_at_the_panel_edge(tmp_path, paws):
                 assert len(text) + 1 + len(next_text.split()[0]) > room, (group, text, next_text)
 
 
+def test_every_commands_help_wraps_only_at_the_terminals_edge(tmp_path, paws):
+    """A command's own description is reflowed too: within a paragraph, a line ends early only
+    where the next word would not fit."""
+    import typer.main
+
+    from cli.main import app
+
+    def leaves(command, path=()):
+        subs = getattr(command, "commands", {})
+        if not subs:
+            yield path
+        for name, sub in subs.items():
+            yield from leaves(sub, (*path, name))
+
+    checked = 0
+    for path in leaves(typer.main.get_command(app)):
+        out = paws(*path, "--help", env_dir=tmp_path).stdout.splitlines()
+        width = max(len(line) for line in out)
+        start = next(i for i, line in enumerate(out) if line.strip().startswith("Usage:")) + 1
+        end = next(i for i, line in enumerate(out) if line.startswith("╭"))
+        text = [line.rstrip() for line in out[start:end]]
+        for line, following in zip(text, text[1:]):
+            if line.strip() and following.strip():
+                assert len(line) + 1 + len(following.split()[0]) > width - 1, (path, line, following)
+                checked += 1
+    assert checked > 10
+
+
 @pytest.mark.slow
 def test_create_list_show_label_export(tmp_path):
     d = tmp_path / "data"
