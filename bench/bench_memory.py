@@ -8,8 +8,8 @@ process with glibc's own settings (`PAWS_MALLOC=default`) and with freed memory 
 - a PAWS policy step: 16 segments of 64 steps, the 2 x 512 policy with dropout, Adam;
 - a PAWS advantage-model step: 64 pairs of 64-step segments, the 3 x 256 MLP, Adam;
 - a SAC update: batch 256, 2 x 256 actor and twin critics, on Walker2d's sizes.
-Each process also checks that its parameters after the timed steps are the same bit for bit as
-the other setting's (a digest of them is printed). Figures are per second of the process's CPU
+Each process prints a digest of its parameters after the timed steps, and the benchmark stops
+with an error unless the digests of both settings are equal (the same bits). Figures are per second of the process's CPU
 time, the steadier on a shared machine; the ratio is default / kept (above 1: kept is faster).
 """
 

@@ -26,7 +26,7 @@ for _ in range(12):
     loss.backward()
     opt.step()
 digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in params)).hexdigest()
-print(json.dumps({"kept": memory._done, "digest": digest}))
+print(json.dumps({"kept": memory.keep_freed_memory(), "digest": digest}))  # as setup() left it
 """
 
 
