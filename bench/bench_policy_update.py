@@ -7,7 +7,8 @@ Three measures, each in its own process, the baseline's and this tree's in turn 
 that both see the same machine load:
 - `update`: policy updates through the shared fitter's loop (`PolicyFitter.run`, evaluation off),
   as FLOP/s against a float32 matmul of the hidden layer's shape on the same threads, measured in
-  the same process just before (the figure of `bench_train_throughput`);
+  the same process just before (the figure of `bench_train_throughput`), and whether one batch's
+  gradients through `policy.Linear` are `nn.Linear`'s bit for bit on this dataset's shapes;
 - `eval`: one evaluation point (`EvalConfig`'s 25 episodes of 250 steps) of a fresh policy;
 - `run`: a whole PAWS run of `--run-steps` policy steps (advantage model, weights, policy,
   evaluations every half of it), wall time from the call to its return.
@@ -109,7 +110,9 @@ def describe(part: str, r: dict[str, float]) -> str:
     if part == "update":
         return (f"{r['steps_per_s']:.1f} steps/s, {r['flops'] / 1e9:.1f} GFLOP/s, peak {r['peak'] / 1e9:.1f}: "
                 f"{r['flops'] / r['peak']:.2f} of the peak; per CPU second {r['cpu_flops'] / 1e9:.1f} against "
-                f"{r['cpu_peak'] / 1e9:.1f}: {r['cpu_flops'] / r['cpu_peak']:.2f}")
+                f"{r['cpu_peak'] / 1e9:.1f}: {r['cpu_flops'] / r['cpu_peak']:.2f}"
+                + {1.0: "; gradients nn.Linear's bit for bit", 0.0: "; gradients NOT nn.Linear's bits"}.get(
+                    r.get("same_bits", -1.0), ""))
     return f"{r['seconds']:.1f} s"
 
 
@@ -189,7 +192,33 @@ def measure(part: str, args: argparse.Namespace) -> dict[str, Any]:
     steps_s = tracker.curve("perf/steps_per_s")[-1]
     per_step = samples * train_flops_per_sample(fitter.policy)
     return {"steps_per_s": steps_s, "flops": steps_s * per_step, "peak": peak_wall,
-            "cpu_flops": per_step / cpu_per_step, "cpu_peak": peak_cpu}
+            "cpu_flops": per_step / cpu_per_step, "cpu_peak": peak_cpu, "same_bits": same_bits(fitter, loss)}
+
+
+def same_bits(fitter: Any, loss: Any) -> float:
+    """1.0 where a batch's loss and gradients through `policy.Linear`'s own backward pass are
+    `nn.Linear`'s bit for bit, 0.0 where not, -1.0 for a tree without it (the baseline's)."""
+    import copy
+
+    import numpy as np
+    import torch
+
+    from trainer.learn import policy
+
+    if not hasattr(policy, "Linear"):
+        return -1.0
+    grads = []
+    for plain in (False, True):
+        if plain:
+            for m in fitter.policy.modules():
+                if isinstance(m, policy.Linear):
+                    m.forward = torch.nn.Linear.forward.__get__(m)
+        torch.manual_seed(0)
+        fitter.policy.zero_grad(set_to_none=True)
+        value, _ = loss(np.random.default_rng(0))
+        value.backward()
+        grads.append([value.detach().clone()] + [copy.deepcopy(p.grad) for p in fitter.policy.parameters()])
+    return float(all(torch.equal(a, b) for a, b in zip(*grads)))
 
 
 def matmul_rate(threads: int, seconds: float = 2.0) -> tuple[float, float]:
