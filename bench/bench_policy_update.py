@@ -6,9 +6,9 @@
 Three measures, each in its own process, the baseline's and this tree's in turn (A B A B ...), so
 that both see the same machine load:
 - `update`: policy updates through the shared fitter's loop (`PolicyFitter.run`, evaluation off),
-  as FLOP/s against a float32 matmul of the hidden layer's shape on the same threads, measured in
-  the same process just before (the figure of `bench_train_throughput`), and whether one batch's
-  gradients through `policy.Linear` are `nn.Linear`'s bit for bit on this dataset's shapes;
+  as FLOP/s against a float32 matmul of the hidden layer's shape on the same threads (the figure of
+  `bench_train_throughput`), timed in the same process in turns with them (20 updates, a quarter
+  second of the matmul, and so on), so that both see the same load;
 - `eval`: one evaluation point (`EvalConfig`'s 25 episodes of 250 steps) of a fresh policy;
 - `run`: a whole PAWS run of `--run-steps` policy steps (advantage model, weights, policy,
   evaluations every half of it), wall time from the call to its return.
@@ -110,9 +110,7 @@ def describe(part: str, r: dict[str, float]) -> str:
     if part == "update":
         return (f"{r['steps_per_s']:.1f} steps/s, {r['flops'] / 1e9:.1f} GFLOP/s, peak {r['peak'] / 1e9:.1f}: "
                 f"{r['flops'] / r['peak']:.2f} of the peak; per CPU second {r['cpu_flops'] / 1e9:.1f} against "
-                f"{r['cpu_peak'] / 1e9:.1f}: {r['cpu_flops'] / r['cpu_peak']:.2f}"
-                + {1.0: "; gradients nn.Linear's bit for bit", 0.0: "; gradients NOT nn.Linear's bits"}.get(
-                    r.get("same_bits", -1.0), ""))
+                f"{r['cpu_peak'] / 1e9:.1f}: {r['cpu_flops'] / r['cpu_peak']:.2f}")
     return f"{r['seconds']:.1f} s"
 
 
@@ -184,58 +182,44 @@ def measure(part: str, args: argparse.Namespace) -> dict[str, Any]:
     loss = fitter.weighted_mle_loss(np.ones(data.obs.shape[:2]))
     samples = cfg.policy.batch_segments * data.obs.shape[1]
     fitter.run(loss, 10, samples)  # warm-up
-    peak_wall, peak_cpu = matmul_rate(args.threads)
-    c0 = time.process_time()
-    fitter.tracker = tracker = Tracker()
-    fitter.run(loss, 10 + args.steps, samples)
-    cpu_per_step = (time.process_time() - c0) / args.steps
-    steps_s = tracker.curve("perf/steps_per_s")[-1]
+    matmul = Matmul(args.threads)
+    wall = cpu = 0.0
+    for _ in range(max(1, args.steps // CHUNK)):  # the updates and the matmul in turn, under one load
+        t0, c0 = time.perf_counter(), time.process_time()
+        fitter.run(loss, fitter.step + CHUNK, samples)
+        wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
+        matmul.time(0.25)
+    steps = max(1, args.steps // CHUNK) * CHUNK
     per_step = samples * train_flops_per_sample(fitter.policy)
-    return {"steps_per_s": steps_s, "flops": steps_s * per_step, "peak": peak_wall,
-            "cpu_flops": per_step / cpu_per_step, "cpu_peak": peak_cpu, "same_bits": same_bits(fitter, loss)}
+    return {"steps_per_s": steps / wall, "flops": per_step * steps / wall, "peak": matmul.flops / matmul.wall,
+            "cpu_flops": per_step * steps / cpu, "cpu_peak": matmul.flops / matmul.cpu}
 
 
-def same_bits(fitter: Any, loss: Any) -> float:
-    """1.0 where a batch's loss and gradients through `policy.Linear`'s own backward pass are
-    `nn.Linear`'s bit for bit, 0.0 where not, -1.0 for a tree without it (the baseline's)."""
-    import copy
-
-    import numpy as np
-    import torch
-
-    from trainer.learn import policy
-
-    if not hasattr(policy, "Linear"):
-        return -1.0
-    grads = []
-    for plain in (False, True):
-        if plain:
-            for m in fitter.policy.modules():
-                if isinstance(m, policy.Linear):
-                    m.forward = torch.nn.Linear.forward.__get__(m)
-        torch.manual_seed(0)
-        fitter.policy.zero_grad(set_to_none=True)
-        value, _ = loss(np.random.default_rng(0))
-        value.backward()
-        grads.append([value.detach().clone()] + [copy.deepcopy(p.grad) for p in fitter.policy.parameters()])
-    return float(all(torch.equal(a, b) for a, b in zip(*grads)))
+CHUNK = 20
+"""Policy updates timed between two turns of the matmul."""
 
 
-def matmul_rate(threads: int, seconds: float = 2.0) -> tuple[float, float]:
-    """FLOP/s of the float32 matmul `bench_train_throughput.matmul_peak` times (1024x512 @
-    512x512), per second of wall time and per second of this process's CPU time."""
-    import torch
+class Matmul:
+    """The float32 matmul `bench_train_throughput.matmul_peak` times (1024x512 @ 512x512), timed in
+    turns between the updates; its FLOPs over its wall and CPU seconds."""
 
-    torch.set_num_threads(threads)
-    a, b = torch.randn(1024, 512), torch.randn(512, 512)
-    for _ in range(3):
-        a @ b
-    n, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while time.perf_counter() - t0 < seconds:
-        a @ b
-        n += 1
-    flops = n * 2 * 1024 * 512 * 512
-    return flops / (time.perf_counter() - t0), flops / (time.process_time() - c0)
+    def __init__(self, threads: int):
+        import torch
+
+        torch.set_num_threads(threads)
+        self.a, self.b = torch.randn(1024, 512), torch.randn(512, 512)
+        for _ in range(3):
+            self.a @ self.b
+        self.flops, self.wall, self.cpu = 0.0, 0.0, 0.0
+
+    def time(self, seconds: float) -> None:
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
+        while time.perf_counter() - t0 < seconds:
+            self.a @ self.b
+            n += 1
+        self.flops += n * 2 * 1024 * 512 * 512
+        self.wall += time.perf_counter() - t0
+        self.cpu += time.process_time() - c0
 
 
 if __name__ == "__main__":

@@ -171,50 +171,15 @@ class MLP(nn.Sequential):
         return super().forward(x.reshape(-1, x.shape[-1])).reshape(*lead, -1)
 
 
-class Linear(nn.Linear):
-    """`nn.Linear` whose weight gradient, where the layer widens (fewer inputs than outputs), is
-    the product with the long side outside: (x^T g)^T, not autograd's g^T x.
-
-    Both sum the same N products per entry; on one CPU thread the (in x N)(N x out) product ran at
-    the matmul's peak where (out x N)(N x in) ran at a third of it (N 1024, 39 inputs, 512
-    outputs: 0.53 against 1.03 ms), and gave the same bits (`bench.bench_policy_update` checks
-    them). Under autocast, off the CPU and where the layer does not widen it is `nn.Linear`.
-    """
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if (self.in_features >= self.out_features or self.bias is None or x.dim() != 2
-                or x.device.type != "cpu" or torch.is_autocast_enabled("cpu")):
-            return super().forward(x)
-        out: torch.Tensor = WideningLinear.apply(x, self.weight, self.bias)
-        return out
-
-
-class WideningLinear(torch.autograd.Function):
-    """y = x W^T + b over rows, as `nn.functional.linear`; the backward pass of `Linear`."""
-
-    @staticmethod
-    def forward(ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-        ctx.save_for_backward(x, weight)
-        return torch.addmm(bias, x, weight.t())
-
-    @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[Optional[torch.Tensor], ...]:
-        x, weight = ctx.saved_tensors
-        grad_x = grad.mm(weight) if ctx.needs_input_grad[0] else None
-        grad_weight = x.t().mm(grad).t() if ctx.needs_input_grad[1] else None
-        grad_bias = grad.sum(0) if ctx.needs_input_grad[2] else None
-        return grad_x, grad_weight, grad_bias
-
-
 def mlp(inp: int, hidden: int, depth: int, out: int, dropout: float = 0.0) -> MLP:
     layers: list[nn.Module] = []
     d = inp
     for _ in range(depth):
-        layers += [Linear(d, hidden), nn.ReLU(inplace=True)]
+        layers += [nn.Linear(d, hidden), nn.ReLU(inplace=True)]
         if dropout > 0:
             layers.append(Dropout(dropout))
         d = hidden
-    layers.append(Linear(d, out))
+    layers.append(nn.Linear(d, out))
     return MLP(*layers)
 
 

@@ -285,36 +285,6 @@ def test_dropout_rejects_a_probability_outside_0_to_1():
         policy_mod.Dropout(1.0)
 
 
-@pytest.mark.parametrize("inp,out", [(39, 512), (11, 64), (2, 16)])
-def test_a_widening_layer_computes_nn_linears_output_and_gradients(inp: int, out: int):
-    """Its own backward pass, (x^T g)^T for the weight: the output is nn.Linear's bit for bit (the
-    same addmm), the gradients of input, weight and bias equal nn.Linear's up to rounding."""
-    torch.manual_seed(0)
-    layer = policy_mod.Linear(inp, out)
-    ref = torch.nn.Linear(inp, out)
-    ref.load_state_dict(layer.state_dict())
-    x = torch.randn(300, inp)
-    g = torch.randn(300, out)
-    xs = (x.clone().requires_grad_(), x.clone().requires_grad_())
-    ys = (layer(xs[0]), ref(xs[1]))
-    assert type(ys[0].grad_fn).__name__ == "WideningLinearBackward"
-    assert torch.equal(ys[0], ys[1])
-    for y in ys:
-        y.backward(g)
-    for a, b in ((xs[0].grad, xs[1].grad), (layer.weight.grad, ref.weight.grad), (layer.bias.grad, ref.bias.grad)):
-        assert a.shape == b.shape
-        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-4)  # sums of 300 terms of about 1
-
-
-def test_a_layer_that_does_not_widen_or_runs_under_autocast_is_nn_linear():
-    torch.manual_seed(0)
-    narrowing, widening = policy_mod.Linear(512, 4), policy_mod.Linear(4, 512)
-    assert type(narrowing(torch.randn(8, 512, requires_grad=True)).grad_fn).__name__ == "AddmmBackward0"
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        y = widening(torch.randn(8, 4, requires_grad=True))
-    assert y.dtype == torch.bfloat16 and type(y.grad_fn).__name__ != "WideningLinearBackward"
-
-
 def test_bf16_auto_follows_the_cpus_native_support_unless_the_environment_says(monkeypatch: pytest.MonkeyPatch):
     cpu = torch.device("cpu")
     monkeypatch.delenv(policy_mod.CPU_BF16_ENV, raising=False)
