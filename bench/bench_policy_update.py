@@ -13,7 +13,8 @@ that both see the same machine load:
 - `run`: a whole PAWS run of `--run-steps` policy steps (advantage model, weights, policy,
   evaluations every half of it), wall time from the call to its return.
 
-The baseline is `git archive REV` unpacked in a temporary folder with this file copied in; both
+The baseline is `git archive REV` unpacked in a temporary folder with this file and
+`bench_train_throughput.py` copied in; both
 read the dataset from `PAWS_DATA_DIR` (a small one is made first without `--dataset`). Without
 `--baseline` only this tree is measured. The update's figure is given per second of wall time
 and per second of the process's CPU time: on a shared machine the second is the steadier.
@@ -37,6 +38,10 @@ from bench.record import report
 
 ROOT = Path(__file__).resolve().parent.parent
 PARTS = ("update", "eval", "run")
+CHUNK = 20
+"""Policy updates timed between two turns of the matmul."""
+MEASURING = ("bench_policy_update.py", "bench_train_throughput.py")
+"""The files that measure, copied into the baseline's tree so that both are measured alike."""
 
 
 def main() -> None:
@@ -89,12 +94,13 @@ def small_dataset(folder: Path) -> int:
 
 
 def unpack(rev: str, tmp: Path) -> Path:
-    """`git archive rev` in tmp/baseline, with this benchmark copied in."""
+    """`git archive rev` in tmp/baseline, with this tree's measuring files (`MEASURING`) copied in."""
     dest = tmp / "baseline"
     dest.mkdir()
     archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
-    (dest / "bench" / Path(__file__).name).write_bytes(Path(__file__).read_bytes())
+    for name in MEASURING:
+        (dest / "bench" / name).write_bytes((ROOT / "bench" / name).read_bytes())
     return dest
 
 
@@ -153,7 +159,7 @@ def measure(part: str, args: argparse.Namespace) -> dict[str, Any]:
     """One measurement in this process, on the trainer importable here (this tree's or the baseline's)."""
     import numpy as np
 
-    from bench.bench_train_throughput import train_flops_per_sample
+    from bench.bench_train_throughput import Matmul, train_flops_per_sample
     from trainer.algos import paws
     from trainer.learn import data as offline
     from trainer.learn.config import build
@@ -183,43 +189,17 @@ def measure(part: str, args: argparse.Namespace) -> dict[str, Any]:
     samples = cfg.policy.batch_segments * data.obs.shape[1]
     fitter.run(loss, 10, samples)  # warm-up
     matmul = Matmul(args.threads)
+    chunks = max(1, args.steps // CHUNK)
     wall = cpu = 0.0
-    for _ in range(max(1, args.steps // CHUNK)):  # the updates and the matmul in turn, under one load
+    for _ in range(chunks):  # the updates and the matmul in turn, under one load
         t0, c0 = time.perf_counter(), time.process_time()
         fitter.run(loss, fitter.step + CHUNK, samples)
         wall, cpu = wall + time.perf_counter() - t0, cpu + time.process_time() - c0
         matmul.time(0.25)
-    steps = max(1, args.steps // CHUNK) * CHUNK
+    steps = chunks * CHUNK
     per_step = samples * train_flops_per_sample(fitter.policy)
     return {"steps_per_s": steps / wall, "flops": per_step * steps / wall, "peak": matmul.flops / matmul.wall,
             "cpu_flops": per_step * steps / cpu, "cpu_peak": matmul.flops / matmul.cpu}
-
-
-CHUNK = 20
-"""Policy updates timed between two turns of the matmul."""
-
-
-class Matmul:
-    """The float32 matmul `bench_train_throughput.matmul_peak` times (1024x512 @ 512x512), timed in
-    turns between the updates; its FLOPs over its wall and CPU seconds."""
-
-    def __init__(self, threads: int):
-        import torch
-
-        torch.set_num_threads(threads)
-        self.a, self.b = torch.randn(1024, 512), torch.randn(512, 512)
-        for _ in range(3):
-            self.a @ self.b
-        self.flops, self.wall, self.cpu = 0.0, 0.0, 0.0
-
-    def time(self, seconds: float) -> None:
-        n, t0, c0 = 0, time.perf_counter(), time.process_time()
-        while time.perf_counter() - t0 < seconds:
-            self.a @ self.b
-            n += 1
-        self.flops += n * 2 * 1024 * 512 * 512
-        self.wall += time.perf_counter() - t0
-        self.cpu += time.process_time() - c0
 
 
 if __name__ == "__main__":

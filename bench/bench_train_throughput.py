@@ -103,17 +103,32 @@ def main() -> None:
 
 def matmul_peak(threads: int, seconds: float = 1.0) -> float:
     """FLOP/s of a float32 matmul of the policy's hidden-layer shape on `threads` threads."""
-    import torch
+    matmul = Matmul(threads)
+    matmul.time(seconds)
+    return matmul.flops / matmul.wall
 
-    torch.set_num_threads(threads)
-    a, b = torch.randn(1024, 512), torch.randn(512, 512)
-    for _ in range(3):
-        a @ b
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        a @ b
-        n += 1
-    return n * 2 * 1024 * 512 * 512 / (time.perf_counter() - t0)
+
+class Matmul:
+    """A float32 matmul of the policy's hidden-layer shape (1024x512 @ 512x512) on `threads`
+    threads; `time` may be called in turns with other work, and its FLOPs, wall and CPU seconds add up."""
+
+    def __init__(self, threads: int):
+        import torch
+
+        torch.set_num_threads(threads)
+        self.a, self.b = torch.randn(1024, 512), torch.randn(512, 512)
+        for _ in range(3):
+            self.a @ self.b
+        self.flops, self.wall, self.cpu = 0.0, 0.0, 0.0
+
+    def time(self, seconds: float) -> None:
+        n, t0, c0 = 0, time.perf_counter(), time.process_time()
+        while time.perf_counter() - t0 < seconds:
+            self.a @ self.b
+            n += 1
+        self.flops += n * 2 * 1024 * 512 * 512
+        self.wall += time.perf_counter() - t0
+        self.cpu += time.process_time() - c0
 
 
 def train_flops_per_sample(model: nn.Module) -> float:
