@@ -8,16 +8,26 @@ Scores every segment of a dataset with the expert SAC checkpoint, per step:
 - `centred`: log pi*(a_t|s_t) - E_{a ~ pi*(.|s_t)} log pi*(a|s_t) (16 independent draws a state,
   the estimate the README's numbers come from), the advantage oracle's score; the teacher itself
   uses `SACPolicy.expected_log_prob`, the same 16 draws at every state, so that equal states tie.
+- `learned` (`--run FOLDER` instead of `--checkpoint`): a finished PAWS run's own advantage model,
+  the scores its policy step was weighted by (`experiments.credit.learned_advantage`).
 Then PAWS's weights (Eq. 5-9, the run's `target_neff`) from those scores, their share by segment
 start and by behaviour level beside the data's share (`trainer.learn.inspect.shares`, the split
 `paws inspect weights` prints for a run's own weights), and (without `--no-train`) PAWS's policy
-step on them with the default policy, steps and evaluation. No labels and no advantage model are
+step on them with the default policy, steps and evaluation. With the oracle's scores no labels and no advantage model are
 involved: what it measures is the weighting itself, given perfect knowledge of the oracle.
+`--shuffle-within-level` permutes the weights among each level's segments before the policy step:
+every level keeps its share of the weight and n_eff is unchanged, but which segments of a level get
+it is left to chance, which separates how much a weighting gives each level from how it chooses
+within one.
+
+    PAWS_DATA_DIR=paws-table2 python -m experiments.diagnostics --dataset 1 --score learned \
+        --run paws-table2/runs/<a PAWS run> --target-neff 0.3 --shuffle-within-level
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -43,14 +53,30 @@ def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score:
     return lp.reshape(k, t)
 
 
+def shuffled_within(weights: np.ndarray, group: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(K, T) segment weights with the rows of each group (a level) permuted among themselves."""
+    out = weights.copy()
+    for g in np.unique(group):
+        rows = np.flatnonzero(group == g)
+        out[rows] = weights[rng.permutation(rows)]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dataset", type=int, required=True)
-    ap.add_argument("--checkpoint", required=True, help="the expert SAC actor (the best level's)")
-    ap.add_argument("--score", choices=["raw", "centred"], default="raw")
+    ap.add_argument("--checkpoint", help="the expert SAC actor (the best level's), for --score raw or centred")
+    ap.add_argument("--run", type=Path, help="a finished PAWS run's folder, for --score learned")
+    ap.add_argument("--score", choices=["raw", "centred", "learned"], default="raw")
     ap.add_argument("--target-neff", type=float, default=0.1)
+    ap.add_argument("--shuffle-within-level", action="store_true",
+                    help="permute the weights among each level's segments (seed 0) before the policy step")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
     args = ap.parse_args()
+    if args.score == "learned" and not (args.run and (args.run / "checkpoints" / "advantage.pt").is_file()):
+        ap.error(f"--score learned needs --run, a PAWS run's folder with checkpoints/advantage.pt (got {args.run})")
+    if args.score != "learned" and not args.checkpoint:
+        ap.error(f"--score {args.score} needs --checkpoint, the expert SAC actor")
 
     from storage import db
     from storage.datasets import get_dataset, segment_arrays
@@ -66,7 +92,15 @@ def main() -> None:
     data = offline.load(cfg.data, cfg.seed)
     with db.session() as s:
         meta = segment_arrays(get_dataset(s, args.dataset), ())
-    weights, stats = paws.segment_weights(per_step_scores(data.obs, data.action, args.checkpoint, args.score), cfg)
+    if args.score == "learned":
+        from experiments.credit import learned_advantage
+
+        scores, cfg.gamma = learned_advantage(args.run, data.obs, data.action, bf16=False)
+    else:
+        scores = per_step_scores(data.obs, data.action, args.checkpoint, args.score)
+    weights, stats = paws.segment_weights(scores, cfg)
+    if args.shuffle_within_level:
+        weights = shuffled_within(weights, meta["level"], np.random.default_rng(0))
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
@@ -80,7 +114,7 @@ def main() -> None:
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, Tracker(), device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
-    print(f"policy on {args.score} oracle weights: success max smoothed "
+    print(f"policy on {args.score} weights{' shuffled within levels' if args.shuffle_within_level else ''}: success max smoothed "
           f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}; "
           f"return max smoothed {summary['eval/return/max_smoothed']:.1f}, last {summary['eval/return/last']:.1f}")
 

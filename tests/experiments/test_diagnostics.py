@@ -1,0 +1,24 @@
+"""`experiments.diagnostics`: the within-level shuffle keeps each level's weights and moves them
+only among that level's segments."""
+
+import numpy as np
+
+from experiments.diagnostics import shuffled_within
+
+
+def test_shuffle_keeps_each_levels_weights_and_moves_them_within_it():
+    rng = np.random.default_rng(1)
+    level = np.repeat([0, 1, 2, 3], 50)
+    rng.shuffle(level)
+    w = np.repeat(rng.exponential(size=200)[:, None], 64, axis=1)  # segment weights, (K, T)
+    before = w.copy()
+    out = shuffled_within(w, level, np.random.default_rng(0))
+
+    assert out.shape == w.shape
+    assert (out == out[:, :1]).all()  # each segment's steps still share one weight
+    for lv in range(4):
+        rows = level == lv
+        assert sorted(out[rows, 0]) == sorted(w[rows, 0])  # the level's weights, no other level's
+        assert not np.array_equal(out[rows, 0], w[rows, 0])  # moved among the level's segments
+    assert np.array_equal(out, shuffled_within(w, level, np.random.default_rng(0)))  # the seed decides it
+    assert np.array_equal(w, before)  # the input is left as it was
