@@ -15,6 +15,10 @@ start and by behaviour level beside the data's share (`trainer.learn.inspect.sha
 `paws inspect weights` prints for a run's own weights), and (without `--no-train`) PAWS's policy
 step on them with the default policy, steps and evaluation. With the oracle's scores no labels and no advantage model are
 involved: what it measures is the weighting itself, given perfect knowledge of the oracle.
+With `--score learned` and `--checkpoint` both, the learned segment scores are also ranked
+against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`): how well the
+advantage model orders the segments that a level's share of the weight is spread over.
+`--seed` sets the policy step's seed (initialisation, batches, evaluation layouts) and the shuffle's.
 `--shuffle-within-level` permutes the weights among each level's segments before the policy step:
 every level keeps its share of the weight and n_eff is unchanged, but which segments of a level get
 it is left to chance, which separates how much a weighting gives each level from how it chooses
@@ -62,6 +66,14 @@ def shuffled_within(weights: np.ndarray, group: np.ndarray, rng: np.random.Gener
     return out
 
 
+def rank_agreement(scores: np.ndarray, reference: np.ndarray, group: np.ndarray) -> dict[str, float]:
+    """Spearman's r of two (K,) segment scores within each group (a level), and over all segments."""
+    from experiments.credit import spearman
+
+    out = {f"L{g}": round(spearman(scores[group == g], reference[group == g]), 3) for g in np.unique(group)}
+    return {**out, "all": round(spearman(scores, reference), 3)}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dataset", type=int, required=True)
@@ -70,7 +82,8 @@ def main() -> None:
     ap.add_argument("--score", choices=["raw", "centred", "learned"], default="raw")
     ap.add_argument("--target-neff", type=float, default=0.1)
     ap.add_argument("--shuffle-within-level", action="store_true",
-                    help="permute the weights among each level's segments (seed 0) before the policy step")
+                    help="permute the weights among each level's segments (with --seed) before the policy step")
+    ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
     args = ap.parse_args()
     if args.score == "learned" and not (args.run and (args.run / "checkpoints" / "advantage.pt").is_file()):
@@ -87,7 +100,7 @@ def main() -> None:
     from trainer.learn.policy import PolicyFitter, setup
 
     cfg = build(paws.Config, {"data": {"dataset_id": args.dataset}, "target_neff": args.target_neff,
-                              "runtime": {"threads": 1}})
+                              "runtime": {"threads": 1}, "seed": args.seed})
     device = setup(cfg.runtime, cfg.seed)
     data = offline.load(cfg.data, cfg.seed)
     with db.session() as s:
@@ -96,11 +109,15 @@ def main() -> None:
         from experiments.credit import learned_advantage
 
         scores, cfg.gamma = learned_advantage(args.run, data.obs, data.action, bf16=False)
+        if args.checkpoint:
+            expert = per_step_scores(data.obs, data.action, args.checkpoint, "raw")
+            print("learned against the expert's segment scores, Spearman's r by level",
+                  rank_agreement(scores.sum(1), expert.sum(1), meta["level"]))
     else:
         scores = per_step_scores(data.obs, data.action, args.checkpoint, args.score)
     weights, stats = paws.segment_weights(scores, cfg)
     if args.shuffle_within_level:
-        weights = shuffled_within(weights, meta["level"], np.random.default_rng(0))
+        weights = shuffled_within(weights, meta["level"], np.random.default_rng(args.seed))
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
@@ -114,7 +131,8 @@ def main() -> None:
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, Tracker(), device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
-    print(f"policy on {args.score} weights{' shuffled within levels' if args.shuffle_within_level else ''}: success max smoothed "
+    shuffled = " shuffled within levels" if args.shuffle_within_level else ""
+    print(f"policy (seed {args.seed}) on {args.score} weights{shuffled}: success max smoothed "
           f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}; "
           f"return max smoothed {summary['eval/return/max_smoothed']:.1f}, last {summary['eval/return/last']:.1f}")
 

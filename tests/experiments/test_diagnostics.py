@@ -1,9 +1,9 @@
 """`experiments.diagnostics`: the within-level shuffle keeps each level's weights and moves them
-only among that level's segments."""
+only among that level's segments; the rank agreement is taken within each level."""
 
 import numpy as np
 
-from experiments.diagnostics import shuffled_within
+from experiments.diagnostics import rank_agreement, shuffled_within
 
 
 def test_shuffle_keeps_each_levels_weights_and_moves_them_within_it():
@@ -22,3 +22,16 @@ def test_shuffle_keeps_each_levels_weights_and_moves_them_within_it():
         assert not np.array_equal(out[rows, 0], w[rows, 0])  # moved among the level's segments
     assert np.array_equal(out, shuffled_within(w, level, np.random.default_rng(0)))  # the seed decides it
     assert np.array_equal(w, before)  # the input is left as it was
+
+
+def test_rank_agreement_is_within_each_level_not_across():
+    level = np.repeat([0, 1], 100)
+    reference = np.arange(200.0)
+    scores = reference.copy()
+    scores[level == 1] = -reference[level == 1]  # level 1 ranked backwards, but far above level 0
+    scores[level == 1] += 1000.0
+
+    r = rank_agreement(scores, reference, level)
+
+    assert r["L0"] == 1.0 and r["L1"] == -1.0
+    assert r["all"] > 0.5  # across levels the order of the levels dominates
