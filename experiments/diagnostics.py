@@ -19,13 +19,14 @@ With `--score learned` and `--checkpoint` both, the learned segment scores are a
 against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`): how well the
 advantage model orders the segments that a level's share of the weight is spread over.
 `--seed` sets the policy step's seed (initialisation, batches, evaluation layouts) and the shuffle's.
-`--shuffle-within-level` permutes the weights among each level's segments before the policy step:
+`--shuffle-within level` permutes the weights among each level's segments before the policy step:
 every level keeps its share of the weight and n_eff is unchanged, but which segments of a level get
 it is left to chance, which separates how much a weighting gives each level from how it chooses
-within one.
+within one. `--shuffle-within level-start` permutes them only among the segments of one level whose
+starts fall in one of the start bins, so the weight's split by start is kept as well.
 
     PAWS_DATA_DIR=paws-table2 python -m experiments.diagnostics --dataset 1 --score learned \
-        --run paws-table2/runs/<a PAWS run> --target-neff 0.3 --shuffle-within-level
+        --run paws-table2/runs/<a PAWS run> --target-neff 0.3 --shuffle-within level
 """
 
 from __future__ import annotations
@@ -74,6 +75,16 @@ def rank_agreement(scores: np.ndarray, reference: np.ndarray, group: np.ndarray)
     return {**out, "all": round(spearman(scores, reference), 3)}
 
 
+def shuffle_groups(within: str, level: np.ndarray, start: np.ndarray) -> np.ndarray:
+    """The group of each segment that `--shuffle-within` permutes weights in: its level, or its level
+    and the start bin (`trainer.learn.inspect.START_BINS`) its start falls in."""
+    if within == "level":
+        return level
+    edges = start_edges()
+    start_bin = sum((start >= lo).astype(np.int64) for lo, _ in edges) - 1
+    return level * len(edges) + start_bin
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dataset", type=int, required=True)
@@ -81,8 +92,9 @@ def main() -> None:
     ap.add_argument("--run", type=Path, help="a finished PAWS run's folder, for --score learned")
     ap.add_argument("--score", choices=["raw", "centred", "learned"], default="raw")
     ap.add_argument("--target-neff", type=float, default=0.1)
-    ap.add_argument("--shuffle-within-level", action="store_true",
-                    help="permute the weights among each level's segments (with --seed) before the policy step")
+    ap.add_argument("--shuffle-within", choices=["level", "level-start"],
+                    help="permute the weights among each level's segments, or each level's in one start bin "
+                         "(with --seed), before the policy step")
     ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
     args = ap.parse_args()
@@ -116,8 +128,9 @@ def main() -> None:
     else:
         scores = per_step_scores(data.obs, data.action, args.checkpoint, args.score)
     weights, stats = paws.segment_weights(scores, cfg)
-    if args.shuffle_within_level:
-        weights = shuffled_within(weights, meta["level"], np.random.default_rng(args.seed))
+    if args.shuffle_within:
+        groups = shuffle_groups(args.shuffle_within, meta["level"], meta["start"])
+        weights = shuffled_within(weights, groups, np.random.default_rng(args.seed))
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
@@ -131,7 +144,7 @@ def main() -> None:
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, Tracker(), device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
-    shuffled = " shuffled within levels" if args.shuffle_within_level else ""
+    shuffled = f" shuffled within {args.shuffle_within}" if args.shuffle_within else ""
     print(f"policy (seed {args.seed}) on {args.score} weights{shuffled}: success max smoothed "
           f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}; "
           f"return max smoothed {summary['eval/return/max_smoothed']:.1f}, last {summary['eval/return/last']:.1f}")

@@ -1,9 +1,9 @@
 """`experiments.diagnostics`: the within-level shuffle keeps each level's weights and moves them
-only among that level's segments; the rank agreement is taken within each level."""
+only among that level's segments (or a level's in one start bin); the rank agreement is taken within each level."""
 
 import numpy as np
 
-from experiments.diagnostics import rank_agreement, shuffled_within
+from experiments.diagnostics import rank_agreement, shuffle_groups, shuffled_within
 
 
 def test_shuffle_keeps_each_levels_weights_and_moves_them_within_it():
@@ -35,3 +35,12 @@ def test_rank_agreement_is_within_each_level_not_across():
 
     assert r["L0"] == 1.0 and r["L1"] == -1.0
     assert r["all"] > 0.5  # across levels the order of the levels dominates
+
+
+def test_level_start_groups_split_each_level_by_start_bin():
+    level = np.array([0, 0, 0, 1, 1, 1])
+    start = np.array([0, 31, 32, 0, 160, 200])  # bins 0-31, 32-63, ..., 160+
+
+    assert shuffle_groups("level", level, start) is level
+    g = shuffle_groups("level-start", level, start)
+    assert g[0] == g[1] and len({g[0], g[2], g[3], g[4]}) == 4 and g[4] == g[5]
