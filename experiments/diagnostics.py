@@ -13,8 +13,9 @@ Scores every segment of a dataset with the expert SAC checkpoint, per step:
 Then PAWS's weights (Eq. 5-9, the run's `target_neff`) from those scores, their share by segment
 start and by behaviour level beside the data's share (`trainer.learn.inspect.shares`, the split
 `paws inspect weights` prints for a run's own weights), and (without `--no-train`) PAWS's policy
-step on them with the default policy, steps and evaluation. With the oracle's scores no labels and no advantage model are
-involved: what it measures is the weighting itself, given perfect knowledge of the oracle.
+step on them with the default policy, steps and evaluation. With the oracle's scores no labels and
+no advantage model are involved: what it measures is the weighting itself, given perfect knowledge
+of the oracle.
 With `--score learned` and `--checkpoint` both, the learned segment scores are also ranked
 against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`): how well the
 advantage model orders the segments that a level's share of the weight is spread over.
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from trainer.learn.inspect import bin_name, shares, start_edges
+from trainer.learn.inspect import START_BINS, bin_name, shares, start_edges
 
 
 def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score: str) -> np.ndarray:
@@ -80,9 +81,8 @@ def shuffle_groups(within: str, level: np.ndarray, start: np.ndarray) -> np.ndar
     and the start bin (`trainer.learn.inspect.START_BINS`) its start falls in."""
     if within == "level":
         return level
-    edges = start_edges()
-    start_bin = sum((start >= lo).astype(np.int64) for lo, _ in edges) - 1
-    return level * len(edges) + start_bin
+    start_bin = np.searchsorted(START_BINS, start, side="right") - 1
+    return level * len(START_BINS) + start_bin
 
 
 def main() -> None:
