@@ -25,6 +25,12 @@ every level keeps its share of the weight and n_eff is unchanged, but which segm
 it is left to chance, which separates how much a weighting gives each level from how it chooses
 within one. `--shuffle-within level-start` permutes them only among the segments of one level whose
 starts fall in one of the start bins, so the weight's split by start is kept as well.
+`--by-start` prints, for each level and start bin, the mean segment score in standard units over D
+(the learned model's beside the expert's, where both are given): where a score puts one level above
+another at one part of an episode. With a checkpoint it also prints how well the episode's state
+alone tells the best level from the others at each part of the episode: the held-out accuracy of a
+logistic regression on the states of one step bin (`STEP_BINS`), half of the bin's episodes to fit
+and half to test.
 
     PAWS_DATA_DIR=paws-table2 python -m experiments.diagnostics --dataset 1 --score learned \
         --run paws-table2/runs/<a PAWS run> --target-neff 0.3 --shuffle-within level
@@ -57,6 +63,49 @@ def per_step_scores(obs: np.ndarray, action: np.ndarray, checkpoint: str, score:
             expected += policy.log_prob(flat, np.tanh(mu + sd * rng.standard_normal(mu.shape))) / 16
         lp = lp - expected
     return lp.reshape(k, t)
+
+
+STEP_BINS = (0, 16, 32, 64, 96, 128, 160, 192, 10**9)
+"""Edges of the step bins, in steps from the episode's start, that `state_separability` splits by."""
+
+
+def mean_by_level_start(scores: np.ndarray, level: np.ndarray, start: np.ndarray) -> dict[int, list[float]]:
+    """(K,) segment scores in standard units over D; their mean within each level and start bin
+    (`START_BINS`), a list over the bins for each level (nan for an empty bin)."""
+    z = (scores - scores.mean()) / scores.std()
+    start_bin = np.searchsorted(START_BINS, start, side="right") - 1
+    return {int(lv): [round(float(z[(level == lv) & (start_bin == b)].mean()), 2) if
+                      ((level == lv) & (start_bin == b)).any() else float("nan")
+                      for b in range(len(START_BINS) - 1)] for lv in np.unique(level)}
+
+
+def state_separability(obs: np.ndarray, best: np.ndarray, episode: np.ndarray, start: np.ndarray,
+                       seed: int = 0, max_states: int = 20000) -> list[tuple[float, float]]:
+    """How well a step's state alone tells the best level's segments from the others, per step bin
+    (`STEP_BINS`, the step's place in its episode): (held-out accuracy, the majority class's share)
+    of a logistic regression fit on the states of half the bin's episodes and tested on the other
+    half's (at most `max_states` states a bin; nan where a bin lacks states of either kind).
+    obs (K, T, D); best, episode, start (K,)."""
+    from sklearn.linear_model import LogisticRegression
+
+    k, t, d = obs.shape
+    states, label = obs.reshape(-1, d), np.repeat(best, t)
+    step, ep = (start[:, None] + np.arange(t)).reshape(-1), np.repeat(episode, t)
+    rng = np.random.default_rng(seed)
+    test_ep = rng.permutation(np.unique(episode))[: len(np.unique(episode)) // 2]
+    held = np.isin(ep, test_ep)
+    out = []
+    for lo, hi in zip(STEP_BINS[:-1], STEP_BINS[1:]):
+        inside = (step >= lo) & (step < hi)
+        fit, test = (rng.permutation(np.flatnonzero(inside & ~held))[:max_states],
+                     rng.permutation(np.flatnonzero(inside & held))[:max_states])
+        if len(test) == 0 or len(np.unique(label[fit])) < 2:
+            out.append((float("nan"), float("nan")))  # no states here, or only one kind of them
+            continue
+        clf = LogisticRegression(max_iter=1000).fit(states[fit], label[fit])
+        share = float(label[test].mean())
+        out.append((round(float(clf.score(states[test], label[test])), 3), round(max(share, 1 - share), 3)))
+    return out
 
 
 def shuffled_within(weights: np.ndarray, group: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -97,6 +146,8 @@ def main() -> None:
                          "(with --seed), before the policy step")
     ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
+    ap.add_argument("--by-start", action="store_true",
+                    help="also the mean segment score by level and start bin, and the states' separability")
     args = ap.parse_args()
     if args.score == "learned" and not (args.run and (args.run / "checkpoints" / "advantage.pt").is_file()):
         ap.error(f"--score learned needs --run, a PAWS run's folder with checkpoints/advantage.pt (got {args.run})")
@@ -117,6 +168,7 @@ def main() -> None:
     data = offline.load(cfg.data, cfg.seed)
     with db.session() as s:
         meta = segment_arrays(get_dataset(s, args.dataset), ())
+    expert = None
     if args.score == "learned":
         from experiments.credit import learned_advantage
 
@@ -127,6 +179,19 @@ def main() -> None:
                   rank_agreement(scores.sum(1), expert.sum(1), meta["level"]))
     else:
         scores = per_step_scores(data.obs, data.action, args.checkpoint, args.score)
+    if args.by_start:
+        compared = {args.score: scores} | ({"raw": expert} if expert is not None else {})
+        discount = cfg.gamma ** np.arange(data.obs.shape[1])
+        print("start bins        ", [bin_name(lo, hi) for lo, hi in start_edges()])
+        for name, sc in compared.items():
+            for lv, row in mean_by_level_start((sc * discount).sum(1), meta["level"], meta["start"]).items():
+                print(f"{name} score, L{lv} (SD units over D)", row)
+        if args.checkpoint:
+            best = meta["level"] == meta["level"].max()
+            print("step bins         ", [f"{lo}-{hi - 1}" if hi < STEP_BINS[-1] else f"{lo}+"
+                                         for lo, hi in zip(STEP_BINS[:-1], STEP_BINS[1:])])
+            print("state tells the best level (held-out accuracy, majority share)",
+                  state_separability(data.obs, best, meta["episode"], meta["start"], args.seed))
     weights, stats = paws.segment_weights(scores, cfg)
     if args.shuffle_within:
         groups = shuffle_groups(args.shuffle_within, meta["level"], meta["start"])

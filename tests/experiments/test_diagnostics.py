@@ -1,9 +1,17 @@
 """`experiments.diagnostics`: the within-level shuffle keeps each level's weights and moves them
-only among that level's segments (or a level's in one start bin); the rank agreement is taken within each level."""
+only among that level's segments (or a level's in one start bin); the rank agreement is taken within each level;
+the by-start views split by level and start bin, and by the step's place in its episode."""
 
 import numpy as np
 
-from experiments.diagnostics import rank_agreement, shuffle_groups, shuffled_within
+from experiments.diagnostics import (
+    STEP_BINS,
+    mean_by_level_start,
+    rank_agreement,
+    shuffle_groups,
+    shuffled_within,
+    state_separability,
+)
 
 
 def test_shuffle_keeps_each_levels_weights_and_moves_them_within_it():
@@ -44,3 +52,36 @@ def test_level_start_groups_split_each_level_by_start_bin():
     assert shuffle_groups("level", level, start) is level
     g = shuffle_groups("level-start", level, start)
     assert g[0] == g[1] and len({g[0], g[2], g[3], g[4]}) == 4 and g[4] == g[5]
+
+
+def test_mean_by_level_start_is_in_sd_units_per_level_and_start_bin():
+    level = np.array([0, 0, 1, 1])
+    start = np.array([0, 100, 0, 100])  # bins 0-31 and 96-127
+    scores = np.array([-1.0, -1.0, 0.0, 2.0])  # level 1 climbs with the start, level 0 does not
+
+    means = mean_by_level_start(scores, level, start)
+
+    z = (scores - scores.mean()) / scores.std()
+    assert means[0][0] == means[0][3] == round(z[0], 2)
+    assert means[1][0] == round(z[2], 2) and means[1][3] == round(z[3], 2)
+    assert np.isnan(means[0][1])  # no segment starts at 32-63
+
+
+def test_state_separability_finds_the_steps_where_the_state_tells_the_best_level():
+    rng = np.random.default_rng(0)
+    k, t = 400, 64
+    episode = np.arange(k)
+    start = np.where(np.arange(k) % 2 == 0, 0, 128)  # half the segments early, half late
+    best = (np.arange(k) // 2) % 4 == 3  # a quarter of the early and of the late segments
+    obs = rng.standard_normal((k, t, 3))
+    late = start >= 128
+    obs[late & best, :, 0] += 5.0  # the best level's states stand apart only late in the episode
+
+    out = state_separability(obs, best, episode, start)
+
+    assert len(out) == len(STEP_BINS) - 1
+    early_acc, early_share = out[0]
+    late_acc, _ = out[STEP_BINS.index(128)]
+    assert early_acc <= early_share + 0.05  # early the state says no more than the majority class
+    assert late_acc > 0.98
+    assert all(np.isnan(v) for v in out[STEP_BINS.index(64)])  # no segment covers steps 64-95
