@@ -118,6 +118,8 @@ report: setup
 		--results experiments/table1/results.json --out experiments/table1 --page docs/results/ten-tasks.md > /dev/null; fi
 	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.repro \
 		$(TABLE2_ARGS) --report-only --page docs/results/locomotion.md > /dev/null; fi
+	if [ -f experiments/table2/results.json ]; then PAWS_DATA_DIR=$(TABLE2_DIR) $(BIN)/python -m experiments.credit \
+		--results experiments/table2/results.json --out experiments/table2 --page docs/results/locomotion.md > /dev/null; fi
 
 calibrate: setup
 	$(BIN)/paws calibrate --write

@@ -249,15 +249,21 @@ def paired_lead(runs: list[dict[str, Any]]) -> Optional[tuple[float, float, int]
     return mean_2se(diffs) if diffs else None
 
 
+def figure_runs(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs Fig. 1 draws: PAWS's, as its table (a PAWS-state run has an advantage model too,
+    on the same seed often PAWS's own, and is left out)."""
+    return [m for m in runs if m["algo"] == "paws" and "segment_curve" in m]
+
+
 def figure(runs: list[dict[str, Any]], path: Path) -> bool:
-    """Fig. 1 per task (columns): the learned advantage's mean per bin of the expert's rank, every
-    seed a line, segments on top and steps below. False where no run has an advantage model."""
+    """Fig. 1 per task (columns): the PAWS advantage model's mean per bin of the expert's rank,
+    every seed a line, segments on top and steps below. False where no PAWS run has been measured."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with_model = [m for m in runs if "segment_curve" in m]
+    with_model = figure_runs(runs)
     tasks = sorted({m["task"] for m in with_model})
     if not tasks:
         return False
@@ -270,7 +276,8 @@ def figure(runs: list[dict[str, Any]], path: Path) -> bool:
         axes[1][j].set_xlabel("expert's rank (share)")
     axes[0][0].set_ylabel("learned A(tau), standardised")
     axes[1][0].set_ylabel("learned A(s, a), standardised")
-    axes[0][-1].legend(fontsize=7)
+    most = max(range(len(tasks)), key=lambda j: sum(m["task"] == tasks[j] for m in with_model))
+    axes[0][most].legend(fontsize=7)  # on the task with the most seeds, so that every seed is named
     fig.tight_layout()
     tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     fig.savefig(tmp, dpi=90)

@@ -93,6 +93,17 @@ def test_table11_counts_each_algorithms_seeds_and_pairs_only_where_both_ran():
     assert "| door-open-v3 | 2 | 0.350 ± 0.100 |" in text  # Fig. 1 is PAWS's alone
 
 
+def test_fig1_draws_paws_runs_alone_as_its_table(tmp_path):
+    curve = [[0.0, 1.0], [0.0, 1.0]]
+    runs = [{"task": "Hopper-v5", "algo": a, "seed": s, "segment_curve": curve, "step_curve": curve}
+            for a, s in (("paws", 0), ("paws-state", 0), ("paws", 1))]
+    runs.append({"task": "Hopper-v5", "algo": "paws", "seed": 2})  # measured without an advantage model
+
+    assert [(m["algo"], m["seed"]) for m in credit.figure_runs(runs)] == [("paws", 0), ("paws", 1)]
+    assert credit.figure(runs, tmp_path / "fig.png") and (tmp_path / "fig.png").is_file()
+    assert not credit.figure([runs[1]], tmp_path / "none.png")  # PAWS-state alone draws nothing
+
+
 def test_the_learned_advantage_is_scored_as_the_run_scored_it(tmp_path):
     """`learned_advantage` rebuilds the run's model from its folder: the same scores as the
     model it saved, on the run's own config."""
