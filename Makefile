@@ -85,7 +85,7 @@ fig3a: setup
 
 # Table 2 over the paper's three locomotion tasks, returns: every algorithm at the package's defaults but
 # PAWS's target n_eff, the paper's 0.3 on locomotion, 3 seeds, 500 preferences; its own data folder and
-# results (experiments/table2). TABLE2_TASKS=... runs the tasks whose levels are shipped (the rest join later).
+# results (experiments/table2). TABLE2_TASKS=... runs fewer tasks (added ones join the same plan later).
 TABLE2_DIR ?= paws-table2
 TABLE2_TASKS ?= HalfCheetah-v5 Hopper-v5 Walker2d-v5
 TABLE2_ARGS = --package-defaults --tasks $(TABLE2_TASKS) --algos paws paws-state bc cpl piql --seeds 0 1 2 \

@@ -14,9 +14,9 @@ MANIFESTS = sorted(SHIPPED_DIR.glob(f"*/{MANIFEST}"))
 MAX_ACTOR_BYTES = 400_000  # about 310 KB an actor: the repository stays cheap to clone
 
 
-def test_levels_ship_for_tasks_of_the_paper_only():
+def test_levels_ship_for_every_task_of_the_paper_and_no_other():
     tasks = {p.parent.name for p in MANIFESTS}
-    assert tasks and tasks <= set(METAWORLD_TASKS) | set(LOCOMOTION_TASKS)
+    assert tasks == set(METAWORLD_TASKS) | set(LOCOMOTION_TASKS)
 
 
 @pytest.mark.parametrize("path", MANIFESTS, ids=[p.parent.name for p in MANIFESTS])
