@@ -34,7 +34,8 @@ def label_oracle_cmd(
     mistake_rate: Annotated[float, opt.share("Probability of flipping an answer.")] = 0.0,
     equal_threshold: Annotated[float, typer.Option(help="Score gap at or below which the answer is equal.",
                                                    min=0.0)] = 0.0,
-    checkpoint: Annotated[Optional[str], typer.Option(help="SAC checkpoint to use as the expert.")] = None,
+    checkpoint: Annotated[Optional[str], typer.Option(
+        help="SAC checkpoint to use as the expert (default: the dataset's best level, where it is one).")] = None,
 ) -> None:
     """Have an oracle teacher label comparisons; re-running adds nothing twice."""
     from trainer.labelling.oracle import label_oracle, teacher_for
