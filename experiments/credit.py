@@ -22,7 +22,14 @@ Differences from the paper: the paper trains Fig. 1's advantage model on prefere
 segment and Table 11's runs with the transformer advantage model at 50 preferences; here both come
 from the runs a results file holds (the MLP advantage model at that file's preference count).
 
-Per-run numbers are kept in `--out`/credit.json, so a second call computes only new runs.
+- **Where the weight went.** For each PAWS run, its own weights of Eq. 5-9 (`paws inspect
+  weights`, `trainer.learn.inspect.weight_shares`) by segment start, each start bin's share of the
+  weight over its share of D, and the best level's share of the weight beside its share of D: a
+  run that puts too little weight on the first steps of an episode shows a ratio well below 1 at
+  the first bins.
+
+Per-run numbers are kept in `--out`/credit.json, so a second call computes only new runs (and a
+PAWS run measured before its weights were split, where its folder is still there).
 """
 
 from __future__ import annotations
@@ -160,6 +167,8 @@ def measure_run(row: dict[str, Any], folder: Path, expert: Expert, obs: np.ndarr
     lik = rowwise_spearman(policy_log_prob(folder, obs[idx], action[idx]), expert.log_prob[idx])
     out: dict[str, Any] = {"key": row["key"], "task": row["task"], "algo": row["algo"], "seed": row["seed"],
                            "git_revision": row.get("git_revision"), "likelihood_spearman": float(np.nanmean(lik))}
+    if row["algo"] == "paws":
+        out.update(weight_split(folder))
     if (folder / "checkpoints" / "advantage.pt").is_file():
         # a run from before `runtime/bf16` was kept computed in fp32
         learned, gamma = learned_advantage(folder, obs, action, bool((row.get("summary") or {}).get("runtime/bf16")))
@@ -174,20 +183,37 @@ def measure_run(row: dict[str, Any], folder: Path, expert: Expert, obs: np.ndarr
     return out
 
 
+def weight_split(folder: Path) -> dict[str, Any]:
+    """A PAWS run's own weights by segment start and by level, beside D's shares."""
+    from trainer.learn.inspect import weight_shares
+
+    ws = weight_shares(folder)
+    return {"start_bins": ws.by_start.groups, "weight_by_start": ws.by_start.weight, "data_by_start": ws.by_start.data,
+            "levels": ws.by_level.groups, "weight_by_level": ws.by_level.weight, "data_by_level": ws.by_level.data}
+
+
 def standardised(x: np.ndarray) -> np.ndarray:
     return (x - x.mean()) / (x.std() or 1.0)
 
 
 def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
     """The per-run numbers of every finished PAWS and PAWS-state main run of `rows`, computed for
-    those `cache` does not hold yet (and written to it after each dataset), and the names of those
-    it cannot compute: their run folders are not in `data_dir` (a data folder made again on another
-    machine holds the data, not the earlier runs)."""
+    those `cache` does not hold yet (and written to it after each dataset) and again for a cached
+    PAWS run without its weight split whose folder is there, and the names of those it cannot
+    compute: their run folders are not in `data_dir` (a data folder made again on another machine
+    holds the data, not the earlier runs)."""
     have = {m["key"]: m for m in (json.loads(cache.read_text()) if cache.is_file() else [])}
-    todo = [r for r in rows if r["status"] == "succeeded" and r["algo"] in ("paws", "paws-state")
-            and r.get("variant", "default") == "default" and r["key"] not in have]
-    gone = [r for r in todo if not (data_dir / r["folder"] / "checkpoints" / "policy.pt").is_file()]
-    todo = [r for r in todo if r not in gone]
+
+    def there(r: dict[str, Any]) -> bool:
+        return (data_dir / r["folder"] / "checkpoints" / "policy.pt").is_file()
+
+    mains = [r for r in rows if r["status"] == "succeeded" and r["algo"] in ("paws", "paws-state")
+             and r.get("variant", "default") == "default"]
+    unsplit = [r for r in mains if r["key"] in have and r["algo"] == "paws"
+               and "weight_by_start" not in have[r["key"]] and there(r)]  # measured before the split was
+    todo = [r for r in mains if r["key"] not in have]
+    gone = [r for r in todo if not there(r)]
+    todo = [r for r in todo if r not in gone] + unsplit
     for ds in sorted({int(r["dataset_id"]) for r in todo}):
         expert, obs, action = expert_of(ds)
         for r in (r for r in todo if int(r["dataset_id"]) == ds):
@@ -238,7 +264,25 @@ def tables(runs: list[dict[str, Any]]) -> str:
     for t in tasks:
         lines.append(f"| {t} | {seeds[t]} | {cell(vals(t, 'paws', 'segment_spearman'))} | "
                      f"{cell(vals(t, 'paws', 'step_spearman'))} | {cell(vals(t, 'paws', 'within_segment_spearman'))} |")
-    return "\n".join(lines)
+    weights = weight_table(runs)
+    return "\n".join(lines + ([""] + weights if weights else []))
+
+
+def weight_table(runs: list[dict[str, Any]]) -> list[str]:
+    """Each PAWS run's weight by segment start (share of the weight over share of D) and its best
+    level's share; none where no run has its split."""
+    split = [m for m in runs if "weight_by_start" in m]
+    if not split:
+        return []
+    bins = split[0]["start_bins"]
+    lines = ["**Where each PAWS run put its weight**: by segment start, each bin's share of the weight over its "
+             "share of D (below 1: less weight than data there), and the best level's share of the weight (of D):", "",
+             f"| task | seed | {' | '.join(bins)} | best level |", "|---|---|" + "---:|" * (len(bins) + 1)]
+    for m in sorted(split, key=lambda m: (m["task"], m["seed"])):
+        ratios = [f"{w / d:.2f}" if d else "-" for w, d in zip(m["weight_by_start"], m["data_by_start"])]
+        lines.append(f"| {m['task']} | {m['seed']} | {' | '.join(ratios)} | "
+                     f"{m['weight_by_level'][-1]:.0%} ({m['data_by_level'][-1]:.0%}) |")
+    return lines
 
 
 def paired_lead(runs: list[dict[str, Any]]) -> Optional[tuple[float, float, int]]:

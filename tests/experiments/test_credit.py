@@ -71,9 +71,21 @@ def check_credit(tmp_path: Path, out: Path, env: dict[str, str]) -> None:
         for key in ("likelihood_spearman", "segment_spearman", "step_spearman", "within_segment_spearman"):
             assert -1.0 <= m[key] <= 1.0, (m["algo"], key)
         assert len(m["segment_curve"][0]) == credit.BINS
+    paws = next(m for m in runs if m["algo"] == "paws")
+    for name in ("start", "level"):  # its own weights split, beside D's shares
+        assert sum(paws[f"weight_by_{name}"]) == pytest.approx(1.0, abs=0.01)
+        assert sum(paws[f"data_by_{name}"]) == pytest.approx(1.0, abs=0.01)
+    assert "weight_by_start" not in next(m for m in runs if m["algo"] == "paws-state")
     text = page.read_text()
     assert "<!-- credit:begin -->" in text and "| Hopper-v5 | 1 | " in text
     assert "PAWS minus PAWS-state, paired by task and seed:" in text and (out / "credit.png").is_file()
+    assert "**Where each PAWS run put its weight**" in text and "| Hopper-v5 | 0 | " in text
+
+    # A PAWS run measured before its weights were split is measured again while its folder is there.
+    (out / "credit.json").write_text(json.dumps([{k: v for k, v in m.items() if k != "weight_by_start"} for m in runs]))
+    p = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert json.loads((out / "credit.json").read_text()) == runs
 
     # A second call finds every run measured: it reads no dataset (none is left to read).
     (out / "credit.json").write_text(json.dumps([{**m, "likelihood_spearman": 0.5} for m in runs]))
@@ -91,6 +103,22 @@ def test_table11_counts_each_algorithms_seeds_and_pairs_only_where_both_ran():
     assert "| door-open-v3 | 1 / 2 | 0.200 | 0.350 ± 0.100 | 0.276 | 0.303 |" in text
     assert "paired by task and seed: +0.100 (1 pair)." in text
     assert "| door-open-v3 | 2 | 0.350 ± 0.100 |" in text  # Fig. 1 is PAWS's alone
+    assert "Where each PAWS run put its weight" not in text  # no run has its weights split
+
+
+def test_the_weight_table_gives_each_bins_share_of_the_weight_over_its_share_of_d():
+    split = {"start_bins": ["0-31", "32+"], "levels": ["L0", "L1"], "data_by_level": [0.5, 0.5]}
+    runs = [{"task": "Hopper-v5", "algo": "paws", "seed": 1, **split, "weight_by_start": [0.1, 0.9],
+             "data_by_start": [0.2, 0.8], "weight_by_level": [0.25, 0.75]},
+            {"task": "Hopper-v5", "algo": "paws", "seed": 0, **split, "weight_by_start": [0.2, 0.8],
+             "data_by_start": [0.2, 0.8], "weight_by_level": [0.1, 0.9]},
+            {"task": "Hopper-v5", "algo": "paws", "seed": 2}]  # measured before the split
+
+    lines = credit.weight_table(runs)
+
+    assert "| task | seed | 0-31 | 32+ | best level |" in lines
+    rows = [x for x in lines if x.startswith("| Hopper-v5")]
+    assert rows == ["| Hopper-v5 | 0 | 1.00 | 1.00 | 90% (50%) |", "| Hopper-v5 | 1 | 0.50 | 1.12 | 75% (50%) |"]
 
 
 def test_fig1_draws_paws_runs_alone_as_its_table(tmp_path):
