@@ -184,10 +184,14 @@ def measure_run(row: dict[str, Any], folder: Path, expert: Expert, obs: np.ndarr
 
 
 def weight_split(folder: Path) -> dict[str, Any]:
-    """A PAWS run's own weights by segment start and by level, beside D's shares."""
-    from trainer.learn.inspect import weight_shares
+    """A PAWS run's own weights by segment start and by level, beside D's shares (None where its
+    folder keeps no weights, as a run from before they were kept, so that it is not asked again)."""
+    from trainer.learn.inspect import NoWeights, weight_shares
 
-    ws = weight_shares(folder)
+    try:
+        ws = weight_shares(folder)
+    except NoWeights:
+        return {"weight_by_start": None}
     return {"start_bins": ws.by_start.groups, "weight_by_start": ws.by_start.weight, "data_by_start": ws.by_start.data,
             "levels": ws.by_level.groups, "weight_by_level": ws.by_level.weight, "data_by_level": ws.by_level.data}
 
@@ -271,7 +275,7 @@ def tables(runs: list[dict[str, Any]]) -> str:
 def weight_table(runs: list[dict[str, Any]]) -> list[str]:
     """Each PAWS run's weight by segment start (share of the weight over share of D) and its best
     level's share; none where no run has its split."""
-    split = [m for m in runs if "weight_by_start" in m]
+    split = [m for m in runs if m.get("weight_by_start")]
     if not split:
         return []
     bins = split[0]["start_bins"]

@@ -29,8 +29,8 @@ starts fall in one of the start bins, so the weight's split by start is kept as 
 (the learned model's beside the expert's, where both are given): where a score puts one level above
 another at one part of an episode. With a checkpoint it also prints how well the episode's state
 alone tells the best level from the others at each part of the episode: the held-out accuracy of a
-logistic regression on the states of one step bin (`STEP_BINS`), half of the bin's episodes to fit
-and half to test.
+logistic regression on the states of one step bin (`STEP_BINS`), fit on half of the episodes and
+tested on the other half.
 
     PAWS_DATA_DIR=paws-table2 python -m experiments.diagnostics --dataset 1 --score learned \
         --run paws-table2/runs/<a PAWS run> --target-neff 0.3 --shuffle-within level
@@ -74,17 +74,21 @@ def mean_by_level_start(scores: np.ndarray, level: np.ndarray, start: np.ndarray
     (`START_BINS`), a list over the bins for each level (nan for an empty bin)."""
     z = (scores - scores.mean()) / scores.std()
     start_bin = np.searchsorted(START_BINS, start, side="right") - 1
-    return {int(lv): [round(float(z[(level == lv) & (start_bin == b)].mean()), 2) if
-                      ((level == lv) & (start_bin == b)).any() else float("nan")
-                      for b in range(len(START_BINS) - 1)] for lv in np.unique(level)}
+
+    def mean(inside: np.ndarray) -> float:
+        return round(float(z[inside].mean()), 2) if inside.any() else float("nan")
+
+    return {int(lv): [mean((level == lv) & (start_bin == b)) for b in range(len(START_BINS) - 1)]
+            for lv in np.unique(level)}
 
 
 def state_separability(obs: np.ndarray, best: np.ndarray, episode: np.ndarray, start: np.ndarray,
                        seed: int = 0, max_states: int = 20000) -> list[tuple[float, float]]:
     """How well a step's state alone tells the best level's segments from the others, per step bin
     (`STEP_BINS`, the step's place in its episode): (held-out accuracy, the majority class's share)
-    of a logistic regression fit on the states of half the bin's episodes and tested on the other
-    half's (at most `max_states` states a bin; nan where a bin lacks states of either kind).
+    of a logistic regression fit on the bin's states from half of D's episodes (drawn once) and
+    tested on those from the other half (at most `max_states` states each; nan where a bin lacks
+    states of either kind).
     obs (K, T, D); best, episode, start (K,)."""
     from sklearn.linear_model import LogisticRegression
 

@@ -112,7 +112,8 @@ def test_the_weight_table_gives_each_bins_share_of_the_weight_over_its_share_of_
              "data_by_start": [0.2, 0.8], "weight_by_level": [0.25, 0.75]},
             {"task": "Hopper-v5", "algo": "paws", "seed": 0, **split, "weight_by_start": [0.2, 0.8],
              "data_by_start": [0.2, 0.8], "weight_by_level": [0.1, 0.9]},
-            {"task": "Hopper-v5", "algo": "paws", "seed": 2}]  # measured before the split
+            {"task": "Hopper-v5", "algo": "paws", "seed": 2},  # measured before the split
+            {"task": "Hopper-v5", "algo": "paws", "seed": 3, "weight_by_start": None}]  # its folder kept no weights
 
     lines = credit.weight_table(runs)
 
@@ -169,3 +170,9 @@ def test_a_run_whose_folder_is_gone_is_named_not_measured(tmp_path):
              "dataset_id": 1, "folder": f"runs/{k}"} for k, s in (("k0", 0), ("k1", 1))]
     runs, gone = credit.measured(rows, tmp_path / "credit.json", tmp_path / "data")
     assert runs == [cached] and gone == ["door-open-v3 paws seed 1"]
+
+
+def test_a_paws_run_whose_folder_keeps_no_weights_is_split_as_none(tmp_path):
+    (tmp_path / "checkpoints").mkdir()  # a run folder without checkpoints/last.pt
+
+    assert credit.weight_split(tmp_path) == {"weight_by_start": None}
