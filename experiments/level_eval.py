@@ -1,0 +1,78 @@
+"""Each shipped level's actor run through the policies' own evaluation, beside its manifest.
+
+    python -m experiments.level_eval --task HalfCheetah-v5 [--episodes 25] [--seed 0]
+
+A trained policy is evaluated by `trainer.learn.evaluation.Evaluator`: `--episodes` episodes in
+lockstep, with the deterministic action. This runs each level's SAC actor through the same
+Evaluator (the same environments and episode seeds as a run of `--seed`), once with its
+deterministic action (tanh of its mean) and once acting as a behaviour policy does (sampled), and
+prints both returns and success rates beside the manifest's: a policy's return far below the
+best level's deterministic return is then the policy's, not the evaluation's.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+import numpy as np
+
+from trainer.behaviour.levels import MANIFEST, SHIPPED_DIR
+
+
+@dataclass(frozen=True)
+class LevelEval:
+    level: int
+    step: int
+    deterministic: dict[str, float]  # eval/return, eval/success_rate
+    sampled: dict[str, float]
+    manifest_return: float
+    manifest_success: float
+
+
+def evaluate_levels(task: str, episodes: int = 25, seed: int = 0, horizon: int | None = None) -> list[LevelEval]:
+    import json
+
+    from trainer.behaviour.policies import SACPolicy
+    from trainer.learn.evaluation import EvalConfig, Evaluator
+
+    folder = SHIPPED_DIR / task
+    if not (folder / MANIFEST).is_file():
+        raise ValueError(f"no shipped levels for {task!r} (no {folder / MANIFEST})")
+    manifest = json.loads((folder / MANIFEST).read_text())
+    cfg = EvalConfig(episodes=episodes) if horizon is None else EvalConfig(episodes=episodes, horizon=horizon)
+    evaluator = Evaluator(task, cfg, seed)
+    out = []
+    try:
+        for lv in manifest["levels"]:
+            greedy = SACPolicy(str(folder / lv["path"]), deterministic=True)
+            sampled = SACPolicy(str(folder / lv["path"]), rng=np.random.default_rng(seed))
+            out.append(LevelEval(
+                level=int(lv["level"]), step=int(lv["step"]),
+                deterministic=evaluator(lambda obs: np.stack([greedy.act(None, o) for o in obs])),
+                sampled=evaluator(lambda obs: np.stack([sampled.act(None, o) for o in obs])),
+                manifest_return=float(lv["mean_return"]), manifest_success=float(lv["success_rate"])))
+    finally:
+        evaluator.close()
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", required=True)
+    ap.add_argument("--episodes", type=int, default=25)
+    ap.add_argument("--seed", type=int, default=0, help="the evaluation layout of a run of this seed")
+    args = ap.parse_args()
+    try:
+        rows = evaluate_levels(args.task, args.episodes, args.seed)
+    except ValueError as e:
+        ap.error(str(e))
+    print(f"{args.task}: {args.episodes} episodes (seed {args.seed}), return / success")
+    for r in rows:
+        print(f"L{r.level} step {r.step}: deterministic {r.deterministic['eval/return']:.1f} / "
+              f"{r.deterministic['eval/success_rate']:.2f}, sampled {r.sampled['eval/return']:.1f} / "
+              f"{r.sampled['eval/success_rate']:.2f}; manifest {r.manifest_return:.1f} / {r.manifest_success:.2f}")
+
+
+if __name__ == "__main__":
+    main()
