@@ -13,7 +13,9 @@ best level's deterministic return is then the policy's, not the evaluation's.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +30,12 @@ class LevelEval:
     sampled: dict[str, float]
     manifest_return: float
     manifest_success: float
+
+
+def batched(policy: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The Evaluator's act (E, D_obs) -> (E, D_act) from a behaviour policy that acts on one
+    observation at a time."""
+    return lambda obs: np.stack([policy.act(None, o) for o in obs])
 
 
 def evaluate_levels(task: str, episodes: int = 25, seed: int = 0, horizon: int | None = None) -> list[LevelEval]:
@@ -49,8 +57,7 @@ def evaluate_levels(task: str, episodes: int = 25, seed: int = 0, horizon: int |
             sampled = SACPolicy(str(folder / lv["path"]), rng=np.random.default_rng(seed))
             out.append(LevelEval(
                 level=int(lv["level"]), step=int(lv["step"]),
-                deterministic=evaluator(lambda obs: np.stack([greedy.act(None, o) for o in obs])),
-                sampled=evaluator(lambda obs: np.stack([sampled.act(None, o) for o in obs])),
+                deterministic=evaluator(batched(greedy)), sampled=evaluator(batched(sampled)),
                 manifest_return=float(lv["mean_return"]), manifest_success=float(lv["success_rate"])))
     finally:
         evaluator.close()
