@@ -28,8 +28,8 @@ from the runs a results file holds (the MLP advantage model at that file's prefe
   run that puts too little weight on the first steps of an episode shows a ratio well below 1 at
   the first bins.
 
-Per-run numbers are kept in `--out`/credit.json, so a second call computes only new runs (and a
-PAWS run measured before its weights were split, where its folder is still there).
+Per-run numbers are kept in `--out`/credit.json, so a second call computes only new runs (and the
+weight split of a PAWS run measured before it was kept, where its folder is still there).
 """
 
 from __future__ import annotations
@@ -202,8 +202,8 @@ def standardised(x: np.ndarray) -> np.ndarray:
 
 def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> tuple[list[dict[str, Any]], list[str]]:
     """The per-run numbers of every finished PAWS and PAWS-state main run of `rows`, computed for
-    those `cache` does not hold yet (and written to it after each dataset) and again for a cached
-    PAWS run without its weight split whose folder is there, and the names of those it cannot
+    those `cache` does not hold yet (and written to it after each dataset), the weight split added
+    to a cached PAWS run without it whose folder is there, and the names of those it cannot
     compute: their run folders are not in `data_dir` (a data folder made again on another machine
     holds the data, not the earlier runs)."""
     have = {m["key"]: m for m in (json.loads(cache.read_text()) if cache.is_file() else [])}
@@ -211,20 +211,27 @@ def measured(rows: list[dict[str, Any]], cache: Path, data_dir: Path) -> tuple[l
     def there(r: dict[str, Any]) -> bool:
         return (data_dir / r["folder"] / "checkpoints" / "policy.pt").is_file()
 
+    def save() -> None:
+        tmp = cache.with_name(cache.name + ".tmp")
+        tmp.write_text(json.dumps(sorted(have.values(), key=lambda m: m["key"]), indent=1))
+        os.replace(tmp, cache)
+
     mains = [r for r in rows if r["status"] == "succeeded" and r["algo"] in ("paws", "paws-state")
              and r.get("variant", "default") == "default"]
     unsplit = [r for r in mains if r["key"] in have and r["algo"] == "paws"
-               and "weight_by_start" not in have[r["key"]] and there(r)]  # measured before the split was
+               and "weight_by_start" not in have[r["key"]] and there(r)]  # measured before the split was kept
+    for r in unsplit:  # only the split is added: the rest was measured on the same folder
+        have[r["key"]].update(weight_split(data_dir / r["folder"]))
+    if unsplit:
+        save()
     todo = [r for r in mains if r["key"] not in have]
     gone = [r for r in todo if not there(r)]
-    todo = [r for r in todo if r not in gone] + unsplit
+    todo = [r for r in todo if r not in gone]
     for ds in sorted({int(r["dataset_id"]) for r in todo}):
         expert, obs, action = expert_of(ds)
         for r in (r for r in todo if int(r["dataset_id"]) == ds):
             have[r["key"]] = measure_run(r, data_dir / r["folder"], expert, obs, action)
-        tmp = cache.with_name(cache.name + ".tmp")
-        tmp.write_text(json.dumps(sorted(have.values(), key=lambda m: m["key"]), indent=1))
-        os.replace(tmp, cache)
+        save()
     return sorted(have.values(), key=lambda m: m["key"]), [f"{r['task']} {r['algo']} seed {r['seed']}" for r in gone]
 
 

@@ -69,16 +69,21 @@ STEP_BINS = (0, 16, 32, 64, 96, 128, 160, 192, 10**9)
 """Edges of the step bins, in steps from the episode's start, that `state_separability` splits by."""
 
 
+def start_bin(start: np.ndarray) -> np.ndarray:
+    """The index of the start bin (`START_BINS`) each segment start falls in."""
+    return np.searchsorted(START_BINS, start, side="right") - 1
+
+
 def mean_by_level_start(scores: np.ndarray, level: np.ndarray, start: np.ndarray) -> dict[int, list[float]]:
     """(K,) segment scores in standard units over D; their mean within each level and start bin
     (`START_BINS`), a list over the bins for each level (nan for an empty bin)."""
     z = (scores - scores.mean()) / scores.std()
-    start_bin = np.searchsorted(START_BINS, start, side="right") - 1
+    bins = start_bin(start)
 
     def mean(inside: np.ndarray) -> float:
         return round(float(z[inside].mean()), 2) if inside.any() else float("nan")
 
-    return {int(lv): [mean((level == lv) & (start_bin == b)) for b in range(len(START_BINS) - 1)]
+    return {int(lv): [mean((level == lv) & (bins == b)) for b in range(len(START_BINS) - 1)]
             for lv in np.unique(level)}
 
 
@@ -134,8 +139,7 @@ def shuffle_groups(within: str, level: np.ndarray, start: np.ndarray) -> np.ndar
     and the start bin (`trainer.learn.inspect.START_BINS`) its start falls in."""
     if within == "level":
         return level
-    start_bin = np.searchsorted(START_BINS, start, side="right") - 1
-    return level * len(START_BINS) + start_bin
+    return level * len(START_BINS) + start_bin(start)
 
 
 def main() -> None:

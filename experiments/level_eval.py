@@ -13,6 +13,7 @@ best level's deterministic return is then the policy's, not the evaluation's.
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -39,8 +40,6 @@ def batched(policy: Any) -> Callable[[np.ndarray], np.ndarray]:
 
 
 def evaluate_levels(task: str, episodes: int = 25, seed: int = 0, horizon: int | None = None) -> list[LevelEval]:
-    import json
-
     from trainer.behaviour.policies import SACPolicy
     from trainer.learn.evaluation import EvalConfig, Evaluator
 
