@@ -19,6 +19,12 @@ of the oracle.
 With `--score learned` and `--checkpoint` both, the learned segment scores are also ranked
 against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`): how well the
 advantage model orders the segments that a level's share of the weight is spread over.
+`--best-level` replaces the weights by the best level's segments alone, each weighted alike (BC on
+the best level: what a weighting that found the best level and nothing else would give), and
+`--steps` sets the policy step's number of steps; with both the policy step's return is also
+summarised at every multiple of 20 000 steps (the CPU preset's number), so one long run tells
+whether more steps imitate the best level better (the learning rate is constant, so its first
+20 000 steps are those of a run of 20 000).
 `--seed` sets the policy step's seed (initialisation, batches, evaluation layouts) and the shuffle's.
 `--shuffle-within level` permutes the weights among each level's segments before the policy step:
 every level keeps its share of the weight and n_eff is unchanged, but which segments of a level get
@@ -134,6 +140,24 @@ def rank_agreement(scores: np.ndarray, reference: np.ndarray, group: np.ndarray)
     return {**out, "all": round(spearman(scores, reference), 3)}
 
 
+def best_level_weights(level: np.ndarray, t: int) -> np.ndarray:
+    """(K, T) weights: 1 on every step of the best level's segments, 0 elsewhere."""
+    return np.repeat((level == level.max()).astype(np.float64)[:, None], t, axis=1)
+
+
+BUDGET = 20000
+"""The CPU preset's policy steps (`trainer.algos.paws.Config.steps`), the unit `returns_by_budget` cuts at."""
+
+
+def returns_by_budget(curve: list[float], every: int, steps: int) -> dict[int, dict[str, float]]:
+    """The paper's two numbers (`summarise`) of an evaluation curve (a point every `every` steps)
+    cut at each multiple of `BUDGET` steps up to `steps`, and at `steps` itself."""
+    from trainer.learn.evaluation import summarise
+
+    cuts = sorted({*range(BUDGET, steps + 1, BUDGET), steps})
+    return {upto: summarise(curve[: upto // every]) for upto in cuts if upto // every > 0}
+
+
 def shuffle_groups(within: str, level: np.ndarray, start: np.ndarray) -> np.ndarray:
     """The group of each segment that `--shuffle-within` permutes weights in: its level, or its level
     and the start bin (`trainer.learn.inspect.START_BINS`) its start falls in."""
@@ -152,6 +176,9 @@ def main() -> None:
     ap.add_argument("--shuffle-within", choices=["level", "level-start"],
                     help="permute the weights among each level's segments, or each level's in one start bin "
                          "(with --seed), before the policy step")
+    ap.add_argument("--best-level", action="store_true",
+                    help="weight the best level's segments alike and the others not at all")
+    ap.add_argument("--steps", type=int, help="policy steps (default: the algorithm's own)")
     ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
     ap.add_argument("--by-start", action="store_true",
@@ -167,11 +194,15 @@ def main() -> None:
     from trainer.algos import paws
     from trainer.learn import data as offline
     from trainer.learn.config import build
+    from trainer.learn.maths import n_eff
     from trainer.learn.metrics import Tracker
     from trainer.learn.policy import PolicyFitter, setup
 
+    if args.steps is not None and args.steps < 1:
+        ap.error(f"--steps must be at least 1, got {args.steps}")
     cfg = build(paws.Config, {"data": {"dataset_id": args.dataset}, "target_neff": args.target_neff,
-                              "runtime": {"threads": 1}, "seed": args.seed})
+                              "runtime": {"threads": 1}, "seed": args.seed}
+                | ({"steps": args.steps} if args.steps else {}))
     device = setup(cfg.runtime, cfg.seed)
     data = offline.load(cfg.data, cfg.seed)
     with db.session() as s:
@@ -201,22 +232,28 @@ def main() -> None:
             print("state tells the best level (held-out accuracy, majority share)",
                   state_separability(data.obs, best, meta["episode"], meta["start"], args.seed))
     weights, stats = paws.segment_weights(scores, cfg)
+    if args.best_level:
+        weights = best_level_weights(meta["level"], weights.shape[1])
     if args.shuffle_within:
         groups = shuffle_groups(args.shuffle_within, meta["level"], meta["start"])
         weights = shuffled_within(weights, groups, np.random.default_rng(args.seed))
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
-    print(f"score {args.score}, n_eff {stats['train/n_eff']:.0f} of {len(w)} segments")
+    weighted_by = "the best level alone" if args.best_level else f"score {args.score}"
+    print(f"{weighted_by}, n_eff {n_eff(w):.0f} of {len(w)} segments")
     print("start bins        ", [bin_name(lo, hi) for lo, hi in edges])
     print("weight by start   ", shares(w, meta["start"], edges))
     print("data by start     ", shares(np.ones_like(w), meta["start"], edges))
     print("weight by level   ", shares(w, meta["level"], [(lv, lv + 1) for lv in levels]))
     if args.no_train:
         return
-    fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, Tracker(), device, cfg.seed, cfg.steps)
+    tracker = Tracker()
+    fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
+    for upto, at in returns_by_budget(tracker.curve("eval/return"), cfg.eval.every, cfg.steps).items():
+        print(f"return over the first {upto} steps: max smoothed {at['max_smoothed']:.1f}, last {at['last']:.1f}")
     shuffled = f" shuffled within {args.shuffle_within}" if args.shuffle_within else ""
     print(f"policy (seed {args.seed}) on {args.score} weights{shuffled}: success max smoothed "
           f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}; "

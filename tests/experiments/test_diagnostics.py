@@ -1,13 +1,17 @@
 """`experiments.diagnostics`: the within-level shuffle keeps each level's weights and moves them
 only among that level's segments (or a level's in one start bin); the rank agreement is taken within each level;
-the by-start views split by level and start bin, and by the step's place in its episode."""
+the by-start views split by level and start bin, and by the step's place in its episode; the best
+level's weights and the return summarised per budget of steps."""
 
 import numpy as np
 
 from experiments.diagnostics import (
+    BUDGET,
     STEP_BINS,
+    best_level_weights,
     mean_by_level_start,
     rank_agreement,
+    returns_by_budget,
     shuffle_groups,
     shuffled_within,
     state_separability,
@@ -85,3 +89,23 @@ def test_state_separability_finds_the_steps_where_the_state_tells_the_best_level
     assert early_acc <= early_share + 0.05  # early the state says no more than the majority class
     assert late_acc > 0.98
     assert all(np.isnan(v) for v in out[STEP_BINS.index(64)])  # no segment covers steps 64-95
+
+
+def test_best_level_weights_are_one_on_the_best_levels_steps_only():
+    level = np.array([0, 3, 1, 3, 2])
+    w = best_level_weights(level, 4)
+    assert w.shape == (5, 4)
+    assert (w[[1, 3]] == 1).all() and (w[[0, 2, 4]] == 0).all()
+
+
+def test_returns_by_budget_cuts_the_curve_at_each_budget_of_steps():
+    every = 1000
+    steps = 2 * BUDGET + 5 * every  # a last cut past the budgets
+    curve = [float(i) for i in range(steps // every)]  # a return rising by 1 per point
+    out = returns_by_budget(curve, every, steps)
+    assert sorted(out) == [BUDGET, 2 * BUDGET, steps]
+    first = BUDGET // every  # points in the first budget
+    assert out[BUDGET]["last"] == first - 1
+    assert out[BUDGET]["max_smoothed"] == np.mean(curve[first - 8: first])  # the last 8 points' mean
+    assert out[steps]["last"] == curve[-1]
+    assert returns_by_budget(curve[:3], every, 3 * every) == {3 * every: {"max_smoothed": 1.0, "last": 2.0}}
