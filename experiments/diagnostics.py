@@ -240,7 +240,7 @@ def main() -> None:
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
-    weighted_by = "the best level alone" if args.best_level else f"score {args.score}"
+    weighted_by = "the best level alone" if args.best_level else f"{args.score} weights"
     print(f"{weighted_by}, n_eff {n_eff(w):.0f} of {len(w)} segments")
     print("start bins        ", [bin_name(lo, hi) for lo, hi in edges])
     print("weight by start   ", shares(w, meta["start"], edges))
@@ -255,7 +255,7 @@ def main() -> None:
     for upto, at in returns_by_budget(tracker.curve("eval/return"), cfg.eval.every, cfg.steps).items():
         print(f"return over the first {upto} steps: max smoothed {at['max_smoothed']:.1f}, last {at['last']:.1f}")
     shuffled = f" shuffled within {args.shuffle_within}" if args.shuffle_within else ""
-    print(f"policy (seed {args.seed}) on {args.score} weights{shuffled}: success max smoothed "
+    print(f"policy (seed {args.seed}) on {weighted_by}{shuffled}: success max smoothed "
           f"{summary['eval/success_rate/max_smoothed']:.2f}, last {summary['eval/success_rate/last']:.2f}; "
           f"return max smoothed {summary['eval/return/max_smoothed']:.1f}, last {summary['eval/return/last']:.1f}")
 

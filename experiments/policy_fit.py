@@ -10,7 +10,9 @@ level's SAC actor (deterministic, tanh of its mean) by the squared distance betw
 - **On the data.** Over every state of the best level's segments in D, split by the step's place in
   its episode (`STEP_BINS`), beside how many of D's states fall in each bin: how well the policy
   step fit the best level where the data has many states, and where it has few (a segment of T
-  steps covers an episode's first steps only if it starts there, so D holds few of them).
+  steps covers an episode's first steps only if it starts there, so D holds few of them); and
+  the same distance for the data's own actions, the level's sampled ones, which a fit to them
+  cannot beat on average.
 - **On its own states.** Over the states the policy reaches in `--episodes` episodes of the
   policies' `Evaluator` (the layout of a run of `--seed`), split by step the same way, against
   every level: which level the policy acts like where it goes, and from which step it leaves the
@@ -103,7 +105,7 @@ def main() -> None:
         with db.session() as s:
             ds = get_dataset(s, args.dataset)
             task = ds.task
-            meta = segment_arrays(ds, ("obs",))
+            meta = segment_arrays(ds, ("obs", "action"))
     except DatasetNotFound as e:
         ap.error(str(e))
     try:
@@ -122,8 +124,11 @@ def main() -> None:
     step = (meta["start"][rows][:, None] + np.arange(obs.shape[1])).reshape(-1)
     flat = obs.reshape(-1, obs.shape[-1])
     print(f"{task}, run {args.run.name}; episode step bins {bin_labels()}")
-    print(f"on L{best}'s states in D (states, |policy - L{best}|^2):",
-          distance_by_step(act(flat), greedy(actors[best], flat), step))
+    best_action = greedy(actors[best], flat)
+    print(f"{len(obs)} of D's {len(meta['level'])} segments are L{best}'s")
+    print(f"on L{best}'s states in D (states, |policy - L{best}|^2):", distance_by_step(act(flat), best_action, step))
+    print(f"on L{best}'s states in D (states, |data's action - L{best}|^2, its sampling's spread):",
+          distance_by_step(meta["action"][rows].reshape(len(flat), -1), best_action, step))
 
     evaluator = Evaluator(task, EvalConfig(episodes=args.episodes), args.seed)
     try:
