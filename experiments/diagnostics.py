@@ -25,6 +25,8 @@ the best level: what a weighting that found the best level and nothing else woul
 summarised at every multiple of 20 000 steps (the CPU preset's number), so one long run tells
 whether more steps imitate the best level better (the learning rate is constant, so its first
 20 000 steps are those of a run of 20 000).
+`--out FOLDER` (a new folder) keeps the policy step's metrics and final policy there, as a run's
+folder holds them (`checkpoints/policy.pt`), for `experiments.policy_fit --run FOLDER`.
 `--seed` sets the policy step's seed (initialisation, batches, evaluation layouts) and the shuffle's.
 `--shuffle-within level` permutes the weights among each level's segments before the policy step:
 every level keeps its share of the weight and n_eff is unchanged, but which segments of a level get
@@ -179,6 +181,7 @@ def main() -> None:
     ap.add_argument("--best-level", action="store_true",
                     help="weight the best level's segments alike and the others not at all")
     ap.add_argument("--steps", type=int, help="policy steps (default: the algorithm's own)")
+    ap.add_argument("--out", type=Path, help="a new folder for the policy step's metrics and final policy")
     ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
     ap.add_argument("--no-train", action="store_true", help="only the weights' shares")
     ap.add_argument("--by-start", action="store_true",
@@ -198,6 +201,8 @@ def main() -> None:
     from trainer.learn.metrics import Tracker
     from trainer.learn.policy import PolicyFitter, setup
 
+    if args.out is not None and args.out.exists() and any(args.out.iterdir()):
+        ap.error(f"--out must be a new or empty folder, {args.out} holds files")
     if args.steps is not None and args.steps < 1:
         ap.error(f"--steps must be at least 1, got {args.steps}")
     cfg = build(paws.Config, {"data": {"dataset_id": args.dataset}, "target_neff": args.target_neff,
@@ -248,7 +253,7 @@ def main() -> None:
     print("weight by level   ", shares(w, meta["level"], [(lv, lv + 1) for lv in levels]))
     if args.no_train:
         return
-    tracker = Tracker()
+    tracker = Tracker(args.out)
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary

@@ -109,3 +109,14 @@ def test_returns_by_budget_cuts_the_curve_at_each_budget_of_steps():
     assert out[BUDGET]["max_smoothed"] == np.mean(curve[first - 8: first])  # the last 8 points' mean
     assert out[steps]["last"] == curve[-1]
     assert returns_by_budget(curve[:3], every, 3 * every) == {3 * every: {"max_smoothed": 1.0, "last": 2.0}}
+
+
+def test_out_must_be_a_new_or_empty_folder(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "metrics.jsonl").write_text("{}\n")  # an earlier step's history, which would mix in
+    out = subprocess.run([sys.executable, "-m", "experiments.diagnostics", "--dataset", "1", "--checkpoint",
+                          "x.pt", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert f"--out must be a new or empty folder, {tmp_path} holds files" in out.stderr
