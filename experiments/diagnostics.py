@@ -147,16 +147,12 @@ def best_level_weights(level: np.ndarray, t: int) -> np.ndarray:
     return np.repeat((level == level.max()).astype(np.float64)[:, None], t, axis=1)
 
 
-BUDGET = 20000
-"""The CPU preset's policy steps (`trainer.algos.paws.Config.steps`), the unit `returns_by_budget` cuts at."""
-
-
-def returns_by_budget(curve: list[float], every: int, steps: int) -> dict[int, dict[str, float]]:
+def returns_by_budget(curve: list[float], every: int, steps: int, budget: int) -> dict[int, dict[str, float]]:
     """The paper's two numbers (`summarise`) of an evaluation curve (a point every `every` steps)
-    cut at each multiple of `BUDGET` steps up to `steps`, and at `steps` itself."""
+    cut at each multiple of `budget` steps up to `steps`, and at `steps` itself."""
     from trainer.learn.evaluation import summarise
 
-    cuts = sorted({*range(BUDGET, steps + 1, BUDGET), steps})
+    cuts = sorted({*range(budget, steps + 1, budget), steps})
     return {upto: summarise(curve[: upto // every]) for upto in cuts if upto // every > 0}
 
 
@@ -257,7 +253,8 @@ def main() -> None:
     fitter = PolicyFitter(data, cfg.policy, cfg.eval, cfg.runtime, tracker, device, cfg.seed, cfg.steps)
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
-    for upto, at in returns_by_budget(tracker.curve("eval/return"), cfg.eval.every, cfg.steps).items():
+    budget = paws.Config.steps  # the CPU preset's policy steps
+    for upto, at in returns_by_budget(tracker.curve("eval/return"), cfg.eval.every, cfg.steps, budget).items():
         print(f"return over the first {upto} steps: max smoothed {at['max_smoothed']:.1f}, last {at['last']:.1f}")
     shuffled = f" shuffled within {args.shuffle_within}" if args.shuffle_within else ""
     print(f"policy (seed {args.seed}) on {weighted_by}{shuffled}: success max smoothed "
