@@ -20,7 +20,8 @@ With `--score learned` and `--checkpoint` both, the learned segment scores are a
 against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`): how well the
 advantage model orders the segments that a level's share of the weight is spread over.
 `--best-level` replaces the weights by the best level's segments alone, each weighted alike (BC on
-the best level: what a weighting that found the best level and nothing else would give), and
+the best level: what a weighting that found the best level and nothing else would give; no
+segment is scored for it, so it needs no `--checkpoint` unless `--by-start` asks for scores), and
 `--steps` sets the policy step's number of steps; with both the policy step's return is also
 summarised at every multiple of 20 000 steps (the CPU preset's number), so one long run tells
 whether more steps imitate the best level better (the learning rate is constant, so its first
@@ -185,7 +186,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.score == "learned" and not (args.run and (args.run / "checkpoints" / "advantage.pt").is_file()):
         ap.error(f"--score learned needs --run, a PAWS run's folder with checkpoints/advantage.pt (got {args.run})")
-    if args.score != "learned" and not args.checkpoint:
+    scoring = not args.best_level or args.by_start  # the best level's weights need no scores
+    if scoring and args.score != "learned" and not args.checkpoint:
         ap.error(f"--score {args.score} needs --checkpoint, the expert SAC actor")
 
     from storage import db
@@ -209,7 +211,7 @@ def main() -> None:
     with db.session() as s:
         meta = segment_arrays(get_dataset(s, args.dataset), ())
     expert = None
-    if args.score == "learned":
+    if scoring and args.score == "learned":
         from experiments.credit import learned_advantage
 
         scores, cfg.gamma = learned_advantage(args.run, data.obs, data.action, bf16=False)
@@ -217,7 +219,7 @@ def main() -> None:
             expert = per_step_scores(data.obs, data.action, args.checkpoint, "raw")
             print("learned against the expert's segment scores, Spearman's r by level",
                   rank_agreement(scores.sum(1), expert.sum(1), meta["level"]))
-    else:
+    elif scoring:
         scores = per_step_scores(data.obs, data.action, args.checkpoint, args.score)
     if args.by_start:
         compared = {args.score: scores} | ({"raw": expert} if expert is not None else {})
@@ -232,9 +234,10 @@ def main() -> None:
                                          for lo, hi in zip(STEP_BINS[:-1], STEP_BINS[1:])])
             print("state tells the best level (held-out accuracy, majority share)",
                   state_separability(data.obs, best, meta["episode"], meta["start"], args.seed))
-    weights, stats = paws.segment_weights(scores, cfg)
     if args.best_level:
-        weights = best_level_weights(meta["level"], weights.shape[1])
+        weights, stats = best_level_weights(meta["level"], data.obs.shape[1]), {}
+    else:
+        weights, stats = paws.segment_weights(scores, cfg)
     if args.shuffle_within:
         groups = shuffle_groups(args.shuffle_within, meta["level"], meta["start"])
         weights = shuffled_within(weights, groups, np.random.default_rng(args.seed))

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from trainer.behaviour.levels import MANIFEST, SHIPPED_DIR
+from trainer.behaviour.datasets import shipped_manifest
 
 
 @dataclass(frozen=True)
@@ -61,10 +61,10 @@ def evaluate_levels(task: str, episodes: int = 25, seed: int = 0, horizon: int |
     from trainer.behaviour.policies import SACPolicy
     from trainer.learn.evaluation import EvalConfig, Evaluator
 
-    folder = SHIPPED_DIR / task
-    if not (folder / MANIFEST).is_file():
-        raise ValueError(f"no shipped levels for {task!r} (no {folder / MANIFEST})")
-    manifest = json.loads((folder / MANIFEST).read_text())
+    path = shipped_manifest(task)
+    if path is None:
+        raise ValueError(f"no shipped levels for {task!r}")
+    folder, manifest = path.parent, json.loads(path.read_text())
     cfg = EvalConfig(episodes=episodes) if horizon is None else EvalConfig(episodes=episodes, horizon=horizon)
     evaluator = Evaluator(task, cfg, seed)
     out = []

@@ -25,7 +25,6 @@ states where the data teach something else.
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -65,15 +64,15 @@ def recording(act: Callable[[np.ndarray], np.ndarray]) -> tuple[Callable[[np.nda
 
 
 def level_actors(task: str) -> dict[int, Any]:
-    """Each shipped level's SAC actor, acting deterministically, by level."""
-    from trainer.behaviour.levels import MANIFEST, SHIPPED_DIR
+    """Each shipped level's SAC actor, acting deterministically, by level (0 the worst)."""
+    from trainer.behaviour.datasets import shipped_manifest
+    from trainer.behaviour.levels import level_checkpoints
     from trainer.behaviour.policies import SACPolicy
 
-    folder = SHIPPED_DIR / task
-    if not (folder / MANIFEST).is_file():
-        raise ValueError(f"no shipped levels for {task!r} (no {folder / MANIFEST})")
-    manifest = json.loads((folder / MANIFEST).read_text())
-    return {int(lv["level"]): SACPolicy(str(folder / lv["path"]), deterministic=True) for lv in manifest["levels"]}
+    manifest = shipped_manifest(task)
+    if manifest is None:
+        raise ValueError(f"no shipped levels for {task!r}")
+    return {lv: SACPolicy(path, deterministic=True) for lv, path in enumerate(level_checkpoints(manifest))}
 
 
 def greedy(actor: Any, obs: np.ndarray) -> np.ndarray:

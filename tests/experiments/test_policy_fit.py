@@ -2,6 +2,7 @@
 recorded observations of an Evaluator's act in the order it was asked."""
 
 import numpy as np
+import pytest
 
 from experiments.policy_fit import STEP_BINS, bin_labels, distance_by_step, recording
 
@@ -27,3 +28,14 @@ def test_recording_keeps_each_batch_in_order_and_passes_the_actions_through():
     first[:] = 5  # the caller reuses its array
     wrapped(np.zeros((3, 4)))
     assert len(seen) == 2 and (seen[0] == 1).all() and (seen[1] == 0).all()
+
+
+@pytest.mark.sim
+def test_level_actors_are_the_shipped_levels_by_level_and_a_task_without_them_is_refused():
+    from experiments.policy_fit import level_actors
+
+    actors = level_actors("Hopper-v5")
+    assert sorted(actors) == [0, 1, 2, 3]
+    assert all(a.deterministic for a in actors.values())
+    with pytest.raises(ValueError, match="no shipped levels for 'reach-v3'"):
+        level_actors("reach-v3")
