@@ -13,9 +13,9 @@ level's SAC actor (deterministic, tanh of its mean) by the squared distance betw
   steps covers an episode's first steps only if it starts there, so D holds few of them); and
   the same distance for the data's own actions, the level's sampled ones, which a fit to them
   cannot beat on average.
-- **On its own states.** Over the states the policy reaches in `--episodes` episodes of the
-  policies' `Evaluator` (the layout of a run of `--seed`), split by step the same way, against
-  every level: which level the policy acts like where it goes, and from which step it leaves the
+- **On its own states.** The actions the policy took at the states it reached in `--episodes`
+  episodes of the policies' `Evaluator` (the layout of a run of `--seed`), split by step the same
+  way, against every level's action at those states: which level the policy acts like where it goes, and from which step it leaves the
   best level's behaviour. Its return over these episodes is printed beside.
 
 A policy close to the best level on the data's states but far from it on its own has drifted to
@@ -51,14 +51,19 @@ def distance_by_step(a: np.ndarray, b: np.ndarray, step: np.ndarray,
     return out
 
 
-def recording(act: Callable[[np.ndarray], np.ndarray]) -> tuple[Callable[[np.ndarray], np.ndarray], list[np.ndarray]]:
-    """An Evaluator's act that also keeps every batch of observations it is asked about, in order
-    (the i-th batch holds the episodes' step i)."""
-    seen: list[np.ndarray] = []
+Recorded = list[tuple[np.ndarray, np.ndarray]]
+
+
+def recording(act: Callable[[np.ndarray], np.ndarray]) -> tuple[Callable[[np.ndarray], np.ndarray], Recorded]:
+    """An Evaluator's act that also keeps every batch of observations it is asked about and the
+    actions it gave for them, in order (the i-th pair holds the episodes' step i)."""
+    seen: Recorded = []
 
     def wrapped(obs: np.ndarray) -> np.ndarray:
-        seen.append(np.array(obs, copy=True))
-        return act(obs)
+        kept = np.array(obs, copy=True)
+        action = act(obs)
+        seen.append((kept, np.array(action, copy=True)))
+        return action
 
     return wrapped, seen
 
@@ -135,9 +140,9 @@ def main() -> None:
         result = evaluator(wrapped)
     finally:
         evaluator.close()
-    own = np.concatenate(seen)
-    own_step = np.repeat(np.arange(len(seen)), args.episodes)
-    own_act = act(own)
+    own = np.concatenate([obs for obs, _ in seen])
+    own_act = np.concatenate([action for _, action in seen])
+    own_step = np.concatenate([np.full(len(obs), i) for i, (obs, _) in enumerate(seen)])
     print(f"its own {args.episodes} episodes: return {result['eval/return']:.1f}, success {result['eval/success_rate']:.2f}")
     for lv, actor in sorted(actors.items()):
         print(f"on its own states (states, |policy - L{lv}|^2):",

@@ -1,5 +1,5 @@
 """`experiments.policy_fit`: action distances split by the step's place in its episode, and the
-recorded observations of an Evaluator's act in the order it was asked."""
+recorded observations and actions of an Evaluator's act in the order it was asked."""
 
 import numpy as np
 import pytest
@@ -21,13 +21,17 @@ def test_distance_by_step_averages_the_squared_distance_within_each_step_bin():
     assert bin_labels()[0] == "0-7" and bin_labels()[-1] == "128+"
 
 
-def test_recording_keeps_each_batch_in_order_and_passes_the_actions_through():
+def test_recording_keeps_each_batch_and_the_actions_given_for_it_in_order():
     wrapped, seen = recording(lambda obs: obs * 2)
     first = np.ones((3, 4))
-    assert np.array_equal(wrapped(first), first * 2)
-    first[:] = 5  # the caller reuses its array
+    given = wrapped(first)
+    assert np.array_equal(given, first * 2)
+    first[:] = 5  # the caller reuses its arrays
+    given[:] = 7
     wrapped(np.zeros((3, 4)))
-    assert len(seen) == 2 and (seen[0] == 1).all() and (seen[1] == 0).all()
+    assert len(seen) == 2
+    assert (seen[0][0] == 1).all() and (seen[0][1] == 2).all()
+    assert (seen[1][0] == 0).all() and (seen[1][1] == 0).all()
 
 
 @pytest.mark.sim
