@@ -1,5 +1,5 @@
-"""The pieces the experiments' result tables share: `mean_2se`, `data_digest`, which names the
-data a result row was made on, `run_command`, the command a table names, and `write_block`,
+"""The pieces the experiments' result tables share: `mean_2se`, `signed` (a lead as the tables print
+it), `data_digest`, which names the data a result row was made on, `run_command`, the command a table names, and `write_block`,
 which writes an experiment's summary between its markers in a documentation page.
 """
 
@@ -10,6 +10,18 @@ from functools import cache
 from pathlib import Path
 
 from storage.comparisons import mean_2se as mean_2se  # the one implementation; the comparisons' table uses it too
+
+
+def signed(x: float, digits: int = 1) -> str:
+    """A difference with its sign, to `digits` decimals. One that would round to zero gets up to
+    three more, so that its sign means something (-0.4 at 0 decimals is "-0.4", never "-0"); one
+    still zero after them is "+0"."""
+    d = digits
+    while round(x, d) == 0 and x != 0 and d < digits + 3:
+        d += 1
+    if round(x, d) == 0:
+        return f"{0.0:+.{digits}f}"
+    return f"{x:+.{d}f}"
 
 
 @cache

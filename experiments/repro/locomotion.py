@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from experiments.report import mean_2se
+from experiments.report import mean_2se, signed
 from experiments.repro.pairing import RETURN, complete_seeds, paired_runs, standing, variant_of
 from experiments.repro.paper import PAPER_TABLE2
 from experiments.repro.tables import NAMES, groups, left_out_line, paws_said, seed_table
@@ -19,8 +19,9 @@ def ret(m: float, se: float) -> str:
     return f"{m:.0f}" + ("" if math.isnan(se) else f" ± {se:.0f}")
 
 
-def signed(m: float, se: float) -> str:
-    return f"{m:+.0f}" + ("" if math.isnan(se) else f" ± {se:.0f}")
+def lead(m: float, se: float) -> str:
+    """A lead cell: the signed mean, and ± 2 SE where there is one."""
+    return signed(m, 0) + ("" if math.isnan(se) else f" ± {se:.0f}")
 
 
 REF_ALGOS = ("paws", "bc", "cpl", "piql")
@@ -92,7 +93,7 @@ def return_lead_lines(rows: list[dict], tasks: list[str], algos: list[str], pair
         for other, diffs in leads.get(task, {}).items():
             m, se, n = mean_2se(diffs)
             ref = f"{paper['paws'][pairs == 500] - paper[other][pairs == 500]:+d}" if other in paper else "-"
-            out.append(f"| {task} | {NAMES.get(other, other)} | {signed(m, se)} | {sum(d > 0 for d in diffs)} of {n} "
+            out.append(f"| {task} | {NAMES.get(other, other)} | {lead(m, se)} | {sum(d > 0 for d in diffs)} of {n} "
                        f"| {ref} |")
     return out + left_out_line(left_out) if len(out) > 2 else []
 
@@ -112,7 +113,7 @@ def return_goal_lines(rows: list[dict], tasks: list[str], algos: list[str], pair
             continue
         stats = {a: mean_2se(d) for a, d in leads[task].items()}
         missing = [NAMES.get(a, a) for a in others if a not in stats]
-        behind = [f"{NAMES.get(a, a)} ({signed(m, se)})" for a, (m, se, _) in stats.items() if m < 0]
+        behind = [f"{NAMES.get(a, a)} ({lead(m, se)})" for a, (m, se, _) in stats.items() if m < 0]
         met = (f"- ({', '.join(missing)}: no paired seed yet)" if missing else "no" if behind else "yes")
         sides: dict[str, int] = {}
         for m, se, _ in stats.values():

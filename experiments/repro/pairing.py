@@ -9,6 +9,7 @@ import json
 import time
 from pathlib import Path
 
+from experiments.report import signed
 from trainer.sim.envs import LOCOMOTION_TASKS
 
 # What a task's tables report: MetaWorld's success, locomotion's return (it has no success).
@@ -88,7 +89,7 @@ def stop_rule_verdict(rows: list[dict], tasks: list[str], seeds: list[int], size
     if pending or len(leads) < len(sizes):
         return None, ("The pre-registered stopping rule: not decided yet (" + (", ".join(pending) or "no pairs")
                       + " are in).")
-    said = ", ".join(f"{d:+.1f} at {size}" for size, d in leads.items())
+    said = ", ".join(f"{signed(d)} at {size}" for size, d in leads.items())
     if all(d < 0 for d in leads.values()):
         return "default", (f"The pre-registered stopping rule: the held-out rule is ahead at every size ({said}), "
                            "so it stays the default.")

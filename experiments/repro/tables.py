@@ -10,7 +10,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from experiments.report import data_digest, mean_2se
+from experiments.report import data_digest, mean_2se, signed
 from experiments.repro.matrix import MAIN_ALGOS, neff_variant
 from experiments.repro.pairing import SUCCESS, complete_seeds, paired_runs, standing, variant_of, variant_pairs
 from experiments.repro.paper import PAPER, PAPER_RETURN_METHODS, PAPER_RETURNS, PAPER_TABLE3, PAPER_TABLE67, TABLE3_CELLS
@@ -136,7 +136,7 @@ def goal_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, 
         if not math.isnan(se):
             side = "above" if m - se >= goal else "below" if m + se < goal else "spans"
             met, spread = f"{met} (interval {side} the goal)", f" ± {se:.1f}"
-        out.append(f"| {NAMES.get(other, other)} | +{goal:g} | {m:+.1f}{spread} | {n} | {met} |")
+        out.append(f"| {NAMES.get(other, other)} | +{goal:g} | {signed(m)}{spread} | {n} | {met} |")
     return out + left_out_line(left_out)
 
 
@@ -165,7 +165,7 @@ def pair_lines(rows: list[dict], tasks: list[str], pairs: int, stand: dict[str, 
         m, se, n = mean_2se(diffs)
         if n:
             spread = "" if math.isnan(se) else f" ± {se:.1f}"
-            out.append(f"| {NAMES.get(other, other)} | {n} | {len(covered)} of {len(tasks)} | {m:+.1f}{spread} | "
+            out.append(f"| {NAMES.get(other, other)} | {n} | {len(covered)} of {len(tasks)} | {signed(m)}{spread} | "
                        f"{sum(d > 0 for d in diffs)} of {n} |")
     return out if partial and len(out) > 2 else []
 
@@ -186,7 +186,7 @@ def variant_lines(rows: list[dict], tasks: list[str], algo: str, variant: str, s
             m, se, n = mean_2se([x - b for *_, x, b in sel])
             ahead = sum(x > b for *_, x, b in sel)
             out.append(f"| {size} | {name} | {sum(x for *_, x, _ in sel) / n:.1f} | {sum(b for *_, b in sel) / n:.1f} "
-                       f"| {m:+.1f}" + ("" if math.isnan(se) else f" ± {se:.1f}") + f" | {ahead} of {n} |")
+                       f"| {signed(m)}" + ("" if math.isnan(se) else f" ± {se:.1f}") + f" | {ahead} of {n} |")
     return out + left_out_line(left_out)
 
 
@@ -224,7 +224,7 @@ def neff_lines(rows: list[dict], task: str, pairs: int, rule: str) -> list[str]:
                 diffs.append(100 * (x - base[s][0]))
             dm, dse, dn = mean_2se(diffs)
             if dn:
-                lead = f"{dm:+.1f}" + ("" if math.isnan(dse) else f" ± {dse:.1f}")
+                lead = f"{signed(dm)}" + ("" if math.isnan(dse) else f" ± {dse:.1f}")
                 ahead = f"{sum(d > 0 for d in diffs)} of {dn}"
         out.append(f"| {neff:g} | {pct(m, se)} | {n} | {lead} | {ahead} |")
     return out + left_out_line(left_out) if by_neff else []
@@ -306,8 +306,8 @@ def table3_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
                  if c == a and t in tasks and (y := runs.get((t, b, s))) is not None and y[1] == x[1]]
         m, se, n = mean_2se(diffs)
         paper = [PAPER_TABLE67[t][a][col] - PAPER_TABLE67[t][b][col] for t in tasks if t in PAPER_TABLE67]
-        ref = f"{sum(paper) / len(paper):+.1f}" if col is not None and len(paper) == len(tasks) else "-"
-        out.append(f"| {name} | {n} | " + ("-" if n == 0 else f"{m:+.1f}" + ("" if math.isnan(se) else f" ± {se:.1f}"))
+        ref = f"{signed(sum(paper) / len(paper))}" if col is not None and len(paper) == len(tasks) else "-"
+        out.append(f"| {name} | {n} | " + ("-" if n == 0 else f"{signed(m)}" + ("" if math.isnan(se) else f" ± {se:.1f}"))
                    + f" | {sum(d > 0 for d in diffs)} of {n} | {ref} |")
     return out
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from experiments.active.run import main as active_main
-from experiments.report import mean_2se, run_command, write_block
+from experiments.report import mean_2se, run_command, signed, write_block
 from experiments.repro.run import main as repro_main
 
 
@@ -84,3 +84,11 @@ def test_the_reports_refuse_a_missing_page_or_missing_datasets_and_write_nothing
         assert e.value.code == 2 and said in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["plan.json", "results.json", "stop_rule.json"]
     assert not page.exists()
+
+
+@pytest.mark.parametrize("x, digits, expected", [
+    (12.34, 1, "+12.3"), (-3.06, 1, "-3.1"), (-0.4, 0, "-0.4"), (0.4, 0, "+0.4"), (-0.04, 1, "-0.04"),
+    (0.0, 1, "+0.0"), (-0.0, 0, "+0"), (-1e-9, 1, "+0.0"), (-0.6, 0, "-1"),
+])
+def test_signed_never_prints_minus_zero_and_keeps_the_sign_of_a_small_lead(x, digits, expected):
+    assert signed(x, digits) == expected
