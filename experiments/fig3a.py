@@ -71,7 +71,7 @@ def table(by_length: dict[int, list[dict[str, Any]]], task: str, states: int) ->
             cells.append("-" if n == 0 else f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}") + f" ({n})")
         diffs = [100 * (v - by[("paws-state", s)]) for (a, s), v in by.items() if a == "paws" and ("paws-state", s) in by]
         m, se, n = mean_2se(diffs)
-        lead = "-" if n == 0 else f"{signed(m)}" + ("" if math.isnan(se) else f" ± {se:.1f}") + f" ({n})"
+        lead = "-" if n == 0 else signed(m) + ("" if math.isnan(se) else f" ± {se:.1f}") + f" ({n})"
         pairs = rows[0]["pairs"] if rows else "-"
         lines.append(f"| {length} | {states // length} | {pairs} | {cells[0]} | {cells[1]} | {lead} |")
     return "\n".join(lines)

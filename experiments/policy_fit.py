@@ -15,8 +15,8 @@ level's SAC actor (deterministic, tanh of its mean) by the squared distance betw
   cannot beat on average.
 - **On its own states.** The actions the policy took at the states it reached in `--episodes`
   episodes of the policies' `Evaluator` (the layout of a run of `--seed`), split by step the same
-  way, against every level's action at those states: which level the policy acts like where it goes, and from which step it leaves the
-  best level's behaviour. Its return over these episodes is printed beside.
+  way, against every level's action at those states: which level the policy acts like where it
+  goes, and from which step it leaves the best level's behaviour. Its return over these episodes is printed beside.
 
 A policy close to the best level on the data's states but far from it on its own has drifted to
 states where the data teach something else.
@@ -77,7 +77,7 @@ def level_actors(task: str) -> dict[int, Any]:
     manifest = shipped_manifest(task)
     if manifest is None:
         raise ValueError(f"no shipped levels for {task!r}")
-    return {lv: SACPolicy(path, deterministic=True) for lv, path in enumerate(level_checkpoints(manifest))}
+    return {lv: SACPolicy(actor, deterministic=True) for lv, actor in enumerate(level_checkpoints(manifest))}
 
 
 def greedy(actor: Any, obs: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
-"""The pieces the experiments' result tables share: `mean_2se`, `signed` (a lead as the tables print
-it), `data_digest`, which names the data a result row was made on, `run_command`, the command a table names, and `write_block`,
-which writes an experiment's summary between its markers in a documentation page.
+"""The pieces the experiments' result tables share: `mean_2se`, `signed` (a lead as the tables
+print it), `data_digest`, which names the data a result row was made on, `run_command`, the
+command a table names, and `write_block`, which writes an experiment's summary between its
+markers in a documentation page.
 """
 
 from __future__ import annotations

@@ -224,7 +224,7 @@ def neff_lines(rows: list[dict], task: str, pairs: int, rule: str) -> list[str]:
                 diffs.append(100 * (x - base[s][0]))
             dm, dse, dn = mean_2se(diffs)
             if dn:
-                lead = f"{signed(dm)}" + ("" if math.isnan(dse) else f" ± {dse:.1f}")
+                lead = signed(dm) + ("" if math.isnan(dse) else f" ± {dse:.1f}")
                 ahead = f"{sum(d > 0 for d in diffs)} of {dn}"
         out.append(f"| {neff:g} | {pct(m, se)} | {n} | {lead} | {ahead} |")
     return out + left_out_line(left_out) if by_neff else []
@@ -306,8 +306,8 @@ def table3_lines(rows: list[dict], tasks: list[str], pairs: int) -> list[str]:
                  if c == a and t in tasks and (y := runs.get((t, b, s))) is not None and y[1] == x[1]]
         m, se, n = mean_2se(diffs)
         paper = [PAPER_TABLE67[t][a][col] - PAPER_TABLE67[t][b][col] for t in tasks if t in PAPER_TABLE67]
-        ref = f"{signed(sum(paper) / len(paper))}" if col is not None and len(paper) == len(tasks) else "-"
-        out.append(f"| {name} | {n} | " + ("-" if n == 0 else f"{signed(m)}" + ("" if math.isnan(se) else f" ± {se:.1f}"))
+        ref = signed(sum(paper) / len(paper)) if col is not None and len(paper) == len(tasks) else "-"
+        out.append(f"| {name} | {n} | " + ("-" if n == 0 else signed(m) + ("" if math.isnan(se) else f" ± {se:.1f}"))
                    + f" | {sum(d > 0 for d in diffs)} of {n} | {ref} |")
     return out
 
