@@ -60,7 +60,7 @@ from experiments.repro.matrix import MAIN_ALGOS, NEFF_GRID, drop_label_free_twin
 from experiments.repro.page import DEFAULT_VIEW, VIEW_NAME, write
 from experiments.repro.pairing import LOCOMOTION, metric_of
 from experiments.repro.tables import missing_datasets
-from trainer.service.sweep import Plan, RunKey, Settings, key_row, prepare, run_in_processes, run_on_ray
+from trainer.service.sweep import Plan, RunKey, Settings, key_row, metric_text, prepare, run_in_processes, run_on_ray
 
 
 def hours_left(rows: list[dict], left: list[RunKey], workers: int) -> float | None:
@@ -114,7 +114,7 @@ def run_keys(todo: list[RunKey], left: list[RunKey], rows: list[dict], args: arg
         left.remove(key)
         to_go = to_go_text(rows, left, args.workers)
         took = f"in {row['wall_s']:.0f}s" if math.isfinite(row["wall_s"]) else "(ended before this start)"
-        print(f"[{len(rows)}/{total}] {key.id} {row['status']} {said}(max smoothed)={sm} {took}"
+        print(f"[{len(rows)}/{total}] {key.id} {row['status']} {said}(max smoothed)={metric_text(sm)} {took}"
               + (f"; {to_go}" if to_go else ""), flush=True)
         write(rows, args, plan)
 

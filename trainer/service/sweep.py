@@ -501,6 +501,11 @@ def key_row(key: RunKey, row: dict[str, Any]) -> dict[str, Any]:
     return {**row, **{k: v for k, v in asdict(key).items() if k != "options"}, "key": key.id}
 
 
+def metric_text(value: Optional[float]) -> str:
+    """A run's summary number for a progress line: four significant digits, "-" when missing."""
+    return "-" if value is None else f"{value:.4g}"
+
+
 def sweep(keys: list[RunKey], settings: Settings, plan: Plan, *, backend: str = "auto",
           address: Optional[str] = None, num_cpus: Optional[int] = None, workers: Optional[int] = None,
           max_retries: int = 3, data: str = "shared", node_data_dir: Optional[str] = None,
@@ -536,7 +541,7 @@ def sweep(keys: list[RunKey], settings: Settings, plan: Plan, *, backend: str = 
         sm = (row.get("summary") or {}).get("eval/success_rate/max_smoothed")
         wall = row.get("wall_s", math.nan)
         echo(f"[{n_done}/{len(todo)}] {by_run[run_id].id} run {run_id} {row['status']} "
-             f"success(max smoothed)={sm} " + (f"in {wall:.0f}s" if math.isfinite(wall) else "(not timed here)")
+             f"success(max smoothed)={metric_text(sm)} " + (f"in {wall:.0f}s" if math.isfinite(wall) else "(not timed here)")
              + (f" on {row['node']}" if row.get("node") else ""))
 
     if todo:

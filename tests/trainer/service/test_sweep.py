@@ -147,3 +147,10 @@ def test_a_queued_run_whose_options_changed_is_replaced_and_a_started_one_is_kep
         fresh = json.loads(runstore.get_run(s, second[new[0].id]).config_json)
         assert fresh["options"]["adv_max_steps"] == 7 and fresh["options"]["stop_on"] == "train"
     assert sweep.prepare(new, TINY, plan) == second  # the same spec again: nothing replaced
+
+
+def test_a_progress_line_prints_a_summary_number_to_four_digits_and_a_missing_one_as_a_dash():
+    assert sweep.metric_text(0.36999999999999994) == "0.37"
+    assert sweep.metric_text(454.4822654456168) == "454.5"
+    assert sweep.metric_text(1636.2) == "1636"
+    assert sweep.metric_text(None) == "-"
