@@ -20,7 +20,7 @@ import logging
 import os
 import socket
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from datetime import datetime, timedelta
 from typing import Any, Optional
 
@@ -141,6 +141,18 @@ def heartbeat(s: Session, *, job_id: int, worker_id: Optional[str] = None,
     n = s.exec(update(Job).where(*_owned(job_id, worker_id)).values(**values)).rowcount
     s.commit()
     return n == 1
+
+
+def heartbeat_all(s: Session, job_ids: Iterable[int]) -> int:
+    """Record that every running job of `job_ids` is alive, in one statement and one commit;
+    how many were running."""
+    ids = list(job_ids)
+    if not ids:
+        return 0
+    n = s.exec(update(Job).where(col(Job.id).in_(ids), col(Job.status) == "running")
+               .values(heartbeat_at=_now())).rowcount
+    s.commit()
+    return n
 
 
 def _end(s: Session, job_id: int, worker_id: Optional[str], **values: Any) -> bool:

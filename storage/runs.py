@@ -121,6 +121,14 @@ def get_run(s: Session, run_id: int) -> Run:
     return row
 
 
+def job_ids(s: Session, run_ids: Iterable[int]) -> list[int]:
+    """The jobs of the runs `run_ids` that have one, in one query."""
+    ids = list(run_ids)
+    if not ids:
+        return []
+    return [j for j in s.exec(select(Run.job_id).where(col(Run.id).in_(ids))) if j is not None]
+
+
 def list_runs(s: Session, *, dataset_id: Optional[int] = None, status: Optional[str] = None,
               limit: int = 200) -> list[Run]:
     q = select(Run).order_by(col(Run.id).desc()).limit(limit)

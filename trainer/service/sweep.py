@@ -269,10 +269,7 @@ def holding(run_ids: Iterable[int]) -> Iterator[None]:
 
     def beat_all() -> None:
         with db.session() as s:
-            for run_id in ids:
-                job_id = runstore.get_run(s, run_id).job_id
-                if job_id is not None:
-                    jobstore.heartbeat(s, job_id=job_id)
+            jobstore.heartbeat_all(s, runstore.job_ids(s, ids))
 
     def beat() -> None:  # through an outage of the store: said once, tried again at the next beat
         note(beat_all, "the sweep's heartbeat of its waiting runs")

@@ -9,6 +9,8 @@ import filecmp
 import json
 import os
 import sys
+import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
@@ -18,6 +20,7 @@ from storage import jobs as jobstore
 from storage import labels as store
 from storage import runs as runstore
 from storage.datasets import get_dataset, list_datasets
+from storage.models import Job
 from trainer.service import sweep
 
 ray = pytest.importorskip("ray")
@@ -154,3 +157,27 @@ def test_a_progress_line_prints_a_summary_number_to_four_digits_and_a_missing_on
     assert sweep.metric_text(454.4822654456168) == "454.5"
     assert sweep.metric_text(1636.2) == "1636"
     assert sweep.metric_text(None) == "-"
+
+
+def test_while_a_sweep_waits_it_beats_every_held_job_at_once_and_leaves_ended_ones_alone(data_dir: Path, monkeypatch):
+    """The waiting runs' jobs are beaten in one statement each beat (not one commit a job); a job
+    that already ended keeps its last heartbeat."""
+    keys = [sweep.RunKey("door-open-v3", algo, 5, 0) for algo in ("bc", "cpl", "paws")]
+    run_ids = list(sweep.prepare(keys, TINY, sweep.Plan(sweep.plan_path("beats"))).values())
+    long_ago = datetime(2000, 1, 1, tzinfo=UTC)
+    with db.session() as s:
+        jobs = [runstore.get_run(s, r).job_id for r in run_ids]
+        for j in jobs:
+            s.get(Job, j).heartbeat_at = long_ago
+        s.commit()
+        jobstore.fail(s, job_id=jobs[2], error="ended", expected=True)
+        ended_at = jobstore.get(s, job_id=jobs[2]).heartbeat_at
+        assert runstore.job_ids(s, run_ids) == jobs and runstore.job_ids(s, []) == []
+    monkeypatch.setattr(sweep, "PENDING_HEARTBEAT_S", 0.05)
+    with sweep.holding(run_ids):
+        time.sleep(0.5)
+    with db.session() as s:
+        beats = [jobstore.get(s, job_id=j).heartbeat_at for j in jobs]
+        assert jobstore.heartbeat_all(s, []) == 0
+        assert jobstore.heartbeat_all(s, jobs) == 2
+    assert all(b > long_ago for b in beats[:2]) and beats[2] == ended_at
