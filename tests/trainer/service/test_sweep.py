@@ -1,7 +1,8 @@
 """A sweep on a local Ray: tiny runs of 2 tasks x 2 algorithms finish as ordinary runs in the store,
 a second start submits nothing, and shipped data reaches a node whose data folder lacks it.
 
-Ray starts slowly here (about 17 s on the 2-core machine), so every test uses one Ray session."""
+Ray starts slowly (about 17 s on 2 cores), so every test that needs it shares one Ray session; the
+tests of the plan, the progress lines and the heartbeat need no Ray."""
 
 from __future__ import annotations
 
@@ -23,8 +24,6 @@ from storage.datasets import get_dataset, list_datasets
 from storage.models import Job
 from trainer.service import sweep
 
-ray = pytest.importorskip("ray")
-
 TINY = sweep.Settings(
     episodes_per_level=2, segments=20, behaviour="checkpoints", horizon=40, segment_len=16,
     options={"steps": 4, "policy": {"hidden": 16, "batch_segments": 2},
@@ -35,7 +34,9 @@ TINY = sweep.Settings(
 
 @pytest.fixture(scope="module")
 def local_ray():
-    """One local Ray with 2 CPUs for the module (the sweep leaves a Ray it did not start running)."""
+    """One local Ray with 2 CPUs for the module (the sweep leaves a Ray it did not start running);
+    its tests skip where Ray is not installed, the others run without it."""
+    ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield
     ray.shutdown()
