@@ -55,6 +55,12 @@ def write_block(page: Path, name: str, text: str) -> None:
     os.replace(tmp, page)
 
 
+def has_block(page: Path, name: str) -> bool:
+    """Whether the page holds the block's first line `<!-- name:begin -->`: a block that only some
+    pages show is written only where the page has a place for it."""
+    return page.is_file() and f"<!-- {name}:begin -->" in page.read_text()
+
+
 def run_command(module: str, args: list[str]) -> str:
     """The command line a result table names: `python -m module` and `args` without the reporting
     flags (`--report-only`, `--page PATH`), so a table rewritten from its rows names the command

@@ -11,7 +11,7 @@ import re
 import sys
 from pathlib import Path
 
-from experiments.report import mean_2se, run_command, write_block
+from experiments.report import has_block, mean_2se, run_command, write_block
 from experiments.repro.locomotion import ret, return_sections, return_summary
 from experiments.repro.matrix import ablation_pairs, matrix, with_label_free_twins
 from experiments.repro.pairing import (
@@ -30,7 +30,9 @@ from experiments.repro.plots import plots
 from experiments.repro.tables import (
     NAMES,
     STOP_RULE_TEXT,
+    bc_data_lines,
     data_table,
+    dataset_levels,
     goal_lines,
     goals_for,
     groups,
@@ -51,6 +53,11 @@ from trainer.service.sweep import Plan
 DEFAULT_VIEW = "repro"
 """The view whose table is results.md, whose page blocks are repro-results / repro-returns and which draws the plots."""
 VIEW_NAME = re.compile(r"[a-z0-9]+(-[a-z0-9]+)*")
+BC_DATA_TEXT = ("BC against the data it imitates: D's success (its levels' own, measured on D's episodes and "
+                "weighted by them), its best level's, and BC's success (max of the 8-point moving average, %, "
+                "mean ± 2 SE over the seeds that ran) minus D's; the paper's beside (its Table 8's four levels, in "
+                "equal shares in its D, and its BC in Table 1). A BC that matches its data's mixture scores about "
+                "D's success, and the max over the moving average reads above a policy's mean:")
 
 
 def results_name(args: argparse.Namespace) -> str:
@@ -164,6 +171,8 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     if loco is not None:
         out += ([""] if mw is not None else []) + return_sections(of_tasks(rows, loco.tasks), loco)
     out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows, args.tasks)]
+    if mw is not None and (bc := bc_section(rows, mw, plan)):
+        out += ["", *bc]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
         old = json.loads(superseded.read_text())
@@ -174,6 +183,14 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
         out += ["", f"{len(failed)} run(s) did not succeed: " +
                 ", ".join(f"{r['key']} ({r['status']}: {r['error']})" for r in failed)]
     return "\n".join(out) + "\n"
+
+
+def bc_section(rows: list[dict], args: argparse.Namespace, plan: Plan) -> list[str]:
+    """BC against its data on the MetaWorld tasks (`bc_data_lines`), where BC ran; else nothing."""
+    if "bc" not in args.algos:
+        return []
+    lines = bc_data_lines(of_tasks(rows, args.tasks), dataset_levels(plan, args.tasks), args.pairs)
+    return [BC_DATA_TEXT, "", *lines] if lines else []
 
 
 def was(row: dict) -> str:
@@ -257,4 +274,6 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
         if mw is not None and view == DEFAULT_VIEW:  # Table 5 is MetaWorld's; locomotion's returns are its main table
             write_block(args.page, f"{view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
                         or "No run has finished yet.")
+            if has_block(args.page, f"{view}-bc-data"):
+                write_block(args.page, f"{view}-bc-data", "\n".join(bc_section(shown, mw, plan)) or "No BC run has finished yet.")
     return md

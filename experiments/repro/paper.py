@@ -1,6 +1,6 @@
 """The paper's numbers that the reproduction's tables stand beside: Table 1 (success), Table 5
-(MetaWorld returns), Table 2 (locomotion returns) and Tables 3, 6 and 7 (segment against state
-weights, MLP against transformer)."""
+(MetaWorld returns), Table 2 (locomotion returns), Tables 3, 6 and 7 (segment against state
+weights, MLP against transformer) and Table 8 (the behaviour levels of its data)."""
 
 from __future__ import annotations
 
@@ -68,3 +68,17 @@ PAPER_TABLE67 = {task: {algo: (row[2 * i], row[2 * i + 1]) for i, algo in enumer
                  for task, row in PAPER_TABLE67_ROWS.items()}
 # The paper's Table 3: each cell's mean over the ten tasks, (50, 500).
 PAPER_TABLE3 = {"paws": (51, 78), "paws-transformer": (52, 78), "paws-state": (40, 67), "paws-state-transformer": (44, 63)}
+
+# The paper's Table 8 (step, return, success) for its four policies of each MetaWorld task.
+PAPER_TABLE8: dict[str, list[tuple[str, int, float]]] = {
+    "button-press-v3": [("40k", 509, 15.9), ("70k", 1335, 72.7), ("150k", 1320, 73.8), ("240k", 1709, 95.9)],
+    "door-open-v3": [("30k", 462, 2.0), ("50k", 708, 41.0), ("70k", 1314, 83.0), ("830k", 1994, 100.0)],
+    "drawer-open-v3": [("210k", 1279, 8.08), ("270k", 1535, 61.0), ("290k", 1640, 76.3), ("350k", 1786, 91.3)],
+    "faucet-close-v3": [("30k", 849, 0.93), ("60k", 1346, 36.1), ("90k", 1451, 50.8), ("140k", 2124, 98.1)],
+    "lever-pull-v3": [("30k", 204, 0.0), ("190k", 265, 23.3), ("300k", 382, 51.5), ("640k", 720, 80.0)],
+    "peg-insert-side-v3": [("340k", 735, 3.59), ("390k", 1201, 32.5), ("410k", 1507, 85.8), ("480k", 1760, 96.7)],
+    "plate-slide-v3": [("50k", 487, 9.21), ("60k", 448, 8.11), ("120k", 1543, 78.1), ("250k", 2006, 99.0)],
+    "push-back-v3": [("280k", 47, 11.5), ("290k", 102, 20.1), ("410k", 573, 57.4), ("600k", 1622, 97.1)],
+    "sweep-into-v3": [("50k", 142, 0.11), ("150k", 490, 52.0), ("300k", 1176, 81.0), ("910k", 1958, 97.0)],
+    "window-close-v3": [("30k", 240, 4.52), ("70k", 669, 47.9), ("80k", 906, 13.8), ("120k", 1524, 98.8)],
+}

@@ -13,7 +13,15 @@ from pathlib import Path
 from experiments.report import data_digest, mean_2se, signed
 from experiments.repro.matrix import MAIN_ALGOS, neff_variant
 from experiments.repro.pairing import SUCCESS, complete_seeds, paired_runs, standing, variant_of, variant_pairs
-from experiments.repro.paper import PAPER, PAPER_RETURN_METHODS, PAPER_RETURNS, PAPER_TABLE3, PAPER_TABLE67, TABLE3_CELLS
+from experiments.repro.paper import (
+    PAPER,
+    PAPER_RETURN_METHODS,
+    PAPER_RETURNS,
+    PAPER_TABLE3,
+    PAPER_TABLE8,
+    PAPER_TABLE67,
+    TABLE3_CELLS,
+)
 from trainer.service.sweep import Plan
 
 STOP_RULE_TEXT = ("PAWS's early stopping: Eq. 3 on the training preferences (`stop=train`) against the "
@@ -37,21 +45,29 @@ def pct(m: float, se: float) -> str:
     return f"{100 * m:.0f}" + ("" if math.isnan(se) else f" ± {100 * se:.0f}")
 
 
+def dataset_levels(plan: Plan, tasks: Sequence[str]) -> dict[str, list[dict]]:
+    """Each of the plan's `tasks` (sorted) and its dataset's levels, as the dataset's metadata
+    measured them on its own episodes (behaviour, episodes, success_rate, mean_return)."""
+    from storage import db
+    from storage.datasets import get_dataset, load_metadata
+
+    out = {}
+    for task, ds_id in sorted(plan.data["datasets"].items()):
+        if task in tasks:
+            with db.session() as s:
+                out[task] = load_metadata(get_dataset(s, ds_id))["levels"]
+    return out
+
+
 def data_table(plan: Plan, rows: list[dict], tasks: Sequence[str]) -> list[str]:
     """The datasets' own Table 8 (each level's measured success and return) of the plan's `tasks`,
     and which data each task's runs were trained on: a data folder made again on another machine
     can differ."""
-    from storage import db
-    from storage.datasets import get_dataset, load_metadata
-
     out = ["| task | level | behaviour | success (%) | mean return |", "| --- | --- | --- | ---: | ---: |"]
     used = []
-    for task, ds_id in sorted(plan.data["datasets"].items()):
-        if task not in tasks:
-            continue
-        with db.session() as s:
-            meta = load_metadata(get_dataset(s, ds_id))
-        for i, lvl in enumerate(meta["levels"]):
+    for task, levels in dataset_levels(plan, tasks).items():
+        ds_id = plan.data["datasets"][task]
+        for i, lvl in enumerate(levels):
             b = lvl["behaviour"]
             src = lvl.get("checkpoint_source") or b.get("checkpoint") or ""  # a dataset holds a copy
             what = f"SAC {Path(src).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"
@@ -68,6 +84,34 @@ def data_table(plan: Plan, rows: list[dict], tasks: Sequence[str]) -> list[str]:
     return [*out, "", "Data of the runs (the dataset's arrays' sha256, `storage.datasets.content_digest`; "
             "'not recorded': runs finished before the digest was kept, on an earlier machine's data folder):",
             "", *used]
+
+
+def bc_data_lines(rows: list[dict], levels: dict[str, list[dict]], pairs: int) -> list[str]:
+    """BC against the data it imitates, per task with BC runs at `pairs`: D's success (its levels'
+    measured success, weighted by their episodes), its best level's, and BC's (mean ± 2 SE over the
+    seeds that ran) minus D's; beside them the paper's (its Table 8's four levels, which its D holds in
+    equal shares, and its BC in Table 1). Last, the means over the tasks of the differences."""
+    g = groups(rows)
+    out = ["| task | D's success | its best level | BC | seeds | BC minus D's | paper: D's / BC / BC minus D's |",
+           "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    ours, theirs = [], []
+    for task, lv in levels.items():
+        if not (runs := g.get((task, "bc", pairs, "default"))):
+            continue
+        d = sum(x["episodes"] * x["success_rate"] for x in lv) / sum(x["episodes"] for x in lv)
+        m, se, n = mean_2se(runs)
+        ours.append(100 * (m - d))
+        ref = "-"
+        if task in PAPER_TABLE8 and pairs in (50, 500):
+            pd, pbc = sum(x[2] for x in PAPER_TABLE8[task]) / len(PAPER_TABLE8[task]), PAPER[task]["bc"][pairs == 500]
+            theirs.append(pbc - pd)
+            ref = f"{pd:.0f} / {pbc} / {signed(pbc - pd, 0)}"
+        out.append(f"| {task} | {100 * d:.0f} | {100 * max(x['success_rate'] for x in lv):.0f} | {pct(m, se)} | {n} "
+                   f"| {signed(100 * (m - d), 0)} | {ref} |")
+    if not ours:
+        return []
+    ref = f"{signed(sum(theirs) / len(theirs), 0)} ({len(theirs)} task{'s' * (len(theirs) != 1)})" if theirs else "-"
+    return [*out, f"| mean over the tasks | | | | | {signed(sum(ours) / len(ours), 0)} | {ref} |"]
 
 
 def missing_datasets(plan: Plan) -> list[str]:

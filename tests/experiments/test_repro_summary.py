@@ -240,3 +240,51 @@ def test_the_stops_table_takes_a_run_that_held_nothing_out():
                                      "train/adv_accuracy_best": 0.996, "train/adv_val_accuracy_best": None}}
     lines = stops_table([row], ["button-press-v3"], package_defaults=True)
     assert lines[-1] == "| 500 | button-press-v3 | 0 | Eq. 3 on every preference | 50 | 1200 | 99.6 | - |"
+
+
+def levels(*success: float, episodes: tuple[int, ...] = (250, 250, 250, 250)) -> list[dict]:
+    return [{"episodes": n, "success_rate": x} for n, x in zip(episodes, success)]
+
+
+def test_bc_stands_beside_its_datas_success_and_the_papers():
+    from experiments.repro.tables import bc_data_lines
+
+    data = {"door-open-v3": levels(0.0, 0.4, 0.8, 1.0),
+            "drawer-open-v3": levels(0.0, 0.5, 1.0, 1.0, episodes=(100, 100, 100, 700)),  # weighted by episodes
+            "window-close-v3": levels(0.1, 0.1, 0.1, 0.1)}  # no BC run: no row
+    rows = [row("door-open-v3", "bc", 0, 0.1), row("door-open-v3", "bc", 1, 0.3), row("drawer-open-v3", "bc", 0, 0.9),
+            row("drawer-open-v3", "paws", 0, 0.0), row("window-close-v3", "paws", 0, 0.0)]
+    lines = bc_data_lines(rows, data, 500)
+    assert lines[0].startswith("| task | D's success | its best level | BC | seeds | BC minus D's |")
+    # door-open: D 55 %, BC 20 ± 20 over 2 seeds; the paper's levels 2 / 41 / 83 / 100 (56.5) and its BC 52
+    assert lines[2] == "| door-open-v3 | 55 | 100 | 20 ± 20 | 2 | -35 | 56 / 52 / -4 |"
+    # drawer-open: (0 + 50 + 100 + 7 x 100) / 10 = 85 %; the paper's levels average 59.2, its BC 60
+    assert lines[3] == "| drawer-open-v3 | 85 | 100 | 90 | 1 | +5 | 59 / 60 / +1 |"
+    assert lines[4] == "| mean over the tasks | | | | | -15 | -2 (2 tasks) |"
+    assert len(lines) == 5
+    assert bc_data_lines([row("door-open-v3", "paws", 0, 0.5)], data, 500) == []  # no BC run at all
+
+
+def test_the_bc_block_is_written_only_to_a_page_with_a_place_for_it(tmp_path, monkeypatch):
+    import argparse
+
+    import experiments.repro.page
+    from experiments.repro.page import write
+    from trainer.service.sweep import Plan
+
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: ["(datasets)"])
+    monkeypatch.setattr(experiments.repro.page, "dataset_levels",
+                        lambda plan, tasks: {t: levels(0.0, 0.4, 0.8, 1.0) for t in tasks})
+    a = argparse.Namespace(tasks=TASKS, algos=ALGOS, teachers=[], teacher_seeds=[0], few_label_algos=[], seeds=[0, 1],
+                           pairs=500, few_pairs=50, ablation_task="", neff=[], stop_on_train=False,
+                           package_defaults=True, out=tmp_path, page=tmp_path / "page.md")
+    rows = [{**row(t, al, s, 0.3), "key": f"{t}/{al}/n500/s{s}/default"} for t in TASKS for al in ALGOS for s in (0, 1)]
+    a.page.write_text("# Ten tasks\n")
+    md = write(rows, a, Plan(tmp_path / "plan.json"), save_rows=False)
+    assert "| door-open-v3 | 55 | 100 | 30 ± 0 | 2 | -25 | 56 / 52 / -4 |" in md  # results.md has it always
+    assert "repro-bc-data" not in a.page.read_text()
+    a.page.write_text("# Ten tasks\n\n<!-- repro-bc-data:begin -->\n<!-- repro-bc-data:end -->\n\nThe rest.\n")
+    write(rows, a, Plan(tmp_path / "plan.json"), save_rows=False)
+    text = a.page.read_text()
+    assert "| drawer-open-v3 | 55 | 100 | 30 ± 0 | 2 | -25 | 59 / 60 / +1 |" in text
+    assert "<!-- repro-bc-data:end -->\n\nThe rest.\n" in text  # the rest of the page stays where it was
