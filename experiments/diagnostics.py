@@ -21,11 +21,12 @@ against the expert's (`raw`) within each level (Spearman's r, `rank_agreement`):
 advantage model orders the segments that a level's share of the weight is spread over.
 `--best-level` replaces the weights by the best level's segments alone, each weighted alike (BC on
 the best level: what a weighting that found the best level and nothing else would give; no
-segment is scored for it, so it needs no `--checkpoint` unless `--by-start` asks for scores), and
-`--steps` sets the policy step's number of steps; with both the policy step's return is also
-summarised at every multiple of 20 000 steps (the CPU preset's number), so one long run tells
-whether more steps imitate the best level better (the learning rate is constant, so its first
-20 000 steps are those of a run of 20 000).
+segment is scored for it, so it needs no `--checkpoint` unless `--by-start` asks for scores);
+`--all-levels` weights every segment of D alike (BC through PAWS's own policy step, whose
+learning rate is 3e-4 where BC's is 1e-4). `--steps` sets the policy step's number of steps, and
+its return is also summarised at every multiple of 20 000 steps (the CPU preset's number), so one
+long run tells whether more steps imitate the weighted data better (the learning rate is constant,
+so its first 20 000 steps are those of a run of 20 000).
 `--out FOLDER` (a new folder) keeps the policy step's metrics and final policy there, as a run's
 folder holds them (`checkpoints/policy.pt`), for `experiments.policy_fit --run FOLDER`.
 `--seed` sets the policy step's seed (initialisation, batches, evaluation layouts) and the shuffle's.
@@ -175,8 +176,11 @@ def main() -> None:
     ap.add_argument("--shuffle-within", choices=["level", "level-start"],
                     help="permute the weights among each level's segments, or each level's in one start bin "
                          "(with --seed), before the policy step")
-    ap.add_argument("--best-level", action="store_true",
-                    help="weight the best level's segments alike and the others not at all")
+    alike = ap.add_mutually_exclusive_group()
+    alike.add_argument("--best-level", action="store_true",
+                       help="weight the best level's segments alike and the others not at all")
+    alike.add_argument("--all-levels", action="store_true",
+                       help="weight every segment of D alike (BC, through PAWS's policy step and learning rate)")
     ap.add_argument("--steps", type=int, help="policy steps (default: the algorithm's own)")
     ap.add_argument("--out", type=Path, help="a new folder for the policy step's metrics and final policy")
     ap.add_argument("--seed", type=int, default=0, help="the policy step's and the shuffle's seed")
@@ -186,7 +190,7 @@ def main() -> None:
     args = ap.parse_args()
     if args.score == "learned" and not (args.run and (args.run / "checkpoints" / "advantage.pt").is_file()):
         ap.error(f"--score learned needs --run, a PAWS run's folder with checkpoints/advantage.pt (got {args.run})")
-    scoring = not args.best_level or args.by_start  # the best level's weights need no scores
+    scoring = not (args.best_level or args.all_levels) or args.by_start  # weights alike need no scores
     if scoring and args.score != "learned" and not args.checkpoint:
         ap.error(f"--score {args.score} needs --checkpoint, the expert SAC actor")
 
@@ -236,6 +240,8 @@ def main() -> None:
                   state_separability(data.obs, best, meta["episode"], meta["start"], args.seed))
     if args.best_level:
         weights, stats = best_level_weights(meta["level"], data.obs.shape[1]), {}
+    elif args.all_levels:
+        weights, stats = np.ones(data.obs.shape[:2]), {}
     else:
         weights, stats = paws.segment_weights(scores, cfg)
     if args.shuffle_within:
@@ -244,7 +250,8 @@ def main() -> None:
     w = weights[:, 0]
     edges = start_edges()
     levels = sorted(set(meta["level"].tolist()))
-    weighted_by = "the best level alone" if args.best_level else f"{args.score} weights"
+    weighted_by = ("the best level alone" if args.best_level else "every level alike" if args.all_levels
+                   else f"{args.score} weights")
     print(f"{weighted_by}, n_eff {n_eff(w):.0f} of {len(w)} segments")
     print("start bins        ", [bin_name(lo, hi) for lo, hi in edges])
     print("weight by start   ", shares(w, meta["start"], edges))

@@ -119,3 +119,13 @@ def test_out_must_be_a_new_or_empty_folder(tmp_path):
                           "x.pt", "--out", str(tmp_path)], capture_output=True, text=True)
     assert out.returncode == 2
     assert f"--out must be a new or empty folder, {tmp_path} holds files" in out.stderr
+
+
+def test_the_best_level_and_all_levels_are_one_choice():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "experiments.diagnostics", "--dataset", "1", "--best-level",
+                          "--all-levels"], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert "--all-levels: not allowed with argument --best-level" in out.stderr
