@@ -161,17 +161,18 @@ def table3_section(rows: list[dict], args: argparse.Namespace) -> list[str]:
     return out
 
 
-def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
+def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan, levels: dict[str, list[dict]]) -> str:
     """results.md: the command, each domain's tables (MetaWorld: success, `success_sections`;
-    locomotion: return, `return_sections`), the datasets and the runs that did not succeed."""
+    locomotion: return, `return_sections`), the datasets (their `levels`, of `dataset_levels`) and the
+    runs that did not succeed."""
     mw, loco = by_domain(args)
     out = [f"Command: `{run_command('experiments.repro', sys.argv[1:])}`; {sum('twin_of' not in r for r in rows)} runs finished.", ""]
     if mw is not None:
         out += success_sections(of_tasks(rows, mw.tasks) if loco else rows, mw)
     if loco is not None:
         out += ([""] if mw is not None else []) + return_sections(of_tasks(rows, loco.tasks), loco)
-    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows, args.tasks)]
-    if mw is not None and (bc := bc_section(rows, mw, plan)):
+    out += ["", "Datasets (Table 8 of our data):", "", *data_table(plan, rows, levels)]
+    if mw is not None and (bc := bc_section(rows, mw, levels)):
         out += ["", *bc]
     superseded = args.out / "superseded.json"  # runs taken out of results.json and run again
     if superseded.is_file():
@@ -185,11 +186,12 @@ def markdown(rows: list[dict], args: argparse.Namespace, plan: Plan) -> str:
     return "\n".join(out) + "\n"
 
 
-def bc_section(rows: list[dict], args: argparse.Namespace, plan: Plan) -> list[str]:
-    """BC against its data on the MetaWorld tasks (`bc_data_lines`), where BC ran; else nothing."""
+def bc_section(rows: list[dict], args: argparse.Namespace, levels: dict[str, list[dict]]) -> list[str]:
+    """BC against its data on the MetaWorld tasks of `args` (`bc_data_lines`; `levels` of
+    `dataset_levels`), where BC ran; else nothing."""
     if "bc" not in args.algos:
         return []
-    lines = bc_data_lines(of_tasks(rows, args.tasks), dataset_levels(plan, args.tasks), args.pairs)
+    lines = bc_data_lines(of_tasks(rows, args.tasks), {t: v for t, v in levels.items() if t in args.tasks}, args.pairs)
     return [BC_DATA_TEXT, "", *lines] if lines else []
 
 
@@ -262,7 +264,8 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
     mine = {k.id for k in matrix(args, rows)}  # a view's documents are of its own runs
     shown = with_label_free_twins([r for r in rows if r["key"] in mine], args)
     record_verdict(shown, args)
-    md = markdown(shown, args, plan)
+    levels = dataset_levels(plan, args.tasks)  # read once: the datasets' metadata files
+    md = markdown(shown, args, plan, levels)
     (args.out / results_name(args)).write_text(md)
     if view_of(args) == DEFAULT_VIEW:  # the plots are the default view's
         plots(shown, args.out, args.ablation_task, ablation_pairs(args), standing(shown, args),
@@ -275,5 +278,5 @@ def write(rows: list[dict], args: argparse.Namespace, plan: Plan, save_rows: boo
             write_block(args.page, f"{view}-returns", "\n".join(returns_section(of_tasks(shown, mw.tasks) if loco else shown, mw))
                         or "No run has finished yet.")
             if has_block(args.page, f"{view}-bc-data"):
-                write_block(args.page, f"{view}-bc-data", "\n".join(bc_section(shown, mw, plan)) or "No BC run has finished yet.")
+                write_block(args.page, f"{view}-bc-data", "\n".join(bc_section(shown, mw, levels)) or "No BC run has finished yet.")
     return md

@@ -59,15 +59,15 @@ def dataset_levels(plan: Plan, tasks: Sequence[str]) -> dict[str, list[dict]]:
     return out
 
 
-def data_table(plan: Plan, rows: list[dict], tasks: Sequence[str]) -> list[str]:
-    """The datasets' own Table 8 (each level's measured success and return) of the plan's `tasks`,
-    and which data each task's runs were trained on: a data folder made again on another machine
-    can differ."""
+def data_table(plan: Plan, rows: list[dict], levels: dict[str, list[dict]]) -> list[str]:
+    """The datasets' own Table 8 (each task's levels of `dataset_levels`: their measured success and
+    return), and which data each task's runs were trained on: a data folder made again on another
+    machine can differ."""
     out = ["| task | level | behaviour | success (%) | mean return |", "| --- | --- | --- | ---: | ---: |"]
     used = []
-    for task, levels in dataset_levels(plan, tasks).items():
+    for task, task_levels in levels.items():
         ds_id = plan.data["datasets"][task]
-        for i, lvl in enumerate(levels):
+        for i, lvl in enumerate(task_levels):
             b = lvl["behaviour"]
             src = lvl.get("checkpoint_source") or b.get("checkpoint") or ""  # a dataset holds a copy
             what = f"SAC {Path(src).stem}" if b["kind"] == "sac" else f"scripted p={b['p_random']:g}"

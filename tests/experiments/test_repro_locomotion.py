@@ -137,7 +137,7 @@ def test_with_locomotion_tasks_beside_them_the_metaworld_tables_are_as_without()
 
 
 def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatch):
-    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: ["(datasets)"])
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, levels: ["(datasets)"])
     rows = [row("Hopper-v5", a, s, 500.0 + s) for a in ALGOS for s in (0, 1)]
     page = tmp_path / "locomotion.md"
     page.write_text("# Table 2\n")
@@ -156,7 +156,8 @@ def test_the_report_writes_the_locomotion_page_and_its_plot(tmp_path, monkeypatc
 
 def test_a_views_documents_hold_only_its_own_runs(tmp_path, monkeypatch):
     """Views share --out's results.json; a view's results.md and page block are of its matrix's runs."""
-    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: [f"(datasets of {tasks})"])
+    monkeypatch.setattr(experiments.repro.page, "dataset_levels", lambda plan, tasks: {t: [] for t in tasks})
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, levels: [f"(datasets of {list(levels)})"])
     rows = [row(t, a, s, 500.0) for t in LOCO for a in ALGOS for s in (0, 1)]
     page = tmp_path / "page.md"
     page.write_text("# Table 2\n")

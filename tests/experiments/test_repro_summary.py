@@ -272,7 +272,7 @@ def test_the_bc_block_is_written_only_to_a_page_with_a_place_for_it(tmp_path, mo
     from experiments.repro.page import write
     from trainer.service.sweep import Plan
 
-    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, tasks: ["(datasets)"])
+    monkeypatch.setattr(experiments.repro.page, "data_table", lambda plan, rows, levels: ["(datasets)"])
     monkeypatch.setattr(experiments.repro.page, "dataset_levels",
                         lambda plan, tasks: {t: levels(0.0, 0.4, 0.8, 1.0) for t in tasks})
     a = argparse.Namespace(tasks=TASKS, algos=ALGOS, teachers=[], teacher_seeds=[0], few_label_algos=[], seeds=[0, 1],
