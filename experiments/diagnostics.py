@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from trainer.learn.evaluation import summarise_by_budget
 from trainer.learn.inspect import START_BINS, bin_name, shares, start_edges
 
 
@@ -147,15 +148,6 @@ def rank_agreement(scores: np.ndarray, reference: np.ndarray, group: np.ndarray)
 def best_level_weights(level: np.ndarray, t: int) -> np.ndarray:
     """(K, T) weights: 1 on every step of the best level's segments, 0 elsewhere."""
     return np.repeat((level == level.max()).astype(np.float64)[:, None], t, axis=1)
-
-
-def returns_by_budget(curve: list[float], every: int, steps: int, budget: int) -> dict[int, dict[str, float]]:
-    """The paper's two numbers (`summarise`) of an evaluation curve (a point every `every` steps)
-    cut at each multiple of `budget` steps up to `steps`, and at `steps` itself."""
-    from trainer.learn.evaluation import summarise
-
-    cuts = sorted({*range(budget, steps + 1, budget), steps})
-    return {upto: summarise(curve[: upto // every]) for upto in cuts if upto // every > 0}
 
 
 def shuffle_groups(within: str, level: np.ndarray, start: np.ndarray) -> np.ndarray:
@@ -264,7 +256,7 @@ def main() -> None:
     fitter.run(fitter.weighted_mle_loss(weights), cfg.steps, cfg.policy.batch_segments * data.obs.shape[1])
     summary = fitter.finish(stats).summary
     budget = paws.Config.steps  # the CPU preset's policy steps
-    for upto, at in returns_by_budget(tracker.curve("eval/return"), cfg.eval.every, cfg.steps, budget).items():
+    for upto, at in summarise_by_budget(tracker.history.get("eval/return", []), budget).items():
         print(f"return over the first {upto} steps: max smoothed {at['max_smoothed']:.1f}, last {at['last']:.1f}")
     shuffled = f" shuffled within {args.shuffle_within}" if args.shuffle_within else ""
     print(f"policy (seed {args.seed}) on {weighted_by}{shuffled}: success max smoothed "

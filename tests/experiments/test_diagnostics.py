@@ -10,7 +10,6 @@ from experiments.diagnostics import (
     best_level_weights,
     mean_by_level_start,
     rank_agreement,
-    returns_by_budget,
     shuffle_groups,
     shuffled_within,
     state_separability,
@@ -95,19 +94,6 @@ def test_best_level_weights_are_one_on_the_best_levels_steps_only():
     w = best_level_weights(level, 4)
     assert w.shape == (5, 4)
     assert (w[[1, 3]] == 1).all() and (w[[0, 2, 4]] == 0).all()
-
-
-def test_returns_by_budget_cuts_the_curve_at_each_budget_of_steps():
-    every, budget = 1000, 20000
-    steps = 2 * budget + 5 * every  # a last cut past the budgets
-    curve = [float(i) for i in range(steps // every)]  # a return rising by 1 per point
-    out = returns_by_budget(curve, every, steps, budget)
-    assert sorted(out) == [budget, 2 * budget, steps]
-    first = budget // every  # points in the first budget
-    assert out[budget]["last"] == first - 1
-    assert out[budget]["max_smoothed"] == np.mean(curve[first - 8: first])  # the last 8 points' mean
-    assert out[steps]["last"] == curve[-1]
-    assert returns_by_budget(curve[:3], every, 3 * every, budget) == {3 * every: {"max_smoothed": 1.0, "last": 2.0}}
 
 
 def test_out_must_be_a_new_or_empty_folder(tmp_path):

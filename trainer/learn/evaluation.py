@@ -84,3 +84,18 @@ def summarise(curve: list[float], window: int = 8) -> dict[str, float]:
     if not curve:
         return {"max_smoothed": float("nan"), "last": float("nan")}
     return {"max_smoothed": float(moving_average(curve, window).max()), "last": float(curve[-1])}
+
+
+def summarise_by_budget(points: list[tuple[int, float]], budget: int, window: int = 8) -> dict[int, dict[str, float]]:
+    """`summarise` of a curve of (step, value) points over the points up to each multiple of
+    `budget` steps, and up to its last point: what the run would have reported had it stopped
+    there. For a policy step at a constant learning rate (BC, PAWS) the first N steps of a longer
+    run are those of a run of N steps; for a schedule that depends on the steps (CPL's BC phase and
+    warm-up), a cut is not a shorter run."""
+    if budget < 1:
+        raise ValueError(f"budget must be at least 1 step, not {budget}")
+    if not points:
+        return {}
+    cuts = sorted({*range(budget, points[-1][0] + 1, budget), points[-1][0]})
+    return {upto: summarise([v for s, v in points if s <= upto], window)
+            for upto in cuts if points[0][0] <= upto}

@@ -1,4 +1,5 @@
-"""Where a PAWS run put its weight over D, read from its own folder (`paws inspect weights RUN`).
+"""What a run did, read from its own folder: where a PAWS run put its weight over D (`paws inspect
+weights RUN`), and what any run's evaluation curve gives over its first steps (`paws inspect curve`).
 
 A PAWS run that got past its advantage model keeps, in `checkpoints/last.pt`, the weights of
 Eq. 5-9 it trains its policy on and their statistics (n_eff, lambda). `run_weights` reads them;
@@ -6,6 +7,11 @@ Eq. 5-9 it trains its policy on and their statistics (n_eff, lambda). `run_weigh
 behaviour level, beside the data's own shares, so a share of weight above the data's share is
 where PAWS looked. `shares` is that split for any per-segment weights
 (`experiments.diagnostics` uses it for the weights the oracle's own scores give).
+
+`curve_cuts` reads a run's `metrics.jsonl` and reports the paper's two numbers (max of the moving
+average, last point) of its success and return over the points up to each multiple of a budget of
+steps (`trainer.learn.evaluation.summarise_by_budget`): one long run tells what shorter runs of the
+same algorithm would have scored.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import torch
 from storage import db
 from storage import runs as runstore
 from storage.datasets import get_dataset, segment_arrays
+from trainer.learn.evaluation import summarise_by_budget
 
 START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
 """Edges of the segment-start bins, in steps from the episode's start (the last bin is open)."""
@@ -28,6 +35,10 @@ START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
 
 class NoWeights(ValueError):
     """The folder holds no PAWS weights: not a run folder, another algorithm, or not trained yet."""
+
+
+class NoCurve(ValueError):
+    """The folder holds no evaluation point: not a run folder, or not evaluated yet."""
 
 
 def shares(w: np.ndarray, groups: np.ndarray, edges: list[tuple[int, int]]) -> list[float]:
@@ -118,3 +129,55 @@ def weight_shares(folder: Path) -> WeightShares:
         success=summary.get("eval/success_rate/max_smoothed"),
         by_start=split(meta["start"], start_edges(), [bin_name(lo, hi) for lo, hi in start_edges()]),
         by_level=split(meta["level"], levels, [f"L{lo}" for lo, _ in levels]))
+
+
+@dataclass(frozen=True)
+class Cut:
+    """A run's evaluation curve over its points up to `steps`: success and return, each the max of
+    the moving average and the last point (success is NaN where the task reports none)."""
+
+    steps: int
+    success_max_smoothed: float
+    success_last: float
+    return_max_smoothed: float
+    return_last: float
+
+
+@dataclass(frozen=True)
+class Curve:
+    run: str  # the run folder's name
+    algo: str
+    dataset_id: int
+    steps: int  # the step of its last evaluation point
+    every: int  # its evaluation interval
+    window: int  # the moving average's points
+    cuts: list[Cut]
+
+
+def curve_cuts(folder: Path, budget: int) -> Curve:
+    """The run in `folder`'s evaluation curve summarised up to each multiple of `budget` steps and
+    up to its last point (`summarise_by_budget`, the run's own moving-average window)."""
+    config_file, metrics = folder / "config.json", folder / "metrics.jsonl"
+    if not config_file.is_file():
+        raise NoCurve(f"{folder}: no config.json (not a run folder)")
+    config = json.loads(config_file.read_text())
+    points: dict[str, list[tuple[int, float]]] = {"eval/success_rate": [], "eval/return": []}
+    for line in (metrics.read_text().splitlines() if metrics.is_file() else []):
+        if line.strip():
+            rec = json.loads(line)
+            for key, curve in points.items():
+                if key in rec:
+                    curve.append((int(rec["step"]), float(rec[key])))
+    if not points["eval/return"]:
+        raise NoCurve(f"{folder}: no evaluation point yet")
+    if "config" not in config:  # a queued run's folder holds its request until it starts
+        raise NoCurve(f"{folder}: its config.json is a request, not a started run's config")
+    cfg = config["config"]
+    window = int(cfg["eval"]["window"])
+    ret = summarise_by_budget(points["eval/return"], budget, window)
+    success = summarise_by_budget(points["eval/success_rate"], budget, window)
+    nan = {"max_smoothed": float("nan"), "last": float("nan")}
+    return Curve(run=folder.name, algo=config["algo"], dataset_id=int(cfg["data"]["dataset_id"]),
+                 steps=points["eval/return"][-1][0], every=int(cfg["eval"]["every"]), window=window,
+                 cuts=[Cut(upto, success.get(upto, nan)["max_smoothed"], success.get(upto, nan)["last"],
+                           r["max_smoothed"], r["last"]) for upto, r in ret.items()])

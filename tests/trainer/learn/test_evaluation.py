@@ -1,12 +1,14 @@
-"""Evaluation: the lockstep batch of episodes gives each episode what it gives when run alone."""
+"""Evaluation: the lockstep batch of episodes gives each episode what it gives when run alone; a
+curve summarised up to each budget of steps."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from trainer import seeds
-from trainer.learn.evaluation import EvalConfig, Evaluator
+from trainer.learn.evaluation import EvalConfig, Evaluator, summarise_by_budget
 from trainer.learn.policy import GaussianPolicy, PolicyConfig
 from trainer.sim.envs import make_env
 
@@ -60,3 +62,20 @@ def test_the_summary_is_the_mean_over_episodes():
     out = ev(act)  # the same episodes again: the seeds are reset every point
     ev.close()
     assert out == {"eval/success_rate": float(success.mean()), "eval/return": float(returns.mean())}
+
+
+def test_a_curve_is_summarised_up_to_each_budget_of_steps():
+    every, budget = 1000, 20000
+    steps = 2 * budget + 5 * every  # a last cut past the budgets
+    points = [(every * (i + 1), float(i)) for i in range(steps // every)]  # rising by 1 a point
+    out = summarise_by_budget(points, budget)
+    assert sorted(out) == [budget, 2 * budget, steps]
+    first = budget // every  # points in the first budget
+    assert out[budget]["last"] == first - 1
+    assert out[budget]["max_smoothed"] == np.mean([v for _, v in points[first - 8: first]])  # the last 8 points' mean
+    assert out[steps]["last"] == points[-1][1]
+    assert summarise_by_budget(points[:3], budget) == {3 * every: {"max_smoothed": 1.0, "last": 2.0}}
+    assert summarise_by_budget(points, budget, window=2)[budget]["max_smoothed"] == first - 1.5
+    assert summarise_by_budget([], budget) == {}
+    with pytest.raises(ValueError, match="at least 1 step, not 0"):
+        summarise_by_budget(points, 0)
