@@ -28,6 +28,7 @@ from storage import db
 from storage import runs as runstore
 from storage.datasets import get_dataset, segment_arrays
 from trainer.learn.evaluation import summarise_by_budget
+from trainer.learn.metrics import read_history
 
 START_BINS = (0, 32, 64, 96, 128, 160, 10**9)
 """Edges of the segment-start bins, in steps from the episode's start (the last bin is open)."""
@@ -157,27 +158,22 @@ class Curve:
 def curve_cuts(folder: Path, budget: int) -> Curve:
     """The run in `folder`'s evaluation curve summarised up to each multiple of `budget` steps and
     up to its last point (`summarise_by_budget`, the run's own moving-average window)."""
-    config_file, metrics = folder / "config.json", folder / "metrics.jsonl"
+    config_file = folder / "config.json"
     if not config_file.is_file():
         raise NoCurve(f"{folder}: no config.json (not a run folder)")
     config = json.loads(config_file.read_text())
-    points: dict[str, list[tuple[int, float]]] = {"eval/success_rate": [], "eval/return": []}
-    for line in (metrics.read_text().splitlines() if metrics.is_file() else []):
-        if line.strip():
-            rec = json.loads(line)
-            for key, curve in points.items():
-                if key in rec:
-                    curve.append((int(rec["step"]), float(rec[key])))
-    if not points["eval/return"]:
+    history = read_history(folder)
+    returns, success = history.get("eval/return", []), history.get("eval/success_rate", [])
+    if not returns:
         raise NoCurve(f"{folder}: no evaluation point yet")
     if "config" not in config:  # a queued run's folder holds its request until it starts
         raise NoCurve(f"{folder}: its config.json is a request, not a started run's config")
     cfg = config["config"]
     window = int(cfg["eval"]["window"])
-    ret = summarise_by_budget(points["eval/return"], budget, window)
-    success = summarise_by_budget(points["eval/success_rate"], budget, window)
+    by_return = summarise_by_budget(returns, budget, window)
+    by_success = summarise_by_budget(success, budget, window)
     nan = {"max_smoothed": float("nan"), "last": float("nan")}
     return Curve(run=folder.name, algo=config["algo"], dataset_id=int(cfg["data"]["dataset_id"]),
-                 steps=points["eval/return"][-1][0], every=int(cfg["eval"]["every"]), window=window,
-                 cuts=[Cut(upto, success.get(upto, nan)["max_smoothed"], success.get(upto, nan)["last"],
-                           r["max_smoothed"], r["last"]) for upto, r in ret.items()])
+                 steps=returns[-1][0], every=int(cfg["eval"]["every"]), window=window,
+                 cuts=[Cut(upto, by_success.get(upto, nan)["max_smoothed"], by_success.get(upto, nan)["last"],
+                           r["max_smoothed"], r["last"]) for upto, r in by_return.items()])

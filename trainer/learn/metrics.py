@@ -28,6 +28,22 @@ class Cancelled(Exception):
     worker's job handler (the job then ends as `cancelled`)."""
 
 
+def read_history(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every point of the run folder's `metrics.jsonl`, key by key as (step, value) in the order
+    logged (none if it has no such file)."""
+    history: dict[str, list[tuple[int, float]]] = {}
+    path = folder / "metrics.jsonl"
+    if not path.is_file():
+        return history
+    for line in path.read_text().splitlines():
+        if line.strip():
+            rec = json.loads(line)
+            step = rec.pop("step")
+            for k, v in rec.items():
+                history.setdefault(k, []).append((step, v))
+    return history
+
+
 class Tracker:
     def __init__(self, folder: Optional[Path] = None,
                  sink: Optional[Callable[[int, dict[str, float]], None]] = None,
@@ -43,7 +59,7 @@ class Tracker:
         self._t0 = time.monotonic()
         if self.folder is not None:
             (self.folder / "checkpoints").mkdir(parents=True, exist_ok=True)
-            self._read_history(self.folder)
+            self.history = read_history(self.folder)
 
     # --- metrics -------------------------------------------------------------------------
     def log(self, step: int, values: dict[str, float]) -> None:
@@ -121,16 +137,6 @@ class Tracker:
                 by_step.setdefault(s, {})[k] = v
         return [{"step": s, **vals} for s, vals in sorted(by_step.items())]
 
-    def _read_history(self, folder: Path) -> None:
-        path = folder / "metrics.jsonl"
-        if not path.is_file():
-            return
-        for line in path.read_text().splitlines():
-            if line.strip():
-                rec = json.loads(line)
-                step = rec.pop("step")
-                for k, v in rec.items():
-                    self.history.setdefault(k, []).append((step, v))
 
     # --- cancellation --------------------------------------------------------------------
     def check_cancel(self) -> None:
